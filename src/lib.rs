@@ -1,0 +1,19 @@
+//! slabtrack: vertical dynamics of a high-speed vehicle on CRTS II ballastless slab track with
+//! CA-mortar deterioration, after "An improved method for dynamic modelling of a slab track on a
+//! high-speed railway" (see `SPEC.md` conventions in the README).
+//!
+//! Data flows one way: parameters ([`params`]) → model assembly ([`model`]) → integration and
+//! observation ([`solve`]). Nothing here knows of studies or files beyond reading a run file.
+
+pub mod error;
+pub mod model;
+pub mod params;
+pub mod solve;
+pub mod store;
+pub mod validate;
+
+pub use error::{Error, Result};
+pub use params::RunParams;
+
+/// Engine version recorded in every output.
+pub const ENGINE_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -1,0 +1,913 @@
+//! Run parameters: serde structs with units and defaults, the bundled presets, loading a run file
+//! (preset + overrides) and physical validation with field paths.
+//!
+//! Conventions (SPEC §1): SI units, displacements positive downward, every track quantity is the
+//! value *per rail*, the vehicle carries full masses. Field names carry their unit.
+
+use std::fmt;
+use std::path::Path;
+
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+/// A setting that is either chosen by the engine (`"auto"`) or given explicitly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Auto<T> {
+    /// Let the engine choose (documented per field).
+    Auto,
+    /// Use this value.
+    Value(T),
+}
+
+impl<T: Serialize> Serialize for Auto<T> {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            Auto::Auto => s.serialize_str("auto"),
+            Auto::Value(v) => v.serialize(s),
+        }
+    }
+}
+
+impl<'de, T: serde::de::DeserializeOwned> Deserialize<'de> for Auto<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let v = Value::deserialize(d)?;
+        match &v {
+            Value::String(s) if s == "auto" => Ok(Auto::Auto),
+            _ => serde_json::from_value(v.clone())
+                .map(Auto::Value)
+                .map_err(|e| {
+                    serde::de::Error::custom(format!(
+                        "expected a number or \"auto\", got {v} ({e})"
+                    ))
+                }),
+        }
+    }
+}
+
+/// The vehicle: one or more identical cars of a car body, two bogies and four wheelsets
+/// (Table 1). Primary values are per axle box, secondary values per bogie side (SPEC §1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Vehicle {
+    /// Car body mass M_c (kg). Default 26 100.
+    pub car_body_mass_kg: f64,
+    /// Car body pitch inertia J_c (kg m²). Default 1.28e6.
+    pub car_body_pitch_inertia_kg_m2: f64,
+    /// Bogie frame mass M_t (kg). Default 2 600.
+    pub bogie_mass_kg: f64,
+    /// Bogie pitch inertia J_t (kg m²). Default 1 424.
+    pub bogie_pitch_inertia_kg_m2: f64,
+    /// Wheelset mass M_w (kg). Default 2 100.
+    pub wheelset_mass_kg: f64,
+    /// Primary suspension stiffness per axle box k_p (N/m). Default 1.176e6.
+    pub primary_stiffness_n_per_m: f64,
+    /// Primary suspension damping per axle box c_p (N s/m). Default 1.02e6 as printed in the
+    /// paper (unrealistically high; the `crh2` preset uses 2.0e4).
+    pub primary_damping_n_s_per_m: f64,
+    /// Secondary suspension stiffness per bogie side k_s (N/m). Default 9.91e5.
+    pub secondary_stiffness_n_per_m: f64,
+    /// Secondary suspension damping per bogie side c_s (N s/m). Default 1.96e5.
+    pub secondary_damping_n_s_per_m: f64,
+    /// Distance between bogie centres 2 l_c (m). Default 17.5.
+    pub bogie_centre_distance_m: f64,
+    /// Bogie wheelbase 2 l_t (m). Default 2.5.
+    pub wheelbase_m: f64,
+    /// Wheel rolling radius R (m). Default 0.43.
+    pub wheel_radius_m: f64,
+    /// Number of identical cars in the train (no coupler forces). Default 1.
+    pub cars: usize,
+    /// Distance between the centres of consecutive cars (m). Default 25.0 (CRH2 car length).
+    pub car_spacing_m: f64,
+}
+
+impl Default for Vehicle {
+    fn default() -> Self {
+        Vehicle {
+            car_body_mass_kg: 26_100.0,
+            car_body_pitch_inertia_kg_m2: 1.28e6,
+            bogie_mass_kg: 2_600.0,
+            bogie_pitch_inertia_kg_m2: 1_424.0,
+            wheelset_mass_kg: 2_100.0,
+            primary_stiffness_n_per_m: 1.176e6,
+            primary_damping_n_s_per_m: 1.02e6,
+            secondary_stiffness_n_per_m: 9.91e5,
+            secondary_damping_n_s_per_m: 1.96e5,
+            bogie_centre_distance_m: 17.5,
+            wheelbase_m: 2.5,
+            wheel_radius_m: 0.43,
+            cars: 1,
+            car_spacing_m: 25.0,
+        }
+    }
+}
+
+/// What loads the rail.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum Load {
+    /// The multibody vehicle with Hertz contact (default).
+    Vehicle,
+    /// One constant vertical force moving with the run speed, applied directly to the rail
+    /// (no vehicle, no contact): the classical moving-load problem, used for verification.
+    MovingForce {
+        /// Force (N), positive downward. It starts at `run.start_rear_wheel_m`.
+        force_n: f64,
+    },
+}
+
+/// Rail: Euler–Bernoulli beam, simply supported over the computed length (Table 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rail {
+    /// Young's modulus E (Pa). Default 2.059e11.
+    pub youngs_modulus_pa: f64,
+    /// Second moment of area I (m⁴). Default 3.217e-5.
+    pub second_moment_m4: f64,
+    /// Mass per metre m_r (kg/m). Default 60.64.
+    pub mass_per_m_kg: f64,
+}
+
+impl Default for Rail {
+    fn default() -> Self {
+        Rail {
+            youngs_modulus_pa: 2.059e11,
+            second_moment_m4: 3.217e-5,
+            mass_per_m_kg: 60.64,
+        }
+    }
+}
+
+/// Rail pads / fasteners: discrete spring–dampers at a constant spacing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Fastener {
+    /// Pad stiffness per fastener k_f (N/m). Default 6e7.
+    pub stiffness_n_per_m: f64,
+    /// Pad damping per fastener c_f (N s/m). Default 7.5e4.
+    pub damping_n_s_per_m: f64,
+    /// Fastener spacing d (m); fastener i sits at d/2 + (i−1) d. Default 0.65.
+    pub spacing_m: f64,
+}
+
+impl Default for Fastener {
+    fn default() -> Self {
+        Fastener {
+            stiffness_n_per_m: 6e7,
+            damping_n_s_per_m: 7.5e4,
+            spacing_m: 0.65,
+        }
+    }
+}
+
+/// Track slabs: free–free Euler beams laid end to end from x = 0 (values per rail).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Slab {
+    /// Slab length L_s (m). Default 6.45.
+    pub length_m: f64,
+    /// Mass of one full slab per rail M_s (kg). Default 4 300 (half of the 8 600 kg slab).
+    pub mass_kg: f64,
+    /// Flexural rigidity per rail E_s I_s (N m²). Default 4e7.
+    pub flexural_rigidity_n_m2: f64,
+}
+
+impl Default for Slab {
+    fn default() -> Self {
+        Slab {
+            length_m: 6.45,
+            mass_kg: 4_300.0,
+            flexural_rigidity_n_m2: 4e7,
+        }
+    }
+}
+
+/// How the CA mortar layer is represented (SPEC §6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MortarModel {
+    /// The paper's improved model: point springs at unit centres, `m0 = round(L/Δl)` per slab.
+    Discrete,
+    /// The distributed spring integrated exactly (the Δl → 0 limit of `discrete`).
+    Continuous,
+    /// Zhai–Sun: continuous mortar on a rigid base in the paper's diagonal form (eq. 15).
+    Traditional,
+}
+
+impl fmt::Display for MortarModel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            MortarModel::Discrete => "discrete",
+            MortarModel::Continuous => "continuous",
+            MortarModel::Traditional => "traditional",
+        })
+    }
+}
+
+/// CA mortar layer between slab and support layer (values per rail, per metre of track).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Mortar {
+    /// Treatment of the layer. Default `discrete`.
+    pub model: MortarModel,
+    /// Distributed stiffness k_ca (N/m per metre = N/m²). Default 1.25e9.
+    pub stiffness_n_per_m2: f64,
+    /// Distributed damping c_ca (N s/m per metre). Default 3.458e4.
+    pub damping_n_s_per_m2: f64,
+    /// Unit length Δl of the `discrete` model (m); `"auto"` = v Δt as in the paper.
+    pub unit_length_m: Auto<f64>,
+}
+
+impl Default for Mortar {
+    fn default() -> Self {
+        Mortar {
+            model: MortarModel::Discrete,
+            stiffness_n_per_m2: 1.25e9,
+            damping_n_s_per_m2: 3.458e4,
+            unit_length_m: Auto::Auto,
+        }
+    }
+}
+
+/// What lies under the mortar.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Base {
+    /// Concrete support layer (simply supported beam) on a distributed subgrade (the paper).
+    SupportLayer,
+    /// A rigid base: the mortar springs act on fixed ground (Zhai–Sun's assumption).
+    Rigid,
+}
+
+/// Concrete support layer and subgrade (values per rail).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Support {
+    /// What the mortar rests on. Default `support_layer`; `traditional` mortar implies `rigid`.
+    pub base: Base,
+    /// Flexural rigidity E_f I_f (N m²). Default 4e7.
+    pub flexural_rigidity_n_m2: f64,
+    /// Mass per metre m_f (kg/m). Default 602.
+    pub mass_per_m_kg: f64,
+    /// Subgrade distributed stiffness k_sg (N/m²). Default 1.25e9.
+    pub subgrade_stiffness_n_per_m2: f64,
+    /// Subgrade distributed damping c_sg (N s/m²). Default 1.0e5.
+    pub subgrade_damping_n_s_per_m2: f64,
+}
+
+impl Default for Support {
+    fn default() -> Self {
+        Support {
+            base: Base::SupportLayer,
+            flexural_rigidity_n_m2: 4e7,
+            mass_per_m_kg: 602.0,
+            subgrade_stiffness_n_per_m2: 1.25e9,
+            subgrade_damping_n_s_per_m2: 1.0e5,
+        }
+    }
+}
+
+/// A stretch of deteriorated mortar. Inside it the mortar stiffness and damping are multiplied by
+/// the factors (0 = fully deteriorated, 1 = intact).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Defect {
+    /// Start position along the track (m).
+    pub start_m: f64,
+    /// Length (m); zero is allowed and equals the intact track.
+    pub length_m: f64,
+    /// Multiplier on mortar stiffness inside the defect, in [0, 1]. Default 0.
+    #[serde(default)]
+    pub stiffness_factor: f64,
+    /// Multiplier on mortar damping inside the defect, in [0, 1]. Default 0.
+    #[serde(default)]
+    pub damping_factor: f64,
+}
+
+impl Defect {
+    /// End position (m).
+    pub fn end_m(&self) -> f64 {
+        self.start_m + self.length_m
+    }
+    /// Centre position (m).
+    pub fn centre_m(&self) -> f64 {
+        self.start_m + 0.5 * self.length_m
+    }
+}
+
+/// The computed track section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Track {
+    /// Computed length l (m): rail and support layer are simply supported at 0 and l. Default 100.
+    pub length_m: f64,
+    /// Rail.
+    pub rail: Rail,
+    /// Fasteners.
+    pub fastener: Fastener,
+    /// Track slabs.
+    pub slab: Slab,
+    /// CA mortar.
+    pub mortar: Mortar,
+    /// Support layer and subgrade.
+    pub support: Support,
+    /// Mortar defects (none by default).
+    pub defects: Vec<Defect>,
+}
+
+impl Default for Track {
+    fn default() -> Self {
+        Track {
+            length_m: 100.0,
+            rail: Rail::default(),
+            fastener: Fastener::default(),
+            slab: Slab::default(),
+            mortar: Mortar::default(),
+            support: Support::default(),
+            defects: Vec::new(),
+        }
+    }
+}
+
+/// Source of the vertical track irregularity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IrregularitySource {
+    /// Perfectly smooth rail.
+    None,
+    /// German low-disturbance spectrum (A_v = 4.032e-7 m rad).
+    GermanLow,
+    /// German high-disturbance spectrum (A_v = 1.080e-6 m rad).
+    GermanHigh,
+    /// A measured profile from a CSV file of `x_m,z_m` rows (`csv_path`).
+    Csv,
+}
+
+/// Vertical rail irregularity (SPEC §8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Irregularity {
+    /// Where the profile comes from. Default `german_low`.
+    pub source: IrregularitySource,
+    /// Seed of the random phases (ChaCha8); fully determines a sampled profile. Default 1.
+    pub seed: u64,
+    /// Shortest wavelength of the sampled band (m). Default 1.
+    pub min_wavelength_m: f64,
+    /// Longest wavelength of the sampled band (m). Default 120.
+    pub max_wavelength_m: f64,
+    /// CSV profile (`x_m,z_m`, z positive where the rail lies low), for `source = "csv"`.
+    pub csv_path: Option<String>,
+}
+
+impl Default for Irregularity {
+    fn default() -> Self {
+        Irregularity {
+            source: IrregularitySource::GermanLow,
+            seed: 1,
+            min_wavelength_m: 1.0,
+            max_wavelength_m: 120.0,
+            csv_path: None,
+        }
+    }
+}
+
+/// Modal truncation. Each count may be `"auto"`: all modes whose uncoupled natural frequency is
+/// at most `auto_cutoff_hz`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Modes {
+    /// Rail modes NM. Default 200.
+    pub rail: Auto<usize>,
+    /// Modes per full slab NMS, rigid modes included (≥ 2). Default 10.
+    pub slab: Auto<usize>,
+    /// Support-layer modes NMSS. Default 200.
+    pub support: Auto<usize>,
+    /// Frequency cutoff for `"auto"` counts (Hz). Default 2 500.
+    pub auto_cutoff_hz: f64,
+}
+
+impl Default for Modes {
+    fn default() -> Self {
+        Modes {
+            rail: Auto::Value(200),
+            slab: Auto::Value(10),
+            support: Auto::Value(200),
+            auto_cutoff_hz: 2_500.0,
+        }
+    }
+}
+
+/// Run control: speed, time step, positions, recording window and observation points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunControl {
+    /// Vehicle speed (km/h). Default 300.
+    pub speed_kmh: f64,
+    /// Time step Δt (s), or `"auto"` = `dt_safety` × the stability limit. Default 1e-4.
+    #[serde(alias = "dt")]
+    pub dt_s: Auto<f64>,
+    /// Fraction of the stability limit used by `dt_s = "auto"`, in (0, 1]. Default 0.8.
+    pub dt_safety: f64,
+    /// Modal truncation.
+    pub modes: Modes,
+    /// Position of the trailing wheelset at t = 0 (m). Default 1.
+    pub start_rear_wheel_m: f64,
+    /// The run ends when the leading wheelset reaches this position (m). Default 80.
+    pub end_front_wheel_m: f64,
+    /// Vehicle-channel metrics are taken while the leading wheelset is between these two
+    /// positions (m). Default [40, 80].
+    pub window_front_wheel_m: [f64; 2],
+    /// Duration of the raised-cosine fade-in of the irregularity (s). Default 0.1.
+    pub fade_in_s: f64,
+    /// Observation points of the rail, slab and support channels (m). Default (null): mid-track
+    /// and the centre of each defect.
+    pub observe_at_m: Option<Vec<f64>>,
+    /// Gravitational acceleration g (m/s²). Default 9.81.
+    pub gravity_m_s2: f64,
+}
+
+impl Default for RunControl {
+    fn default() -> Self {
+        RunControl {
+            speed_kmh: 300.0,
+            dt_s: Auto::Value(1e-4),
+            dt_safety: 0.8,
+            modes: Modes::default(),
+            start_rear_wheel_m: 1.0,
+            end_front_wheel_m: 80.0,
+            window_front_wheel_m: [40.0, 80.0],
+            fade_in_s: 0.1,
+            observe_at_m: None,
+            gravity_m_s2: 9.81,
+        }
+    }
+}
+
+impl RunControl {
+    /// Speed in m/s.
+    pub fn speed_m_s(&self) -> f64 {
+        self.speed_kmh / 3.6
+    }
+}
+
+/// Every parameter of one run, fully resolved. SI units (speed in km/h where the name says so).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunParams {
+    /// The vehicle (used when `load.kind = "vehicle"`).
+    pub vehicle: Vehicle,
+    /// What loads the rail.
+    pub load: Load,
+    /// The track.
+    pub track: Track,
+    /// Rail irregularity.
+    pub irregularity: Irregularity,
+    /// Run control.
+    pub run: RunControl,
+}
+
+impl Default for RunParams {
+    fn default() -> Self {
+        RunParams {
+            vehicle: Vehicle::default(),
+            load: Load::Vehicle,
+            track: Track::default(),
+            irregularity: Irregularity::default(),
+            run: RunControl::default(),
+        }
+    }
+}
+
+/// Names of the bundled presets.
+pub const PRESETS: [&str; 2] = ["paper", "crh2"];
+
+/// Realistic CRH2 primary damping per axle box (N s/m) used by the `crh2` preset.
+pub const CRH2_PRIMARY_DAMPING_N_S_PER_M: f64 = 2.0e4;
+
+impl RunParams {
+    /// A bundled preset: `paper` (Tables 1–2 as printed) or `crh2` (the same with the primary
+    /// damping corrected to 2.0e4 N s/m per axle box, the order of real CRH2 dampers; the
+    /// paper's 1.02e6 N s/m would nearly lock the primary suspension).
+    pub fn preset(name: &str) -> Result<RunParams> {
+        let mut p = RunParams::default();
+        match name {
+            "paper" => {}
+            "crh2" => p.vehicle.primary_damping_n_s_per_m = CRH2_PRIMARY_DAMPING_N_S_PER_M,
+            other => {
+                return Err(Error::invalid(
+                    "preset",
+                    other,
+                    format!("unknown preset; choose one of {}", PRESETS.join(", ")),
+                ))
+            }
+        }
+        Ok(p)
+    }
+
+    /// Reads a run file: a JSON object with an optional `"preset"` (default `paper`) whose other
+    /// members override the preset's fields (objects merge recursively, anything else replaces).
+    pub fn from_json_file(path: &Path) -> Result<RunParams> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_json_str(&text, &path.display().to_string())
+    }
+
+    /// Like [`RunParams::from_json_file`] from a string; `origin` names the source in errors.
+    pub fn from_json_str(text: &str, origin: &str) -> Result<RunParams> {
+        let value: Value = serde_json::from_str(text).map_err(|e| Error::Parse {
+            file: origin.to_string(),
+            path: format!("line {} column {}", e.line(), e.column()),
+            reason: format!("not valid JSON: {e}"),
+        })?;
+        Self::from_overrides(value, origin)
+    }
+
+    /// Resolves a JSON object of `preset` + overrides into parameters (not yet validated).
+    pub fn from_overrides(mut value: Value, origin: &str) -> Result<RunParams> {
+        let obj = value.as_object_mut().ok_or_else(|| Error::Parse {
+            file: origin.to_string(),
+            path: "(top level)".into(),
+            reason: "a run file must be a JSON object".into(),
+        })?;
+        let preset = match obj.remove("preset") {
+            None => "paper".to_string(),
+            Some(Value::String(s)) => s,
+            Some(other) => {
+                return Err(Error::Parse {
+                    file: origin.to_string(),
+                    path: "preset".into(),
+                    reason: format!("expected a preset name string, got {other}"),
+                })
+            }
+        };
+        let base = RunParams::preset(&preset).map_err(|e| Error::Parse {
+            file: origin.to_string(),
+            path: "preset".into(),
+            reason: e.to_string(),
+        })?;
+        let mut merged = serde_json::to_value(&base).expect("parameters serialise");
+        merge_json(&mut merged, value);
+        Self::from_resolved_value(merged, origin)
+    }
+
+    /// Deserialises a complete parameter object, reporting the path of the first bad field.
+    pub fn from_resolved_value(value: Value, origin: &str) -> Result<RunParams> {
+        serde_path_to_error::deserialize(value).map_err(|e| Error::Parse {
+            file: origin.to_string(),
+            path: e.path().to_string(),
+            reason: e.inner().to_string(),
+        })
+    }
+
+    /// The resolved parameters as JSON (what every output records).
+    pub fn to_json(&self) -> Value {
+        serde_json::to_value(self).expect("parameters serialise")
+    }
+
+    /// Checks that every parameter is physically possible and inside what the model supports.
+    /// The stability of the time step is checked later, on the assembled model.
+    pub fn validate(&self) -> Result<()> {
+        let v = &self.vehicle;
+        let t = &self.track;
+        let r = &self.run;
+        let positive: [(&str, f64); 26] = [
+            ("vehicle.car_body_mass_kg", v.car_body_mass_kg),
+            (
+                "vehicle.car_body_pitch_inertia_kg_m2",
+                v.car_body_pitch_inertia_kg_m2,
+            ),
+            ("vehicle.bogie_mass_kg", v.bogie_mass_kg),
+            (
+                "vehicle.bogie_pitch_inertia_kg_m2",
+                v.bogie_pitch_inertia_kg_m2,
+            ),
+            ("vehicle.wheelset_mass_kg", v.wheelset_mass_kg),
+            (
+                "vehicle.primary_stiffness_n_per_m",
+                v.primary_stiffness_n_per_m,
+            ),
+            (
+                "vehicle.secondary_stiffness_n_per_m",
+                v.secondary_stiffness_n_per_m,
+            ),
+            ("vehicle.bogie_centre_distance_m", v.bogie_centre_distance_m),
+            ("vehicle.wheelbase_m", v.wheelbase_m),
+            ("vehicle.wheel_radius_m", v.wheel_radius_m),
+            ("track.length_m", t.length_m),
+            ("track.rail.youngs_modulus_pa", t.rail.youngs_modulus_pa),
+            ("track.rail.second_moment_m4", t.rail.second_moment_m4),
+            ("track.rail.mass_per_m_kg", t.rail.mass_per_m_kg),
+            ("track.fastener.spacing_m", t.fastener.spacing_m),
+            ("track.slab.length_m", t.slab.length_m),
+            ("track.slab.mass_kg", t.slab.mass_kg),
+            (
+                "track.slab.flexural_rigidity_n_m2",
+                t.slab.flexural_rigidity_n_m2,
+            ),
+            (
+                "track.support.flexural_rigidity_n_m2",
+                t.support.flexural_rigidity_n_m2,
+            ),
+            ("track.support.mass_per_m_kg", t.support.mass_per_m_kg),
+            ("run.speed_kmh", r.speed_kmh),
+            ("run.dt_safety", r.dt_safety),
+            ("run.modes.auto_cutoff_hz", r.modes.auto_cutoff_hz),
+            ("run.gravity_m_s2", r.gravity_m_s2),
+            (
+                "irregularity.min_wavelength_m",
+                self.irregularity.min_wavelength_m,
+            ),
+            (
+                "irregularity.max_wavelength_m",
+                self.irregularity.max_wavelength_m,
+            ),
+        ];
+        for (path, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(Error::invalid(
+                    path,
+                    value,
+                    "must be a finite number above zero",
+                ));
+            }
+        }
+        let non_negative: [(&str, f64); 9] = [
+            (
+                "vehicle.primary_damping_n_s_per_m",
+                v.primary_damping_n_s_per_m,
+            ),
+            (
+                "vehicle.secondary_damping_n_s_per_m",
+                v.secondary_damping_n_s_per_m,
+            ),
+            (
+                "track.fastener.stiffness_n_per_m",
+                t.fastener.stiffness_n_per_m,
+            ),
+            (
+                "track.fastener.damping_n_s_per_m",
+                t.fastener.damping_n_s_per_m,
+            ),
+            (
+                "track.mortar.stiffness_n_per_m2",
+                t.mortar.stiffness_n_per_m2,
+            ),
+            (
+                "track.mortar.damping_n_s_per_m2",
+                t.mortar.damping_n_s_per_m2,
+            ),
+            (
+                "track.support.subgrade_stiffness_n_per_m2",
+                t.support.subgrade_stiffness_n_per_m2,
+            ),
+            (
+                "track.support.subgrade_damping_n_s_per_m2",
+                t.support.subgrade_damping_n_s_per_m2,
+            ),
+            ("run.fade_in_s", r.fade_in_s),
+        ];
+        for (path, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(Error::invalid(
+                    path,
+                    value,
+                    "must be a finite number, zero or above",
+                ));
+            }
+        }
+        if v.cars == 0 {
+            return Err(Error::invalid(
+                "vehicle.cars",
+                0,
+                "a train needs at least one car",
+            ));
+        }
+        if v.cars > 1 {
+            let overall = v.bogie_centre_distance_m + v.wheelbase_m;
+            if !(v.car_spacing_m.is_finite() && v.car_spacing_m > overall) {
+                return Err(Error::invalid(
+                    "vehicle.car_spacing_m",
+                    v.car_spacing_m,
+                    format!("must exceed the wheelset span of one car ({overall} m)"),
+                ));
+            }
+        }
+        if v.wheelbase_m >= v.bogie_centre_distance_m {
+            return Err(Error::invalid(
+                "vehicle.wheelbase_m",
+                v.wheelbase_m,
+                "must be shorter than vehicle.bogie_centre_distance_m",
+            ));
+        }
+        if r.dt_safety > 1.0 {
+            return Err(Error::invalid(
+                "run.dt_safety",
+                r.dt_safety,
+                "must be at most 1 (a fraction of the stability limit)",
+            ));
+        }
+        if let Auto::Value(dt) = r.dt_s {
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(Error::invalid(
+                    "run.dt_s",
+                    dt,
+                    "must be above zero, or \"auto\"",
+                ));
+            }
+        }
+        if let Auto::Value(dl) = t.mortar.unit_length_m {
+            if !(dl.is_finite() && dl > 0.0 && dl <= t.slab.length_m) {
+                return Err(Error::invalid(
+                    "track.mortar.unit_length_m",
+                    dl,
+                    "must be above zero and at most the slab length, or \"auto\" (= v dt)",
+                ));
+            }
+        }
+        for (path, n, min) in [
+            ("run.modes.rail", r.modes.rail, 1usize),
+            ("run.modes.slab", r.modes.slab, 2),
+            ("run.modes.support", r.modes.support, 1),
+        ] {
+            if let Auto::Value(n) = n {
+                if n < min || n > 5000 {
+                    return Err(Error::invalid(
+                        path,
+                        n,
+                        format!("must be between {min} and 5000, or \"auto\""),
+                    ));
+                }
+            }
+        }
+        let l = t.length_m;
+        if t.slab.length_m > l {
+            return Err(Error::invalid(
+                "track.slab.length_m",
+                t.slab.length_m,
+                format!("longer than the computed track ({l} m)"),
+            ));
+        }
+        if t.fastener.spacing_m > t.slab.length_m {
+            return Err(Error::invalid(
+                "track.fastener.spacing_m",
+                t.fastener.spacing_m,
+                "must not exceed the slab length",
+            ));
+        }
+        for (i, d) in t.defects.iter().enumerate() {
+            let p = |f: &str| format!("track.defects.{i}.{f}");
+            if !(d.start_m.is_finite() && d.start_m >= 0.0 && d.start_m <= l) {
+                return Err(Error::invalid(
+                    p("start_m"),
+                    d.start_m,
+                    format!("the defect must start on the computed track [0, {l}] m"),
+                ));
+            }
+            if !(d.length_m.is_finite() && d.length_m >= 0.0 && d.end_m() <= l + 1e-9) {
+                return Err(Error::invalid(
+                    p("length_m"),
+                    d.length_m,
+                    format!(
+                        "the defect ({} to {} m) must lie inside the computed track [0, {l}] m",
+                        d.start_m,
+                        d.end_m()
+                    ),
+                ));
+            }
+            for (f, x) in [
+                ("stiffness_factor", d.stiffness_factor),
+                ("damping_factor", d.damping_factor),
+            ] {
+                if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
+                    return Err(Error::invalid(p(f), x, "must lie in [0, 1]"));
+                }
+            }
+            if t.mortar.model == MortarModel::Traditional && d.length_m > 0.0 {
+                return Err(Error::invalid(
+                    p("length_m"),
+                    d.length_m,
+                    "the traditional (Zhai–Sun) mortar cannot represent a local defect; use \
+                     track.mortar.model = \"discrete\" or \"continuous\"",
+                ));
+            }
+        }
+        let irr = &self.irregularity;
+        if irr.min_wavelength_m >= irr.max_wavelength_m {
+            return Err(Error::invalid(
+                "irregularity.min_wavelength_m",
+                irr.min_wavelength_m,
+                "must be below irregularity.max_wavelength_m",
+            ));
+        }
+        if irr.source == IrregularitySource::Csv && irr.csv_path.is_none() {
+            return Err(Error::invalid(
+                "irregularity.csv_path",
+                "null",
+                "source \"csv\" needs a csv_path to a file of x_m,z_m rows",
+            ));
+        }
+        let span = self.wheel_span_m();
+        let front0 = r.start_rear_wheel_m + span;
+        if !(r.start_rear_wheel_m.is_finite() && r.start_rear_wheel_m >= 0.0) {
+            return Err(Error::invalid(
+                "run.start_rear_wheel_m",
+                r.start_rear_wheel_m,
+                "the trailing wheelset must start on the track (≥ 0 m)",
+            ));
+        }
+        if !(r.end_front_wheel_m.is_finite()
+            && r.end_front_wheel_m > front0
+            && r.end_front_wheel_m < l)
+        {
+            return Err(Error::invalid(
+                "run.end_front_wheel_m",
+                r.end_front_wheel_m,
+                format!(
+                    "must lie after the leading wheelset's start ({front0} m) and before the end \
+                     of the track ({l} m)"
+                ),
+            ));
+        }
+        let [w0, w1] = r.window_front_wheel_m;
+        if !(w0.is_finite()
+            && w1.is_finite()
+            && front0 <= w0
+            && w0 < w1
+            && w1 <= r.end_front_wheel_m)
+        {
+            return Err(Error::invalid(
+                "run.window_front_wheel_m",
+                format!("[{w0}, {w1}]"),
+                format!(
+                    "needs start < end inside the run [{front0}, {}] m",
+                    r.end_front_wheel_m
+                ),
+            ));
+        }
+        if let Some(points) = &r.observe_at_m {
+            for (i, &x) in points.iter().enumerate() {
+                if !(x.is_finite() && x > 0.0 && x < l) {
+                    return Err(Error::invalid(
+                        format!("run.observe_at_m.{i}"),
+                        x,
+                        format!("observation points must lie inside (0, {l}) m"),
+                    ));
+                }
+            }
+        }
+        if let Load::MovingForce { force_n } = self.load {
+            if !force_n.is_finite() {
+                return Err(Error::invalid("load.force_n", force_n, "must be finite"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Distance from the trailing to the leading wheelset of the whole train (m).
+    pub fn wheel_span_m(&self) -> f64 {
+        match self.load {
+            Load::Vehicle => {
+                let v = &self.vehicle;
+                (v.cars - 1) as f64 * v.car_spacing_m + v.bogie_centre_distance_m + v.wheelbase_m
+            }
+            Load::MovingForce { .. } => 0.0,
+        }
+    }
+
+    /// Observation points (m): the given ones, or mid-track and the centre of each defect.
+    pub fn observation_points_m(&self) -> Vec<f64> {
+        match &self.run.observe_at_m {
+            Some(p) => p.clone(),
+            None => {
+                let mut p = vec![0.5 * self.track.length_m];
+                for d in &self.track.defects {
+                    let c = d.centre_m();
+                    if d.length_m > 0.0 && p.iter().all(|&q| (q - c).abs() > 1e-9) {
+                        p.push(c);
+                    }
+                }
+                p
+            }
+        }
+    }
+}
+
+/// Merges `patch` into `base`: objects merge member by member, anything else replaces.
+pub fn merge_json(base: &mut Value, patch: Value) {
+    match (base, patch) {
+        (Value::Object(b), Value::Object(p)) => {
+            for (k, v) in p {
+                match b.get_mut(&k) {
+                    Some(slot) => merge_json(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, p) => *slot = p,
+    }
+}

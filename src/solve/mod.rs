@@ -1,0 +1,9 @@
+//! Solving one run: stability, static start, time integration, observation and metrics.
+
+pub mod equilibrium;
+pub mod integrator;
+pub mod metrics;
+pub mod stability;
+pub mod system;
+
+pub use system::{prepare, Channel, Histories, Prepared, RunInfo, RunOutput};

@@ -1,0 +1,138 @@
+//! Stability limit of the explicit scheme on the assembled, linearised vehicle–track system
+//! (SPEC §9): the highest natural frequencies by Lanczos iteration, each with its modal damping
+//! (Rayleigh quotient of C on the Ritz vector), and the scalar Zhai limit of each.
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use rand_chacha::rand_core::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::integrator::Zhai;
+
+/// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
+/// matrix-vector products.
+pub trait LinearOperator {
+    /// Number of coordinates.
+    fn dim(&self) -> usize;
+    /// Diagonal of M (all positive).
+    fn mass(&self) -> &[f64];
+    /// y = K x.
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]);
+    /// y = C x.
+    fn damping_mul(&self, x: &[f64], y: &mut [f64]);
+}
+
+/// Result of the stability analysis.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct StabilityLimit {
+    /// Highest natural angular frequency ω_max (rad/s).
+    pub omega_max: f64,
+    /// Largest stable Δt (s) over the analysed modes, damping included.
+    pub dt_max_s: f64,
+}
+
+/// Highest eigenpairs of `M^{-1/2} K M^{-1/2}` by Lanczos with full re-orthogonalisation, and the
+/// Zhai limit over the top Ritz pairs (those converged to 1e-8 relative), damping included.
+pub fn stability_limit(op: &dyn LinearOperator, zhai: &Zhai) -> StabilityLimit {
+    let n = op.dim();
+    let inv_sqrt_m: Vec<f64> = op.mass().iter().map(|m| 1.0 / m.sqrt()).collect();
+    let apply = |f: &dyn Fn(&[f64], &mut [f64]), x: &[f64], y: &mut [f64], tmp: &mut [f64]| {
+        for i in 0..n {
+            tmp[i] = x[i] * inv_sqrt_m[i];
+        }
+        f(tmp, y);
+        for i in 0..n {
+            y[i] *= inv_sqrt_m[i];
+        }
+    };
+    let stiff = |x: &[f64], y: &mut [f64]| op.stiffness_mul(x, y);
+    let damp = |x: &[f64], y: &mut [f64]| op.damping_mul(x, y);
+    let mut tmp = vec![0.0; n];
+
+    let mut rng = ChaCha8Rng::seed_from_u64(0x51ab);
+    let mut q0: Vec<f64> = (0..n)
+        .map(|_| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
+        .collect();
+    let norm = q0.iter().map(|x| x * x).sum::<f64>().sqrt();
+    q0.iter_mut().for_each(|x| *x /= norm);
+
+    let mut m_max = n.min(60);
+    loop {
+        let mut basis: Vec<Vec<f64>> = vec![q0.clone()];
+        let (mut alpha, mut beta) = (Vec::new(), Vec::new());
+        let mut w = vec![0.0; n];
+        for j in 0..m_max {
+            apply(&stiff, &basis[j], &mut w, &mut tmp);
+            let a: f64 = w.iter().zip(&basis[j]).map(|(x, y)| x * y).sum();
+            alpha.push(a);
+            for _ in 0..2 {
+                for q in &basis {
+                    let d: f64 = w.iter().zip(q).map(|(x, y)| x * y).sum();
+                    w.iter_mut().zip(q).for_each(|(x, y)| *x -= d * y);
+                }
+            }
+            let b = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if j + 1 == m_max || b <= 1e-12 * a.abs().max(1e-300) {
+                beta.push(b);
+                break;
+            }
+            beta.push(b);
+            basis.push(w.iter().map(|x| x / b).collect());
+        }
+        let m = alpha.len();
+        let mut t = DMatrix::zeros(m, m);
+        for i in 0..m {
+            t[(i, i)] = alpha[i];
+            if i + 1 < m {
+                t[(i, i + 1)] = beta[i];
+                t[(i + 1, i)] = beta[i];
+            }
+        }
+        let eig = SymmetricEigen::new(t);
+        let mut order: Vec<usize> = (0..m).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let lam_max = eig.eigenvalues[order[0]].max(0.0);
+        let residual = |i: usize| (beta[m - 1] * eig.eigenvectors[(m - 1, i)]).abs();
+        let converged_top = residual(order[0]) <= 1e-8 * lam_max.max(1e-300);
+        if !converged_top && m_max < n {
+            m_max = (2 * m_max).min(n);
+            continue;
+        }
+        let mut dt_max = f64::INFINITY;
+        let mut cy = vec![0.0; n];
+        for &i in order.iter().take(12) {
+            let lam = eig.eigenvalues[i].max(0.0);
+            if residual(i) > 1e-6 * lam_max.max(1e-300) {
+                continue;
+            }
+            let s: DVector<f64> = eig.eigenvectors.column(i).into_owned();
+            let mut y = vec![0.0; n];
+            for (k, q) in basis.iter().enumerate().take(m) {
+                y.iter_mut().zip(q).for_each(|(a, b)| *a += s[k] * b);
+            }
+            apply(&damp, &y, &mut cy, &mut tmp);
+            let c: f64 = y.iter().zip(&cy).map(|(a, b)| a * b).sum();
+            dt_max = dt_max.min(zhai.stable_dt(lam.sqrt(), c.max(0.0)));
+        }
+        return StabilityLimit {
+            omega_max: lam_max.sqrt(),
+            dt_max_s: dt_max,
+        };
+    }
+}
+
+/// Dense reference: all eigenvalues of `M^{-1/2} K M^{-1/2}` (for tests and small systems).
+pub fn omega_max_dense(op: &dyn LinearOperator) -> f64 {
+    let n = op.dim();
+    let mut k = DMatrix::zeros(n, n);
+    let mut e = vec![0.0; n];
+    let mut col = vec![0.0; n];
+    for j in 0..n {
+        e.iter_mut().for_each(|x| *x = 0.0);
+        e[j] = 1.0;
+        op.stiffness_mul(&e, &mut col);
+        for i in 0..n {
+            k[(i, j)] = col[i] / (op.mass()[i] * op.mass()[j]).sqrt();
+        }
+    }
+    SymmetricEigen::new(k).eigenvalues.max().max(0.0).sqrt()
+}

@@ -1,0 +1,692 @@
+//! One coupled run: resolve settings (modes, Δt, Δl), assemble, solve the static start, check
+//! stability, integrate with Zhai's method, observe channels and reduce them to metrics.
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use super::equilibrium::{static_equilibrium, StaticState};
+use super::integrator::Zhai;
+use super::metrics::Stats;
+use super::stability::{stability_limit, LinearOperator, StabilityLimit};
+use crate::error::{Error, Result};
+use crate::model::beam::SineModes;
+use crate::model::contact::Hertz;
+use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSample};
+use crate::model::slab::FreeFreeModes;
+use crate::model::track::{Layer, ModeCounts, Probe, TrackModel};
+use crate::model::vehicle::VehicleModel;
+use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
+
+/// A run ready to integrate: every setting resolved, the model assembled, the static state
+/// solved and the time step checked against the stability limit.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The parameters as given.
+    pub params: RunParams,
+    /// Speed (m/s).
+    pub speed_m_s: f64,
+    /// Time step (s).
+    pub dt_s: f64,
+    /// Stability analysis of the assembled, linearised system.
+    pub stability: StabilityLimit,
+    /// Number of steps.
+    pub n_steps: usize,
+    /// Unit length Δl of the discrete mortar (m), if used.
+    pub unit_length_m: Option<f64>,
+    /// Modal truncation.
+    pub modes: ModeCounts,
+    /// Vehicle (none for a moving force).
+    pub vehicle: Option<VehicleModel>,
+    /// Contact law.
+    pub hertz: Hertz,
+    /// Track.
+    pub track: TrackModel,
+    /// Irregularity profile.
+    pub profile: Profile,
+    /// Offset of each wheel behind the leading one (m).
+    pub wheel_offsets_m: Vec<f64>,
+    /// Leading wheel position at t = 0 (m).
+    pub front_start_m: f64,
+    /// Observation points (m).
+    pub observation_points_m: Vec<f64>,
+    /// Static state at t = 0.
+    pub static_state: StaticState,
+}
+
+/// A recorded time history.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channel {
+    /// Name (`car_body_acc`, `slab_acc_at_50m`, …).
+    pub name: String,
+    /// SI unit.
+    pub unit: &'static str,
+    /// One value per step.
+    pub values: Vec<f64>,
+    /// Vehicle channel (metrics over the vehicle window) or point channel (whole run).
+    pub vehicle: bool,
+}
+
+/// Time histories of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Histories {
+    /// Time (s).
+    pub time_s: Vec<f64>,
+    /// Leading wheel position (m).
+    pub front_wheel_m: Vec<f64>,
+    /// Channels.
+    pub channels: Vec<Channel>,
+    /// Steps [first, last] inside the vehicle-channel window.
+    pub vehicle_window: (usize, usize),
+}
+
+impl Histories {
+    /// The channel called `name`.
+    pub fn channel(&self, name: &str) -> Option<&Channel> {
+        self.channels.iter().find(|c| c.name == name)
+    }
+
+    /// The recording window of a channel.
+    pub fn window<'a>(&self, c: &'a Channel) -> &'a [f64] {
+        if c.vehicle {
+            &c.values[self.vehicle_window.0..=self.vehicle_window.1]
+        } else {
+            &c.values
+        }
+    }
+}
+
+/// Facts about a run's numerics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunInfo {
+    /// Time step used (s).
+    pub dt_s: f64,
+    /// Largest stable time step (s).
+    pub dt_limit_s: f64,
+    /// Highest natural angular frequency of the linearised system (rad/s).
+    pub omega_max_rad_s: f64,
+    /// Steps integrated.
+    pub n_steps: usize,
+    /// Modal truncation.
+    pub modes: ModeCounts,
+    /// Discrete-mortar unit length (m).
+    pub unit_length_m: Option<f64>,
+    /// Degrees of freedom (vehicle + track).
+    pub dof: usize,
+    /// Steps in which some wheel had lost contact, summed over wheels.
+    pub contact_loss_steps: usize,
+    /// Wall time of the integration (s).
+    pub wall_time_s: f64,
+}
+
+/// Output of a run.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// Metrics (`{channel}_{max|min|peak|rms|std}`, contact-force factors).
+    pub metrics: BTreeMap<String, f64>,
+    /// Time histories.
+    pub histories: Histories,
+    /// Numerics.
+    pub info: RunInfo,
+}
+
+/// Formats a position for a channel name: `50` → `50m`, `48.375` → `48_375m`.
+pub fn position_label(x: f64) -> String {
+    let s = format!("{x:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    format!("{}m", s.replace('.', "_"))
+}
+
+fn resolve_modes(p: &RunParams) -> ModeCounts {
+    let t = &p.track;
+    let wc = 2.0 * PI * p.run.modes.auto_cutoff_hz;
+    let rail = match p.run.modes.rail {
+        Auto::Value(n) => n,
+        Auto::Auto => SineModes::new(
+            t.length_m,
+            t.rail.mass_per_m_kg,
+            t.rail.youngs_modulus_pa * t.rail.second_moment_m4,
+            0,
+        )
+        .count_below(0.0, wc),
+    };
+    let slab = match p.run.modes.slab {
+        Auto::Value(n) => n,
+        Auto::Auto => {
+            let probe = FreeFreeModes::new(
+                t.slab.length_m,
+                t.slab.mass_kg,
+                t.slab.flexural_rigidity_n_m2,
+                60,
+            );
+            (0..60)
+                .take_while(|&n| probe.omega2(n).sqrt() <= wc)
+                .count()
+                .max(2)
+        }
+    };
+    let support = match p.run.modes.support {
+        Auto::Value(n) => n,
+        Auto::Auto => SineModes::new(
+            t.length_m,
+            t.support.mass_per_m_kg,
+            t.support.flexural_rigidity_n_m2,
+            0,
+        )
+        .count_below(
+            t.support.subgrade_stiffness_n_per_m2 / t.support.mass_per_m_kg,
+            wc,
+        ),
+    };
+    ModeCounts {
+        rail,
+        slab,
+        support,
+    }
+}
+
+fn build_profile(p: &RunParams) -> Result<Profile> {
+    let irr = &p.irregularity;
+    let german = |s: &GermanSpectrum| {
+        SpectralSample::german(
+            s,
+            irr.seed,
+            irr.min_wavelength_m,
+            irr.max_wavelength_m,
+            p.track.length_m,
+        )
+        .to_profile()
+    };
+    let profile = match irr.source {
+        IrregularitySource::None => Profile::Flat,
+        IrregularitySource::GermanLow => german(&GermanSpectrum::LOW),
+        IrregularitySource::GermanHigh => german(&GermanSpectrum::HIGH),
+        IrregularitySource::Csv => {
+            let path = irr.csv_path.as_deref().unwrap_or_default();
+            Profile::from_csv(std::path::Path::new(path))?
+        }
+    };
+    let (lo, hi) = profile.coverage();
+    let (need_lo, need_hi) = (p.run.start_rear_wheel_m, p.run.end_front_wheel_m);
+    if lo > need_lo || hi < need_hi {
+        return Err(Error::invalid(
+            "irregularity.csv_path",
+            irr.csv_path.clone().unwrap_or_default(),
+            format!(
+                "the profile covers [{lo}, {hi}] m but the wheels run over [{need_lo}, {need_hi}] m"
+            ),
+        ));
+    }
+    Ok(profile)
+}
+
+/// The coupled vehicle–track system linearised about the static state, in the symmetric form
+/// used for the stability analysis: the half track is weighted by the number of rails per
+/// wheelset so that the contact coupling is symmetric.
+struct Linearised<'a> {
+    vehicle: Option<&'a VehicleModel>,
+    track: &'a TrackModel,
+    /// (wheel dof, rail mode values at the wheel, contact stiffness N/m).
+    contacts: Vec<(usize, Vec<f64>, f64)>,
+    mass: Vec<f64>,
+    weight: f64,
+}
+
+impl<'a> Linearised<'a> {
+    fn new(
+        vehicle: Option<&'a VehicleModel>,
+        hertz: &Hertz,
+        track: &'a TrackModel,
+        wheel_x: &[f64],
+        st: &StaticState,
+    ) -> Self {
+        let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
+        let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
+        mass.extend(track.mass.iter().map(|m| weight * m));
+        let contacts = match vehicle {
+            None => Vec::new(),
+            Some(v) => v
+                .wheels
+                .iter()
+                .zip(wheel_x)
+                .zip(&st.contact_forces)
+                .map(|((w, &x), &p)| {
+                    (
+                        w.dof,
+                        track.rail.eval(x),
+                        hertz.stiffness(hertz.compression(p)),
+                    )
+                })
+                .collect(),
+        };
+        Linearised {
+            vehicle,
+            track,
+            contacts,
+            mass,
+            weight,
+        }
+    }
+
+    fn nv(&self) -> usize {
+        self.vehicle.map_or(0, |v| v.dof())
+    }
+
+    fn mul(
+        &self,
+        mv: Option<&DMatrix<f64>>,
+        mt: &DMatrix<f64>,
+        contact: bool,
+        x: &[f64],
+        y: &mut [f64],
+    ) {
+        let nv = self.nv();
+        let xt = DVector::from_column_slice(&x[nv..]);
+        let yt = mt * &xt * self.weight;
+        y[nv..].copy_from_slice(yt.as_slice());
+        if let Some(mv) = mv {
+            let xv = DVector::from_column_slice(&x[..nv]);
+            y[..nv].copy_from_slice((mv * xv).as_slice());
+        }
+        if contact {
+            for (dof, shape, kh) in &self.contacts {
+                let rel = x[*dof] - shape.iter().zip(&x[nv..]).map(|(a, b)| a * b).sum::<f64>();
+                let f = self.weight * kh * rel;
+                y[*dof] += f;
+                for (yi, s) in y[nv..].iter_mut().zip(shape) {
+                    *yi -= f * s;
+                }
+            }
+        }
+    }
+}
+
+impl LinearOperator for Linearised<'_> {
+    fn dim(&self) -> usize {
+        self.mass.len()
+    }
+    fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
+        self.mul(
+            self.vehicle.map(|v| &v.stiffness),
+            &self.track.stiffness,
+            true,
+            x,
+            y,
+        )
+    }
+    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
+        self.mul(
+            self.vehicle.map(|v| &v.damping),
+            &self.track.damping,
+            false,
+            x,
+            y,
+        )
+    }
+}
+
+struct Assembly {
+    track: TrackModel,
+    static_state: StaticState,
+    stability: StabilityLimit,
+}
+
+fn assemble(
+    p: &RunParams,
+    modes: ModeCounts,
+    unit_length: f64,
+    vehicle: Option<&VehicleModel>,
+    hertz: &Hertz,
+    wheel_x: &[f64],
+    forces: &[f64],
+) -> Result<Assembly> {
+    let track = TrackModel::assemble(&p.track, modes, unit_length)?;
+    let static_state = static_equilibrium(vehicle, hertz, &track, wheel_x, forces)?;
+    let lin = Linearised::new(vehicle, hertz, &track, wheel_x, &static_state);
+    let stability = stability_limit(&lin, &Zhai::default());
+    Ok(Assembly {
+        track,
+        static_state,
+        stability,
+    })
+}
+
+/// Validates the parameters, resolves modes, Δt and Δl, assembles the model, solves the static
+/// start and refuses a time step above the stability limit.
+pub fn prepare(params: &RunParams) -> Result<Prepared> {
+    params.validate()?;
+    let p = params;
+    let speed = p.run.speed_m_s();
+    let modes = resolve_modes(p);
+    let (vehicle, wheel_offsets, forces) = match p.load {
+        Load::Vehicle => {
+            let v = VehicleModel::assemble(&p.vehicle, p.run.gravity_m_s2);
+            let offsets: Vec<f64> = v.wheels.iter().map(|w| w.offset_m).collect();
+            (Some(v), offsets, Vec::new())
+        }
+        Load::MovingForce { force_n } => (None, vec![0.0], vec![force_n]),
+    };
+    let hertz = Hertz::for_wheel_radius(p.vehicle.wheel_radius_m);
+    let front_start = p.run.start_rear_wheel_m + p.wheel_span_m();
+    let wheel_x: Vec<f64> = wheel_offsets.iter().map(|a| front_start - a).collect();
+    let discrete = p.track.mortar.model == MortarModel::Discrete;
+    let unit_for = |dt: f64| match p.track.mortar.unit_length_m {
+        Auto::Value(dl) => dl,
+        Auto::Auto => speed * dt,
+    };
+    let check_unit = |dl: f64| -> Result<()> {
+        if discrete && dl > p.track.slab.length_m {
+            return Err(Error::invalid(
+                "track.mortar.unit_length_m",
+                dl,
+                "the mortar unit v·dt is longer than a slab; give a fixed unit_length_m",
+            ));
+        }
+        Ok(())
+    };
+    let build = |dt: f64| {
+        let dl = unit_for(dt);
+        check_unit(dl)?;
+        assemble(p, modes, dl, vehicle.as_ref(), &hertz, &wheel_x, &forces)
+    };
+    let (dt, asm) = match p.run.dt_s {
+        Auto::Value(dt) => {
+            let asm = build(dt)?;
+            if dt > asm.stability.dt_max_s {
+                return Err(Error::UnstableTimeStep {
+                    dt_s: dt,
+                    dt_max_s: asm.stability.dt_max_s,
+                    omega_max: asm.stability.omega_max,
+                });
+            }
+            (dt, asm)
+        }
+        Auto::Auto => {
+            // The limit hardly depends on Δl; iterate until Δt and Δl = vΔt agree.
+            let mut dt = 1e-4;
+            let mut asm = build(dt)?;
+            for _ in 0..4 {
+                let next = p.run.dt_safety * asm.stability.dt_max_s;
+                if discrete && matches!(p.track.mortar.unit_length_m, Auto::Auto) || next != dt {
+                    dt = next;
+                    asm = build(dt)?;
+                }
+                if dt <= asm.stability.dt_max_s {
+                    break;
+                }
+            }
+            if dt > asm.stability.dt_max_s {
+                return Err(Error::UnstableTimeStep {
+                    dt_s: dt,
+                    dt_max_s: asm.stability.dt_max_s,
+                    omega_max: asm.stability.omega_max,
+                });
+            }
+            (dt, asm)
+        }
+    };
+    let n_steps = ((p.run.end_front_wheel_m - front_start) / (speed * dt)).ceil() as usize;
+    if n_steps > 50_000_000 {
+        return Err(Error::invalid(
+            "run.dt_s",
+            dt,
+            format!("the run would take {n_steps} steps; shorten it or raise the time step"),
+        ));
+    }
+    let profile = build_profile(p)?;
+    Ok(Prepared {
+        params: p.clone(),
+        speed_m_s: speed,
+        dt_s: dt,
+        stability: asm.stability,
+        n_steps,
+        unit_length_m: discrete.then(|| unit_for(dt)),
+        modes,
+        vehicle,
+        hertz,
+        track: asm.track,
+        profile,
+        wheel_offsets_m: wheel_offsets,
+        front_start_m: front_start,
+        observation_points_m: p.observation_points_m(),
+        static_state: asm.static_state,
+    })
+}
+
+fn row_scaled(m: &DMatrix<f64>, mass: &DVector<f64>) -> DMatrix<f64> {
+    let mut out = m.clone();
+    for (i, mi) in mass.iter().enumerate() {
+        out.row_mut(i).scale_mut(1.0 / mi);
+    }
+    out
+}
+
+impl Prepared {
+    /// Integrates the run from the static state and returns histories and metrics.
+    pub fn run(&self) -> Result<RunOutput> {
+        let clock = Instant::now();
+        let zhai = Zhai::default();
+        let (dt, v) = (self.dt_s, self.speed_m_s);
+        let track = &self.track;
+        let nr = track.rail.count;
+        let nt = track.dof();
+        let kt = row_scaled(&track.stiffness, &track.mass);
+        let ct = row_scaled(&track.damping, &track.mass);
+        let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));
+        let (mut at, mut at_prev) = (DVector::zeros(nt), DVector::zeros(nt));
+
+        let veh = self.vehicle.as_ref();
+        let nv = veh.map_or(0, |v| v.dof());
+        let (kv, cv, gv) = match veh {
+            Some(vm) => (
+                row_scaled(&vm.stiffness, &vm.mass),
+                row_scaled(&vm.damping, &vm.mass),
+                vm.gravity.component_div(&vm.mass),
+            ),
+            None => (
+                DMatrix::zeros(0, 0),
+                DMatrix::zeros(0, 0),
+                DVector::zeros(0),
+            ),
+        };
+        let (mut xv, mut vv) = (self.static_state.vehicle.clone(), DVector::zeros(nv));
+        let (mut av, mut av_prev) = (DVector::zeros(nv), DVector::zeros(nv));
+        let wheel_dofs: Vec<usize> =
+            veh.map_or(Vec::new(), |v| v.wheels.iter().map(|w| w.dof).collect());
+        let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
+        let fixed_forces = self.static_state.contact_forces.clone();
+        let nw = self.wheel_offsets_m.len();
+        let mut shapes = vec![vec![0.0; nr]; nw];
+        let mut forces = vec![0.0; nw];
+
+        // Observation.
+        let steps = self.n_steps + 1;
+        let mut channels: Vec<Channel> = Vec::new();
+        let mut new_channel = |name: String, unit: &'static str, vehicle: bool| {
+            channels.push(Channel {
+                name,
+                unit,
+                values: Vec::with_capacity(steps),
+                vehicle,
+            });
+        };
+        if veh.is_some() {
+            new_channel("car_body_acc".into(), "m/s^2", true);
+            new_channel("bogie_acc".into(), "m/s^2", true);
+            new_channel("wheelset_acc".into(), "m/s^2", true);
+            new_channel("contact_force".into(), "N", true);
+        }
+        let mut probes: Vec<(Probe, bool)> = Vec::new(); // (probe, acceleration?)
+        for &x in &self.observation_points_m {
+            let lab = position_label(x);
+            let mut layers = vec![(Layer::Rail, "rail"), (Layer::Slab, "slab")];
+            if track.support.is_some() {
+                layers.push((Layer::Support, "support"));
+            }
+            for (layer, name) in layers {
+                let probe = track.probe(layer, x);
+                new_channel(format!("{name}_disp_at_{lab}"), "m", false);
+                probes.push((probe.clone(), false));
+                if layer != Layer::Support {
+                    new_channel(format!("{name}_acc_at_{lab}"), "m/s^2", false);
+                    probes.push((probe, true));
+                }
+            }
+        }
+        let n_vehicle_channels = if veh.is_some() { 4 } else { 0 };
+        let mut time_s = Vec::with_capacity(steps);
+        let mut front_m = Vec::with_capacity(steps);
+        let mut contact_loss_steps = 0usize;
+
+        for n in 0..steps {
+            let t = n as f64 * dt;
+            let front = self.front_start_m + v * t;
+            let fade = fade_in(t, self.params.run.fade_in_s);
+            for j in 0..nw {
+                let x = front - self.wheel_offsets_m[j];
+                track.rail.eval_into(x, &mut shapes[j]);
+                forces[j] = match veh {
+                    None => fixed_forces[j],
+                    Some(_) => {
+                        let zr: f64 = shapes[j].iter().zip(xt.iter()).map(|(a, b)| a * b).sum();
+                        if !(zr.abs() < 0.1) {
+                            return Err(Error::Diverged {
+                                time_s: t,
+                                reason: format!("rail displacement under wheel {} is {zr:e} m: the integration is unstable or the parameters are unphysical", j + 1),
+                            });
+                        }
+                        let delta = xv[wheel_dofs[j]] - zr - fade * self.profile.at(x);
+                        let p = self.hertz.force(delta);
+                        if p == 0.0 {
+                            contact_loss_steps += 1;
+                        }
+                        p
+                    }
+                };
+            }
+            // Track accelerations.
+            at.gemv(-1.0, &kt, &xt, 0.0);
+            at.gemv(-1.0, &ct, &vt, 1.0);
+            for j in 0..nw {
+                let f = forces[j];
+                at.rows_mut(0, nr)
+                    .iter_mut()
+                    .zip(&shapes[j])
+                    .for_each(|(a, y)| *a += f * y);
+            }
+            // Vehicle accelerations.
+            if let Some(vm) = veh {
+                av.copy_from(&gv);
+                av.gemv(-1.0, &kv, &xv, 1.0);
+                av.gemv(-1.0, &cv, &vv, 1.0);
+                for j in 0..nw {
+                    let d = wheel_dofs[j];
+                    av[d] -= rails * forces[j] / vm.mass[d];
+                }
+            }
+            // Record.
+            time_s.push(t);
+            front_m.push(front);
+            if veh.is_some() {
+                channels[0].values.push(av[0]);
+                channels[1].values.push(av[2]);
+                channels[2].values.push(av[6]);
+                channels[3].values.push(forces[0]);
+            }
+            for (c, (probe, acc)) in channels[n_vehicle_channels..].iter_mut().zip(&probes) {
+                c.values
+                    .push(probe.read(if *acc { at.as_slice() } else { xt.as_slice() }));
+            }
+            if n % 64 == 0 {
+                let bad = xt
+                    .iter()
+                    .chain(vt.iter())
+                    .chain(xv.iter())
+                    .chain(vv.iter())
+                    .any(|x| !x.is_finite())
+                    || at.iter().any(|x| !x.is_finite());
+                if bad {
+                    return Err(Error::Diverged {
+                        time_s: t,
+                        reason: "non-finite state (NaN or infinity)".into(),
+                    });
+                }
+            }
+            if n + 1 == steps {
+                break;
+            }
+            let first = n == 0;
+            zhai.step(
+                dt,
+                first,
+                xt.as_mut_slice(),
+                vt.as_mut_slice(),
+                at.as_slice(),
+                at_prev.as_slice(),
+            );
+            zhai.step(
+                dt,
+                first,
+                xv.as_mut_slice(),
+                vv.as_mut_slice(),
+                av.as_slice(),
+                av_prev.as_slice(),
+            );
+            std::mem::swap(&mut at, &mut at_prev);
+            std::mem::swap(&mut av, &mut av_prev);
+        }
+
+        let [w0, w1] = self.params.run.window_front_wheel_m;
+        let ds = v * dt;
+        let i0 = (((w0 - self.front_start_m) / ds - 1e-9).ceil().max(0.0) as usize).min(steps - 1);
+        let i1 = (((w1 - self.front_start_m) / ds + 1e-9).floor() as usize)
+            .min(steps - 1)
+            .max(i0);
+        let histories = Histories {
+            time_s,
+            front_wheel_m: front_m,
+            channels,
+            vehicle_window: (i0, i1),
+        };
+        let mut metrics = BTreeMap::new();
+        for c in &histories.channels {
+            let s = Stats::of(histories.window(c));
+            for (k, val) in s.named() {
+                metrics.insert(format!("{}_{k}", c.name), val);
+            }
+            if c.name == "contact_force" {
+                let p0 = veh.map_or(f64::NAN, |v| v.nominal_wheel_load());
+                metrics.insert("contact_force_dynamic_factor".into(), s.max / p0);
+                metrics.insert("contact_force_unloading_rate".into(), (p0 - s.min) / p0);
+            }
+        }
+        metrics.insert("contact_loss_steps".into(), contact_loss_steps as f64);
+        let info = RunInfo {
+            dt_s: dt,
+            dt_limit_s: self.stability.dt_max_s,
+            omega_max_rad_s: self.stability.omega_max,
+            n_steps: self.n_steps,
+            modes: self.modes,
+            unit_length_m: self.unit_length_m,
+            dof: nv + nt,
+            contact_loss_steps,
+            wall_time_s: clock.elapsed().as_secs_f64(),
+        };
+        Ok(RunOutput {
+            metrics,
+            histories,
+            info,
+        })
+    }
+}
+
+/// Whether a run has a support layer (for callers that label channels).
+pub fn has_support_layer(p: &RunParams) -> bool {
+    p.track.mortar.model != MortarModel::Traditional && p.track.support.base != Base::Rigid
+}

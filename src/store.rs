@@ -1,0 +1,110 @@
+//! Output files at the edge of the engine: Parquet (Arrow) time histories and JSON documents.
+//! Every file is written to a temporary name and renamed into place, so a reader never sees a
+//! partial file where a complete one is expected.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow::array::{ArrayRef, Float64Array, RecordBatch};
+use arrow::datatypes::{DataType, Field, Schema};
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::properties::WriterProperties;
+
+use crate::error::{Error, Result};
+use crate::solve::Histories;
+
+/// Writer settings shared by every Parquet file of the engine (zstd level 3).
+pub fn writer_properties() -> WriterProperties {
+    WriterProperties::builder()
+        .set_compression(Compression::ZSTD(
+            ZstdLevel::try_new(3).expect("valid zstd level"),
+        ))
+        .build()
+}
+
+fn store_err(path: &Path, e: impl ToString) -> Error {
+    Error::Store {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// The temporary sibling a file is written to before being renamed into place.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp-{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+fn rename_into_place(tmp: &Path, path: &Path) -> Result<()> {
+    std::fs::rename(tmp, path).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes record batches to a Parquet file atomically (temporary file, fsync, rename).
+pub fn write_parquet_atomic(
+    path: &Path,
+    schema: Arc<Schema>,
+    batches: &[RecordBatch],
+) -> Result<()> {
+    let tmp = temp_path(path);
+    let file = File::create(&tmp).map_err(|source| Error::Io {
+        path: tmp.clone(),
+        source,
+    })?;
+    let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties()))
+        .map_err(|e| store_err(path, e))?;
+    for b in batches {
+        writer.write(b).map_err(|e| store_err(path, e))?;
+    }
+    let file = writer.into_inner().map_err(|e| store_err(path, e))?;
+    file.sync_all().map_err(|source| Error::Io {
+        path: tmp.clone(),
+        source,
+    })?;
+    rename_into_place(&tmp, path)
+}
+
+/// Writes a JSON document atomically, pretty-printed.
+pub fn write_json_atomic(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let tmp = temp_path(path);
+    let text = serde_json::to_string_pretty(value).expect("JSON serialises");
+    std::fs::write(&tmp, text + "\n").map_err(|source| Error::Io {
+        path: tmp.clone(),
+        source,
+    })?;
+    rename_into_place(&tmp, path)
+}
+
+/// A Float64 field with its unit in the field metadata (`unit`).
+pub fn unit_field(name: &str, unit: &str) -> Field {
+    Field::new(name, DataType::Float64, false)
+        .with_metadata(BTreeMap::from([("unit".to_string(), unit.to_string())]))
+}
+
+/// Writes the time histories of one run: columns `time_s`, `front_wheel_m` and one per channel,
+/// each with its unit in the field metadata; `metadata` goes into the schema metadata (engine
+/// version, resolved parameters, run info).
+pub fn write_histories(
+    path: &Path,
+    h: &Histories,
+    metadata: BTreeMap<String, String>,
+) -> Result<()> {
+    let mut fields = vec![unit_field("time_s", "s"), unit_field("front_wheel_m", "m")];
+    let mut columns: Vec<ArrayRef> = vec![
+        Arc::new(Float64Array::from(h.time_s.clone())),
+        Arc::new(Float64Array::from(h.front_wheel_m.clone())),
+    ];
+    for c in &h.channels {
+        fields.push(unit_field(&c.name, c.unit));
+        columns.push(Arc::new(Float64Array::from(c.values.clone())));
+    }
+    let schema = Arc::new(Schema::new(fields).with_metadata(metadata));
+    let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| store_err(path, e))?;
+    write_parquet_atomic(path, schema, &[batch])
+}

@@ -1,0 +1,213 @@
+//! The paper's comparisons (SPEC §11 items 1–2): improved vs traditional model (Table 3) and the
+//! effect of a 1.95 m mortar defect, with its dependence on slab flexibility, defect position
+//! and irregularity band. The cases are the bundled `studies/paper-*.json` run files.
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::params::{Auto, RunParams};
+use crate::solve::metrics::{std_of_difference, Stats};
+use crate::solve::{prepare, RunOutput};
+
+/// Bundled run file of the improved (three-layer, discrete mortar) baseline.
+pub const PAPER_IMPROVED: &str = include_str!("../studies/paper-improved.json");
+/// Bundled run file of the traditional (Zhai–Sun) baseline.
+pub const PAPER_TRADITIONAL: &str = include_str!("../studies/paper-traditional.json");
+/// Bundled run file of the 1.95 m defect centred at mid-track.
+pub const PAPER_DEFECT: &str = include_str!("../studies/paper-defect.json");
+
+/// One row of the Table 3 comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table3Row {
+    /// Response, as the paper names it.
+    pub response: &'static str,
+    /// Engine channel.
+    pub channel: String,
+    /// The paper's "normalised standard deviation".
+    pub paper: f64,
+    /// `|σ_improved/σ_traditional − 1|`.
+    pub sigma_ratio_dev: f64,
+    /// `std(improved − traditional)/std(traditional)`.
+    pub std_diff: f64,
+}
+
+/// Peak of a channel with and without the defect.
+#[derive(Debug, Clone, Serialize)]
+pub struct RatioRow {
+    /// Variant of the model.
+    pub variant: String,
+    /// Channel (at the defect centre).
+    pub channel: String,
+    /// Peak |x| on the intact track.
+    pub intact_peak: f64,
+    /// Peak |x| with the defect.
+    pub defect_peak: f64,
+    /// defect / intact.
+    pub ratio: f64,
+    /// The paper's ratio, where it gives one.
+    pub paper_ratio: Option<f64>,
+}
+
+/// Everything `slabtrack validate` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Table 3 rows.
+    pub table3: Vec<Table3Row>,
+    /// Deterioration ratios for every variant.
+    pub ratios: Vec<RatioRow>,
+    /// Wall time of each run (s), by case label.
+    pub wall_times_s: Vec<(String, f64)>,
+}
+
+/// Parses a bundled run file (they are part of the engine and always valid).
+pub fn bundled(text: &str, name: &str) -> Result<RunParams> {
+    RunParams::from_json_str(text, name)
+}
+
+fn with_defect_at(mut p: RunParams, centre: f64) -> RunParams {
+    if let Some(d) = p.track.defects.first_mut() {
+        d.start_m = centre - 0.5 * d.length_m;
+    }
+    p.run.observe_at_m = Some(vec![centre]);
+    p
+}
+
+/// The model variants of the deterioration study: (label, intact, defect).
+pub fn deterioration_cases() -> Result<Vec<(String, RunParams, RunParams)>> {
+    let intact = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    let defect = bundled(PAPER_DEFECT, "studies/paper-defect.json")?;
+    let centre = defect.track.defects[0].centre_m();
+    let pair = |label: &str, f: &dyn Fn(&mut RunParams)| {
+        let (mut a, mut b) = (intact.clone(), defect.clone());
+        a.run.observe_at_m = Some(vec![centre]);
+        b.run.observe_at_m = Some(vec![centre]);
+        f(&mut a);
+        f(&mut b);
+        (label.to_string(), a, b)
+    };
+    let ls = intact.track.slab.length_m;
+    let joint = (centre / ls).round() * ls;
+    let mid_slab = ((centre / ls).floor() + 0.5) * ls;
+    let mut cases = vec![
+        pair("paper baseline", &|_| {}),
+        pair("slab E_s I_s x 0.25", &|p| {
+            p.track.slab.flexural_rigidity_n_m2 *= 0.25
+        }),
+        pair("slab E_s I_s x 4", &|p| {
+            p.track.slab.flexural_rigidity_n_m2 *= 4.0
+        }),
+        pair("rigid slab (NMS = 2)", &|p| {
+            p.run.modes.slab = Auto::Value(2)
+        }),
+        pair("irregularity band 5-120 m", &|p| {
+            p.irregularity.min_wavelength_m = 5.0
+        }),
+    ];
+    for (label, x) in [
+        (
+            format!("defect centred on the joint at {joint:.2} m"),
+            joint,
+        ),
+        (
+            format!("defect centred mid-slab at {mid_slab:.3} m"),
+            mid_slab,
+        ),
+    ] {
+        cases.push((
+            label,
+            with_defect_at(intact.clone(), x),
+            with_defect_at(defect.clone(), x),
+        ));
+    }
+    Ok(cases)
+}
+
+const TABLE3: [(&str, &str, f64); 8] = [
+    ("Acceleration of car body", "car_body_acc", 0.0066),
+    ("Acceleration of bogie", "bogie_acc", 0.0034),
+    ("Acceleration of wheelset", "wheelset_acc", 0.0024),
+    ("Wheel-rail force", "contact_force", 0.0024),
+    ("Displacement of rail", "rail_disp_at_50m", 0.0064),
+    ("Acceleration of rail", "rail_acc_at_50m", 0.0017),
+    ("Displacement of track plate", "slab_disp_at_50m", 0.0436),
+    ("Acceleration of track plate", "slab_acc_at_50m", 0.0255),
+];
+
+/// Table 3 from two runs over the same irregularity.
+pub fn table3(improved: &RunOutput, traditional: &RunOutput) -> Vec<Table3Row> {
+    TABLE3
+        .iter()
+        .filter_map(|&(response, channel, paper)| {
+            let (a, b) = (
+                improved.histories.channel(channel)?,
+                traditional.histories.channel(channel)?,
+            );
+            let (wa, wb) = (
+                improved.histories.window(a),
+                traditional.histories.window(b),
+            );
+            let n = wa.len().min(wb.len());
+            let (sa, sb) = (Stats::of(&wa[..n]).std, Stats::of(&wb[..n]).std);
+            Some(Table3Row {
+                response,
+                channel: channel.to_string(),
+                paper,
+                sigma_ratio_dev: (sa / sb - 1.0).abs(),
+                std_diff: std_of_difference(&wa[..n], &wb[..n]) / sb,
+            })
+        })
+        .collect()
+}
+
+/// Runs every case (in parallel) and builds the report.
+pub fn run() -> Result<Report> {
+    let traditional = bundled(PAPER_TRADITIONAL, "studies/paper-traditional.json")?;
+    let improved = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    let cases = deterioration_cases()?;
+    let mut jobs: Vec<(String, RunParams)> = vec![
+        ("table3 improved".into(), improved),
+        ("table3 traditional".into(), traditional),
+    ];
+    for (label, a, b) in &cases {
+        jobs.push((format!("{label} / intact"), a.clone()));
+        jobs.push((format!("{label} / defect"), b.clone()));
+    }
+    let outputs: Vec<RunOutput> = jobs
+        .par_iter()
+        .map(|(_, p)| prepare(p)?.run())
+        .collect::<Result<_>>()?;
+    let table3 = table3(&outputs[0], &outputs[1]);
+    let mut ratios = Vec::new();
+    for (i, (label, _, b)) in cases.iter().enumerate() {
+        let (oi, od) = (&outputs[2 + 2 * i], &outputs[3 + 2 * i]);
+        let lab = crate::solve::system::position_label(b.track.defects[0].centre_m());
+        for (layer, paper) in [
+            ("slab_acc", Some(2.0)),
+            ("slab_disp", Some(1.6)),
+            ("rail_acc", None),
+            ("rail_disp", None),
+        ] {
+            let key = format!("{layer}_at_{lab}_peak");
+            let (ip, dp) = (oi.metrics[&key], od.metrics[&key]);
+            ratios.push(RatioRow {
+                variant: label.clone(),
+                channel: format!("{layer}_at_{lab}"),
+                intact_peak: ip,
+                defect_peak: dp,
+                ratio: dp / ip,
+                paper_ratio: paper,
+            });
+        }
+    }
+    let wall_times_s = jobs
+        .iter()
+        .zip(&outputs)
+        .map(|((l, _), o)| (l.clone(), o.info.wall_time_s))
+        .collect();
+    Ok(Report {
+        table3,
+        ratios,
+        wall_times_s,
+    })
+}
