@@ -877,22 +877,31 @@ impl RunParams {
         }
     }
 
-    /// Observation points (m): the given ones, or mid-track and the centre of each defect.
-    pub fn observation_points_m(&self) -> Vec<f64> {
+    /// Observation points as (label, position in m). Given points are labelled by position
+    /// (`50m`, `48_375m`); by default they are mid-track (`mid`) and the centre of each defect
+    /// (`defect1`, `defect2`, …, also for a zero-length defect), so that every run of a study
+    /// has the same channel names.
+    pub fn observation_points(&self) -> Vec<(String, f64)> {
         match &self.run.observe_at_m {
-            Some(p) => p.clone(),
-            None => {
-                let mut p = vec![0.5 * self.track.length_m];
-                for d in &self.track.defects {
-                    let c = d.centre_m();
-                    if d.length_m > 0.0 && p.iter().all(|&q| (q - c).abs() > 1e-9) {
-                        p.push(c);
-                    }
-                }
-                p
-            }
+            Some(p) => p.iter().map(|&x| (position_label(x), x)).collect(),
+            None => std::iter::once(("mid".to_string(), 0.5 * self.track.length_m))
+                .chain(
+                    self.track
+                        .defects
+                        .iter()
+                        .enumerate()
+                        .map(|(i, d)| (format!("defect{}", i + 1), d.centre_m())),
+                )
+                .collect(),
         }
     }
+}
+
+/// Formats a position for a channel name: `50` → `50m`, `48.375` → `48_375m`.
+pub fn position_label(x: f64) -> String {
+    let s = format!("{x:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    format!("{}m", s.replace('.', "_"))
 }
 
 /// Merges `patch` into `base`: objects merge member by member, anything else replaces.

@@ -128,10 +128,10 @@ const TABLE3: [(&str, &str, f64); 8] = [
     ("Acceleration of bogie", "bogie_acc", 0.0034),
     ("Acceleration of wheelset", "wheelset_acc", 0.0024),
     ("Wheel-rail force", "contact_force", 0.0024),
-    ("Displacement of rail", "rail_disp_at_50m", 0.0064),
-    ("Acceleration of rail", "rail_acc_at_50m", 0.0017),
-    ("Displacement of track plate", "slab_disp_at_50m", 0.0436),
-    ("Acceleration of track plate", "slab_acc_at_50m", 0.0255),
+    ("Displacement of rail", "rail_disp_at_mid", 0.0064),
+    ("Acceleration of rail", "rail_acc_at_mid", 0.0017),
+    ("Displacement of track plate", "slab_disp_at_mid", 0.0436),
+    ("Acceleration of track plate", "slab_acc_at_mid", 0.0255),
 ];
 
 /// Table 3 from two runs over the same irregularity.
@@ -181,7 +181,7 @@ pub fn run() -> Result<Report> {
     let mut ratios = Vec::new();
     for (i, (label, _, b)) in cases.iter().enumerate() {
         let (oi, od) = (&outputs[2 + 2 * i], &outputs[3 + 2 * i]);
-        let lab = crate::solve::system::position_label(b.track.defects[0].centre_m());
+        let lab = crate::params::position_label(b.track.defects[0].centre_m());
         for (layer, paper) in [
             ("slab_acc", Some(2.0)),
             ("slab_disp", Some(1.6)),

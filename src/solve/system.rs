@@ -51,8 +51,8 @@ pub struct Prepared {
     pub wheel_offsets_m: Vec<f64>,
     /// Leading wheel position at t = 0 (m).
     pub front_start_m: f64,
-    /// Observation points (m).
-    pub observation_points_m: Vec<f64>,
+    /// Observation points: (label used in channel names, position in m).
+    pub observation_points: Vec<(String, f64)>,
     /// Static state at t = 0.
     pub static_state: StaticState,
 }
@@ -131,13 +131,6 @@ pub struct RunOutput {
     pub histories: Histories,
     /// Numerics.
     pub info: RunInfo,
-}
-
-/// Formats a position for a channel name: `50` → `50m`, `48.375` → `48_375m`.
-pub fn position_label(x: f64) -> String {
-    let s = format!("{x:.3}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    format!("{}m", s.replace('.', "_"))
 }
 
 fn resolve_modes(p: &RunParams) -> ModeCounts {
@@ -454,7 +447,7 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
         profile,
         wheel_offsets_m: wheel_offsets,
         front_start_m: front_start,
-        observation_points_m: p.observation_points_m(),
+        observation_points: p.observation_points(),
         static_state: asm.static_state,
     })
 }
@@ -523,8 +516,8 @@ impl Prepared {
             new_channel("contact_force".into(), "N", true);
         }
         let mut probes: Vec<(Probe, bool)> = Vec::new(); // (probe, acceleration?)
-        for &x in &self.observation_points_m {
-            let lab = position_label(x);
+        for (lab, x) in &self.observation_points {
+            let x = *x;
             let mut layers = vec![(Layer::Rail, "rail"), (Layer::Slab, "slab")];
             if track.support.is_some() {
                 layers.push((Layer::Support, "support"));
