@@ -1,0 +1,288 @@
+//! Static start (SPEC §9, §11.3): vehicle force balance, equal wheel loads of the statically
+//! determinate car, force and moment balance of every free–free slab, and the static rail
+//! deflection against an exact discretely supported beam and the beam on elastic foundation.
+
+use nalgebra::{DMatrix, DVector};
+use slabtrack::model::track::{Layer, TrackModel};
+use slabtrack::params::{Auto, Base, Defect, IrregularitySource, MortarModel};
+use slabtrack::solve::{prepare, Prepared};
+use slabtrack::RunParams;
+
+/// A 40 m track with the car between 10 m (trailing wheelset) and 30 m (leading), no
+/// irregularity, NM = 200 (≥ 3 l/d = 185, so modal truncation of the static deflection is small),
+/// and Δt "auto" (only the static state is used here).
+fn params(base: Base, model: MortarModel) -> RunParams {
+    let mut p = RunParams::default();
+    p.track.length_m = 40.0;
+    p.track.support.base = base;
+    p.track.mortar.model = model;
+    p.track.mortar.unit_length_m = Auto::Value(0.05);
+    p.irregularity.source = IrregularitySource::None;
+    p.run.modes.rail = Auto::Value(200);
+    p.run.modes.slab = Auto::Value(10);
+    p.run.modes.support = Auto::Value(120);
+    p.run.dt_s = Auto::Auto;
+    p.run.start_rear_wheel_m = 10.0;
+    p.run.end_front_wheel_m = 35.0;
+    p.run.window_front_wheel_m = [30.0, 35.0];
+    p
+}
+
+/// Slab displacement of slab `s` at x (m) from track coordinates `u`.
+fn slab_disp(tm: &TrackModel, s: usize, x: f64, u: &[f64]) -> f64 {
+    let sl = &tm.slabs[s];
+    (0..sl.modes.count())
+        .map(|j| sl.modes.shape(j, x - sl.start_m) * u[sl.dof0 + j])
+        .sum()
+}
+
+fn support_disp(tm: &TrackModel, x: f64, u: &[f64]) -> f64 {
+    tm.probe(Layer::Support, x).read(u)
+}
+
+fn wheel_positions(pr: &Prepared) -> Vec<f64> {
+    pr.wheel_offsets_m
+        .iter()
+        .map(|a| pr.front_start_m - a)
+        .collect()
+}
+
+#[test]
+fn vehicle_force_balance_and_equal_wheel_loads() {
+    for (base, model) in [
+        (Base::SupportLayer, MortarModel::Discrete),
+        (Base::Rigid, MortarModel::Traditional),
+    ] {
+        let pr = prepare(&params(base, model)).expect("prepare");
+        let v = &pr.params.vehicle;
+        let g = pr.params.run.gravity_m_s2;
+        let weight = (v.car_body_mass_kg + 2.0 * v.bogie_mass_kg + 4.0 * v.wheelset_mass_kg) * g;
+        let p = &pr.static_state.contact_forces;
+        // Each wheelset stands on two rails: Σ 2 P_j = total weight. Newton stops at |ΔP| ≤
+        // 1e-13 P0; 1e-9 relative leaves room for the linear solves.
+        let total: f64 = p.iter().map(|x| 2.0 * x).sum();
+        assert!(
+            ((total - weight) / weight).abs() < 1e-9,
+            "{model}: Σ 2P_j = {total} N, weight {weight} N"
+        );
+        // The car on two bogies on two wheelsets each is statically determinate with symmetric
+        // lever arms, so every wheel carries P0 = W/8 whatever the track stiffness (hand
+        // derivation: 2P = M_w g + (M_t g + M_c g/2)/2). Tolerance 1e-9 relative as above.
+        let p0 = weight / 8.0;
+        for (j, pj) in p.iter().enumerate() {
+            assert!(
+                ((pj - p0) / p0).abs() < 1e-9,
+                "{model}: P_{} = {pj} N, expected P0 = {p0} N",
+                j + 1
+            );
+        }
+        // Static vehicle equations: K z + 2 P e_w = g (residual relative to the weight).
+        let veh = pr.vehicle.as_ref().unwrap();
+        let mut r = &veh.stiffness * &pr.static_state.vehicle - &veh.gravity;
+        for (w, pj) in veh.wheels.iter().zip(p) {
+            r[w.dof] += 2.0 * pj;
+        }
+        let rmax = r.amax();
+        assert!(
+            rmax < 1e-9 * weight,
+            "{model}: vehicle static residual {rmax:e} N (weight {weight} N)"
+        );
+    }
+}
+
+#[test]
+fn every_slab_is_in_force_and_moment_balance() {
+    // A free–free slab at rest: its bounce equation (X_1 = 1) says Σ fastener forces on it =
+    // Σ mortar forces under it, its pitch equation (X_2) the same for moments — exact for the
+    // discretised system, because the rigid modes carry no elastic stiffness. Tolerance 1e-9
+    // relative to the most loaded slab: the linear solve's backward error is ~1e-15 · ‖K‖‖u‖.
+    let cases: Vec<(String, RunParams)> = {
+        let mut out = Vec::new();
+        for model in [MortarModel::Discrete, MortarModel::Continuous] {
+            out.push((model.to_string(), params(Base::SupportLayer, model)));
+            let mut p = params(Base::SupportLayer, model);
+            // A defect spanning the joint at 12.9 m under the leading bogie's slab neighbours,
+            // partly deteriorated so stiffness and damping factors differ.
+            p.track.defects = vec![Defect {
+                start_m: 11.7,
+                length_m: 1.95,
+                stiffness_factor: 0.2,
+                damping_factor: 0.5,
+            }];
+            out.push((format!("{model}+defect"), p));
+        }
+        out
+    };
+    for (name, p) in cases {
+        let pr = prepare(&p).expect("prepare");
+        let tm = &pr.track;
+        let u = pr.static_state.track.as_slice();
+        let (kf, _) = tm.fastener_kc;
+        let n = tm.slabs.len();
+        let (mut f_up, mut f_dn) = (vec![0.0; n], vec![0.0; n]);
+        let (mut m_up, mut m_dn) = (vec![0.0; n], vec![0.0; n]);
+        for f in &tm.fasteners {
+            let zr = tm.probe(Layer::Rail, f.x_m).read(u);
+            let zs = slab_disp(tm, f.slab, f.x_m, u);
+            let force = kf * (zr - zs);
+            let sl = &tm.slabs[f.slab];
+            f_up[f.slab] += force;
+            m_up[f.slab] += force * sl.modes.shape(1, f.x_m - sl.start_m);
+        }
+        for (s, pts) in tm.mortar_points.iter().enumerate() {
+            let sl = &tm.slabs[s];
+            for pt in pts {
+                let force = pt.stiffness_n_per_m
+                    * (slab_disp(tm, s, pt.x_m, u) - support_disp(tm, pt.x_m, u));
+                f_dn[s] += force;
+                m_dn[s] += force * sl.modes.shape(1, pt.x_m - sl.start_m);
+            }
+        }
+        let scale = f_up.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        assert!(scale > 1e4, "{name}: slabs carry load ({scale} N)");
+        for s in 0..n {
+            assert!(
+                (f_up[s] - f_dn[s]).abs() < 1e-9 * scale,
+                "{name}: slab {s}: fasteners push {} N, mortar carries {} N",
+                f_up[s],
+                f_dn[s]
+            );
+            assert!(
+                (m_up[s] - m_dn[s]).abs() < 1e-9 * scale,
+                "{name}: slab {s}: fastener moment {} N, mortar moment {} N (×X_2)",
+                m_up[s],
+                m_dn[s]
+            );
+        }
+        // The rail's total fastener force ≈ Σ P_j: not exact (the simply supported sine basis
+        // has end reactions and is truncated), but the wheels are ≥ 10 m = 13/β from the ends,
+        // so the end reactions are ~e^{−13}; the truncated Galerkin balance is within 1e-3.
+        let total_p: f64 = pr.static_state.contact_forces.iter().sum();
+        let total_f: f64 = f_up.iter().sum();
+        assert!(
+            ((total_f - total_p) / total_p).abs() < 1e-3,
+            "{name}: Σ fastener forces {total_f} N vs Σ P_j {total_p} N"
+        );
+    }
+}
+
+/// Static deflection at x of a simply supported Euler beam (length l, EI) under a unit load at a.
+fn ss_green(x: f64, a: f64, l: f64, ei: f64) -> f64 {
+    let (x, a) = if x <= a { (x, a) } else { (l - x, l - a) };
+    let b = l - a;
+    b * x * (l * l - b * b - x * x) / (6.0 * ei * l)
+}
+
+/// Worst relative deviation of the engine's static rail deflection under the wheels from (exact
+/// discrete-support beam, BOEF + slab), and of the exact discrete beam from BOEF + slab.
+fn rail_deflection_deviations(nm: usize) -> (f64, f64, f64) {
+    let mut par = params(Base::Rigid, MortarModel::Discrete);
+    par.run.modes.rail = Auto::Value(nm);
+    let pr = prepare(&par).expect("prepare");
+    let tm = &pr.track;
+    let u = pr.static_state.track.as_slice();
+    let p = &pr.static_state.contact_forces;
+    let xw = wheel_positions(&pr);
+    let r = &pr.params.track.rail;
+    let ei = r.youngs_modulus_pa * r.second_moment_m4;
+    let l = tm.length_m;
+    let (kf, _) = tm.fastener_kc;
+    let d = pr.params.track.fastener.spacing_m;
+
+    // (a) Exact reference for the rail alone: a simply supported Euler beam (closed-form Green's
+    // function, no modal truncation) on point springs k_f at the fasteners, whose lower ends
+    // move with the model's static slab deflection s_i. Fastener forces F solve
+    //   F_i/k_f + Σ_i' G(x_i, x_i') F_i' = Σ_j G(x_i, x_wj) P_j − s_i.
+    let xs: Vec<f64> = tm.fasteners.iter().map(|f| f.x_m).collect();
+    let s: Vec<f64> = tm
+        .fasteners
+        .iter()
+        .map(|f| slab_disp(tm, f.slab, f.x_m, u))
+        .collect();
+    let nf = xs.len();
+    let a = DMatrix::from_fn(nf, nf, |i, j| {
+        ss_green(xs[i], xs[j], l, ei) + if i == j { 1.0 / kf } else { 0.0 }
+    });
+    let rhs = DVector::from_fn(nf, |i, _| {
+        xw.iter()
+            .zip(p)
+            .map(|(x, pj)| ss_green(xs[i], *x, l, ei) * pj)
+            .sum::<f64>()
+            - s[i]
+    });
+    let f = a.lu().solve(&rhs).expect("solve");
+    // (b) Beam on elastic foundation k = k_f/d, β = (k/(4EI))^¼, superposed over the four wheels,
+    // plus the model's slab settlement under the wheel.
+    let k = kf / d;
+    let beta = (k / (4.0 * ei)).powf(0.25);
+    let boef = |x: f64| {
+        xw.iter()
+            .zip(p)
+            .map(|(xj, pj)| {
+                let bx = beta * (x - xj).abs();
+                pj * beta / (2.0 * k) * (-bx).exp() * (bx.cos() + bx.sin())
+            })
+            .sum::<f64>()
+    };
+    let mut worst_exact: f64 = 0.0;
+    let mut worst_boef: f64 = 0.0;
+    let mut worst_ref_boef: f64 = 0.0;
+    for (j, &x) in xw.iter().enumerate() {
+        let engine = tm.probe(Layer::Rail, x).read(u);
+        let exact = xw
+            .iter()
+            .zip(p)
+            .map(|(xk, pk)| ss_green(x, *xk, l, ei) * pk)
+            .sum::<f64>()
+            - xs.iter()
+                .zip(f.iter())
+                .map(|(xi, fi)| ss_green(x, *xi, l, ei) * fi)
+                .sum::<f64>();
+        let slab = tm.probe(Layer::Slab, x).read(u);
+        let bo = boef(x) + slab;
+        let e1 = (engine - exact) / exact;
+        let e2 = (engine - bo) / bo;
+        let e3 = (exact - bo) / bo;
+        eprintln!(
+            "NM {nm}, wheel {}: x = {x:.3} m, engine {:.5} mm, exact discrete beam {:.5} mm, BOEF+slab \
+             {:.5} mm (slab {:.5} mm); engine/exact − 1 = {e1:.2e}, engine/BOEF − 1 = {e2:.2e}, \
+             exact/BOEF − 1 = {e3:.2e}",
+            j + 1,
+            engine * 1e3,
+            exact * 1e3,
+            bo * 1e3,
+            slab * 1e3
+        );
+        worst_exact = worst_exact.max(e1.abs());
+        worst_boef = worst_boef.max(e2.abs());
+        worst_ref_boef = worst_ref_boef.max(e3.abs());
+    }
+    (worst_exact, worst_boef, worst_ref_boef)
+}
+
+#[test]
+fn static_rail_deflection_matches_exact_discrete_beam_and_boef() {
+    let (worst_exact, worst_boef, worst_ref_boef) = rail_deflection_deviations(200);
+    let (worst_exact_2, _, _) = rail_deflection_deviations(400);
+    // Engine vs exact discrete beam: only modal truncation separates them. The tail of the point-
+    // load series beyond NM is ≈ P l³/(3 EI π⁴ NM³) ≈ 5.5e-4 of the deflection at NM = 200 on
+    // 40 m (the fastener reactions are truncated alike), so 2e-3 relative; and it must fall like
+    // NM⁻³ (×8 per doubling; ≥ ×5 asserted, leaving room for the oscillating sin² terms).
+    assert!(
+        worst_exact < 2e-3,
+        "engine vs exact discrete-support beam at NM = 200: worst {worst_exact:e} > 2e-3"
+    );
+    assert!(
+        worst_exact / worst_exact_2 > 5.0,
+        "truncation error must fall ~8× from NM 200 to 400: {worst_exact:e} → {worst_exact_2:e}"
+    );
+    // BOEF vs the discrete reality: the continuous foundation smears k_f over d = 0.65 m while
+    // β d ≈ 0.89 is not small, and the slab settlement is not uniform under the rail's bending
+    // length. The exact discrete beam itself differs from BOEF by `worst_ref_boef`; the engine must
+    // agree with BOEF to within that plus the truncation allowance, and both are "a few per cent"
+    // (SPEC §11.3) — 5 % is asserted.
+    assert!(
+        worst_boef <= worst_ref_boef + 2e-3 && worst_boef < 0.05,
+        "engine vs BOEF: worst {worst_boef:e} (exact discrete beam vs BOEF {worst_ref_boef:e})"
+    );
+}
