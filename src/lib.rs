@@ -10,6 +10,7 @@ pub mod model;
 pub mod params;
 pub mod solve;
 pub mod store;
+pub mod study;
 pub mod validate;
 
 pub use error::{Error, Result};

@@ -1,13 +1,13 @@
 //! `slabtrack` command line: parse, call the library, print, set the exit code.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use slabtrack::{solve, store, validate, RunParams, ENGINE_VERSION};
+use slabtrack::{solve, store, study, validate, RunParams, ENGINE_VERSION};
 
 #[derive(Parser)]
 #[command(
@@ -36,6 +36,89 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Expand a study file and print the number of runs and the first rows; runs nothing.
+    Plan {
+        /// Study file (JSON: name, base, axes, optional zip and max_runs).
+        study: PathBuf,
+        /// Rows of the expanded table to print.
+        #[arg(long, default_value_t = 10)]
+        rows: usize,
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        #[arg(long)]
+        allow_large: bool,
+    },
+    /// Run every point of a study into DIR (resumable: finished runs are skipped).
+    Run {
+        /// Study file.
+        study: PathBuf,
+        /// Output directory: metrics.parquet, study.json, histories/ with --histories.
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: every core).
+        #[arg(short = 'j', long, value_parser = clap::value_parser!(u64).range(1..))]
+        jobs: Option<u64>,
+        /// Also write per-run time histories to DIR/histories/run_id=<id>/data.parquet.
+        #[arg(long)]
+        histories: bool,
+        /// Run failed runs again instead of counting them as finished.
+        #[arg(long)]
+        retry_failed: bool,
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        #[arg(long)]
+        allow_large: bool,
+        /// Flush finished rows to DIR/parts after this many runs (or every 2 s).
+        #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
+        flush_rows: u64,
+    },
+}
+
+/// Exit code of `run` when some runs failed (usage and plan errors exit with 2).
+const EXIT_RUNS_FAILED: u8 = 1;
+
+fn plan_study(path: &Path, rows: usize, allow_large: bool) -> Result<()> {
+    let plan = study::Plan::from_file(path, study::PlanOptions { allow_large })?;
+    print!("{}", plan.summary(rows));
+    Ok(())
+}
+
+fn run_study(path: &Path, out: &Path, opts: study::RunOptions, allow_large: bool) -> Result<u8> {
+    let plan = study::Plan::from_file(path, study::PlanOptions { allow_large })?;
+    let bar = study::progress_bar(plan.runs.len() as u64);
+    let summary = study::execute(&plan, out, &opts, &bar)?;
+    bar.finish_and_clear();
+    let s = &summary;
+    if s.unchanged {
+        eprintln!(
+            "{}: all {} runs already finished; {} unchanged",
+            path.display(),
+            s.total,
+            s.metrics_path.display()
+        );
+    } else {
+        eprintln!(
+            "{}: {} runs ({} run now, {} already finished): {} ok, {} failed; wrote {}",
+            path.display(),
+            s.total,
+            s.ran,
+            s.skipped,
+            s.ok,
+            s.failed,
+            s.metrics_path.display()
+        );
+    }
+    if s.failed == 0 {
+        return Ok(0);
+    }
+    for (index, id, reason) in &s.failures {
+        eprintln!("  failed: run {index} ({id}): {reason}");
+    }
+    eprintln!(
+        "{} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
+         --retry-failed to try them again)",
+        s.failed,
+        s.metrics_path.display()
+    );
+    Ok(EXIT_RUNS_FAILED)
 }
 
 fn simulate(run: PathBuf, out: PathBuf) -> Result<()> {
@@ -112,6 +195,35 @@ fn print_validation(report: &validate::Report) {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Plan {
+            study,
+            rows,
+            allow_large,
+        } => plan_study(&study, rows, allow_large),
+        Command::Run {
+            study,
+            out,
+            jobs,
+            histories,
+            retry_failed,
+            allow_large,
+            flush_rows,
+        } => {
+            let opts = study::RunOptions {
+                jobs: jobs.map(|j| j as usize),
+                histories,
+                retry_failed,
+                flush_rows: flush_rows as usize,
+                ..Default::default()
+            };
+            return match run_study(&study, &out, opts, allow_large) {
+                Ok(code) => ExitCode::from(code),
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(2)
+                }
+            };
+        }
         Command::Simulate { run, out } => simulate(run, out),
         Command::Validate { json } => (|| {
             let report = validate::run()?;

@@ -108,3 +108,17 @@ pub fn write_histories(
     let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| store_err(path, e))?;
     write_parquet_atomic(path, schema, &[batch])
 }
+
+/// Reads every record batch of a Parquet file.
+pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
+    let file = File::open(path).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| store_err(path, e))?;
+    reader
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| store_err(path, e))
+}

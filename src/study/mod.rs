@@ -1,0 +1,17 @@
+//! Parameter studies: a study file names a base run and axes to vary ([`spec`]); the planner
+//! expands it into a validated, fully resolved run list with stable run ids ([`plan`]); the
+//! executor runs the list on a thread pool and stores one row per run, incrementally and
+//! resumably, as Parquet ([`execute`], [`table`]).
+//!
+//! The planner knows nothing of physics internals: it edits the JSON value of the resolved base
+//! run at dotted field paths and hands every point to [`crate::RunParams`] to deserialise and
+//! validate.
+
+pub mod execute;
+pub mod plan;
+pub mod spec;
+pub mod table;
+
+pub use execute::{execute, progress_bar, RunOptions, Summary};
+pub use plan::{Axis, AxisKind, AxisValue, Plan, PlanOptions, PlannedRun, DEFAULT_MAX_RUNS};
+pub use spec::Study;

@@ -1,0 +1,808 @@
+//! The planner: a [`Study`] expanded into a validated, fully resolved run list.
+//!
+//! Every axis is a dotted path into the JSON value of the resolved base run. Ranges are exact:
+//! values are counted, never accumulated. Axes (and zip groups, which act as one axis) combine
+//! as a cartesian product in file order, the first varying slowest like nested loops. Every
+//! point is deserialised and validated at plan time, so a plan that succeeds only contains runs
+//! the engine accepts; each refusal names the study file, the axis and the value.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::Path;
+
+use serde_json::Value;
+use sha2::{Digest, Sha256};
+
+use super::spec::{AxisSpec, RangeSpec, Study};
+use crate::error::{Error, Result};
+use crate::params::RunParams;
+use crate::ENGINE_VERSION;
+
+/// Cap on the number of runs of a study that does not state `max_runs`.
+pub const DEFAULT_MAX_RUNS: u64 = 100_000;
+
+/// No plan is ever larger than this, even with `--allow-large` (memory of the resolved list).
+pub const HARD_MAX_RUNS: u64 = 10_000_000;
+
+/// Options of the planner.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PlanOptions {
+    /// Accept plans above the study's cap (`max_runs`, default [`DEFAULT_MAX_RUNS`]).
+    pub allow_large: bool,
+}
+
+/// Column type of an axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AxisKind {
+    /// Real numbers (Float64).
+    Float,
+    /// Whole numbers ≥ 0, for integer fields such as seeds and counts (UInt64).
+    UInt,
+    /// Strings, for enum fields such as `track.mortar.model` (Utf8).
+    Str,
+}
+
+/// One value of an axis.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AxisValue {
+    /// A real number.
+    Float(f64),
+    /// A whole number.
+    UInt(u64),
+    /// A string.
+    Str(String),
+}
+
+impl AxisValue {
+    /// The value as JSON, as set into the run parameters.
+    pub fn to_json(&self) -> Value {
+        match self {
+            AxisValue::Float(x) => Value::from(*x),
+            AxisValue::UInt(n) => Value::from(*n),
+            AxisValue::Str(s) => Value::from(s.as_str()),
+        }
+    }
+}
+
+impl fmt::Display for AxisValue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            AxisValue::Float(x) if *x != 0.0 && !(1e-3..1e6).contains(&x.abs()) => {
+                write!(f, "{x:e}")
+            }
+            AxisValue::Float(x) => write!(f, "{x}"),
+            AxisValue::UInt(n) => write!(f, "{n}"),
+            AxisValue::Str(s) => write!(f, "{s:?}"),
+        }
+    }
+}
+
+/// An expanded axis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// Dotted field path (also the column name in the output).
+    pub path: String,
+    /// Column type.
+    pub kind: AxisKind,
+    /// Values in order.
+    pub values: Vec<AxisValue>,
+    /// Unit, from the field name's suffix (`_kmh` → km/h, `_m` → m, …), if known.
+    pub unit: Option<&'static str>,
+}
+
+/// One point of the plan.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    /// Position in the plan (0-based): the order of the cartesian product.
+    pub index: u64,
+    /// Stable id: hash of the resolved parameters and the engine's major.minor version.
+    pub run_id: String,
+    /// The value of every axis at this point, in axis order.
+    pub varied: Vec<AxisValue>,
+    /// Resolved, validated parameters.
+    pub params: RunParams,
+    /// Canonical compact JSON of `params` (what the id hashes).
+    pub params_json: String,
+}
+
+/// A validated, fully resolved study.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The study file (as named in errors and in `DIR/study.json`).
+    pub file: String,
+    /// The study as read.
+    pub study: Study,
+    /// Resolved parameters of the base run as JSON.
+    pub base_json: Value,
+    /// Axes in file order.
+    pub axes: Vec<Axis>,
+    /// Factors of the product: indices into `axes`, one group per zip group or free axis,
+    /// ordered by the first member's position in the file.
+    pub groups: Vec<Vec<usize>>,
+    /// Every run, in plan order.
+    pub runs: Vec<PlannedRun>,
+}
+
+/// The engine's `major.minor` version (part of every run id).
+pub fn engine_major_minor() -> String {
+    ENGINE_VERSION
+        .split('.')
+        .take(2)
+        .collect::<Vec<_>>()
+        .join(".")
+}
+
+/// Run id of resolved parameters given as canonical compact JSON: the first 16 hex digits of
+/// SHA-256 over the JSON, a newline and the engine's major.minor version.
+pub fn run_id(params_json: &str) -> String {
+    let mut h = Sha256::new();
+    h.update(params_json.as_bytes());
+    h.update(b"\nslabtrack ");
+    h.update(engine_major_minor().as_bytes());
+    h.finalize()
+        .iter()
+        .take(8)
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Unit of a parameter from its field name's suffix, if it has one.
+pub fn unit_of_path(path: &str) -> Option<&'static str> {
+    const SUFFIXES: [(&str, &str); 17] = [
+        ("_n_s_per_m2", "N s/m^2"),
+        ("_n_per_m2", "N/m^2"),
+        ("_n_s_per_m", "N s/m"),
+        ("_n_per_m", "N/m"),
+        ("_per_m_kg", "kg/m"),
+        ("_kg_m2", "kg m^2"),
+        ("_n_m2", "N m^2"),
+        ("_m_s2", "m/s^2"),
+        ("_kmh", "km/h"),
+        ("_hz", "Hz"),
+        ("_pa", "Pa"),
+        ("_m4", "m^4"),
+        ("_kg", "kg"),
+        ("_factor", "1"),
+        ("_n", "N"),
+        ("_s", "s"),
+        ("_m", "m"),
+    ];
+    let last = path.rsplit('.').next().unwrap_or(path);
+    SUFFIXES
+        .iter()
+        .find(|(suffix, _)| last.ends_with(suffix))
+        .map(|&(_, unit)| unit)
+}
+
+/// Rounds to 12 significant digits, so that counted range values are the decimals the user
+/// means (0.65 × 3 → 1.95, not 1.9500000000000002) and equal points of two studies share ids.
+fn tidy(x: f64) -> f64 {
+    format!("{x:.11e}").parse().unwrap_or(x)
+}
+
+fn kind_name(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
+/// The value at a dotted path, or a description of why the path does not exist.
+pub fn lookup<'a>(root: &'a Value, path: &str) -> std::result::Result<&'a Value, String> {
+    let mut here = root;
+    let mut walked = String::new();
+    for seg in path.split('.') {
+        let at = if walked.is_empty() {
+            "the run parameters".to_string()
+        } else {
+            format!("`{walked}`")
+        };
+        if seg.is_empty() {
+            return Err(
+                "the path has an empty segment (two dots, or a leading/trailing dot)".into(),
+            );
+        }
+        here = match here {
+            Value::Object(map) => map.get(seg).ok_or_else(|| {
+                let fields: Vec<&str> = map.keys().map(String::as_str).collect();
+                format!("{at} has no field `{seg}` (fields: {})", fields.join(", "))
+            })?,
+            Value::Array(items) => {
+                let i: usize = seg.parse().map_err(|_| {
+                    format!("{at} is an array; the next segment must be an index, not `{seg}`")
+                })?;
+                items.get(i).ok_or_else(|| {
+                    if items.is_empty() {
+                        format!("{at} is empty in the base run; add an element to `base.{walked}` first")
+                    } else {
+                        format!(
+                            "{at} has {} element(s) in the base run, so index {i} does not exist; \
+                             add it to `base.{walked}` first",
+                            items.len()
+                        )
+                    }
+                })?
+            }
+            other => {
+                return Err(format!(
+                    "{at} is {}, it has no field `{seg}`",
+                    kind_name(other)
+                ))
+            }
+        };
+        if !walked.is_empty() {
+            walked.push('.');
+        }
+        walked.push_str(seg);
+    }
+    Ok(here)
+}
+
+/// Sets the value at a dotted path that [`lookup`] found.
+fn set_at(root: &mut Value, path: &str, new: Value) {
+    let mut here = root;
+    for seg in path.split('.') {
+        here = match here {
+            Value::Object(map) => map.get_mut(seg).expect("path checked by lookup"),
+            Value::Array(items) => {
+                let i: usize = seg.parse().expect("path checked by lookup");
+                &mut items[i]
+            }
+            _ => unreachable!("path checked by lookup"),
+        };
+    }
+    *here = new;
+}
+
+/// Builds refusals that name the study file.
+struct Refuse<'a> {
+    file: &'a str,
+}
+
+impl Refuse<'_> {
+    fn at(&self, what: impl Into<String>, reason: impl Into<String>) -> Error {
+        Error::Parse {
+            file: self.file.to_string(),
+            path: what.into(),
+            reason: reason.into(),
+        }
+    }
+    fn axis(&self, path: &str, reason: impl Into<String>) -> Error {
+        self.at(format!("axis '{path}'"), reason)
+    }
+    fn value(&self, path: &str, value: impl fmt::Display, reason: impl Into<String>) -> Error {
+        self.at(format!("axis '{path}' value {value}"), reason)
+    }
+}
+
+/// Number of values of a range, checked (exact step count, non-empty, positive step).
+fn range_len(r: &Refuse, path: &str, range: &RangeSpec) -> Result<u64> {
+    let RangeSpec {
+        from,
+        to,
+        step,
+        count,
+    } = *range;
+    let shown = |tail: String| format!("range from {from} to {to} {tail}");
+    match (step, count) {
+        (Some(_), Some(_)) | (None, None) => Err(r.axis(
+            path,
+            "a range needs exactly one of `step` or `count` besides `from` and `to`",
+        )),
+        (Some(step), None) => {
+            if !(step.is_finite() && step > 0.0) {
+                return Err(r.value(
+                    path,
+                    format!("step {step}"),
+                    "the step must be above zero (for a descending range give `count` instead)",
+                ));
+            }
+            if to < from {
+                return Err(r.value(
+                    path,
+                    shown(format!("step {step}")),
+                    "empty range (`to` < `from`); swap them, or give `count` for a descending \
+                     range",
+                ));
+            }
+            let n = (to - from) / step;
+            if (n - n.round()).abs() > 1e-9 {
+                return Err(r.value(
+                    path,
+                    shown(format!("step {step}")),
+                    format!(
+                        "(to − from)/step = {n} is not a whole number of steps; change `to` or \
+                         `step`, or give `count` instead"
+                    ),
+                ));
+            }
+            if n.round() + 1.0 > HARD_MAX_RUNS as f64 {
+                return Err(r.value(
+                    path,
+                    shown(format!("step {step}")),
+                    format!("more than {HARD_MAX_RUNS} values"),
+                ));
+            }
+            Ok(n.round() as u64 + 1)
+        }
+        (None, Some(count)) => {
+            if count == 0 {
+                return Err(r.value(
+                    path,
+                    "count 0",
+                    "empty range; a range needs at least one value",
+                ));
+            }
+            if count == 1 && from != to {
+                return Err(r.value(
+                    path,
+                    shown("count 1".into()),
+                    "one value needs `from` = `to`; give count ≥ 2 to include both ends",
+                ));
+            }
+            if count > HARD_MAX_RUNS {
+                return Err(r.value(
+                    path,
+                    format!("count {count}"),
+                    format!("more than {HARD_MAX_RUNS} values"),
+                ));
+            }
+            Ok(count)
+        }
+    }
+}
+
+/// Values of a checked range: `from + i·step` (or `from + i·(to − from)/(count − 1)`), rounded
+/// to 12 significant digits; the last value is `to` itself.
+fn range_values(range: &RangeSpec, len: u64) -> Vec<f64> {
+    let RangeSpec { from, to, step, .. } = *range;
+    let step = step.unwrap_or(if len > 1 {
+        (to - from) / (len - 1) as f64
+    } else {
+        0.0
+    });
+    (0..len)
+        .map(|i| {
+            if i + 1 == len {
+                to
+            } else {
+                tidy(from + i as f64 * step)
+            }
+        })
+        .collect()
+}
+
+/// Turns the raw values of an axis into typed values; `base` is the base run's value there.
+fn typed_values(
+    r: &Refuse,
+    path: &str,
+    base: &Value,
+    raw: Vec<Value>,
+) -> Result<(AxisKind, Vec<AxisValue>)> {
+    if matches!(base, Value::Bool(_) | Value::Array(_) | Value::Object(_)) {
+        return Err(r.axis(
+            path,
+            format!(
+                "`{path}` is {} in the run parameters; an axis must name a number or a string \
+                 field{}",
+                kind_name(base),
+                match base {
+                    Value::Array(_) => format!(" (an element, e.g. `{path}.0`)"),
+                    Value::Object(m) => m
+                        .keys()
+                        .next()
+                        .map_or(String::new(), |k| format!(" (a member, e.g. `{path}.{k}`)")),
+                    _ => String::new(),
+                }
+            ),
+        ));
+    }
+    let Some(first) = raw.first() else {
+        return Err(r.axis(path, "the axis has no values; give at least one"));
+    };
+    let kind = match first {
+        Value::String(_) => AxisKind::Str,
+        Value::Number(_) if base.is_u64() => AxisKind::UInt,
+        Value::Number(_) => AxisKind::Float,
+        other => {
+            return Err(r.value(
+                path,
+                other,
+                "axis values must be numbers, or strings for enum fields",
+            ))
+        }
+    };
+    let first_kind = kind_name(first);
+    let mut out = Vec::with_capacity(raw.len());
+    for v in raw {
+        let typed = match (kind, &v) {
+            (AxisKind::Str, Value::String(s)) => AxisValue::Str(s.clone()),
+            (AxisKind::Float, Value::Number(n)) => AxisValue::Float(
+                n.as_f64()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| r.value(path, &v, "not a finite number"))?,
+            ),
+            (AxisKind::UInt, Value::Number(n)) => {
+                let whole = n.as_u64().or_else(|| {
+                    n.as_f64()
+                        .filter(|x| *x >= 0.0 && x.fract() == 0.0 && *x <= 9.007_199_254_740_992e15)
+                        .map(|x| x as u64)
+                });
+                AxisValue::UInt(
+                    whole.ok_or_else(|| r.value(path, &v, "this field takes whole numbers ≥ 0"))?,
+                )
+            }
+            _ => {
+                return Err(r.value(
+                    path,
+                    &v,
+                    format!(
+                        "all values of an axis must be of one type; the first value is \
+                         {first_kind}"
+                    ),
+                ))
+            }
+        };
+        if out.contains(&typed) {
+            return Err(r.value(path, &typed, "listed twice; every value must be distinct"));
+        }
+        out.push(typed);
+    }
+    Ok((kind, out))
+}
+
+fn expand_axis(r: &Refuse, spec: &AxisSpec, base: &Value) -> Result<Axis> {
+    let path = spec.path.as_str();
+    let at =
+        lookup(base, path).map_err(|why| r.axis(path, format!("unknown field path: {why}")))?;
+    let raw: Vec<Value> = match (&spec.values, &spec.range) {
+        (Some(values), None) => values.clone(),
+        (None, Some(range)) => {
+            let len = range_len(r, path, range)?;
+            range_values(range, len)
+                .into_iter()
+                .map(Value::from)
+                .collect()
+        }
+        _ => {
+            return Err(r.axis(
+                path,
+                "give exactly one of `values` (a list) or `range` ({from, to, step} or \
+                 {from, to, count})",
+            ))
+        }
+    };
+    let (kind, values) = typed_values(r, path, at, raw)?;
+    Ok(Axis {
+        path: path.to_string(),
+        kind,
+        values,
+        unit: unit_of_path(path),
+    })
+}
+
+/// Factors of the product: zip groups and free axes, in order of first appearance.
+fn groups(r: &Refuse, study: &Study, axes: &[Axis]) -> Result<Vec<Vec<usize>>> {
+    let index: BTreeMap<&str, usize> = axes
+        .iter()
+        .enumerate()
+        .map(|(i, a)| (a.path.as_str(), i))
+        .collect();
+    let mut group_of: BTreeMap<usize, usize> = BTreeMap::new();
+    for (g, names) in study.zip.iter().enumerate() {
+        let label = format!("zip group {} {names:?}", g + 1);
+        if names.is_empty() {
+            return Err(r.at(label, "a zip group needs at least one axis path"));
+        }
+        for name in names {
+            let &i = index.get(name.as_str()).ok_or_else(|| {
+                r.at(
+                    label.clone(),
+                    format!("'{name}' is not the path of an axis of this study"),
+                )
+            })?;
+            if group_of.insert(i, g).is_some() {
+                return Err(r.axis(name, "appears in more than one zip group (or twice in one)"));
+            }
+        }
+        let first = index[names[0].as_str()];
+        for name in &names[1..] {
+            let i = index[name.as_str()];
+            if axes[i].values.len() != axes[first].values.len() {
+                return Err(r.at(
+                    label,
+                    format!(
+                        "axis '{}' has {} values but axis '{name}' has {}; zipped axes must \
+                         have equal lengths",
+                        names[0],
+                        axes[first].values.len(),
+                        axes[i].values.len()
+                    ),
+                ));
+            }
+        }
+    }
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    let mut placed: BTreeMap<usize, usize> = BTreeMap::new(); // zip group → position in out
+    for i in 0..axes.len() {
+        match group_of.get(&i) {
+            None => out.push(vec![i]),
+            Some(&g) => match placed.get(&g) {
+                Some(&pos) => out[pos].push(i),
+                None => {
+                    placed.insert(g, out.len());
+                    out.push(vec![i]);
+                }
+            },
+        }
+    }
+    Ok(out)
+}
+
+impl Plan {
+    /// Reads a study file and plans it.
+    pub fn from_file(path: &Path, opts: PlanOptions) -> Result<Plan> {
+        let study = Study::from_file(path)?;
+        Plan::new(study, &path.display().to_string(), opts)
+    }
+
+    /// Plans a study; `file` names the study file in every refusal.
+    pub fn new(study: Study, file: &str, opts: PlanOptions) -> Result<Plan> {
+        let r = Refuse { file };
+        if !study.base.is_object() {
+            return Err(r.at(
+                "base",
+                "must be a run-file object (optional \"preset\" plus overrides)",
+            ));
+        }
+        let base = RunParams::from_overrides(study.base.clone(), file).map_err(|e| match e {
+            Error::Parse { path, reason, .. } => r.at(format!("base.{path}"), reason),
+            other => other,
+        })?;
+        let base_json = base.to_json();
+
+        let mut seen = BTreeSet::new();
+        for a in &study.axes {
+            if !seen.insert(a.path.as_str()) {
+                return Err(r.axis(
+                    &a.path,
+                    "the axis is given twice; merge the two into one list of values",
+                ));
+            }
+        }
+        let axes: Vec<Axis> = study
+            .axes
+            .iter()
+            .map(|spec| expand_axis(&r, spec, &base_json))
+            .collect::<Result<_>>()?;
+        let groups = groups(&r, &study, &axes)?;
+
+        let cap = study.max_runs.unwrap_or(DEFAULT_MAX_RUNS);
+        let sizes: Vec<u64> = groups
+            .iter()
+            .map(|g| axes[g[0]].values.len() as u64)
+            .collect();
+        let total = sizes
+            .iter()
+            .try_fold(1u64, |acc, &n| acc.checked_mul(n))
+            .unwrap_or(u64::MAX);
+        if total > cap.min(HARD_MAX_RUNS) && (!opts.allow_large || total > HARD_MAX_RUNS) {
+            let breakdown: Vec<String> = groups
+                .iter()
+                .zip(&sizes)
+                .map(|(g, n)| {
+                    let names: Vec<&str> = g.iter().map(|&i| axes[i].path.as_str()).collect();
+                    format!("{} ({n})", names.join(" + "))
+                })
+                .collect();
+            let advice = if total > HARD_MAX_RUNS {
+                format!("the engine plans at most {HARD_MAX_RUNS} runs; split the study")
+            } else {
+                "reduce the axes, raise `max_runs`, or pass --allow-large".to_string()
+            };
+            return Err(r.at(
+                format!("axes {}", breakdown.join(" × ")),
+                format!("the study expands to {total} runs, above its cap of {cap}; {advice}"),
+            ));
+        }
+
+        let mut runs: Vec<PlannedRun> = Vec::with_capacity(total as usize);
+        let mut ids: BTreeMap<String, u64> = BTreeMap::new();
+        let mut digits = vec![0usize; groups.len()];
+        for index in 0..total {
+            // Odometer: the last group varies fastest.
+            let mut rest = index;
+            for (d, n) in digits.iter_mut().zip(&sizes).rev() {
+                *d = (rest % n) as usize;
+                rest /= n;
+            }
+            let mut varied: Vec<AxisValue> = vec![AxisValue::UInt(0); axes.len()];
+            for (g, &d) in groups.iter().zip(&digits) {
+                for &i in g {
+                    varied[i] = axes[i].values[d].clone();
+                }
+            }
+            let run = resolve_point(&r, &base_json, &axes, index, varied)?;
+            if let Some(other) = ids.insert(run.run_id.clone(), index) {
+                return Err(r.at(
+                    format!("runs {other} and {index}"),
+                    format!(
+                        "both resolve to the same parameters (run id {}): {} and {}; remove the \
+                         duplicate values",
+                        run.run_id,
+                        describe(&axes, &runs[other as usize].varied),
+                        describe(&axes, &run.varied)
+                    ),
+                ));
+            }
+            runs.push(run);
+        }
+        Ok(Plan {
+            file: file.to_string(),
+            study,
+            base_json,
+            axes,
+            groups,
+            runs,
+        })
+    }
+
+    /// Number of values of each factor of the product (zip groups count once).
+    pub fn shape(&self) -> Vec<usize> {
+        self.groups
+            .iter()
+            .map(|g| self.axes[g[0]].values.len())
+            .collect()
+    }
+
+    /// A digest of the plan (axis paths and every run id in order): two plans with the same
+    /// digest run the same points.
+    pub fn digest(&self) -> String {
+        let mut h = Sha256::new();
+        for a in &self.axes {
+            h.update(a.path.as_bytes());
+            h.update(b"\n");
+        }
+        for run in &self.runs {
+            h.update(run.run_id.as_bytes());
+            h.update(b"\n");
+        }
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// A human-readable summary: number of runs, the axes and the first `rows` rows.
+    pub fn summary(&self, rows: usize) -> String {
+        let shape: Vec<String> = self.shape().iter().map(|n| n.to_string()).collect();
+        let mut out = format!(
+            "{}: study '{}': {} run(s) ({}), engine {}\n",
+            self.file,
+            self.study.name,
+            self.runs.len(),
+            if shape.is_empty() {
+                "no axes".to_string()
+            } else {
+                shape.join(" × ")
+            },
+            ENGINE_VERSION
+        );
+        for g in &self.groups {
+            for (k, &i) in g.iter().enumerate() {
+                let a = &self.axes[i];
+                let zipped = if g.len() > 1 && k > 0 {
+                    "  (zipped with the axis above)"
+                } else {
+                    ""
+                };
+                out += &format!(
+                    "  axis {:<32} {:>4} value(s) [{}]{zipped}\n",
+                    a.path,
+                    a.values.len(),
+                    a.unit.unwrap_or("-"),
+                );
+            }
+        }
+        let mut header = vec!["index".to_string(), "run_id".to_string()];
+        header.extend(self.axes.iter().map(|a| a.path.clone()));
+        let mut table: Vec<Vec<String>> = vec![header];
+        for run in self.runs.iter().take(rows) {
+            let mut row = vec![run.index.to_string(), run.run_id.clone()];
+            row.extend(run.varied.iter().map(|v| v.to_string()));
+            table.push(row);
+        }
+        let widths: Vec<usize> = (0..table[0].len())
+            .map(|c| {
+                table
+                    .iter()
+                    .map(|row| row[c].chars().count())
+                    .max()
+                    .unwrap_or(0)
+            })
+            .collect();
+        for row in &table {
+            let cells: Vec<String> = row
+                .iter()
+                .zip(&widths)
+                .map(|(cell, w)| format!("{cell:>w$}"))
+                .collect();
+            out += &cells.join("  ");
+            out.push('\n');
+        }
+        if self.runs.len() > rows {
+            out += &format!("… {} more run(s)\n", self.runs.len() - rows);
+        }
+        out
+    }
+}
+
+/// `a = 1, b = 2` for the values of one point.
+fn describe(axes: &[Axis], varied: &[AxisValue]) -> String {
+    axes.iter()
+        .zip(varied)
+        .map(|(a, v)| format!("{} = {v}", a.path))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Resolves and validates one point; a refusal names the axis whose value is refused (or, when
+/// the refused field is not an axis, every varied value of the point).
+fn resolve_point(
+    r: &Refuse,
+    base_json: &Value,
+    axes: &[Axis],
+    index: u64,
+    varied: Vec<AxisValue>,
+) -> Result<PlannedRun> {
+    let mut value = base_json.clone();
+    for (a, v) in axes.iter().zip(&varied) {
+        set_at(&mut value, &a.path, v.to_json());
+    }
+    // `shown` is the refused field with its value, for when the field is not an axis.
+    let refuse = |field: &str, shown: String, reason: String| {
+        let hit = axes.iter().position(|a| a.path == field);
+        match hit {
+            Some(i) => {
+                let others: Vec<String> = axes
+                    .iter()
+                    .zip(&varied)
+                    .enumerate()
+                    .filter(|(k, _)| *k != i)
+                    .map(|(_, (a, v))| format!("{} = {v}", a.path))
+                    .collect();
+                let with = if others.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (with {})", others.join(", "))
+                };
+                r.at(format!("axis '{field}' value {}{with}", varied[i]), reason)
+            }
+            None => r.at(
+                format!("run {index} ({})", describe(axes, &varied)),
+                format!("{shown}: {reason}"),
+            ),
+        }
+    };
+    let params = RunParams::from_resolved_value(value, r.file).map_err(|e| match e {
+        Error::Parse { path, reason, .. } => refuse(&path, format!("`{path}`"), reason),
+        other => other,
+    })?;
+    params.validate().map_err(|e| match e {
+        Error::Invalid {
+            path,
+            value,
+            reason,
+        } => refuse(&path, format!("`{path}` = {value}"), reason),
+        other => other,
+    })?;
+    let params_json = serde_json::to_string(&params.to_json()).expect("parameters serialise");
+    Ok(PlannedRun {
+        index,
+        run_id: run_id(&params_json),
+        varied,
+        params,
+        params_json,
+    })
+}

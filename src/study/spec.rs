@@ -1,0 +1,100 @@
+//! The study file (`studies/*.json`) as written by the user: serde structs, unknown fields
+//! refused with their path.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+/// A parameter study: a base run and the axes varied over it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Study {
+    /// Name of the study (recorded in the output; a results directory belongs to one name).
+    pub name: String,
+    /// Free text, ignored by the engine.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// The base run: a run-file object (optional `"preset"` plus overrides).
+    #[serde(default = "empty_object")]
+    pub base: Value,
+    /// Axes in file order; the first axis (or zip group) varies slowest.
+    pub axes: Vec<AxisSpec>,
+    /// Groups of axis paths varied together (equal lengths) instead of crossed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub zip: Vec<Vec<String>>,
+    /// Largest number of runs accepted without `--allow-large` (default 100 000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_runs: Option<u64>,
+}
+
+fn empty_object() -> Value {
+    Value::Object(Default::default())
+}
+
+/// One axis: a dotted field path of the run parameters and either explicit values or a range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisSpec {
+    /// Dotted field path, e.g. `run.speed_kmh`, `track.defects.0.length_m`.
+    pub path: String,
+    /// Explicit values (numbers, or strings for enum fields such as `track.mortar.model`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub values: Option<Vec<Value>>,
+    /// An exact numeric range.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range: Option<RangeSpec>,
+}
+
+/// An exact range: `from` to `to` (both included) by `step`, or in `count` evenly spaced values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangeSpec {
+    /// First value.
+    pub from: f64,
+    /// Last value (included).
+    pub to: f64,
+    /// Distance between values (> 0; `(to − from)/step` must be a whole number).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step: Option<f64>,
+    /// Number of values (≥ 1), `from` and `to` included; may run downward.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<u64>,
+}
+
+impl Study {
+    /// Reads and parses a study file; errors name the file and the field path.
+    pub fn from_file(path: &Path) -> Result<Study> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Study::from_json_str(&text, &path.display().to_string())
+    }
+
+    /// Parses a study from JSON text; `origin` names the source in errors.
+    pub fn from_json_str(text: &str, origin: &str) -> Result<Study> {
+        let mut de = serde_json::Deserializer::from_str(text);
+        let study: Study = serde_path_to_error::deserialize(&mut de).map_err(|e| Error::Parse {
+            file: origin.to_string(),
+            path: match e.path().to_string() {
+                p if p == "." => "(top level)".to_string(),
+                p => p,
+            },
+            reason: e.inner().to_string(),
+        })?;
+        de.end().map_err(|e| Error::Parse {
+            file: origin.to_string(),
+            path: "(top level)".into(),
+            reason: format!("trailing characters after the study object: {e}"),
+        })?;
+        Ok(study)
+    }
+
+    /// The study as a JSON value (what `DIR/study.json` records).
+    pub fn to_json(&self) -> Value {
+        serde_json::to_value(self).expect("study serialises")
+    }
+}

@@ -1,0 +1,267 @@
+//! The aggregator's table: one row per run, as Arrow record batches and back.
+//!
+//! Columns, in order: `run_id`, `plan_index`, one column per axis named by its path (Float64,
+//! UInt64 or Utf8), `status`, `reason`, `wall_time_s`, `engine_version`, `params_json`, then
+//! every metric (Float64, null for failed runs) in sorted order. Units are in the field
+//! metadata (`unit`); every field also says its `role` (`id`, `axis`, `run`, `metric`).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow::datatypes::{DataType, Field, Schema};
+
+use super::plan::{AxisKind, AxisValue, Plan};
+use crate::error::{Error, Result};
+use crate::solve::Histories;
+use crate::ENGINE_VERSION;
+
+/// Outcome of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// The run finished; its metrics are set.
+    Ok,
+    /// The run was refused or failed at run time; `reason` says why.
+    Failed,
+}
+
+impl Status {
+    /// `ok` or `failed`, as stored.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Failed => "failed",
+        }
+    }
+}
+
+/// One stored row (the axis values and parameters come from the plan).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    /// Position in the plan.
+    pub plan_index: u64,
+    /// Run id.
+    pub run_id: String,
+    /// Outcome.
+    pub status: Status,
+    /// Why the run failed (`None` for ok runs).
+    pub reason: Option<String>,
+    /// Wall time of the run: preparation, integration and histories (s).
+    pub wall_time_s: f64,
+    /// Engine version that produced the row.
+    pub engine_version: String,
+    /// Metrics of an ok run (empty for a failed one).
+    pub metrics: BTreeMap<String, f64>,
+}
+
+/// Unit of every metric seen so far, by metric name.
+pub type Units = BTreeMap<String, String>;
+
+/// Columns that are neither axes nor metrics.
+pub const RUN_COLUMNS: [&str; 7] = [
+    "run_id",
+    "plan_index",
+    "status",
+    "reason",
+    "wall_time_s",
+    "engine_version",
+    "params_json",
+];
+
+/// Units of the metrics of a run (SPEC §10): a channel's statistics carry the channel's unit;
+/// the contact-force factors are dimensionless (`1`), `contact_loss_steps` counts steps.
+pub fn metric_units(metrics: &BTreeMap<String, f64>, histories: &Histories) -> Units {
+    let mut units = Units::new();
+    for c in &histories.channels {
+        for stat in ["max", "min", "peak", "rms", "std"] {
+            units.insert(format!("{}_{stat}", c.name), c.unit.to_string());
+        }
+    }
+    metrics
+        .keys()
+        .map(|k| {
+            let unit = units.get(k).cloned().unwrap_or_else(|| {
+                if k == "contact_loss_steps" {
+                    "steps"
+                } else {
+                    "1"
+                }
+                .to_string()
+            });
+            (k.clone(), unit)
+        })
+        .collect()
+}
+
+fn field(name: &str, dt: DataType, nullable: bool, role: &str, unit: Option<&str>) -> Field {
+    let mut meta = BTreeMap::from([("role".to_string(), role.to_string())]);
+    if let Some(u) = unit {
+        meta.insert("unit".to_string(), u.to_string());
+    }
+    Field::new(name, dt, nullable).with_metadata(meta)
+}
+
+/// The record batch of `rows` (metric columns: the union over the rows, sorted).
+pub fn to_batch(plan: &Plan, rows: &[&Row], units: &Units, path: &Path) -> Result<RecordBatch> {
+    let store_err = |e: arrow::error::ArrowError| Error::Store {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let mut fields = vec![
+        field("run_id", DataType::Utf8, false, "id", None),
+        field("plan_index", DataType::UInt64, false, "id", None),
+    ];
+    let mut columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from_iter_values(
+            rows.iter().map(|r| r.run_id.as_str()),
+        )),
+        Arc::new(UInt64Array::from_iter_values(
+            rows.iter().map(|r| r.plan_index),
+        )),
+    ];
+    for (i, axis) in plan.axes.iter().enumerate() {
+        let values = rows
+            .iter()
+            .map(|r| &plan.runs[r.plan_index as usize].varied[i]);
+        let (dt, col): (DataType, ArrayRef) = match axis.kind {
+            AxisKind::Float => (
+                DataType::Float64,
+                Arc::new(Float64Array::from_iter_values(values.map(|v| match v {
+                    AxisValue::Float(x) => *x,
+                    _ => f64::NAN,
+                }))),
+            ),
+            AxisKind::UInt => (
+                DataType::UInt64,
+                Arc::new(UInt64Array::from_iter_values(values.map(|v| match v {
+                    AxisValue::UInt(n) => *n,
+                    _ => 0,
+                }))),
+            ),
+            AxisKind::Str => (
+                DataType::Utf8,
+                Arc::new(StringArray::from_iter_values(values.map(|v| match v {
+                    AxisValue::Str(s) => s.as_str(),
+                    _ => "",
+                }))),
+            ),
+        };
+        fields.push(field(&axis.path, dt, false, "axis", axis.unit));
+        columns.push(col);
+    }
+    fields.extend([
+        field("status", DataType::Utf8, false, "run", None),
+        field("reason", DataType::Utf8, true, "run", None),
+        field("wall_time_s", DataType::Float64, false, "run", Some("s")),
+        field("engine_version", DataType::Utf8, false, "run", None),
+        field("params_json", DataType::Utf8, false, "run", None),
+    ]);
+    columns.extend([
+        Arc::new(StringArray::from_iter_values(
+            rows.iter().map(|r| r.status.as_str()),
+        )) as ArrayRef,
+        Arc::new(StringArray::from(
+            rows.iter().map(|r| r.reason.as_deref()).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from_iter_values(
+            rows.iter().map(|r| r.wall_time_s),
+        )),
+        Arc::new(StringArray::from_iter_values(
+            rows.iter().map(|r| r.engine_version.as_str()),
+        )),
+        Arc::new(StringArray::from_iter_values(
+            rows.iter()
+                .map(|r| plan.runs[r.plan_index as usize].params_json.as_str()),
+        )),
+    ]);
+    let mut names: Vec<&str> = rows
+        .iter()
+        .flat_map(|r| r.metrics.keys().map(String::as_str))
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    for name in names {
+        let unit = units.get(name).map_or("1", String::as_str);
+        fields.push(field(name, DataType::Float64, true, "metric", Some(unit)));
+        columns.push(Arc::new(Float64Array::from(
+            rows.iter()
+                .map(|r| r.metrics.get(name).copied())
+                .collect::<Vec<_>>(),
+        )));
+    }
+    let meta = BTreeMap::from([
+        ("engine_version".to_string(), ENGINE_VERSION.to_string()),
+        ("study".to_string(), plan.study.name.clone()),
+    ]);
+    let schema = Arc::new(Schema::new(fields).with_metadata(meta));
+    RecordBatch::try_new(schema, columns).map_err(store_err)
+}
+
+fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a T> {
+    batch
+        .column_by_name(name)
+        .and_then(|c| c.as_any().downcast_ref::<T>())
+        .ok_or_else(|| Error::Store {
+            path: path.to_path_buf(),
+            reason: format!(
+                "column `{name}` is missing or of the wrong type; this is not a slabtrack \
+                 metrics file (move it away and rerun)"
+            ),
+        })
+}
+
+/// Reads the rows of a metrics file written by [`to_batch`]; rows whose run id is not in the
+/// plan are skipped. Returns the rows (with the plan's index) and the metric units.
+pub fn read_rows(plan: &Plan, path: &Path) -> Result<(Vec<Row>, Units)> {
+    let index: BTreeMap<&str, u64> = plan
+        .runs
+        .iter()
+        .map(|r| (r.run_id.as_str(), r.index))
+        .collect();
+    let mut rows = Vec::new();
+    let mut units = Units::new();
+    for batch in crate::store::read_parquet(path)? {
+        let schema = batch.schema();
+        let metric_cols: Vec<(&str, &Float64Array)> = schema
+            .fields()
+            .iter()
+            .filter(|f| f.metadata().get("role").map(String::as_str) == Some("metric"))
+            .map(|f| {
+                if let Some(u) = f.metadata().get("unit") {
+                    units.insert(f.name().clone(), u.clone());
+                }
+                column::<Float64Array>(&batch, f.name(), path).map(|c| (f.name().as_str(), c))
+            })
+            .collect::<Result<_>>()?;
+        let ids = column::<StringArray>(&batch, "run_id", path)?;
+        let status = column::<StringArray>(&batch, "status", path)?;
+        let reason = column::<StringArray>(&batch, "reason", path)?;
+        let wall = column::<Float64Array>(&batch, "wall_time_s", path)?;
+        let version = column::<StringArray>(&batch, "engine_version", path)?;
+        for i in 0..batch.num_rows() {
+            let Some(&plan_index) = index.get(ids.value(i)) else {
+                continue;
+            };
+            let status = match status.value(i) {
+                "ok" => Status::Ok,
+                _ => Status::Failed,
+            };
+            let metrics = metric_cols
+                .iter()
+                .filter(|(_, c)| c.is_valid(i))
+                .map(|(name, c)| (name.to_string(), c.value(i)))
+                .collect();
+            rows.push(Row {
+                plan_index,
+                run_id: ids.value(i).to_string(),
+                status,
+                reason: reason.is_valid(i).then(|| reason.value(i).to_string()),
+                wall_time_s: wall.value(i),
+                engine_version: version.value(i).to_string(),
+                metrics,
+            });
+        }
+    }
+    Ok((rows, units))
+}

@@ -1,0 +1,97 @@
+//! Helpers shared by the `study_*` integration tests: tiny study files and reading Parquet back.
+
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow::datatypes::SchemaRef;
+use serde_json::{json, Value};
+
+/// A tiny base run (30 m track, 40/4/40 modes, smooth rail, one 1 m defect at 14.5 m): a run
+/// takes milliseconds.
+pub fn small_base() -> Value {
+    json!({
+        "preset": "paper",
+        "track": { "length_m": 30, "defects": [{ "start_m": 14.5, "length_m": 1.0 }] },
+        "irregularity": { "source": "none" },
+        "run": {
+            "end_front_wheel_m": 25,
+            "window_front_wheel_m": [21.5, 25],
+            "modes": { "rail": 40, "slab": 4, "support": 40 }
+        }
+    })
+}
+
+/// A fresh (emptied) scratch directory for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("study-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Writes `study` as `dir/<file>` and returns the path.
+pub fn write_study(dir: &Path, file: &str, study: &Value) -> PathBuf {
+    let path = dir.join(file);
+    std::fs::write(&path, serde_json::to_string_pretty(study).unwrap()).unwrap();
+    path
+}
+
+/// Every batch of a Parquet file concatenated column by column: schema and columns by name.
+pub fn read_table(path: &Path) -> (SchemaRef, BTreeMap<String, Vec<ArrayRef>>, usize) {
+    let file = std::fs::File::open(path).unwrap();
+    let builder =
+        parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap();
+    // The builder's schema carries the file's key-value metadata.
+    let schema = builder.schema().clone();
+    let batches: Vec<RecordBatch> = builder.build().unwrap().map(|b| b.unwrap()).collect();
+    let mut columns: BTreeMap<String, Vec<ArrayRef>> = BTreeMap::new();
+    let mut rows = 0;
+    for b in &batches {
+        rows += b.num_rows();
+        for (f, c) in schema.fields().iter().zip(b.columns()) {
+            columns.entry(f.name().clone()).or_default().push(c.clone());
+        }
+    }
+    (schema, columns, rows)
+}
+
+/// The values of column `name`, downcast to `A`, read with `get` (called on valid slots only).
+fn values<A: Array + 'static, T>(
+    columns: &BTreeMap<String, Vec<ArrayRef>>,
+    name: &str,
+    get: impl Fn(&A, usize) -> T,
+) -> Vec<Option<T>> {
+    columns[name]
+        .iter()
+        .flat_map(|c| {
+            let a = c
+                .as_any()
+                .downcast_ref::<A>()
+                .unwrap_or_else(|| panic!("{name} is not a {}", std::any::type_name::<A>()));
+            (0..a.len())
+                .map(|i| a.is_valid(i).then(|| get(a, i)))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// The values of a Float64 column as bit patterns (`None` for nulls).
+pub fn f64_bits(columns: &BTreeMap<String, Vec<ArrayRef>>, name: &str) -> Vec<Option<u64>> {
+    values(columns, name, |a: &Float64Array, i| a.value(i).to_bits())
+}
+
+/// The values of a Utf8 column (`None` for nulls).
+pub fn strings(columns: &BTreeMap<String, Vec<ArrayRef>>, name: &str) -> Vec<Option<String>> {
+    values(columns, name, |a: &StringArray, i| a.value(i).to_string())
+}
+
+/// The values of a non-null UInt64 column.
+pub fn u64s(columns: &BTreeMap<String, Vec<ArrayRef>>, name: &str) -> Vec<u64> {
+    values(columns, name, |a: &UInt64Array, i| a.value(i))
+        .into_iter()
+        .map(|v| v.unwrap_or_else(|| panic!("{name} has nulls")))
+        .collect()
+}
