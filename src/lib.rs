@@ -5,6 +5,7 @@
 //! Data flows one way: parameters ([`params`]) → model assembly ([`model`]) → integration and
 //! observation ([`solve`]). Nothing here knows of studies or files beyond reading a run file.
 
+pub mod bench;
 pub mod error;
 pub mod model;
 pub mod params;

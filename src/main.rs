@@ -22,6 +22,22 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Measure performance: the paper baseline (structured vs dense vs per-spring reference),
+    /// campaign throughput with 1 and 2 threads, memory, and cost growth.
+    Bench {
+        /// Repetitions of the timed baseline run (best is reported).
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+        /// Skip the slow per-spring reference path.
+        #[arg(long)]
+        skip_direct: bool,
+        /// Runs per thread count in the throughput test.
+        #[arg(long, default_value_t = 8)]
+        campaign_runs: usize,
+        /// Also write the report as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Run one simulation from a run file (JSON: optional "preset" plus overrides).
     Simulate {
         /// Run file.
@@ -35,6 +51,9 @@ enum Command {
         /// Also write the report as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Also run the mode-convergence study (NM, NMS, NMSS doubled; takes minutes).
+        #[arg(long)]
+        convergence: bool,
     },
     /// Expand a study file and print the number of runs and the first rows; runs nothing.
     Plan {
@@ -160,18 +179,23 @@ fn simulate(run: PathBuf, out: PathBuf) -> Result<()> {
 }
 
 fn print_validation(report: &validate::Report) {
-    println!("Table 3 — improved (discrete mortar, support layer) vs traditional (Zhai–Sun)");
-    println!(
-        "{:<30} {:>10} {:>16} {:>18}",
-        "response", "paper", "|σa/σb − 1|", "std(a−b)/std(b)"
-    );
-    for r in &report.table3 {
+    for set in &report.table3 {
         println!(
-            "{:<30} {:>10.4} {:>16.4} {:>18.4}",
-            r.response, r.paper, r.sigma_ratio_dev, r.std_diff
+            "Table 3 — improved ({}) vs traditional (Zhai–Sun)",
+            set.variant
         );
+        println!(
+            "{:<30} {:>10} {:>16} {:>18}",
+            "response", "paper", "|σa/σb − 1|", "std(a−b)/std(b)"
+        );
+        for r in &set.rows {
+            println!(
+                "{:<30} {:>10.4} {:>16.4} {:>18.4}",
+                r.response, r.paper, r.sigma_ratio_dev, r.std_diff
+            );
+        }
+        println!();
     }
-    println!();
     println!("Deterioration: 1.95 m defect (factor 0) vs intact, peak |x| at the defect centre");
     println!(
         "{:<40} {:<22} {:>12} {:>12} {:>8} {:>7}",
@@ -190,6 +214,81 @@ fn print_validation(report: &validate::Report) {
         report.wall_times_s.len(),
         total
     );
+}
+
+fn print_convergence(rows: &[validate::ConvergenceRow]) {
+    println!("\nMode convergence (paper baseline, improved model), peak |x| or std");
+    print!(
+        "{:<44} {:>15} {:>9} {:>9}",
+        "setting", "NM/NMS/NMSS", "dt", "dt_max"
+    );
+    for m in validate::CONVERGENCE_METRICS {
+        print!(
+            " {:>12}",
+            m.trim_end_matches("_peak").trim_end_matches("_at_mid")
+        );
+    }
+    println!(" {:>8}", "wall s");
+    for r in rows {
+        let modes = format!("{}/{}/{}", r.modes.0, r.modes.1, r.modes.2);
+        print!(
+            "{:<44} {:>15} {:>9.2e} {:>9.2e}",
+            r.setting, modes, r.dt_s, r.dt_limit_s
+        );
+        for (_, v) in &r.peaks {
+            print!(" {:>12.4e}", v);
+        }
+        println!(" {:>8.1}", r.wall_time_s);
+    }
+}
+
+fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<()> {
+    let r = slabtrack::bench::run(&opts, &|what| eprintln!("bench: {what} …"))?;
+    println!(
+        "Paper baseline (SPEC §11: 300 km/h, 100 m, dt 1e-4 s, NM 200, NMS 10, NMSS 200, \
+         discrete mortar dl = v dt, German low): {} steps, one core",
+        r.steps
+    );
+    println!(
+        "preparation (assembly, static start, stability limit): {:.3} s",
+        r.prepare_s
+    );
+    println!(
+        "{:<50} {:>10} {:>10} {:>12} {:>14}",
+        "track operator", "run s", "us/step", "x structured", "max rel diff"
+    );
+    for t in &r.timings {
+        println!(
+            "{:<50} {:>10.3} {:>10.1} {:>12.1} {:>14.2e}",
+            t.label, t.seconds, t.us_per_step, t.ratio_to_structured, t.max_rel_diff
+        );
+    }
+    let (r1, r2, ratio) = r.throughput;
+    println!(
+        "campaign throughput: {r1:.3} runs/s with -j 1, {r2:.3} runs/s with -j 2: x{ratio:.2}"
+    );
+    match r.peak_rss_mib {
+        Some(m) => println!("peak resident memory after one baseline run: {m:.1} MiB"),
+        None => println!("peak resident memory: not reported by this OS"),
+    }
+    println!("cost per step against track length (modes scaled with length):");
+    for s in r.length_scaling.iter().chain(&r.mode_scaling) {
+        println!(
+            "  l = {:>5.0} m  NM/NMS/NMSS = {:>4}/{:>2}/{:>4}  DOF {:>5}  {:>9.1} us/step  prepare {:.3} s",
+            s.length_m, s.modes.0, s.modes.1, s.modes.2, s.dof, s.us_per_step, s.prepare_s
+        );
+    }
+    println!(
+        "fitted exponent of cost per step in track length: {:.2}",
+        r.length_exponent
+    );
+    if let Some(path) = json {
+        store::write_json_atomic(
+            &path,
+            &serde_json::json!({ "engine_version": ENGINE_VERSION, "bench": r }),
+        )?;
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {
@@ -225,11 +324,30 @@ fn main() -> ExitCode {
             };
         }
         Command::Simulate { run, out } => simulate(run, out),
-        Command::Validate { json } => (|| {
+        Command::Bench {
+            repeats,
+            skip_direct,
+            campaign_runs,
+            json,
+        } => bench(
+            slabtrack::bench::BenchOptions {
+                repeats,
+                skip_direct,
+                campaign_runs,
+            },
+            json,
+        ),
+        Command::Validate { json, convergence } => (|| {
             let report = validate::run()?;
             print_validation(&report);
+            let mut doc = serde_json::json!({ "engine_version": ENGINE_VERSION, "report": report });
+            if convergence {
+                let rows = validate::convergence()?;
+                print_convergence(&rows);
+                doc["convergence"] = serde_json::to_value(&rows)?;
+            }
             if let Some(path) = json {
-                store::write_json_atomic(&path, &serde_json::to_value(&report)?)?;
+                store::write_json_atomic(&path, &doc)?;
             }
             Ok(())
         })(),

@@ -398,6 +398,20 @@ impl Default for Modes {
     }
 }
 
+/// How the track's internal forces are evaluated at each step (results agree to rounding).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackOperator {
+    /// Structure-exploiting evaluation (default, fastest).
+    #[default]
+    Structured,
+    /// Dense assembled matrices.
+    Dense,
+    /// Every fastener and mortar spring summed over all modes (the paper's equations
+    /// literally; reference, slow).
+    Direct,
+}
+
 /// Run control: speed, time step, positions, recording window and observation points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -425,6 +439,8 @@ pub struct RunControl {
     pub observe_at_m: Option<Vec<f64>>,
     /// Gravitational acceleration g (m/s²). Default 9.81.
     pub gravity_m_s2: f64,
+    /// Evaluation of the track forces. Default `structured`.
+    pub track_operator: TrackOperator,
 }
 
 impl Default for RunControl {
@@ -440,6 +456,7 @@ impl Default for RunControl {
             fade_in_s: 0.1,
             observe_at_m: None,
             gravity_m_s2: 9.81,
+            track_operator: TrackOperator::Structured,
         }
     }
 }

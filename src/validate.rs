@@ -49,11 +49,20 @@ pub struct RatioRow {
     pub paper_ratio: Option<f64>,
 }
 
+/// Table 3 for one variant of the improved model (always against the same traditional run).
+#[derive(Debug, Clone, Serialize)]
+pub struct Table3Set {
+    /// What differs from the paper's improved model.
+    pub variant: String,
+    /// One row per response.
+    pub rows: Vec<Table3Row>,
+}
+
 /// Everything `slabtrack validate` reports.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
-    /// Table 3 rows.
-    pub table3: Vec<Table3Row>,
+    /// Table 3: the paper's improved model first, then the sensitivity variants.
+    pub table3: Vec<Table3Set>,
     /// Deterioration ratios for every variant.
     pub ratios: Vec<RatioRow>,
     /// Wall time of each run (s), by case label.
@@ -71,6 +80,23 @@ fn with_defect_at(mut p: RunParams, centre: f64) -> RunParams {
     }
     p.run.observe_at_m = Some(vec![centre]);
     p
+}
+
+/// Variants of the improved model compared with the traditional one: the paper's, the subgrade
+/// stiffness that drives the difference (×4, ×16), and the improved model on a rigid base (the
+/// same physics as the traditional model, so a check of the two codes).
+pub fn table3_cases() -> Result<Vec<(String, RunParams)>> {
+    let improved = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    let mut cases = vec![("paper parameters".to_string(), improved.clone())];
+    for f in [4.0, 16.0] {
+        let mut p = improved.clone();
+        p.track.support.subgrade_stiffness_n_per_m2 *= f;
+        cases.push((format!("subgrade k_sg x {f}"), p));
+    }
+    let mut p = improved;
+    p.track.support.base = crate::params::Base::Rigid;
+    cases.push(("discrete mortar on a rigid base".to_string(), p));
+    Ok(cases)
 }
 
 /// The model variants of the deterioration study: (label, intact, defect).
@@ -99,6 +125,12 @@ pub fn deterioration_cases() -> Result<Vec<(String, RunParams, RunParams)>> {
         }),
         pair("rigid slab (NMS = 2)", &|p| {
             p.run.modes.slab = Auto::Value(2)
+        }),
+        pair("NMS = 4", &|p| p.run.modes.slab = Auto::Value(4)),
+        pair("NMS = 6", &|p| p.run.modes.slab = Auto::Value(6)),
+        pair("NMS = 20 (dt auto)", &|p| {
+            p.run.modes.slab = Auto::Value(20);
+            p.run.dt_s = Auto::Auto;
         }),
         pair("irregularity band 5-120 m", &|p| {
             p.irregularity.min_wavelength_m = 5.0
@@ -163,12 +195,12 @@ pub fn table3(improved: &RunOutput, traditional: &RunOutput) -> Vec<Table3Row> {
 /// Runs every case (in parallel) and builds the report.
 pub fn run() -> Result<Report> {
     let traditional = bundled(PAPER_TRADITIONAL, "studies/paper-traditional.json")?;
-    let improved = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    let t3 = table3_cases()?;
     let cases = deterioration_cases()?;
-    let mut jobs: Vec<(String, RunParams)> = vec![
-        ("table3 improved".into(), improved),
-        ("table3 traditional".into(), traditional),
-    ];
+    let mut jobs: Vec<(String, RunParams)> = vec![("traditional".into(), traditional)];
+    for (label, p) in &t3 {
+        jobs.push((format!("improved, {label}"), p.clone()));
+    }
     for (label, a, b) in &cases {
         jobs.push((format!("{label} / intact"), a.clone()));
         jobs.push((format!("{label} / defect"), b.clone()));
@@ -177,10 +209,18 @@ pub fn run() -> Result<Report> {
         .par_iter()
         .map(|(_, p)| prepare(p)?.run())
         .collect::<Result<_>>()?;
-    let table3 = table3(&outputs[0], &outputs[1]);
+    let table3 = t3
+        .iter()
+        .enumerate()
+        .map(|(i, (label, _))| Table3Set {
+            variant: label.clone(),
+            rows: table3(&outputs[1 + i], &outputs[0]),
+        })
+        .collect();
+    let base = 1 + t3.len();
     let mut ratios = Vec::new();
     for (i, (label, _, b)) in cases.iter().enumerate() {
-        let (oi, od) = (&outputs[2 + 2 * i], &outputs[3 + 2 * i]);
+        let (oi, od) = (&outputs[base + 2 * i], &outputs[base + 1 + 2 * i]);
         let lab = crate::params::position_label(b.track.defects[0].centre_m());
         for (layer, paper) in [
             ("slab_acc", Some(2.0)),
@@ -210,4 +250,83 @@ pub fn run() -> Result<Report> {
         ratios,
         wall_times_s,
     })
+}
+
+/// One setting of the mode-convergence study.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConvergenceRow {
+    /// What was changed from the paper baseline.
+    pub setting: String,
+    /// Resolved modes (NM, NMS, NMSS).
+    pub modes: (usize, usize, usize),
+    /// Time step used (s).
+    pub dt_s: f64,
+    /// Largest stable time step of that model (s).
+    pub dt_limit_s: f64,
+    /// Peak |x| of the main channels, by metric name.
+    pub peaks: Vec<(String, f64)>,
+    /// Integration wall time (s).
+    pub wall_time_s: f64,
+}
+
+/// Channels reported by the convergence study.
+pub const CONVERGENCE_METRICS: [&str; 7] = [
+    "wheelset_acc_peak",
+    "contact_force_std",
+    "rail_disp_at_mid_peak",
+    "rail_acc_at_mid_peak",
+    "slab_disp_at_mid_peak",
+    "slab_acc_at_mid_peak",
+    "support_disp_at_mid_peak",
+];
+
+/// Mode-convergence study on the improved paper baseline: each of NM, NMS, NMSS doubled (and
+/// NM quadrupled) with the time step each model needs (`dt = "auto"` below the limit).
+pub fn convergence() -> Result<Vec<ConvergenceRow>> {
+    let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    let set = |nm: usize, nms: usize, nmss: usize, auto: bool| {
+        let mut p = base.clone();
+        p.run.modes.rail = Auto::Value(nm);
+        p.run.modes.slab = Auto::Value(nms);
+        p.run.modes.support = Auto::Value(nmss);
+        if auto {
+            p.run.dt_s = Auto::Auto;
+        }
+        p
+    };
+    let cases = vec![
+        (
+            "paper: NM 200, NMS 10, NMSS 200, dt 1e-4".to_string(),
+            set(200, 10, 200, false),
+        ),
+        ("same, dt auto".to_string(), set(200, 10, 200, true)),
+        ("NM x 2".to_string(), set(400, 10, 200, true)),
+        ("NM x 4".to_string(), set(800, 10, 200, true)),
+        ("NMS x 2".to_string(), set(200, 20, 200, true)),
+        ("NMSS x 2".to_string(), set(200, 10, 400, true)),
+        ("all x 2".to_string(), set(400, 20, 400, true)),
+    ];
+    cases
+        .par_iter()
+        .map(|(label, p)| {
+            let prep = prepare(p)?;
+            let out = prep.run()?;
+            Ok(ConvergenceRow {
+                setting: label.clone(),
+                modes: (prep.modes.rail, prep.modes.slab, prep.modes.support),
+                dt_s: prep.dt_s,
+                dt_limit_s: prep.stability.dt_max_s,
+                peaks: CONVERGENCE_METRICS
+                    .iter()
+                    .map(|m| {
+                        (
+                            m.to_string(),
+                            out.metrics.get(*m).copied().unwrap_or(f64::NAN),
+                        )
+                    })
+                    .collect(),
+                wall_time_s: out.info.wall_time_s,
+            })
+        })
+        .collect()
 }

@@ -105,12 +105,20 @@ pub struct TrackModel {
     pub mortar_points: Vec<Vec<MortarPoint>>,
     /// Mortar treatment.
     pub mortar_model: MortarModel,
+    /// Distributed mortar stiffness (N/m²) and damping (N s/m²) of the `traditional` model.
+    pub traditional_mortar: (f64, f64),
+    /// Subgrade stiffness (N/m²) and damping (N s/m²).
+    pub subgrade: (f64, f64),
     /// Diagonal mass matrix.
     pub mass: DVector<f64>,
     /// Stiffness matrix.
     pub stiffness: DMatrix<f64>,
     /// Damping matrix.
     pub damping: DMatrix<f64>,
+    /// Stiffness matrix without the fastener layer (bending, mortar, subgrade).
+    pub stiffness_without_fasteners: DMatrix<f64>,
+    /// Damping matrix without the fastener layer.
+    pub damping_without_fasteners: DMatrix<f64>,
 }
 
 /// Lays out the slabs of the track (SPEC §5): full slabs from x = 0 and a last slab cut to fit
@@ -192,6 +200,67 @@ impl TrackModel {
             }
         }
 
+        // Mortar.
+        let layer = MortarLayer {
+            stiffness_n_per_m2: track.mortar.stiffness_n_per_m2,
+            damping_n_s_per_m2: track.mortar.damping_n_s_per_m2,
+            defects: &track.defects,
+        };
+        let mut mortar_points = Vec::with_capacity(slabs.len());
+        let beta_max = slabs
+            .iter()
+            .flat_map(|s| s.modes.beta.iter().copied())
+            .fold(0.0, f64::max);
+        let k_max = beta_max + support.as_ref().map_or(0.0, |s| s.wavenumber(s.count));
+        let max_panel = (3.0 / k_max.max(1e-9)).min(0.5);
+        let nsup_all = support.as_ref().map_or(0, |m| m.count);
+        // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
+        let mut support_sums = (vec![0.0; 2 * nsup_all + 1], vec![0.0; 2 * nsup_all + 1]);
+        for s in &slabs {
+            let len = s.modes.length_m;
+            let points = match track.mortar.model {
+                MortarModel::Traditional => {
+                    for j in 0..s.modes.count() {
+                        let dd = s.dof0 + j;
+                        k[(dd, dd)] += layer.stiffness_n_per_m2 * len;
+                        c[(dd, dd)] += layer.damping_n_s_per_m2 * len;
+                    }
+                    Vec::new()
+                }
+                MortarModel::Discrete => layer.discrete(s.start_m, len, unit_length_m),
+                MortarModel::Continuous => layer.continuous(s.start_m, len, max_panel),
+            };
+            if !points.is_empty() {
+                add_mortar(
+                    &mut k,
+                    &mut c,
+                    s,
+                    support.as_ref(),
+                    support_dof0,
+                    &points,
+                    &mut support_sums,
+                );
+            }
+            mortar_points.push(points);
+        }
+        if let Some(sup) = &support {
+            // W_m W_n = (a²/2) [cos((m−n)θ) − cos((m+n)θ)]: the support block is Toeplitz minus
+            // Hankel in the cosine sums of the mortar forces.
+            let h = 0.5 * sup.amplitude().powi(2);
+            let (ck, cc) = &support_sums;
+            for i in 0..nsup_all {
+                for j in 0..nsup_all {
+                    let (dm, sm) = (i.abs_diff(j), i + j + 2);
+                    k[(support_dof0 + i, support_dof0 + j)] += h * (ck[dm] - ck[sm]);
+                    c[(support_dof0 + i, support_dof0 + j)] += h * (cc[dm] - cc[sm]);
+                }
+            }
+        }
+        // Everything but the fasteners, kept for the structured operator that evaluates the
+        // fastener layer in physical space.
+        let stiffness_without_fasteners = k.clone();
+        let damping_without_fasteners = c.clone();
+
         // Fasteners: rail minus slab at each fastener.
         let d = track.fastener.spacing_m;
         let fasteners: Vec<FastenerSite> = (0..)
@@ -228,57 +297,6 @@ impl TrackModel {
             add_springs(&mut k, &mut c, &dofs, &b, &kw, &cw);
         }
 
-        // Mortar.
-        let layer = MortarLayer {
-            stiffness_n_per_m2: track.mortar.stiffness_n_per_m2,
-            damping_n_s_per_m2: track.mortar.damping_n_s_per_m2,
-            defects: &track.defects,
-        };
-        let mut mortar_points = Vec::with_capacity(slabs.len());
-        let beta_max = slabs
-            .iter()
-            .flat_map(|s| s.modes.beta.iter().copied())
-            .fold(0.0, f64::max);
-        let k_max = beta_max + support.as_ref().map_or(0.0, |s| s.wavenumber(s.count));
-        let max_panel = (3.0 / k_max.max(1e-9)).min(0.5);
-        for s in &slabs {
-            let len = s.modes.length_m;
-            let points = match track.mortar.model {
-                MortarModel::Traditional => {
-                    for j in 0..s.modes.count() {
-                        let dd = s.dof0 + j;
-                        k[(dd, dd)] += layer.stiffness_n_per_m2 * len;
-                        c[(dd, dd)] += layer.damping_n_s_per_m2 * len;
-                    }
-                    Vec::new()
-                }
-                MortarModel::Discrete => layer.discrete(s.start_m, len, unit_length_m),
-                MortarModel::Continuous => layer.continuous(s.start_m, len, max_panel),
-            };
-            if !points.is_empty() {
-                let ns = s.modes.count();
-                let nsup = support.as_ref().map_or(0, |m| m.count);
-                let mut dofs: Vec<usize> = (s.dof0..s.dof0 + ns).collect();
-                dofs.extend(support_dof0..support_dof0 + nsup);
-                let mut b = DMatrix::zeros(points.len(), ns + nsup);
-                let mut buf = vec![0.0; nsup];
-                for (p, pt) in points.iter().enumerate() {
-                    for j in 0..ns {
-                        b[(p, j)] = s.modes.shape(j, pt.x_m - s.start_m);
-                    }
-                    if let Some(sup) = &support {
-                        sup.eval_into(pt.x_m, &mut buf);
-                        for (j, w) in buf.iter().enumerate() {
-                            b[(p, ns + j)] = -w;
-                        }
-                    }
-                }
-                let kw: Vec<f64> = points.iter().map(|p| p.stiffness_n_per_m).collect();
-                let cw: Vec<f64> = points.iter().map(|p| p.damping_n_s_per_m).collect();
-                add_springs(&mut k, &mut c, &dofs, &b, &kw, &cw);
-            }
-            mortar_points.push(points);
-        }
         if !k.iter().all(|x| x.is_finite()) {
             return Err(Error::invalid(
                 "track",
@@ -296,9 +314,19 @@ impl TrackModel {
             fastener_kc,
             mortar_points,
             mortar_model: track.mortar.model,
+            traditional_mortar: (
+                track.mortar.stiffness_n_per_m2,
+                track.mortar.damping_n_s_per_m2,
+            ),
+            subgrade: (
+                track.support.subgrade_stiffness_n_per_m2,
+                track.support.subgrade_damping_n_s_per_m2,
+            ),
             mass,
             stiffness: k,
             damping: c,
+            stiffness_without_fasteners,
+            damping_without_fasteners,
         })
     }
 
@@ -335,6 +363,86 @@ impl TrackModel {
                 offset: self.support_dof0,
                 weights: self.support.as_ref().map_or(Vec::new(), |s| s.eval(x)),
             },
+        }
+    }
+}
+
+/// Adds the mortar under one slab: the slab–slab and slab–support blocks by one product each,
+/// and the point forces' cosine sums for the support–support block (added once for all slabs).
+fn add_mortar(
+    k: &mut DMatrix<f64>,
+    c: &mut DMatrix<f64>,
+    s: &SlabPiece,
+    support: Option<&SineModes>,
+    support_dof0: usize,
+    points: &[MortarPoint],
+    sums: &mut (Vec<f64>, Vec<f64>),
+) {
+    let ns = s.modes.count();
+    let nsup = support.map_or(0, |m| m.count);
+    let np = points.len();
+    let mut b = DMatrix::zeros(np, ns + nsup);
+    let mut buf = vec![0.0; nsup];
+    for (p, pt) in points.iter().enumerate() {
+        for j in 0..ns {
+            b[(p, j)] = s.modes.shape(j, pt.x_m - s.start_m);
+        }
+        if let Some(sup) = support {
+            sup.eval_into(pt.x_m, &mut buf);
+            for (j, w) in buf.iter().enumerate() {
+                b[(p, ns + j)] = -w;
+            }
+        }
+    }
+    let x = b.columns(0, ns);
+    for (target, weights) in [
+        (
+            &mut *k,
+            points
+                .iter()
+                .map(|p| p.stiffness_n_per_m)
+                .collect::<Vec<_>>(),
+        ),
+        (
+            &mut *c,
+            points
+                .iter()
+                .map(|p| p.damping_n_s_per_m)
+                .collect::<Vec<_>>(),
+        ),
+    ] {
+        let mut wx = x.clone_owned();
+        for (p, w) in weights.iter().enumerate() {
+            wx.row_mut(p).scale_mut(*w);
+        }
+        let local = wx.tr_mul(&b); // ns × (ns + nsup)
+        for i in 0..ns {
+            for j in 0..ns {
+                target[(s.dof0 + i, s.dof0 + j)] += local[(i, j)];
+            }
+            for j in 0..nsup {
+                let v = local[(i, ns + j)];
+                target[(s.dof0 + i, support_dof0 + j)] += v;
+                target[(support_dof0 + j, s.dof0 + i)] += v;
+            }
+        }
+    }
+    if let Some(sup) = support {
+        let jmax = sums.0.len();
+        for pt in points {
+            let theta = std::f64::consts::PI * pt.x_m / sup.length_m;
+            let (s1, c1) = theta.sin_cos();
+            let (mut sj, mut cj) = (0.0f64, 1.0f64);
+            for j in 0..jmax {
+                if j > 0 && j % 64 == 0 {
+                    (sj, cj) = (j as f64 * theta).sin_cos();
+                }
+                sums.0[j] += pt.stiffness_n_per_m * cj;
+                sums.1[j] += pt.damping_n_s_per_m * cj;
+                let s_next = sj * c1 + cj * s1;
+                cj = cj * c1 - sj * s1;
+                sj = s_next;
+            }
         }
     }
 }

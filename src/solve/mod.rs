@@ -5,5 +5,6 @@ pub mod integrator;
 pub mod metrics;
 pub mod stability;
 pub mod system;
+pub mod track_operator;
 
 pub use system::{prepare, Channel, Histories, Prepared, RunInfo, RunOutput};

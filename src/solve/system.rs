@@ -12,6 +12,7 @@ use super::equilibrium::{static_equilibrium, StaticState};
 use super::integrator::Zhai;
 use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
+use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
 use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
@@ -469,8 +470,9 @@ impl Prepared {
         let track = &self.track;
         let nr = track.rail.count;
         let nt = track.dof();
-        let kt = row_scaled(&track.stiffness, &track.mass);
-        let ct = row_scaled(&track.damping, &track.mass);
+        let forces_op = TrackForces::new(self.params.run.track_operator, track);
+        let inv_mass: Vec<f64> = track.mass.iter().map(|m| 1.0 / m).collect();
+        let mut scratch = vec![0.0; 2 * nt];
         let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));
         let (mut at, mut at_prev) = (DVector::zeros(nt), DVector::zeros(nt));
 
@@ -563,16 +565,21 @@ impl Prepared {
                     }
                 };
             }
-            // Track accelerations.
-            at.gemv(-1.0, &kt, &xt, 0.0);
-            at.gemv(-1.0, &ct, &vt, 1.0);
+            // Track accelerations: a = M⁻¹ (f − K u − C u̇).
+            forces_op.apply(
+                xt.as_slice(),
+                vt.as_slice(),
+                at.as_mut_slice(),
+                &mut scratch,
+            );
             for j in 0..nw {
                 let f = forces[j];
                 at.rows_mut(0, nr)
                     .iter_mut()
                     .zip(&shapes[j])
-                    .for_each(|(a, y)| *a += f * y);
+                    .for_each(|(a, y)| *a -= f * y);
             }
+            at.iter_mut().zip(&inv_mass).for_each(|(a, im)| *a *= -im);
             // Vehicle accelerations.
             if let Some(vm) = veh {
                 av.copy_from(&gv);

@@ -1,0 +1,256 @@
+//! `slabtrack bench`: the performance figures of the engine, each measured against a baseline
+//! in the same process (never asserted in tests).
+//!
+//! 1. The paper baseline run (SPEC §11) with the structured track operator, best of N, against
+//!    the dense-matrix evaluation and the paper's per-spring evaluation (the reference), with
+//!    the largest difference of any channel relative to its peak.
+//! 2. Campaign throughput with 1 and 2 worker threads.
+//! 3. Peak resident memory of one run without time histories written.
+//! 4. Cost per step against track length (mode counts scaled with length) and mode counts.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::params::{Auto, RunParams, TrackOperator};
+use crate::solve::{prepare, RunOutput};
+use crate::validate::{bundled, PAPER_IMPROVED};
+
+/// Options of the benchmark.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Repetitions of the timed structured run (best is reported).
+    pub repeats: usize,
+    /// Skip the slow per-spring reference (minutes) and compare with the dense path only.
+    pub skip_direct: bool,
+    /// Runs per thread count in the throughput test.
+    pub campaign_runs: usize,
+}
+
+/// One timed evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    /// What was timed.
+    pub label: String,
+    /// Integration wall time (s) of one run (best of the repetitions).
+    pub seconds: f64,
+    /// Microseconds per step.
+    pub us_per_step: f64,
+    /// Time relative to the structured path.
+    pub ratio_to_structured: f64,
+    /// Largest |difference| of any history from the structured path, relative to its peak.
+    pub max_rel_diff: f64,
+}
+
+/// Cost of one model size.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scaling {
+    /// Track length (m).
+    pub length_m: f64,
+    /// NM, NMS, NMSS.
+    pub modes: (usize, usize, usize),
+    /// Degrees of freedom.
+    pub dof: usize,
+    /// Microseconds per step (best of 3).
+    pub us_per_step: f64,
+    /// Time of assembly, static solution and stability analysis (s).
+    pub prepare_s: f64,
+}
+
+/// The benchmark report.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Steps of the paper baseline.
+    pub steps: usize,
+    /// Preparation time of the baseline (assembly, static start, stability), s.
+    pub prepare_s: f64,
+    /// Paper baseline timings.
+    pub timings: Vec<Timing>,
+    /// Runs per second with 1 and 2 threads, and their ratio.
+    pub throughput: (f64, f64, f64),
+    /// Peak resident memory after one baseline run (MiB), if the OS reports it.
+    pub peak_rss_mib: Option<f64>,
+    /// Cost growth with track length.
+    pub length_scaling: Vec<Scaling>,
+    /// Cost growth with rail mode count (100 m).
+    pub mode_scaling: Vec<Scaling>,
+    /// Fitted exponent of cost per step against track length.
+    pub length_exponent: f64,
+}
+
+fn max_rel_diff(a: &RunOutput, b: &RunOutput) -> f64 {
+    a.histories
+        .channels
+        .iter()
+        .zip(&b.histories.channels)
+        .map(|(ca, cb)| {
+            let peak = cb.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let d = ca
+                .values
+                .iter()
+                .zip(&cb.values)
+                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+            if peak > 0.0 {
+                d / peak
+            } else {
+                d
+            }
+        })
+        .fold(0.0, f64::max)
+}
+
+fn timed_run(p: &RunParams, repeats: usize) -> Result<(RunOutput, f64, f64, usize, usize)> {
+    let t = Instant::now();
+    let prep = prepare(p)?;
+    let prepare_s = t.elapsed().as_secs_f64();
+    let mut best = f64::INFINITY;
+    let mut out = None;
+    for _ in 0..repeats.max(1) {
+        let o = prep.run()?;
+        best = best.min(o.info.wall_time_s);
+        out = Some(o);
+    }
+    let dof = prep.track.dof() + prep.vehicle.as_ref().map_or(0, |v| v.dof());
+    Ok((
+        out.expect("at least one run"),
+        best,
+        prepare_s,
+        prep.n_steps,
+        dof,
+    ))
+}
+
+/// Peak resident set size of this process (MiB), from /proc/self/status.
+pub fn peak_rss_mib() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+fn with_operator(p: &RunParams, op: TrackOperator) -> RunParams {
+    let mut q = p.clone();
+    q.run.track_operator = op;
+    q
+}
+
+fn scaled(base: &RunParams, length: f64, nm: usize, nmss: usize) -> RunParams {
+    let mut p = base.clone();
+    p.track.length_m = length;
+    p.run.end_front_wheel_m = length - 20.0;
+    p.run.window_front_wheel_m = [length - 60.0, length - 20.0];
+    p.run.modes.rail = Auto::Value(nm);
+    p.run.modes.support = Auto::Value(nmss);
+    p
+}
+
+/// Runs the benchmark; `progress` is told what is being measured.
+pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> {
+    let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    progress("paper baseline, structured track operator");
+    let (s_out, s_time, prepare_s, steps, _) = timed_run(&base, opts.repeats)?;
+    let peak_rss_mib = peak_rss_mib();
+    let mut timings = vec![Timing {
+        label: "structured (default)".into(),
+        seconds: s_time,
+        us_per_step: s_time / steps as f64 * 1e6,
+        ratio_to_structured: 1.0,
+        max_rel_diff: 0.0,
+    }];
+    let mut others = vec![(TrackOperator::Dense, "dense assembled matrices")];
+    if !opts.skip_direct {
+        others.push((
+            TrackOperator::Direct,
+            "direct per-spring (paper's equations, reference)",
+        ));
+    }
+    for (op, label) in others {
+        progress(label);
+        let (o, t, _, _, _) = timed_run(&with_operator(&base, op), 1)?;
+        timings.push(Timing {
+            label: label.into(),
+            seconds: t,
+            us_per_step: t / steps as f64 * 1e6,
+            ratio_to_structured: t / s_time,
+            max_rel_diff: max_rel_diff(&s_out, &o),
+        });
+    }
+
+    progress("campaign throughput, 1 and 2 threads");
+    let campaign: Vec<RunParams> = (0..opts.campaign_runs.max(2))
+        .map(|i| {
+            let mut p = base.clone();
+            p.irregularity.seed = 100 + i as u64;
+            p
+        })
+        .collect();
+    let mut rates = Vec::new();
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        let t = Instant::now();
+        pool.install(|| {
+            campaign
+                .par_iter()
+                .map(|p| prepare(p)?.run().map(|_| ()))
+                .collect::<Result<Vec<()>>>()
+        })?;
+        rates.push(campaign.len() as f64 / t.elapsed().as_secs_f64());
+    }
+
+    progress("cost against track length");
+    let mut length_scaling = Vec::new();
+    for (l, nm, nmss) in [(100.0, 200, 200), (200.0, 400, 400), (400.0, 800, 800)] {
+        let p = scaled(&base, l, nm, nmss);
+        let (o, t, prep_s, n, dof) = timed_run(&p, 1)?;
+        let _ = o;
+        length_scaling.push(Scaling {
+            length_m: l,
+            modes: (nm, 10, nmss),
+            dof,
+            us_per_step: t / n as f64 * 1e6,
+            prepare_s: prep_s,
+        });
+    }
+    let (x0, x1) = (
+        length_scaling[0].length_m.ln(),
+        length_scaling[2].length_m.ln(),
+    );
+    let (y0, y1) = (
+        length_scaling[0].us_per_step.ln(),
+        length_scaling[2].us_per_step.ln(),
+    );
+    let length_exponent = (y1 - y0) / (x1 - x0);
+
+    progress("cost against rail mode count");
+    let mut mode_scaling = Vec::new();
+    for nm in [100usize, 200, 400] {
+        let mut p = base.clone();
+        p.run.modes.rail = Auto::Value(nm);
+        p.run.dt_s = Auto::Auto;
+        p.run.end_front_wheel_m = 40.0;
+        p.run.window_front_wheel_m = [30.0, 40.0];
+        let (_, t, prep_s, n, dof) = timed_run(&p, 1)?;
+        mode_scaling.push(Scaling {
+            length_m: 100.0,
+            modes: (nm, 10, 200),
+            dof,
+            us_per_step: t / n as f64 * 1e6,
+            prepare_s: prep_s,
+        });
+    }
+    Ok(BenchReport {
+        steps,
+        prepare_s,
+        timings,
+        throughput: (rates[0], rates[1], rates[1] / rates[0]),
+        peak_rss_mib,
+        length_scaling,
+        mode_scaling,
+        length_exponent,
+    })
+}
