@@ -550,7 +550,7 @@ impl Prepared {
                     None => fixed_forces[j],
                     Some(_) => {
                         let zr: f64 = shapes[j].iter().zip(xt.iter()).map(|(a, b)| a * b).sum();
-                        if !(zr.abs() < 0.1) {
+                        if zr.is_nan() || zr.abs() >= 0.1 {
                             return Err(Error::Diverged {
                                 time_s: t,
                                 reason: format!("rail displacement under wheel {} is {zr:e} m: the integration is unstable or the parameters are unphysical", j + 1),

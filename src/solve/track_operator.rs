@@ -379,8 +379,8 @@ impl DirectTrack {
     pub fn new(t: &TrackModel) -> Self {
         let n = t.dof();
         let (mut diag_k, mut diag_c) = (vec![0.0; n], vec![0.0; n]);
-        for k in 0..t.rail.count {
-            diag_k[k] = t.rail.bending_omega2(k + 1);
+        for (k, d) in diag_k.iter_mut().enumerate().take(t.rail.count) {
+            *d = t.rail.bending_omega2(k + 1);
         }
         let mut springs = Vec::new();
         let slab_values = |s: usize, x: f64| {
@@ -456,7 +456,7 @@ impl DirectTrack {
 #[derive(Debug, Clone)]
 pub enum TrackForces {
     /// See [`StructuredTrack`].
-    Structured(StructuredTrack),
+    Structured(Box<StructuredTrack>),
     /// Dense assembled K and C.
     Dense(DMatrix<f64>, DMatrix<f64>),
     /// See [`DirectTrack`].
@@ -467,7 +467,7 @@ impl TrackForces {
     /// Prepares the evaluation of `kind` for a track.
     pub fn new(kind: TrackOperator, t: &TrackModel) -> Self {
         match kind {
-            TrackOperator::Structured => TrackForces::Structured(StructuredTrack::new(t)),
+            TrackOperator::Structured => TrackForces::Structured(Box::new(StructuredTrack::new(t))),
             TrackOperator::Dense => TrackForces::Dense(t.stiffness.clone(), t.damping.clone()),
             TrackOperator::Direct => TrackForces::Direct(DirectTrack::new(t)),
         }
