@@ -1,0 +1,241 @@
+//! Bad input is refused with an error (never a panic) whose message names the offending field
+//! path, in the library (`from_json_str`, `validate`, `prepare`) and through the CLI (`simulate`
+//! exits with code 2 and names the file and the field on stderr).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use slabtrack::solve::prepare;
+use slabtrack::{Error, RunParams};
+
+/// A small, valid run (30 m track, few modes) that the cases below spoil one field at a time.
+const SMALL: &str = r#"{
+  "track": { "length_m": 30.0, "mortar": { "unit_length_m": 0.05 } },
+  "irregularity": { "source": "none" },
+  "run": {
+    "modes": { "rail": 30, "slab": 4, "support": 20 },
+    "start_rear_wheel_m": 4.0, "end_front_wheel_m": 26.0,
+    "window_front_wheel_m": [24.0, 26.0], "observe_at_m": [15.0]
+  }
+}"#;
+
+/// SMALL with `patch` merged in (objects merge, anything else replaces).
+fn small_with(patch: &str) -> String {
+    let mut base: serde_json::Value = serde_json::from_str(SMALL).unwrap();
+    let patch: serde_json::Value = serde_json::from_str(patch).unwrap();
+    slabtrack::params::merge_json(&mut base, patch);
+    base.to_string()
+}
+
+/// Parses, validates and prepares; returns the first error.
+fn refuse(text: &str) -> Error {
+    let p = match RunParams::from_json_str(text, "case.json") {
+        Ok(p) => p,
+        Err(e) => return e,
+    };
+    if let Err(e) = p.validate() {
+        return e;
+    }
+    match prepare(&p) {
+        Err(e) => e,
+        Ok(_) => panic!("accepted: {text}"),
+    }
+}
+
+#[test]
+fn small_run_file_is_valid() {
+    let p = RunParams::from_json_str(SMALL, "small.json").expect("parse");
+    p.validate().expect("validate");
+}
+
+#[test]
+fn parse_errors_name_the_field_path() {
+    let cases: [(&str, &str, &[&str]); 6] = [
+        (
+            "unknown field",
+            r#"{"vehicle": {"car_mass_kg": 1}}"#,
+            &["vehicle", "car_mass_kg"],
+        ),
+        (
+            "wrong type",
+            r#"{"track": {"length_m": "long"}}"#,
+            &["track.length_m"],
+        ),
+        (
+            "wrong enum value",
+            r#"{"track": {"mortar": {"model": "spongy"}}}"#,
+            &["track.mortar.model", "spongy"],
+        ),
+        (
+            "wrong type in a list",
+            r#"{"track": {"defects": [{"start_m": 1.0, "length_m": "x"}]}}"#,
+            &["track.defects", "length_m"],
+        ),
+        (
+            "unknown preset",
+            r#"{"preset": "maglev"}"#,
+            &["preset", "maglev"],
+        ),
+        ("not JSON", r#"{"track": "#, &["line 1"]),
+    ];
+    for (what, text, needles) in cases {
+        let e = RunParams::from_json_str(text, "case.json").expect_err(what);
+        let msg = e.to_string();
+        assert!(
+            matches!(e, Error::Parse { .. }),
+            "{what}: expected a parse error, got {msg}"
+        );
+        assert!(
+            msg.contains("case.json"),
+            "{what}: message must name the file: {msg}"
+        );
+        for n in needles {
+            assert!(msg.contains(n), "{what}: message must contain `{n}`: {msg}");
+        }
+    }
+}
+
+#[test]
+fn invalid_values_name_the_field_path() {
+    let cases = [
+        (
+            "negative mass",
+            r#"{"vehicle": {"car_body_mass_kg": -26100}}"#,
+            "vehicle.car_body_mass_kg",
+        ),
+        (
+            "zero rail modulus",
+            r#"{"track": {"rail": {"youngs_modulus_pa": 0}}}"#,
+            "track.rail.youngs_modulus_pa",
+        ),
+        (
+            "negative fastener damping",
+            r#"{"track": {"fastener": {"damping_n_s_per_m": -1}}}"#,
+            "track.fastener.damping_n_s_per_m",
+        ),
+        (
+            "defect running past the track end",
+            r#"{"track": {"defects": [{"start_m": 25.0, "length_m": 10.0}]}}"#,
+            "track.defects.0.length_m",
+        ),
+        (
+            "defect starting beyond the track",
+            r#"{"track": {"defects": [{"start_m": 1.0, "length_m": 1.0},
+                                      {"start_m": 31.0, "length_m": 1.0}]}}"#,
+            "track.defects.1.start_m",
+        ),
+        (
+            "defect factor above 1",
+            r#"{"track": {"defects": [{"start_m": 10.0, "length_m": 1.0, "stiffness_factor": 2}]}}"#,
+            "track.defects.0.stiffness_factor",
+        ),
+        (
+            "observation point off the track",
+            r#"{"run": {"observe_at_m": [15.0, 40.0]}}"#,
+            "run.observe_at_m.1",
+        ),
+        (
+            "negative time step",
+            r#"{"run": {"dt_s": -1e-4}}"#,
+            "run.dt_s",
+        ),
+        (
+            "run ends beyond the track",
+            r#"{"run": {"end_front_wheel_m": 31.0}}"#,
+            "run.end_front_wheel_m",
+        ),
+        (
+            "time step above the stability limit",
+            r#"{"run": {"dt_s": 1e-2}}"#,
+            "run.dt_s",
+        ),
+    ];
+    for (what, patch, path) in cases {
+        let e = refuse(&small_with(patch));
+        let msg = e.to_string();
+        assert!(
+            msg.contains(path),
+            "{what}: message must name `{path}`: {msg}"
+        );
+    }
+    // The stability refusal is the typed variant and states the largest stable step.
+    match refuse(&small_with(r#"{"run": {"dt_s": 1e-2}}"#)) {
+        Error::UnstableTimeStep { dt_max_s, .. } => {
+            assert!(dt_max_s > 0.0 && dt_max_s < 1e-2, "limit {dt_max_s:e}")
+        }
+        e => panic!("expected UnstableTimeStep, got {e}"),
+    }
+}
+
+/// A fresh temporary directory for one CLI case.
+fn temp_dir(case: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "slabtrack-input-validation-{}-{case}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn cli_simulate_refuses_bad_run_files_with_exit_code_2() {
+    let cases = [
+        (
+            "unknown",
+            small_with(r#"{"vehicle": {"car_mass_kg": 1}}"#),
+            "car_mass_kg",
+        ),
+        (
+            "negative",
+            small_with(r#"{"vehicle": {"car_body_mass_kg": -1}}"#),
+            "vehicle.car_body_mass_kg",
+        ),
+        (
+            "defect",
+            small_with(r#"{"track": {"defects": [{"start_m": 25.0, "length_m": 10.0}]}}"#),
+            "track.defects.0.length_m",
+        ),
+        (
+            "unstable",
+            small_with(r#"{"run": {"dt_s": 1e-2}}"#),
+            "run.dt_s",
+        ),
+    ];
+    for (case, text, field) in cases {
+        let dir = temp_dir(case);
+        let file = dir.join(format!("{case}-run.json"));
+        std::fs::write(&file, text).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_slabtrack"))
+            .arg("simulate")
+            .arg(&file)
+            .arg("--out")
+            .arg(dir.join("out"))
+            .output()
+            .expect("run the slabtrack binary");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{case}: exit status {:?}, stderr: {stderr}",
+            out.status
+        );
+        assert!(
+            stderr.contains(&format!("{case}-run.json")),
+            "{case}: stderr must name the run file: {stderr}"
+        );
+        assert!(
+            stderr.contains(field),
+            "{case}: stderr must name `{field}`: {stderr}"
+        );
+        assert!(
+            !stderr.contains("panicked"),
+            "{case}: the binary panicked: {stderr}"
+        );
+        assert!(
+            !dir.join("out").join("metrics.json").exists(),
+            "{case}: a refused run must not write results"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
