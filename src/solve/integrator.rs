@@ -44,21 +44,23 @@ impl Zhai {
     }
 
     /// Spectral radius of one step applied to `ẍ + c ẋ + ω² x = 0` (c in 1/s, ω in rad/s).
+    ///
+    /// The amplification matrix is built on the dimensionless state `(x_n, Δt v_n, Δt² a_{n−1})`
+    /// with `Ω = ωΔt` and `ĉ = cΔt`, so its entries are of order one and its eigenvalues are
+    /// accurate to rounding (a dimensional matrix spans ten decades and misplaces them by ~1e-8).
     pub fn spectral_radius(&self, omega: f64, c: f64, dt: f64) -> f64 {
-        // State (x_n, v_n, a_{n−1}); a_n = −ω² x_n − c v_n.
-        let (w2, h) = (omega * omega, dt);
+        let (w2, ch) = ((omega * dt).powi(2), c * dt);
         let (psi, phi) = (self.psi, self.phi);
-        let ax = -w2;
-        let av = -c;
+        // Δt² a_n = −Ω² x_n − ĉ (Δt v_n)
         let m = nalgebra::Matrix3::new(
-            1.0 + (0.5 + psi) * h * h * ax,
-            h + (0.5 + psi) * h * h * av,
-            -psi * h * h,
-            (1.0 + phi) * h * ax,
-            1.0 + (1.0 + phi) * h * av,
-            -phi * h,
-            ax,
-            av,
+            1.0 - (0.5 + psi) * w2,
+            1.0 - (0.5 + psi) * ch,
+            -psi,
+            -(1.0 + phi) * w2,
+            1.0 - (1.0 + phi) * ch,
+            -phi,
+            -w2,
+            -ch,
             0.0,
         );
         m.complex_eigenvalues()
@@ -68,10 +70,7 @@ impl Zhai {
     }
 
     /// Largest stable step (s) for `ẍ + c ẋ + ω² x = 0`: bisection on the spectral radius
-    /// (≤ 1 + 1e-12), relative accuracy 1e-10. The search starts at `max(ω, c) Δt = 0.25`, where
-    /// the amplification matrix has well-separated eigenvalues (near Δt → 0 it has a double
-    /// eigenvalue at 1 that numerical eigenvalues resolve only to √ε); the scheme is stable for
-    /// all smaller steps.
+    /// (≤ 1 + 1e-12), relative accuracy 1e-10, searching upward from `max(ω, c) Δt = 0.25`.
     pub fn stable_dt(&self, omega: f64, c: f64) -> f64 {
         if omega <= 0.0 && c <= 0.0 {
             return f64::INFINITY;
@@ -79,7 +78,10 @@ impl Zhai {
         let rate = omega.max(c);
         let stable = |h: f64| self.spectral_radius(omega, c, h) <= 1.0 + 1e-12;
         let (mut lo, mut hi) = (0.25 / rate, 0.25 / rate);
-        while stable(hi) {
+        if !stable(lo) {
+            lo = 0.0;
+        }
+        while lo > 0.0 && stable(hi) {
             lo = hi;
             hi *= 2.0;
             if hi * rate > 1e3 {

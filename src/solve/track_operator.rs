@@ -38,17 +38,17 @@ macro_rules! dot_body {
         let n = $a.len().min($b.len());
         let (a, b) = (&$a[..n], &$b[..n]);
         let mut acc = [0.0f64; 8];
-        let chunks = n / 8;
-        for i in 0..chunks {
-            let j = 8 * i;
+        let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+        let (ra, rb) = (ca.remainder(), cb.remainder());
+        for (x, y) in ca.zip(cb) {
             for k in 0..8 {
-                acc[k] = $madd(a[j + k], b[j + k], acc[k]);
+                acc[k] = $madd(x[k], y[k], acc[k]);
             }
         }
         let mut s =
             ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-        for j in 8 * chunks..n {
-            s = $madd(a[j], b[j], s);
+        for (x, y) in ra.iter().zip(rb) {
+            s = $madd(*x, *y, s);
         }
         s
     }};
@@ -61,7 +61,33 @@ fn dot_portable(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn dot_fma(a: &[f64], b: &[f64]) -> f64 {
-    dot_body!(a, b, |x: f64, y: f64, z: f64| x.mul_add(y, z))
+    use std::arch::x86_64::*;
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    let (mut lo, mut hi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+    for (x, y) in ca.zip(cb) {
+        // SAFETY: each chunk holds 8 values; unaligned loads are allowed.
+        unsafe {
+            lo = _mm256_fmadd_pd(_mm256_loadu_pd(x.as_ptr()), _mm256_loadu_pd(y.as_ptr()), lo);
+            hi = _mm256_fmadd_pd(
+                _mm256_loadu_pd(x.as_ptr().add(4)),
+                _mm256_loadu_pd(y.as_ptr().add(4)),
+                hi,
+            );
+        }
+    }
+    // Same combination order as the portable version: lane k of `lo` is acc[k], of `hi` acc[4+k].
+    let pair = _mm256_add_pd(lo, hi);
+    let mut lanes = [0.0f64; 4];
+    // SAFETY: `lanes` holds four values.
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), pair) };
+    let mut s = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        s = x.mul_add(*y, s);
+    }
+    s
 }
 
 /// `y += alpha x` (fused multiply-add where the CPU has it, like [`dot`]).
