@@ -118,9 +118,6 @@ fn undamped_stability_limit_is_omega_dt_two() {
 }
 
 #[test]
-#[ignore = "engine bug: Zhai::spectral_radius builds the amplification matrix in dimensional \
-            units, so for ω ≳ 1e3 rad/s and c ≈ 0 its eigenvalue error (~1e-8) exceeds the 1e-12 \
-            threshold of stable_dt, which then returns 0.25/ω instead of 2/ω"]
 fn stable_dt_of_undamped_high_frequency_mode() {
     // The scheme depends only on ωΔt and cΔt, so stable_dt(ω, c)·ω must equal stable_dt(1, c/ω)
     // = 2 for c = 0 at every ω (hand derivation above). Tolerance 1e-8 (bisection accuracy).

@@ -208,9 +208,6 @@ fn auto_dt_is_safety_times_limit_and_runs() {
 }
 
 #[test]
-#[ignore = "engine bug: Zhai::stable_dt mis-judges undamped modes (see physics_integrator::\
-            stable_dt_of_undamped_high_frequency_mode); here it reports 3.6e-5 s instead of \
-            2/ω_max = 2.7e-4 s and refuses Δt = 1e-4 s"]
 fn undamped_track_limit_is_two_over_omega_max() {
     // Rail alone (fasteners at zero stiffness and damping, rigid base, moving force): no damping
     // anywhere on the rail, so the limit is the undamped ωΔt = 2 of its top mode, 2/ω_max
