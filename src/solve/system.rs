@@ -357,6 +357,8 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
     params.validate()?;
     let p = params;
     let speed = p.run.speed_m_s();
+    // Cheap checks of input files come before the assembly.
+    let profile = build_profile(p)?;
     let modes = resolve_modes(p);
     let (vehicle, wheel_offsets, forces) = match p.load {
         Load::Vehicle => {
@@ -433,7 +435,6 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
             format!("the run would take {n_steps} steps; shorten it or raise the time step"),
         ));
     }
-    let profile = build_profile(p)?;
     Ok(Prepared {
         params: p.clone(),
         speed_m_s: speed,
