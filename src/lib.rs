@@ -9,6 +9,8 @@ pub mod bench;
 pub mod error;
 pub mod model;
 pub mod params;
+pub mod sampling;
+pub mod sensitivity;
 pub mod solve;
 pub mod store;
 pub mod study;

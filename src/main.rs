@@ -3,11 +3,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use slabtrack::{solve, store, study, validate, RunParams, ENGINE_VERSION};
+use slabtrack::{sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION};
 
 #[derive(Parser)]
 #[command(
@@ -88,11 +90,47 @@ enum Command {
         /// Flush finished rows to DIR/parts after this many runs (or every 2 s).
         #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
         flush_rows: u64,
+        /// Run the study's base run at the points of this Parquet file (as written by
+        /// `sample`) instead of its axes or sampling.
+        #[arg(long)]
+        points: Option<PathBuf>,
+    },
+    /// Write the points of a sampled study to a Parquet file for external evaluation.
+    Sample {
+        /// Study file with "sampling" and "parameters".
+        study: PathBuf,
+        /// Output Parquet file: one column per parameter, design_block/index/step, run_id.
+        #[arg(long)]
+        out: PathBuf,
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        #[arg(long)]
+        allow_large: bool,
+    },
+    /// Sobol' indices (saltelli design) or Morris statistics (morris design) of metrics in a
+    /// results directory; prints the table, writes DIR/sensitivity_<metric>.{json,parquet}.
+    Analyze {
+        /// Results directory of `run` (its metrics.parquet).
+        dir: PathBuf,
+        /// Metric column(s) to analyse (repeat the option for several).
+        #[arg(long, required = true)]
+        metric: Vec<String>,
+        /// Bootstrap resamples of the confidence intervals (0: none).
+        #[arg(long, default_value_t = 1000)]
+        bootstrap: usize,
+        /// Confidence level of the percentile intervals.
+        #[arg(long, default_value_t = 0.95)]
+        confidence: f64,
+        /// Seed of the bootstrap resampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 
 /// Exit code of `run` when some runs failed (usage and plan errors exit with 2).
 const EXIT_RUNS_FAILED: u8 = 1;
+
+/// Exit code of `run` stopped by Ctrl-C (128 + SIGINT).
+const EXIT_INTERRUPTED: u8 = 130;
 
 fn plan_study(path: &Path, rows: usize, allow_large: bool) -> Result<()> {
     let plan = study::Plan::from_file(path, study::PlanOptions { allow_large })?;
@@ -100,12 +138,73 @@ fn plan_study(path: &Path, rows: usize, allow_large: bool) -> Result<()> {
     Ok(())
 }
 
-fn run_study(path: &Path, out: &Path, opts: study::RunOptions, allow_large: bool) -> Result<u8> {
+fn sample_study(path: &Path, out: &Path, allow_large: bool) -> Result<()> {
     let plan = study::Plan::from_file(path, study::PlanOptions { allow_large })?;
+    if plan.design.is_none() {
+        anyhow::bail!(
+            "{}: the study has no \"sampling\"; `sample` writes the points of a sampled study",
+            path.display()
+        );
+    }
+    study::write_points(&plan, out)?;
+    eprintln!(
+        "{}: wrote {} points to {}",
+        path.display(),
+        plan.runs.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn analyze(dir: &Path, metrics: &[String], boot: sensitivity::Bootstrap) -> Result<()> {
+    use sensitivity::file::{format_dropped, format_failures, format_table, write_report};
+    let table = sensitivity::file::DesignTable::read(&dir.join("metrics.parquet"))?;
+    let origin = table.path.display().to_string();
+    let observations = metrics
+        .iter()
+        .map(|m| table.observations(m))
+        .collect::<slabtrack::Result<Vec<_>>>()?;
+    eprint!("{}", format_failures(&table, 5).unwrap_or_default());
+    for (metric, obs) in metrics.iter().zip(observations) {
+        let a = sensitivity::analyze(&table.design, &obs, metric, &boot, &origin)?;
+        eprint!("{}", format_dropped(&a, 10).unwrap_or_default());
+        print!("{}", format_table(&a));
+        let (json, parquet) = write_report(dir, &a)?;
+        println!("wrote {} and {}\n", json.display(), parquet.display());
+    }
+    Ok(())
+}
+
+fn run_study(
+    path: &Path,
+    out: &Path,
+    points: Option<&Path>,
+    opts: study::RunOptions,
+    allow_large: bool,
+) -> Result<u8> {
+    let plan_opts = study::PlanOptions { allow_large };
+    let plan = match points {
+        None => study::Plan::from_file(path, plan_opts)?,
+        Some(p) => {
+            let s = study::Study::from_file(path)?;
+            study::Plan::with_points_file(s, &path.display().to_string(), p, plan_opts)?
+        }
+    };
     let bar = study::progress_bar(plan.runs.len() as u64);
     let summary = study::execute(&plan, out, &opts, &bar)?;
     bar.finish_and_clear();
     let s = &summary;
+    if s.interrupted {
+        eprintln!(
+            "interrupted: {} of {} runs finished ({} now); their rows are in {}/parts. Rerun the \
+             same command to resume.",
+            s.skipped + s.ran,
+            s.total,
+            s.ran,
+            out.display()
+        );
+        return Ok(EXIT_INTERRUPTED);
+    }
     if s.unchanged {
         eprintln!(
             "{}: all {} runs already finished; {} unchanged",
@@ -138,6 +237,23 @@ fn run_study(path: &Path, out: &Path, opts: study::RunOptions, allow_large: bool
         s.metrics_path.display()
     );
     Ok(EXIT_RUNS_FAILED)
+}
+
+/// A flag set by the first Ctrl-C (workers finish their runs, rows are flushed); a second
+/// Ctrl-C exits at once.
+fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let set = flag.clone();
+    let installed = ctrlc::set_handler(move || {
+        if set.swap(true, Ordering::SeqCst) {
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        eprintln!("\ninterrupt: finishing the runs in progress (Ctrl-C again to quit at once)");
+    });
+    if let Err(e) = installed {
+        eprintln!("warning: Ctrl-C will not stop the campaign cleanly: {e}");
+    }
+    flag
 }
 
 fn simulate(run: PathBuf, out: PathBuf) -> Result<()> {
@@ -307,15 +423,17 @@ fn main() -> ExitCode {
             retry_failed,
             allow_large,
             flush_rows,
+            points,
         } => {
             let opts = study::RunOptions {
                 jobs: jobs.map(|j| j as usize),
                 histories,
                 retry_failed,
                 flush_rows: flush_rows as usize,
+                cancel: Some(cancel_on_ctrl_c()),
                 ..Default::default()
             };
-            return match run_study(&study, &out, opts, allow_large) {
+            return match run_study(&study, &out, points.as_deref(), opts, allow_large) {
                 Ok(code) => ExitCode::from(code),
                 Err(e) => {
                     eprintln!("error: {e:#}");
@@ -323,6 +441,26 @@ fn main() -> ExitCode {
                 }
             };
         }
+        Command::Sample {
+            study,
+            out,
+            allow_large,
+        } => sample_study(&study, &out, allow_large),
+        Command::Analyze {
+            dir,
+            metric,
+            bootstrap,
+            confidence,
+            seed,
+        } => analyze(
+            &dir,
+            &metric,
+            sensitivity::Bootstrap {
+                resamples: bootstrap,
+                confidence,
+                seed,
+            },
+        ),
         Command::Simulate { run, out } => simulate(run, out),
         Command::Bench {
             repeats,

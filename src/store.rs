@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow::array::{ArrayRef, Float64Array, RecordBatch};
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::WriterProperties;
@@ -111,14 +111,22 @@ pub fn write_histories(
 
 /// Reads every record batch of a Parquet file.
 pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>> {
+    read_parquet_with_schema(path).map(|(_, batches)| batches)
+}
+
+/// Reads a Parquet file: its schema (with the file's key-value metadata) and every batch.
+pub fn read_parquet_with_schema(path: &Path) -> Result<(SchemaRef, Vec<RecordBatch>)> {
     let file = File::open(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
+    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
         .map_err(|e| store_err(path, e))?;
-    reader
+    let schema = builder.schema().clone();
+    let batches = builder
+        .build()
+        .map_err(|e| store_err(path, e))?
         .collect::<std::result::Result<Vec<_>, _>>()
-        .map_err(|e| store_err(path, e))
+        .map_err(|e| store_err(path, e))?;
+    Ok((schema, batches))
 }

@@ -18,7 +18,7 @@ use std::io::IsTerminal;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc;
+use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -44,6 +44,9 @@ pub struct RunOptions {
     pub flush_rows: usize,
     /// …or after this long, whichever comes first.
     pub flush_interval: Duration,
+    /// Set from outside (e.g. on SIGINT) to stop: runs in progress finish, no new run starts,
+    /// finished rows are flushed to a part, and [`Summary::interrupted`] is set.
+    pub cancel: Option<Arc<AtomicBool>>,
 }
 
 impl Default for RunOptions {
@@ -54,6 +57,7 @@ impl Default for RunOptions {
             retry_failed: false,
             flush_rows: 64,
             flush_interval: Duration::from_secs(2),
+            cancel: None,
         }
     }
 }
@@ -77,6 +81,9 @@ pub struct Summary {
     pub unchanged: bool,
     /// The first failed rows: (plan index, run id, reason).
     pub failures: Vec<(u64, String, String)>,
+    /// True when [`RunOptions::cancel`] stopped the campaign before every run finished: the
+    /// finished rows are in `DIR/parts`, `metrics.parquet` is not (re)written; rerun to resume.
+    pub interrupted: bool,
 }
 
 /// A progress bar for `total` runs on stderr, hidden when stderr is not a terminal.
@@ -140,7 +147,7 @@ fn process_alive(pid: &str) -> bool {
 }
 
 fn manifest(plan: &Plan) -> Value {
-    json!({
+    let mut m = json!({
         "engine_version": ENGINE_VERSION,
         "study_file": plan.file,
         "name": plan.study.name,
@@ -148,7 +155,11 @@ fn manifest(plan: &Plan) -> Value {
         "plan_digest": plan.digest(),
         "study": plan.study.to_json(),
         "base_resolved": plan.base_json,
-    })
+    });
+    if let Some(p) = &plan.points_file {
+        m["points_file"] = json!(p);
+    }
+    m
 }
 
 /// Writes `DIR/study.json`, or checks that the one there describes the same plan.
@@ -177,11 +188,17 @@ fn check_manifest(plan: &Plan, dir: &Path) -> Result<()> {
         )));
     }
     if theirs["plan_digest"] != mine["plan_digest"] {
-        let mut diffs: Vec<String> = ["base", "axes", "zip"]
+        let mut diffs: Vec<String> = ["base", "axes", "zip", "sampling", "parameters", "derived"]
             .iter()
             .filter(|k| theirs["study"][**k] != mine["study"][**k])
             .map(|k| format!("`{k}` differs"))
             .collect();
+        if theirs["points_file"] != mine["points_file"] {
+            diffs.push(format!(
+                "points file {} there, {} here",
+                theirs["points_file"], mine["points_file"]
+            ));
+        }
         if theirs["engine_version"] != mine["engine_version"] {
             diffs.push(format!(
                 "engine version {} there, {ENGINE_VERSION} here",
@@ -392,10 +409,29 @@ pub fn execute(
             Status::Ok => opts.histories && !histories_path(dir, &run.run_id).exists(),
         },
     };
-    let todo: Vec<&PlannedRun> = plan.runs.iter().filter(|r| needs_run(r)).collect();
+    let pending: Vec<&PlannedRun> = plan.runs.iter().filter(|r| needs_run(r)).collect();
     let total = plan.runs.len();
-    let skipped = total - todo.len();
-    let unchanged = todo.is_empty() && store.parts.is_empty() && store.metrics_path().exists();
+    let skipped = total - pending.len();
+    let unchanged = pending.is_empty() && store.parts.is_empty() && store.metrics_path().exists();
+    // A point repeated in a design (same run id) is computed once; its row is copied to the
+    // repeats' plan indices.
+    let mut todo: Vec<&PlannedRun> = Vec::with_capacity(pending.len());
+    let mut twins: BTreeMap<&str, Vec<u64>> = BTreeMap::new();
+    for run in &pending {
+        match twins.get_mut(run.run_id.as_str()) {
+            Some(more) => more.push(run.index),
+            None => {
+                twins.insert(run.run_id.as_str(), Vec::new());
+                todo.push(run);
+            }
+        }
+    }
+    let cancelled = || {
+        opts.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    };
+    let mut done_now = 0usize;
 
     progress.set_length(total as u64);
     progress.set_position(skipped as u64);
@@ -421,7 +457,7 @@ pub fn execute(
             scope.spawn(move || {
                 pool.install(|| {
                     todo.par_iter().for_each_with(tx, |tx, run| {
-                        if stop.load(Ordering::Relaxed) {
+                        if stop.load(Ordering::Relaxed) || cancelled() {
                             return;
                         }
                         let hist = hist_dir.map(|d| histories_path(d, &run.run_id));
@@ -435,11 +471,18 @@ pub fn execute(
                 let wait = opts.flush_interval.saturating_sub(last_flush.elapsed());
                 let due = match rx.recv_timeout(wait) {
                     Ok(item) => {
+                        let copies = &twins[item.0.run_id.as_str()];
                         if item.0.status == Status::Failed {
-                            failed_now += 1;
+                            failed_now += 1 + copies.len();
                             progress.set_message(format!("{failed_now} failed"));
                         }
-                        progress.inc(1);
+                        progress.inc(1 + copies.len() as u64);
+                        done_now += 1 + copies.len();
+                        for &index in copies {
+                            let mut row = item.0.clone();
+                            row.plan_index = index;
+                            buffer.push((row, item.1.clone()));
+                        }
                         buffer.push(item);
                         buffer.len() >= opts.flush_rows.max(1)
                             || last_flush.elapsed() >= opts.flush_interval
@@ -465,7 +508,8 @@ pub fn execute(
     if let Some(e) = first_error {
         return Err(e);
     }
-    if !unchanged {
+    let interrupted = done_now < pending.len();
+    if !unchanged && !interrupted {
         store.compact()?;
     }
     let failures: Vec<(u64, String, String)> = store
@@ -483,11 +527,12 @@ pub fn execute(
     Ok(Summary {
         total,
         skipped,
-        ran: todo.len(),
+        ran: done_now,
         ok: store.rows.len() - failures.len(),
         failed: failures.len(),
         metrics_path: store.metrics_path(),
         unchanged,
         failures: failures.into_iter().take(5).collect(),
+        interrupted,
     })
 }

@@ -13,9 +13,10 @@ use std::path::Path;
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
-use super::spec::{AxisSpec, RangeSpec, Study};
+use super::spec::{AxisSpec, DerivedSpec, RangeSpec, Study};
 use crate::error::{Error, Result};
 use crate::params::RunParams;
+use crate::sampling::{DesignInfo, DesignLabel};
 use crate::ENGINE_VERSION;
 
 /// Cap on the number of runs of a study that does not state `max_runs`.
@@ -121,6 +122,25 @@ pub struct Plan {
     pub groups: Vec<Vec<usize>>,
     /// Every run, in plan order.
     pub runs: Vec<PlannedRun>,
+    /// Derived fields, each with the index of the axis it follows.
+    pub derived: Vec<(DerivedSpec, usize)>,
+    /// The sampling design (sampled studies, and points files that record one).
+    pub design: Option<DesignInfo>,
+    /// Design label of every run, in plan order (empty for a grid or a points file without
+    /// `design_*` columns).
+    pub labels: Vec<DesignLabel>,
+    /// The points file the runs come from (`run --points`).
+    pub points_file: Option<String>,
+}
+
+/// The points of a sampled study or points file, before resolution: the axes (one per
+/// parameter, every value in run order) and, optionally, the design.
+#[derive(Debug, Clone)]
+pub(super) struct Points {
+    pub axes: Vec<Axis>,
+    pub labels: Vec<DesignLabel>,
+    pub design: Option<DesignInfo>,
+    pub points_file: Option<String>,
 }
 
 /// The engine's `major.minor` version (part of every run id).
@@ -176,11 +196,11 @@ pub fn unit_of_path(path: &str) -> Option<&'static str> {
 
 /// Rounds to 12 significant digits, so that counted range values are the decimals the user
 /// means (0.65 × 3 → 1.95, not 1.9500000000000002) and equal points of two studies share ids.
-fn tidy(x: f64) -> f64 {
+pub(super) fn tidy(x: f64) -> f64 {
     format!("{x:.11e}").parse().unwrap_or(x)
 }
 
-fn kind_name(v: &Value) -> &'static str {
+pub(super) fn kind_name(v: &Value) -> &'static str {
     match v {
         Value::Null => "null",
         Value::Bool(_) => "a boolean",
@@ -243,7 +263,7 @@ pub fn lookup<'a>(root: &'a Value, path: &str) -> std::result::Result<&'a Value,
 }
 
 /// Sets the value at a dotted path that [`lookup`] found.
-fn set_at(root: &mut Value, path: &str, new: Value) {
+pub(super) fn set_at(root: &mut Value, path: &str, new: Value) {
     let mut here = root;
     for seg in path.split('.') {
         here = match here {
@@ -259,22 +279,27 @@ fn set_at(root: &mut Value, path: &str, new: Value) {
 }
 
 /// Builds refusals that name the study file.
-struct Refuse<'a> {
-    file: &'a str,
+pub(super) struct Refuse<'a> {
+    pub file: &'a str,
 }
 
 impl Refuse<'_> {
-    fn at(&self, what: impl Into<String>, reason: impl Into<String>) -> Error {
+    pub(super) fn at(&self, what: impl Into<String>, reason: impl Into<String>) -> Error {
         Error::Parse {
             file: self.file.to_string(),
             path: what.into(),
             reason: reason.into(),
         }
     }
-    fn axis(&self, path: &str, reason: impl Into<String>) -> Error {
+    pub(super) fn axis(&self, path: &str, reason: impl Into<String>) -> Error {
         self.at(format!("axis '{path}'"), reason)
     }
-    fn value(&self, path: &str, value: impl fmt::Display, reason: impl Into<String>) -> Error {
+    pub(super) fn value(
+        &self,
+        path: &str,
+        value: impl fmt::Display,
+        reason: impl Into<String>,
+    ) -> Error {
         self.at(format!("axis '{path}' value {value}"), reason)
     }
 }
@@ -564,6 +589,10 @@ impl Plan {
             other => other,
         })?;
         let base_json = base.to_json();
+        if study.sampling.is_some() || !study.parameters.is_empty() {
+            let points = super::sampled::design_points(&r, &study, &base_json)?;
+            return Plan::from_points(study, file, base_json, points, opts);
+        }
 
         let mut seen = BTreeSet::new();
         for a in &study.axes {
@@ -580,6 +609,7 @@ impl Plan {
             .map(|spec| expand_axis(&r, spec, &base_json))
             .collect::<Result<_>>()?;
         let groups = groups(&r, &study, &axes)?;
+        let derived = super::sampled::check_derived(&r, &study, &base_json, &axes)?;
 
         let cap = study.max_runs.unwrap_or(DEFAULT_MAX_RUNS);
         let sizes: Vec<u64> = groups
@@ -626,7 +656,7 @@ impl Plan {
                     varied[i] = axes[i].values[d].clone();
                 }
             }
-            let run = resolve_point(&r, &base_json, &axes, index, varied)?;
+            let run = resolve_point(&r, &base_json, &axes, &derived, index, varied)?;
             if let Some(other) = ids.insert(run.run_id.clone(), index) {
                 return Err(r.at(
                     format!("runs {other} and {index}"),
@@ -648,7 +678,86 @@ impl Plan {
             axes,
             groups,
             runs,
+            derived,
+            design: None,
+            labels: Vec::new(),
+            points_file: None,
         })
+    }
+
+    /// Plans the study's base run at the points of a points file (`run --points`, as written
+    /// by `sample`): the file's points replace the study's axes or sampling; its `derived`
+    /// fields still apply.
+    pub fn with_points_file(
+        study: Study,
+        file: &str,
+        points: &Path,
+        opts: PlanOptions,
+    ) -> Result<Plan> {
+        let r = Refuse { file };
+        let base = RunParams::from_overrides(study.base.clone(), file).map_err(|e| match e {
+            Error::Parse { path, reason, .. } => r.at(format!("base.{path}"), reason),
+            other => other,
+        })?;
+        let base_json = base.to_json();
+        let pts = super::sampled::read_points(points, &base_json)?;
+        Plan::from_points(study, file, base_json, pts, opts)
+    }
+
+    /// Resolves explicit points: every axis zipped into one factor, repeated points allowed
+    /// (they share a run id and are run once).
+    fn from_points(
+        study: Study,
+        file: &str,
+        base_json: Value,
+        points: Points,
+        opts: PlanOptions,
+    ) -> Result<Plan> {
+        let r = Refuse { file };
+        let Points {
+            axes,
+            labels,
+            design,
+            points_file,
+        } = points;
+        let derived = super::sampled::check_derived(&r, &study, &base_json, &axes)?;
+        let total = axes.first().map_or(0, |a| a.values.len()) as u64;
+        let cap = study.max_runs.unwrap_or(DEFAULT_MAX_RUNS);
+        if total > cap.min(HARD_MAX_RUNS) && (!opts.allow_large || total > HARD_MAX_RUNS) {
+            return Err(r.at(
+                points_file.as_deref().unwrap_or("sampling"),
+                format!(
+                    "the design has {total} runs, above the cap of {cap}; reduce the samples,                      raise `max_runs`, or pass --allow-large (at most {HARD_MAX_RUNS})"
+                ),
+            ));
+        }
+        let runs = (0..total)
+            .map(|index| {
+                let varied = axes
+                    .iter()
+                    .map(|a| a.values[index as usize].clone())
+                    .collect();
+                resolve_point(&r, &base_json, &axes, &derived, index, varied)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Plan {
+            file: file.to_string(),
+            study,
+            base_json,
+            groups: vec![(0..axes.len()).collect()],
+            axes,
+            runs,
+            derived,
+            design,
+            labels,
+            points_file,
+        })
+    }
+
+    /// Number of runs that repeat an earlier point of the plan (sampled designs only).
+    pub fn repeated_points(&self) -> usize {
+        let ids: BTreeSet<&str> = self.runs.iter().map(|r| r.run_id.as_str()).collect();
+        self.runs.len() - ids.len()
     }
 
     /// Number of values of each factor of the product (zip groups count once).
@@ -671,6 +780,9 @@ impl Plan {
             h.update(run.run_id.as_bytes());
             h.update(b"\n");
         }
+        for l in &self.labels {
+            h.update(format!("{} {} {}\n", l.block, l.index, l.step).as_bytes());
+        }
         h.finalize().iter().map(|b| format!("{b:02x}")).collect()
     }
 
@@ -689,7 +801,20 @@ impl Plan {
             },
             ENGINE_VERSION
         );
-        for g in &self.groups {
+        if self.points_file.is_some() || self.design.is_some() {
+            out += &super::sampled::describe_design(self);
+        }
+        for (d, of) in &self.derived {
+            out += &format!(
+                "  derived {} = {} + {} × {}\n",
+                d.path, d.offset, d.scale, self.axes[*of].path
+            );
+        }
+        for g in self
+            .groups
+            .iter()
+            .filter(|_| self.labels.is_empty() && self.design.is_none())
+        {
             for (k, &i) in g.iter().enumerate() {
                 let a = &self.axes[i];
                 let zipped = if g.len() > 1 && k > 0 {
@@ -706,10 +831,16 @@ impl Plan {
             }
         }
         let mut header = vec!["index".to_string(), "run_id".to_string()];
+        if !self.labels.is_empty() {
+            header.extend(["block", "j", "step"].map(String::from));
+        }
         header.extend(self.axes.iter().map(|a| a.path.clone()));
         let mut table: Vec<Vec<String>> = vec![header];
         for run in self.runs.iter().take(rows) {
             let mut row = vec![run.index.to_string(), run.run_id.clone()];
+            if let Some(l) = self.labels.get(run.index as usize) {
+                row.extend([l.block.clone(), l.index.to_string(), l.step.to_string()]);
+            }
             row.extend(run.varied.iter().map(|v| v.to_string()));
             table.push(row);
         }
@@ -753,12 +884,22 @@ fn resolve_point(
     r: &Refuse,
     base_json: &Value,
     axes: &[Axis],
+    derived: &[(DerivedSpec, usize)],
     index: u64,
     varied: Vec<AxisValue>,
 ) -> Result<PlannedRun> {
     let mut value = base_json.clone();
     for (a, v) in axes.iter().zip(&varied) {
         set_at(&mut value, &a.path, v.to_json());
+    }
+    for (d, of) in derived {
+        if let AxisValue::Float(x) = varied[*of] {
+            set_at(
+                &mut value,
+                &d.path,
+                Value::from(tidy(d.offset + d.scale * x)),
+            );
+        }
     }
     // `shown` is the refused field with its value, for when the field is not an axis.
     let refuse = |field: &str, shown: String, reason: String| {

@@ -20,7 +20,9 @@ pub struct Study {
     /// The base run: a run-file object (optional `"preset"` plus overrides).
     #[serde(default = "empty_object")]
     pub base: Value,
-    /// Axes in file order; the first axis (or zip group) varies slowest.
+    /// Axes in file order; the first axis (or zip group) varies slowest. Empty in a sampled
+    /// study.
+    #[serde(default)]
     pub axes: Vec<AxisSpec>,
     /// Groups of axis paths varied together (equal lengths) instead of crossed.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -28,6 +30,95 @@ pub struct Study {
     /// Largest number of runs accepted without `--allow-large` (default 100 000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_runs: Option<u64>,
+    /// A sampling design over `parameters`, instead of grid `axes`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampling: Option<SamplingSpec>,
+    /// Sampled parameters (with `sampling`), in design order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parameters: Vec<ParameterSpec>,
+    /// Fields set from an axis or sampled parameter: `offset + scale × value`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub derived: Vec<DerivedSpec>,
+}
+
+/// `"sampling"`: the design of a sampled study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplingSpec {
+    /// The design.
+    pub method: crate::sampling::Method,
+    /// latin, sobol: number of points; saltelli: base samples N (N (d + 2) runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<u64>,
+    /// Seed of the design (ChaCha8); default 0.
+    #[serde(default)]
+    pub seed: u64,
+    /// morris: number of trajectories r (r (d + 1) runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectories: Option<u64>,
+    /// morris: grid levels p (even, default 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub levels: Option<u64>,
+    /// saltelli: source of the A and B matrices, `sobol` (default) or `latin`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<crate::sampling::SaltelliBase>,
+}
+
+/// Distribution names of a sampled parameter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DistributionName {
+    /// `low`, `high`.
+    Uniform,
+    /// `mean`, `std`, optional `clip`.
+    Normal,
+    /// `low`, `high` with 0 < low.
+    LogUniform,
+}
+
+/// One sampled parameter as written in the study file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterSpec {
+    /// Dotted path of a real-valued field of the run parameters.
+    pub path: String,
+    /// The distribution.
+    pub distribution: DistributionName,
+    /// uniform, log_uniform: lower bound.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub low: Option<f64>,
+    /// uniform, log_uniform: upper bound.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub high: Option<f64>,
+    /// normal: mean.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean: Option<f64>,
+    /// normal: standard deviation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub std: Option<f64>,
+    /// normal: optional clamp `[lo, hi]` of the values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip: Option<[f64; 2]>,
+}
+
+/// A derived field: `path` = `offset` + `scale` × (value of `of`), set at every point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DerivedSpec {
+    /// Dotted path of the real-valued field that is set.
+    pub path: String,
+    /// Path of the axis or sampled parameter it follows.
+    pub of: String,
+    /// Factor on the value of `of`.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Constant term.
+    #[serde(default)]
+    pub offset: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 fn empty_object() -> Value {

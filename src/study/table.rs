@@ -2,7 +2,9 @@
 //!
 //! Columns, in order: `run_id`, `plan_index`, one column per axis named by its path (Float64,
 //! UInt64 or Utf8), `status`, `reason`, `wall_time_s`, `engine_version`, `params_json`, then
-//! every metric (Float64, null for failed runs) in sorted order. Units are in the field
+//! every metric (Float64, null for failed runs) in sorted order. A sampled plan adds
+//! `design_block`, `design_index`, `design_step` after the axes (role `design`) and its design
+//! as the `design` schema metadata (JSON). Units are in the field
 //! metadata (`unit`); every field also says its `role` (`id`, `axis`, `run`, `metric`).
 
 use std::collections::BTreeMap;
@@ -102,28 +104,13 @@ fn field(name: &str, dt: DataType, nullable: bool, role: &str, unit: Option<&str
     Field::new(name, dt, nullable).with_metadata(meta)
 }
 
-/// The record batch of `rows` (metric columns: the union over the rows, sorted).
-pub fn to_batch(plan: &Plan, rows: &[&Row], units: &Units, path: &Path) -> Result<RecordBatch> {
-    let store_err = |e: arrow::error::ArrowError| Error::Store {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    };
-    let mut fields = vec![
-        field("run_id", DataType::Utf8, false, "id", None),
-        field("plan_index", DataType::UInt64, false, "id", None),
-    ];
-    let mut columns: Vec<ArrayRef> = vec![
-        Arc::new(StringArray::from_iter_values(
-            rows.iter().map(|r| r.run_id.as_str()),
-        )),
-        Arc::new(UInt64Array::from_iter_values(
-            rows.iter().map(|r| r.plan_index),
-        )),
-    ];
+/// The axis columns (role `axis`) and, for a design, the `design_block`, `design_index` and
+/// `design_step` columns (role `design`) of the runs at `indices`.
+pub fn point_columns(plan: &Plan, indices: &[u64]) -> (Vec<Field>, Vec<ArrayRef>) {
+    let mut fields = Vec::new();
+    let mut columns: Vec<ArrayRef> = Vec::new();
     for (i, axis) in plan.axes.iter().enumerate() {
-        let values = rows
-            .iter()
-            .map(|r| &plan.runs[r.plan_index as usize].varied[i]);
+        let values = indices.iter().map(|&k| &plan.runs[k as usize].varied[i]);
         let (dt, col): (DataType, ArrayRef) = match axis.kind {
             AxisKind::Float => (
                 DataType::Float64,
@@ -150,6 +137,63 @@ pub fn to_batch(plan: &Plan, rows: &[&Row], units: &Units, path: &Path) -> Resul
         fields.push(field(&axis.path, dt, false, "axis", axis.unit));
         columns.push(col);
     }
+    if !plan.labels.is_empty() {
+        let labels = || indices.iter().map(|&k| &plan.labels[k as usize]);
+        fields.extend([
+            field("design_block", DataType::Utf8, false, "design", None),
+            field("design_index", DataType::UInt64, false, "design", None),
+            field("design_step", DataType::UInt64, false, "design", None),
+        ]);
+        columns.extend([
+            Arc::new(StringArray::from_iter_values(
+                labels().map(|l| l.block.as_str()),
+            )) as ArrayRef,
+            Arc::new(UInt64Array::from_iter_values(labels().map(|l| l.index))),
+            Arc::new(UInt64Array::from_iter_values(labels().map(|l| l.step))),
+        ]);
+    }
+    (fields, columns)
+}
+
+/// Schema metadata of a plan's tables: engine version, study name and, for a design, the
+/// design (`design`, JSON) and points file (`points_file`).
+pub fn plan_metadata(plan: &Plan) -> BTreeMap<String, String> {
+    let mut meta = BTreeMap::from([
+        ("engine_version".to_string(), ENGINE_VERSION.to_string()),
+        ("study".to_string(), plan.study.name.clone()),
+    ]);
+    if let Some(d) = &plan.design {
+        let text = serde_json::to_string(d).expect("design serialises");
+        meta.insert(crate::sensitivity::file::DESIGN_KEY.to_string(), text);
+    }
+    if let Some(p) = &plan.points_file {
+        meta.insert("points_file".to_string(), p.clone());
+    }
+    meta
+}
+
+/// The record batch of `rows` (metric columns: the union over the rows, sorted).
+pub fn to_batch(plan: &Plan, rows: &[&Row], units: &Units, path: &Path) -> Result<RecordBatch> {
+    let store_err = |e: arrow::error::ArrowError| Error::Store {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let mut fields = vec![
+        field("run_id", DataType::Utf8, false, "id", None),
+        field("plan_index", DataType::UInt64, false, "id", None),
+    ];
+    let mut columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from_iter_values(
+            rows.iter().map(|r| r.run_id.as_str()),
+        )),
+        Arc::new(UInt64Array::from_iter_values(
+            rows.iter().map(|r| r.plan_index),
+        )),
+    ];
+    let indices: Vec<u64> = rows.iter().map(|r| r.plan_index).collect();
+    let (point_fields, point_cols) = point_columns(plan, &indices);
+    fields.extend(point_fields);
+    columns.extend(point_cols);
     fields.extend([
         field("status", DataType::Utf8, false, "run", None),
         field("reason", DataType::Utf8, true, "run", None),
@@ -190,11 +234,7 @@ pub fn to_batch(plan: &Plan, rows: &[&Row], units: &Units, path: &Path) -> Resul
                 .collect::<Vec<_>>(),
         )));
     }
-    let meta = BTreeMap::from([
-        ("engine_version".to_string(), ENGINE_VERSION.to_string()),
-        ("study".to_string(), plan.study.name.clone()),
-    ]);
-    let schema = Arc::new(Schema::new(fields).with_metadata(meta));
+    let schema = Arc::new(Schema::new(fields).with_metadata(plan_metadata(plan)));
     RecordBatch::try_new(schema, columns).map_err(store_err)
 }
 
@@ -212,13 +252,14 @@ fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Re
 }
 
 /// Reads the rows of a metrics file written by [`to_batch`]; rows whose run id is not in the
-/// plan are skipped. Returns the rows (with the plan's index) and the metric units.
+/// plan are skipped. Returns the rows (with the plan's index) and the metric units. A run id
+/// at several plan indices (a point repeated in a design) takes the stored `plan_index` when
+/// that is one of them.
 pub fn read_rows(plan: &Plan, path: &Path) -> Result<(Vec<Row>, Units)> {
-    let index: BTreeMap<&str, u64> = plan
-        .runs
-        .iter()
-        .map(|r| (r.run_id.as_str(), r.index))
-        .collect();
+    let mut index: BTreeMap<&str, Vec<u64>> = BTreeMap::new();
+    for r in &plan.runs {
+        index.entry(r.run_id.as_str()).or_default().push(r.index);
+    }
     let mut rows = Vec::new();
     let mut units = Units::new();
     for batch in crate::store::read_parquet(path)? {
@@ -239,10 +280,13 @@ pub fn read_rows(plan: &Plan, path: &Path) -> Result<(Vec<Row>, Units)> {
         let reason = column::<StringArray>(&batch, "reason", path)?;
         let wall = column::<Float64Array>(&batch, "wall_time_s", path)?;
         let version = column::<StringArray>(&batch, "engine_version", path)?;
+        let stored_index = column::<UInt64Array>(&batch, "plan_index", path)?;
         for i in 0..batch.num_rows() {
-            let Some(&plan_index) = index.get(ids.value(i)) else {
+            let Some(at) = index.get(ids.value(i)) else {
                 continue;
             };
+            let stored = stored_index.value(i);
+            let plan_index = if at.contains(&stored) { stored } else { at[0] };
             let status = match status.value(i) {
                 "ok" => Status::Ok,
                 _ => Status::Failed,
