@@ -63,6 +63,15 @@ pub enum Error {
         /// Underlying reason.
         reason: String,
     },
+    /// A figure could not be prepared or drawn (missing channel or column, unknown image format,
+    /// drawing failure).
+    #[error("{path}: {reason}")]
+    Plot {
+        /// Input or output file involved.
+        path: PathBuf,
+        /// What is wrong and what to change.
+        reason: String,
+    },
 }
 
 impl Error {

@@ -9,6 +9,7 @@ pub mod bench;
 pub mod error;
 pub mod model;
 pub mod params;
+pub mod plot;
 pub mod sampling;
 pub mod sensitivity;
 pub mod solve;

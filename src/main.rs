@@ -9,7 +9,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use slabtrack::{sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION};
+use slabtrack::{plot, sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION};
 
 #[derive(Parser)]
 #[command(
@@ -56,6 +56,49 @@ enum Command {
         /// Also run the mode-convergence study (NM, NMS, NMSS doubled; takes minutes).
         #[arg(long)]
         convergence: bool,
+        /// Also write the paper's Figure 4 and 5 and the irregularity PSD as PNGs into DIR.
+        #[arg(long, value_name = "DIR")]
+        plots: Option<PathBuf>,
+    },
+    /// Plot time histories: one panel per channel, several runs overlaid with a legend.
+    Plot {
+        /// Histories Parquet files (`simulate`'s histories.parquet, `run --histories`'
+        /// histories/run_id=<id>/data.parquet).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Output image: .png or .svg.
+        #[arg(long)]
+        out: PathBuf,
+        /// Channels, comma-separated, one panel each (default: every channel).
+        #[arg(long, value_delimiter = ',')]
+        channels: Vec<String>,
+        /// Legend labels, comma-separated, one per file (default: run id or directory name).
+        #[arg(long, value_delimiter = ',')]
+        labels: Vec<String>,
+        /// X axis: `time` (s) or `position` of the leading wheel (m).
+        #[arg(long, default_value = "time", value_parser = ["time", "position"])]
+        x: String,
+        /// Figure title.
+        #[arg(long, default_value = "")]
+        title: String,
+        /// Image size in pixels, WIDTHxHEIGHT (default 900 wide, 220 per row of panels).
+        #[arg(long)]
+        size: Option<String>,
+    },
+    /// Summarise a finished study directory: metric-vs-parameter PNGs and summary.md, written
+    /// next to its metrics.parquet.
+    Report {
+        /// Study output directory (of `slabtrack run`).
+        dir: PathBuf,
+        /// Axis on the x axis (default: the first numeric axis).
+        #[arg(long)]
+        x: Option<String>,
+        /// Axis with one line per value (default: the next axis not zipped with x; "" for none).
+        #[arg(long)]
+        lines: Option<String>,
+        /// Metrics to plot, comma-separated (default: the main metrics present).
+        #[arg(long, value_delimiter = ',')]
+        metrics: Vec<String>,
     },
     /// Expand a study file and print the number of runs and the first rows; runs nothing.
     Plan {
@@ -358,6 +401,43 @@ fn print_convergence(rows: &[validate::ConvergenceRow]) {
     }
 }
 
+fn plot_histories(
+    files: &[PathBuf],
+    labels: &[String],
+    out: &Path,
+    opts: plot::histories::HistoryOptions,
+) -> Result<()> {
+    let runs = plot::histories::read_runs(files, labels)?;
+    let figure = plot::histories::history_figure(&runs, &opts)?;
+    plot::render(&figure, out)?;
+    eprintln!(
+        "wrote {} ({} panels, {} runs)",
+        out.display(),
+        figure.panels.len(),
+        runs.len()
+    );
+    Ok(())
+}
+
+fn report(dir: &Path, opts: &plot::report::ReportOptions) -> Result<()> {
+    let r = plot::report::report(dir, opts)?;
+    let (runs, ok, failed) = r.counts;
+    eprintln!("{}: {runs} runs, {ok} ok, {failed} failed", dir.display());
+    for f in r.figures.iter().chain([&r.summary]) {
+        eprintln!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+fn validate_plots(dir: &Path) -> Result<()> {
+    let runs = validate::paper_figure_runs()?;
+    let written = plot::paper::write_paper_figures(&plot::paper::PaperRuns::from_runs(&runs), dir)?;
+    for f in written {
+        eprintln!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
 fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<()> {
     let r = slabtrack::bench::run(&opts, &|what| eprintln!("bench: {what} …"))?;
     println!(
@@ -475,7 +555,45 @@ fn main() -> ExitCode {
             },
             json,
         ),
-        Command::Validate { json, convergence } => (|| {
+        Command::Plot {
+            files,
+            out,
+            channels,
+            labels,
+            x,
+            title,
+            size,
+        } => (|| {
+            let opts = plot::histories::HistoryOptions {
+                channels: Some(channels),
+                x: x.parse().map_err(anyhow::Error::msg)?,
+                title,
+                size: size
+                    .map(|s| plot::parse_size(&s))
+                    .transpose()
+                    .map_err(|e| anyhow::anyhow!("--size: {e}"))?,
+                ..Default::default()
+            };
+            plot_histories(&files, &labels, &out, opts)
+        })(),
+        Command::Report {
+            dir,
+            x,
+            lines,
+            metrics,
+        } => report(
+            &dir,
+            &plot::report::ReportOptions {
+                x,
+                lines,
+                metrics: Some(metrics),
+            },
+        ),
+        Command::Validate {
+            json,
+            convergence,
+            plots,
+        } => (|| {
             let report = validate::run()?;
             print_validation(&report);
             let mut doc = serde_json::json!({ "engine_version": ENGINE_VERSION, "report": report });
@@ -486,6 +604,9 @@ fn main() -> ExitCode {
             }
             if let Some(path) = json {
                 store::write_json_atomic(&path, &doc)?;
+            }
+            if let Some(dir) = plots {
+                validate_plots(&dir)?;
             }
             Ok(())
         })(),

@@ -330,3 +330,38 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
         })
         .collect()
 }
+
+/// The runs behind the paper's Figures 4 and 5, each with its parameters. The improved run is
+/// also the intact track of Figure 5 (the same run file, observed at mid-track, which is the
+/// defect centre of `studies/paper-defect.json`).
+#[derive(Debug, Clone)]
+pub struct FigureRuns {
+    /// `studies/paper-improved.json`.
+    pub improved: (RunParams, RunOutput),
+    /// `studies/paper-traditional.json`.
+    pub traditional: (RunParams, RunOutput),
+    /// `studies/paper-defect.json` (1.95 m defect, factor 0, centred at mid-track).
+    pub defect: (RunParams, RunOutput),
+}
+
+/// Runs the three bundled paper cases of the figures (in parallel, about 1.5 s each).
+pub fn paper_figure_runs() -> Result<FigureRuns> {
+    let params = [
+        bundled(PAPER_IMPROVED, "studies/paper-improved.json")?,
+        bundled(PAPER_TRADITIONAL, "studies/paper-traditional.json")?,
+        bundled(PAPER_DEFECT, "studies/paper-defect.json")?,
+    ];
+    let mut outputs: Vec<RunOutput> = params
+        .par_iter()
+        .map(|p| prepare(p)?.run())
+        .collect::<Result<_>>()?;
+    let [improved, traditional, defect] = params;
+    let d = outputs.pop().expect("three runs");
+    let t = outputs.pop().expect("three runs");
+    let i = outputs.pop().expect("three runs");
+    Ok(FigureRuns {
+        improved: (improved, i),
+        traditional: (traditional, t),
+        defect: (defect, d),
+    })
+}
