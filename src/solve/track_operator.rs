@@ -64,27 +64,40 @@ unsafe fn dot_fma(a: &[f64], b: &[f64]) -> f64 {
     use std::arch::x86_64::*;
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    // Four independent 4-lane accumulators hide the FMA latency.
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
     let (ra, rb) = (ca.remainder(), cb.remainder());
-    let (mut lo, mut hi) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+    let mut acc = [_mm256_setzero_pd(); 4];
     for (x, y) in ca.zip(cb) {
-        // SAFETY: each chunk holds 8 values; unaligned loads are allowed.
+        for (k, slot) in acc.iter_mut().enumerate() {
+            // SAFETY: each chunk holds 16 values; unaligned loads are allowed.
+            unsafe {
+                *slot = _mm256_fmadd_pd(
+                    _mm256_loadu_pd(x.as_ptr().add(4 * k)),
+                    _mm256_loadu_pd(y.as_ptr().add(4 * k)),
+                    *slot,
+                );
+            }
+        }
+    }
+    let (ca4, cb4) = (ra.chunks_exact(4), rb.chunks_exact(4));
+    let (ra4, rb4) = (ca4.remainder(), cb4.remainder());
+    for (x, y) in ca4.zip(cb4) {
+        // SAFETY: each chunk holds 4 values.
         unsafe {
-            lo = _mm256_fmadd_pd(_mm256_loadu_pd(x.as_ptr()), _mm256_loadu_pd(y.as_ptr()), lo);
-            hi = _mm256_fmadd_pd(
-                _mm256_loadu_pd(x.as_ptr().add(4)),
-                _mm256_loadu_pd(y.as_ptr().add(4)),
-                hi,
+            acc[0] = _mm256_fmadd_pd(
+                _mm256_loadu_pd(x.as_ptr()),
+                _mm256_loadu_pd(y.as_ptr()),
+                acc[0],
             );
         }
     }
-    // Same combination order as the portable version: lane k of `lo` is acc[k], of `hi` acc[4+k].
-    let pair = _mm256_add_pd(lo, hi);
+    let sum = _mm256_add_pd(_mm256_add_pd(acc[0], acc[1]), _mm256_add_pd(acc[2], acc[3]));
     let mut lanes = [0.0f64; 4];
     // SAFETY: `lanes` holds four values.
-    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), pair) };
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), sum) };
     let mut s = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
-    for (x, y) in ra.iter().zip(rb) {
+    for (x, y) in ra4.iter().zip(rb4) {
         s = x.mul_add(*y, s);
     }
     s
