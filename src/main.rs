@@ -487,6 +487,22 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
     Ok(())
 }
 
+/// The error and its causes on one line, each cause once (a library error that already prints
+/// its source is not followed by the same text again).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&c);
+        }
+    }
+    text
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -516,7 +532,7 @@ fn main() -> ExitCode {
             return match run_study(&study, &out, points.as_deref(), opts, allow_large) {
                 Ok(code) => ExitCode::from(code),
                 Err(e) => {
-                    eprintln!("error: {e:#}");
+                    eprintln!("error: {}", error_chain(&e));
                     ExitCode::from(2)
                 }
             };
@@ -614,7 +630,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::from(2)
         }
     }

@@ -53,7 +53,10 @@ fn band_variance_closed_form_matches_quadrature() {
     // atan(Ω/Ω_c)/Ω_c] between 0.0524 and 6.283 rad/m = 4.035e-7 · (74.35 − 57.99) = 6.60e-6 m²
     // (σ ≈ 2.57 mm); ±1 % for the hand arithmetic.
     let v = GermanSpectrum::LOW.band_variance(2.0 * PI / 120.0, 2.0 * PI);
-    assert!((v / 6.60e-6 - 1.0).abs() < 0.01, "low 1–120 m variance {v:e} m²");
+    assert!(
+        (v / 6.60e-6 - 1.0).abs() < 0.01,
+        "low 1–120 m variance {v:e} m²"
+    );
 }
 
 /// Total variation of S' over [a, b] (∫|S''| dΩ) by fine finite differences, for the midpoint-rule
@@ -119,7 +122,10 @@ fn sampled_variance_matches_band_integral_within_riemann_error() {
             mean.abs() < 1e-12 * got.sqrt(),
             "no zero-frequency component: mean {mean:e}"
         );
-        assert!((n * dx - sample.period_m).abs() < 1e-9, "grid spans one period");
+        assert!(
+            (n * dx - sample.period_m).abs() < 1e-9,
+            "grid spans one period"
+        );
     }
 }
 

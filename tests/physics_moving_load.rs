@@ -16,8 +16,10 @@ const X_OBS: f64 = 10.0;
 const X_END: f64 = 19.9;
 
 fn params(dt: f64) -> RunParams {
-    let mut p = RunParams::default();
-    p.load = Load::MovingForce { force_n: FORCE };
+    let mut p = RunParams {
+        load: Load::MovingForce { force_n: FORCE },
+        ..Default::default()
+    };
     p.track.length_m = L;
     p.track.fastener.stiffness_n_per_m = 0.0;
     p.track.fastener.damping_n_s_per_m = 0.0;

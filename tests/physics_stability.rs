@@ -212,8 +212,10 @@ fn undamped_track_limit_is_two_over_omega_max() {
     // Rail alone (fasteners at zero stiffness and damping, rigid base, moving force): no damping
     // anywhere on the rail, so the limit is the undamped ωΔt = 2 of its top mode, 2/ω_max
     // (1e-8 relative: bisection accuracy). ω_30 = (30π/20)² sqrt(EI/m) = 7339 rad/s.
-    let mut p = RunParams::default();
-    p.load = slabtrack::params::Load::MovingForce { force_n: 1e3 };
+    let mut p = RunParams {
+        load: slabtrack::params::Load::MovingForce { force_n: 1e3 },
+        ..Default::default()
+    };
     p.track.length_m = 20.0;
     p.track.fastener.stiffness_n_per_m = 0.0;
     p.track.fastener.damping_n_s_per_m = 0.0;
