@@ -9,7 +9,7 @@ use slabtrack::model::slab::{free_free_root, FreeFreeModes};
 use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::model::vehicle::VehicleModel;
 use slabtrack::params::{Base, Track, Vehicle};
-use slabtrack::solve::stability::{omega_max_dense, LinearOperator};
+use slabtrack::solve::stability::omega_max_dense;
 
 /// Composite Gauss–Legendre on [a, b]: `panels` panels of `n` points (own wrapper around the
 /// engine's nodes; the nodes themselves are checked in `gauss_legendre_is_exact_for_polynomials`).
@@ -187,25 +187,6 @@ fn rail_modes_are_mass_normalised() {
     }
 }
 
-/// The assembled track as a linear operator (M diagonal, K, C dense).
-struct TrackOp<'a>(&'a TrackModel);
-impl LinearOperator for TrackOp<'_> {
-    fn dim(&self) -> usize {
-        self.0.dof()
-    }
-    fn mass(&self) -> &[f64] {
-        self.0.mass.as_slice()
-    }
-    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
-        let v = &self.0.stiffness * nalgebra::DVector::from_column_slice(x);
-        y.copy_from_slice(v.as_slice());
-    }
-    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
-        let v = &self.0.damping * nalgebra::DVector::from_column_slice(x);
-        y.copy_from_slice(v.as_slice());
-    }
-}
-
 #[test]
 fn rail_and_support_frequencies_match_closed_form() {
     // Fasteners and mortar at zero stiffness decouple the layers; then the rail modal stiffness
@@ -265,7 +246,7 @@ fn rail_and_support_frequencies_match_closed_form() {
     // matrix: 1e-12 relative.
     let slab_max = FreeFreeModes::new(6.45, 4300.0, 4e7, 6).omega2(5).sqrt();
     let want = want_max.max(slab_max);
-    let got = omega_max_dense(&TrackOp(&tm));
+    let got = omega_max_dense(&tm);
     assert!(
         ((got - want) / want).abs() < 1e-12,
         "ω_max dense {got}, expected {want}"

@@ -7,26 +7,8 @@ use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{Auto, IrregularitySource, Track};
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::prepare;
-use slabtrack::solve::stability::{omega_max_dense, stability_limit, LinearOperator};
+use slabtrack::solve::stability::{omega_max_dense, stability_limit};
 use slabtrack::{Error, RunParams};
-
-struct TrackOp<'a>(&'a TrackModel);
-impl LinearOperator for TrackOp<'_> {
-    fn dim(&self) -> usize {
-        self.0.dof()
-    }
-    fn mass(&self) -> &[f64] {
-        self.0.mass.as_slice()
-    }
-    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
-        let v = &self.0.stiffness * DVector::from_column_slice(x);
-        y.copy_from_slice(v.as_slice());
-    }
-    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
-        let v = &self.0.damping * DVector::from_column_slice(x);
-        y.copy_from_slice(v.as_slice());
-    }
-}
 
 #[test]
 fn lanczos_omega_max_equals_dense_on_track() {
@@ -50,9 +32,9 @@ fn lanczos_omega_max_equals_dense_on_track() {
         },
     ] {
         let tm = TrackModel::assemble(&t, counts, 0.05).expect("assemble");
-        let op = TrackOp(&tm);
-        let lanczos = stability_limit(&op, &Zhai::default()).omega_max;
-        let dense = omega_max_dense(&op);
+        let op = &tm;
+        let lanczos = stability_limit(op, &Zhai::default()).omega_max;
+        let dense = omega_max_dense(op);
         // Third opinion: nalgebra's symmetric eigensolver on M^{-1/2} K M^{-1/2} built here.
         let n = tm.dof();
         let a = DMatrix::from_fn(n, n, |i, j| {

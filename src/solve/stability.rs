@@ -21,6 +21,24 @@ pub trait LinearOperator {
     fn damping_mul(&self, x: &[f64], y: &mut [f64]);
 }
 
+/// The assembled track alone (no vehicle) as a linear operator.
+impl LinearOperator for crate::model::track::TrackModel {
+    fn dim(&self) -> usize {
+        self.dof()
+    }
+    fn mass(&self) -> &[f64] {
+        self.mass.as_slice()
+    }
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
+        let v = &self.stiffness * DVector::from_column_slice(x);
+        y.copy_from_slice(v.as_slice());
+    }
+    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
+        let v = &self.damping * DVector::from_column_slice(x);
+        y.copy_from_slice(v.as_slice());
+    }
+}
+
 /// Result of the stability analysis.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct StabilityLimit {
