@@ -1,0 +1,87 @@
+//! The three evaluations of the track forces (structured default, dense matrices, the paper's
+//! per-spring equations) give the same run to rounding, for every mortar model and base.
+
+use slabtrack::params::{merge_json, TrackOperator};
+use slabtrack::solve::{prepare, RunOutput};
+use slabtrack::RunParams;
+
+/// A short track with German irregularity and a defect across a slab joint; with different
+/// stiffness and damping factors the mortar damping is not proportional to its stiffness (the
+/// structured path then keeps separate damping blocks), with equal factors it is.
+fn params(op: TrackOperator, mortar: &str, base: &str, factors: (f64, f64)) -> RunParams {
+    let mut v = serde_json::json!({
+        "track": {
+            "length_m": 30,
+            "mortar": { "model": mortar, "unit_length_m": 0.05 },
+            "support": { "base": base },
+            "defects": if mortar == "traditional" {
+                serde_json::json!([])
+            } else {
+                serde_json::json!([{ "start_m": 12.0, "length_m": 1.7, "stiffness_factor": factors.0, "damping_factor": factors.1 }])
+            }
+        },
+        "run": {
+            "end_front_wheel_m": 26.0,
+            "window_front_wheel_m": [22.0, 26.0],
+            "modes": { "rail": 60, "slab": 6, "support": 60 },
+            "observe_at_m": [12.9, 15.0]
+        }
+    });
+    merge_json(
+        &mut v,
+        serde_json::json!({ "run": { "track_operator": serde_json::to_value(op).unwrap() } }),
+    );
+    RunParams::from_overrides(v, "test").expect("valid test parameters")
+}
+
+/// Largest |a − b| over all channels, relative to each channel's peak in b.
+fn max_rel_diff(a: &RunOutput, b: &RunOutput) -> f64 {
+    a.histories
+        .channels
+        .iter()
+        .zip(&b.histories.channels)
+        .map(|(ca, cb)| {
+            assert_eq!(ca.name, cb.name);
+            let peak = cb.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let d = ca
+                .values
+                .iter()
+                .zip(&cb.values)
+                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+            d / peak.max(f64::MIN_POSITIVE)
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn structured_dense_and_direct_agree_to_rounding() {
+    // The three paths sum the same terms in different orders; over ~1 600 steps the rounding
+    // differences (1e-16 per operation) grow to ~1e-12 of a peak. 1e-9 is the benchmark's
+    // stated equality and leaves three decades of margin while still catching any missing or
+    // misplaced coupling term (which would show at the 1e-3 level or above).
+    for (mortar, base, factors) in [
+        ("discrete", "support_layer", (0.3, 0.6)),
+        ("discrete", "support_layer", (0.0, 0.0)),
+        ("continuous", "support_layer", (0.3, 0.6)),
+        ("continuous", "support_layer", (0.5, 0.5)),
+        ("discrete", "rigid", (0.3, 0.6)),
+        ("traditional", "rigid", (1.0, 1.0)),
+    ] {
+        let run = |op| {
+            prepare(&params(op, mortar, base, factors))
+                .expect("prepare")
+                .run()
+                .expect("run")
+        };
+        let structured = run(TrackOperator::Structured);
+        for op in [TrackOperator::Dense, TrackOperator::Direct] {
+            let other = run(op);
+            let d = max_rel_diff(&structured, &other);
+            eprintln!("{mortar}/{base}/{factors:?}: structured vs {op:?}: {d:.3e}");
+            assert!(
+                d < 1e-9,
+                "{mortar}/{base}/{factors:?}: structured vs {op:?} differ by {d:e} of a peak"
+            );
+        }
+    }
+}
