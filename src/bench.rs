@@ -80,27 +80,6 @@ pub struct BenchReport {
     pub length_exponent: f64,
 }
 
-fn max_rel_diff(a: &RunOutput, b: &RunOutput) -> f64 {
-    a.histories
-        .channels
-        .iter()
-        .zip(&b.histories.channels)
-        .map(|(ca, cb)| {
-            let peak = cb.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let d = ca
-                .values
-                .iter()
-                .zip(&cb.values)
-                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            if peak > 0.0 {
-                d / peak
-            } else {
-                d
-            }
-        })
-        .fold(0.0, f64::max)
-}
-
 fn timed_run(p: &RunParams, repeats: usize) -> Result<(RunOutput, f64, f64, usize, usize)> {
     let t = Instant::now();
     let prep = prepare(p)?;
@@ -174,7 +153,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
             seconds: t,
             us_per_step: t / steps as f64 * 1e6,
             ratio_to_structured: t / s_time,
-            max_rel_diff: max_rel_diff(&s_out, &o),
+            max_rel_diff: s_out.histories.max_relative_difference(&o.histories),
         });
     }
 
@@ -206,8 +185,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     let mut length_scaling = Vec::new();
     for (l, nm, nmss) in [(100.0, 200, 200), (200.0, 400, 400), (400.0, 800, 800)] {
         let p = scaled(&base, l, nm, nmss);
-        let (o, t, prep_s, n, dof) = timed_run(&p, 1)?;
-        let _ = o;
+        let (_, t, prep_s, n, dof) = timed_run(&p, 1)?;
         length_scaling.push(Scaling {
             length_m: l,
             modes: (nm, 10, nmss),

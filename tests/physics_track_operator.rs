@@ -34,23 +34,18 @@ fn params(op: TrackOperator, mortar: &str, base: &str, factors: (f64, f64)) -> R
     RunParams::from_overrides(v, "test").expect("valid test parameters")
 }
 
-/// Largest |a − b| over all channels, relative to each channel's peak in b.
+/// Largest |a − b| over all channels, relative to each channel's peak in b; the two runs must
+/// have the same channels.
 fn max_rel_diff(a: &RunOutput, b: &RunOutput) -> f64 {
-    a.histories
-        .channels
-        .iter()
-        .zip(&b.histories.channels)
-        .map(|(ca, cb)| {
-            assert_eq!(ca.name, cb.name);
-            let peak = cb.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let d = ca
-                .values
-                .iter()
-                .zip(&cb.values)
-                .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            d / peak.max(f64::MIN_POSITIVE)
-        })
-        .fold(0.0, f64::max)
+    let names = |o: &RunOutput| {
+        o.histories
+            .channels
+            .iter()
+            .map(|c| c.name.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(names(a), names(b));
+    a.histories.max_relative_difference(&b.histories)
 }
 
 #[test]

@@ -90,6 +90,28 @@ impl Histories {
         self.channels.iter().find(|c| c.name == name)
     }
 
+    /// Largest |difference| of any channel from the same-named channel of `reference` (over
+    /// every step both have), relative to that channel's peak |x| in `reference`.
+    pub fn max_relative_difference(&self, reference: &Histories) -> f64 {
+        self.channels
+            .iter()
+            .filter_map(|c| Some((c, reference.channel(&c.name)?)))
+            .map(|(ca, cb)| {
+                let peak = cb.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let d = ca
+                    .values
+                    .iter()
+                    .zip(&cb.values)
+                    .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+                if peak > 0.0 {
+                    d / peak
+                } else {
+                    d
+                }
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// The recording window of a channel.
     pub fn window<'a>(&self, c: &'a Channel) -> &'a [f64] {
         if c.vehicle {
