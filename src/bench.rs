@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use crate::error::Result;
 use crate::params::{Auto, RunParams, TrackOperator};
+use crate::solve::track_operator::TrackForces;
 use crate::solve::{prepare, RunOutput};
 use crate::validate::{bundled, PAPER_IMPROVED};
 
@@ -27,6 +28,9 @@ pub struct BenchOptions {
     pub skip_direct: bool,
     /// Runs per thread count in the throughput test.
     pub campaign_runs: usize,
+    /// Measure the baseline run and the track operator only (skip throughput, memory and
+    /// scaling): the quick loop while optimising.
+    pub baseline_only: bool,
 }
 
 /// One timed evaluation.
@@ -59,6 +63,17 @@ pub struct Scaling {
     pub prepare_s: f64,
 }
 
+/// Cost of one evaluation of the track's internal forces `K u + C u̇` alone.
+#[derive(Debug, Clone, Serialize)]
+pub struct OperatorTiming {
+    /// Which evaluation.
+    pub label: String,
+    /// Microseconds per evaluation (best of 5 batches).
+    pub us_per_apply: f64,
+    /// Time relative to the structured evaluation.
+    pub ratio_to_structured: f64,
+}
+
 /// The benchmark report.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
@@ -68,6 +83,10 @@ pub struct BenchReport {
     pub prepare_s: f64,
     /// Paper baseline timings.
     pub timings: Vec<Timing>,
+    /// The track operator alone, per evaluation, on the baseline track.
+    pub operator: Vec<OperatorTiming>,
+    /// Kept eigenpairs of the structured path's support-mortar correction, of NMSS.
+    pub support_mortar_rank: (usize, usize),
     /// Runs per second with 1 and 2 threads, and their ratio.
     pub throughput: (f64, f64, f64),
     /// Peak resident memory after one baseline run (MiB), if the OS reports it.
@@ -107,6 +126,57 @@ pub fn peak_rss_mib() -> Option<f64> {
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+/// Best-of-5 time of `reps` evaluations of each track operator on the baseline track, at a
+/// fixed non-trivial state.
+fn operator_timings(
+    p: &RunParams,
+    skip_direct: bool,
+) -> Result<(Vec<OperatorTiming>, (usize, usize))> {
+    let prep = prepare(p)?;
+    let t = &prep.track;
+    let n = t.dof();
+    let u: Vec<f64> = (0..n).map(|i| 1e-4 * ((i as f64) * 0.37).sin()).collect();
+    let v: Vec<f64> = (0..n).map(|i| 1e-2 * ((i as f64) * 0.71).cos()).collect();
+    let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
+    let mut ops = vec![
+        (TrackOperator::Structured, "structured (default)"),
+        (TrackOperator::Dense, "dense assembled matrices"),
+    ];
+    if !skip_direct {
+        ops.push((TrackOperator::Direct, "direct per-spring (reference)"));
+    }
+    let mut res: Vec<OperatorTiming> = Vec::new();
+    let mut rank = (0, 0);
+    for (op, label) in ops {
+        let mut f = TrackForces::new(op, t);
+        if let TrackForces::Structured(s) = &f {
+            let (k, _, n) = s.support_mortar_rank();
+            rank = (k, n);
+        }
+        let reps = if op == TrackOperator::Direct {
+            20
+        } else {
+            2000
+        };
+        let mut best = f64::INFINITY;
+        for _ in 0..5 {
+            let clock = Instant::now();
+            for _ in 0..reps {
+                f.apply(&u, &v, &mut out, &mut scratch);
+                std::hint::black_box(&mut out);
+            }
+            best = best.min(clock.elapsed().as_secs_f64() / reps as f64);
+        }
+        let base = res.first().map_or(best * 1e6, |r| r.us_per_apply);
+        res.push(OperatorTiming {
+            label: label.into(),
+            us_per_apply: best * 1e6,
+            ratio_to_structured: best * 1e6 / base,
+        });
+    }
+    Ok((res, rank))
 }
 
 fn with_operator(p: &RunParams, op: TrackOperator) -> RunParams {
@@ -154,6 +224,23 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
             us_per_step: t / steps as f64 * 1e6,
             ratio_to_structured: t / s_time,
             max_rel_diff: s_out.histories.max_relative_difference(&o.histories),
+        });
+    }
+
+    progress("track operator alone");
+    let (operator, support_mortar_rank) = operator_timings(&base, opts.skip_direct)?;
+    if opts.baseline_only {
+        return Ok(BenchReport {
+            steps,
+            prepare_s,
+            timings,
+            operator,
+            support_mortar_rank,
+            throughput: (f64::NAN, f64::NAN, f64::NAN),
+            peak_rss_mib,
+            length_scaling: Vec::new(),
+            mode_scaling: Vec::new(),
+            length_exponent: f64::NAN,
         });
     }
 
@@ -225,6 +312,8 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         steps,
         prepare_s,
         timings,
+        operator,
+        support_mortar_rank,
         throughput: (rates[0], rates[1], rates[1] / rates[0]),
         peak_rss_mib,
         length_scaling,

@@ -7,6 +7,7 @@
 
 pub mod bench;
 pub mod error;
+pub mod kernels;
 pub mod model;
 pub mod params;
 pub mod plot;

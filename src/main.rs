@@ -39,6 +39,9 @@ enum Command {
         /// Also write the report as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Only the baseline run and the track operator (skip throughput, memory, scaling).
+        #[arg(long)]
+        baseline_only: bool,
     },
     /// Run one simulation from a run file (JSON: optional "preset" plus overrides).
     Simulate {
@@ -459,7 +462,24 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
             t.label, t.seconds, t.us_per_step, t.ratio_to_structured, t.max_rel_diff
         );
     }
+    println!(
+        "{:<50} {:>10} {:>12}",
+        "one evaluation of K u + C v", "us", "x structured"
+    );
+    for o in &r.operator {
+        println!(
+            "{:<50} {:>10.2} {:>12.1}",
+            o.label, o.us_per_apply, o.ratio_to_structured
+        );
+    }
+    println!(
+        "support-mortar block of the structured path: identity plus rank {} of {}",
+        r.support_mortar_rank.0, r.support_mortar_rank.1
+    );
     let (r1, r2, ratio) = r.throughput;
+    if r1.is_nan() {
+        return write_bench_json(&r, json);
+    }
     println!(
         "campaign throughput: {r1:.3} runs/s with -j 1, {r2:.3} runs/s with -j 2: x{ratio:.2}"
     );
@@ -478,6 +498,10 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
         "fitted exponent of cost per step in track length: {:.2}",
         r.length_exponent
     );
+    write_bench_json(&r, json)
+}
+
+fn write_bench_json(r: &slabtrack::bench::BenchReport, json: Option<PathBuf>) -> Result<()> {
     if let Some(path) = json {
         store::write_json_atomic(
             &path,
@@ -563,11 +587,13 @@ fn main() -> ExitCode {
             skip_direct,
             campaign_runs,
             json,
+            baseline_only,
         } => bench(
             slabtrack::bench::BenchOptions {
                 repeats,
                 skip_direct,
                 campaign_runs,
+                baseline_only,
             },
             json,
         ),

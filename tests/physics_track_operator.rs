@@ -80,3 +80,38 @@ fn structured_dense_and_direct_agree_to_rounding() {
         }
     }
 }
+
+/// The structured path writes the mortar's part of the support block as `σ I` plus a low-rank
+/// correction. For intact mortar of evenly spaced springs covering the whole support length
+/// (unit length 0.05 m divides every slab here, the 4.2 m last one included) the sine modes
+/// are orthogonal under the discrete sum — `Σ_p sin(jπx_p/l) sin(mπx_p/l) = (P/2) δ_jm` at the
+/// midpoints `x_p = (p + ½) l/P` (the DST-II orthogonality) — so the correction must vanish
+/// (rank 0). A 1.7 m defect changes the block over 1.7 m of 30 m only: its rank must be well
+/// below the mode count (the modes resolve 1.7 m with ~2·1.7/(2l/NMSS) ≈ 7 half-waves, plus the
+/// tail down to 1e-14), and the operator must still agree with the dense matrices.
+#[test]
+fn support_mortar_block_is_identity_plus_low_rank() {
+    use slabtrack::solve::track_operator::TrackForces;
+    let rank = |factors: (f64, f64), defect: bool| {
+        let mut p = params(
+            TrackOperator::Structured,
+            "discrete",
+            "support_layer",
+            factors,
+        );
+        if !defect {
+            p.track.defects.clear();
+        }
+        let prep = prepare(&p).expect("prepared");
+        match TrackForces::new(TrackOperator::Structured, &prep.track) {
+            TrackForces::Structured(s) => s.support_mortar_rank(),
+            _ => unreachable!("asked for the structured operator"),
+        }
+    };
+    let (k, c, n) = rank((1.0, 1.0), false);
+    assert_eq!((k, c, n), (0, None, 60), "intact uniform mortar");
+    let (k, c, n) = rank((0.3, 0.6), true);
+    assert!(k > 0 && k < n / 2, "defect: stiffness rank {k} of {n}");
+    let c = c.expect("damping not proportional with unequal factors");
+    assert!(c > 0 && c < n / 2, "defect: damping rank {c} of {n}");
+}

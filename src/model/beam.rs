@@ -80,6 +80,42 @@ impl SineModes {
         }
     }
 
+    /// [`eval_into`](Self::eval_into) at several positions at once, `outs[w]` for `xs[w]`:
+    /// the same arithmetic (so the same bits), with the recurrences of up to four positions
+    /// interleaved so they run in parallel instead of waiting on each other.
+    #[allow(clippy::needless_range_loop)] // k indexes every output at once
+    pub fn eval_many_into(&self, xs: &[f64], outs: &mut [Vec<f64>]) {
+        for (xc, oc) in xs.chunks(4).zip(outs.chunks_mut(4)) {
+            let w = xc.len();
+            let inside: [bool; 4] =
+                std::array::from_fn(|j| j < w && (0.0..=self.length_m).contains(&xc[j]));
+            let a = self.amplitude();
+            let theta: [f64; 4] = std::array::from_fn(|j| {
+                if inside[j] {
+                    PI * xc[j] / self.length_m
+                } else {
+                    0.0
+                }
+            });
+            let first: [(f64, f64); 4] = std::array::from_fn(|j| theta[j].sin_cos());
+            let (mut s, mut c) = (first.map(|f| f.0), first.map(|f| f.1));
+            let n = oc.iter().map(|o| o.len()).min().unwrap_or(0);
+            for k in 0..n {
+                if k > 0 && k % 64 == 0 {
+                    for j in 0..w {
+                        (s[j], c[j]) = ((k + 1) as f64 * theta[j]).sin_cos();
+                    }
+                }
+                for j in 0..w {
+                    oc[j][k] = if inside[j] { a * s[j] } else { 0.0 };
+                    let s_next = s[j] * first[j].1 + c[j] * first[j].0;
+                    c[j] = c[j] * first[j].1 - s[j] * first[j].0;
+                    s[j] = s_next;
+                }
+            }
+        }
+    }
+
     /// All `count` mode values at x.
     pub fn eval(&self, x: f64) -> Vec<f64> {
         let mut out = vec![0.0; self.count];

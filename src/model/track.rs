@@ -76,11 +76,10 @@ pub struct Probe {
 impl Probe {
     /// The read-out of a coordinate vector (displacement, velocity or acceleration).
     pub fn read(&self, u: &[f64]) -> f64 {
-        self.weights
-            .iter()
-            .zip(&u[self.offset..self.offset + self.weights.len()])
-            .map(|(w, x)| w * x)
-            .sum()
+        crate::kernels::dot(
+            &self.weights,
+            &u[self.offset..self.offset + self.weights.len()],
+        )
     }
 }
 

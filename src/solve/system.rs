@@ -14,6 +14,7 @@ use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
+use crate::kernels::{axpy, dot};
 use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSample};
@@ -493,7 +494,7 @@ impl Prepared {
         let track = &self.track;
         let nr = track.rail.count;
         let nt = track.dof();
-        let forces_op = TrackForces::new(self.params.run.track_operator, track);
+        let mut forces_op = TrackForces::new(self.params.run.track_operator, track);
         let inv_mass: Vec<f64> = track.mass.iter().map(|m| 1.0 / m).collect();
         let mut scratch = vec![0.0; 2 * nt];
         let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));
@@ -522,6 +523,7 @@ impl Prepared {
         let nw = self.wheel_offsets_m.len();
         let mut shapes = vec![vec![0.0; nr]; nw];
         let mut forces = vec![0.0; nw];
+        let mut wheel_x = vec![0.0; nw];
 
         // Observation.
         let steps = self.n_steps + 1;
@@ -566,13 +568,16 @@ impl Prepared {
             let t = n as f64 * dt;
             let front = self.front_start_m + v * t;
             let fade = fade_in(t, self.params.run.fade_in_s);
+            for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
+                *xw = front - off;
+            }
+            track.rail.eval_many_into(&wheel_x, &mut shapes);
             for j in 0..nw {
-                let x = front - self.wheel_offsets_m[j];
-                track.rail.eval_into(x, &mut shapes[j]);
+                let x = wheel_x[j];
                 forces[j] = match veh {
                     None => fixed_forces[j],
                     Some(_) => {
-                        let zr: f64 = shapes[j].iter().zip(xt.iter()).map(|(a, b)| a * b).sum();
+                        let zr = dot(&shapes[j], &xt.as_slice()[..nr]);
                         if zr.is_nan() || zr.abs() >= 0.1 {
                             return Err(Error::Diverged {
                                 time_s: t,
@@ -596,11 +601,7 @@ impl Prepared {
                 &mut scratch,
             );
             for j in 0..nw {
-                let f = forces[j];
-                at.rows_mut(0, nr)
-                    .iter_mut()
-                    .zip(&shapes[j])
-                    .for_each(|(a, y)| *a -= f * y);
+                axpy(-forces[j], &shapes[j], &mut at.as_mut_slice()[..nr]);
             }
             at.iter_mut().zip(&inv_mass).for_each(|(a, im)| *a *= -im);
             // Vehicle accelerations.

@@ -1,10 +1,15 @@
 //! Evaluation of the track's internal generalised forces `K u + C u̇` at every step, three ways:
 //!
-//! * [`TrackOperator::Structured`] (default): the fastener layer in physical space (rail and
-//!   slab displacement at each fastener, fastener force, back-projection, one pass over the
-//!   fastener mode table), slab and support blocks dense but only where they couple, and the
-//!   mortar damping folded into the stiffness product where it is proportional
-//!   (`C = α K` ⇒ `K u + C u̇ = K (u + α u̇)`).
+//! * [`TrackOperator::Structured`] (default), which uses the structure of the track:
+//!   - the fastener layer in physical space: rail displacement at the evenly spaced fasteners
+//!     and the back-projection of the fastener forces by chirp-z FFTs
+//!     ([`UniformSineSeries`]), slab displacement from each slab's few modes;
+//!   - the mortar's part of the support block as a multiple of the identity plus a low-rank
+//!     correction ([`ShiftedLowRank`]; rank 0 for intact uniform mortar);
+//!   - the slab–support coupling of all slabs as one stacked block, read once per step for
+//!     both directions;
+//!   - the mortar damping folded into the stiffness product where it is proportional
+//!     (`C = α K` ⇒ `K u + C u̇ = K (u + α u̇)`).
 //! * [`TrackOperator::Dense`]: the assembled dense matrices (what a straightforward
 //!   implementation does).
 //! * [`TrackOperator::Direct`]: the paper's formulation evaluated literally, every fastener
@@ -15,116 +20,11 @@
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
+use super::sine_series::UniformSineSeries;
+use crate::kernels::{axpy, dot, rows};
+
 use crate::model::track::TrackModel;
 use crate::params::{MortarModel, TrackOperator};
-
-/// Dot product. Fixed summation order (eight interleaved partial sums), so results do not
-/// depend on threads; on x86-64 with AVX2 and FMA a fused multiply-add version is used (chosen
-/// once per process from the CPU, so one machine always computes the same bits).
-#[inline]
-pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { dot_fma(a, b) };
-        }
-    }
-    dot_portable(a, b)
-}
-
-macro_rules! dot_body {
-    ($a:expr, $b:expr, $madd:expr) => {{
-        let n = $a.len().min($b.len());
-        let (a, b) = (&$a[..n], &$b[..n]);
-        let mut acc = [0.0f64; 8];
-        let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-        let (ra, rb) = (ca.remainder(), cb.remainder());
-        for (x, y) in ca.zip(cb) {
-            for k in 0..8 {
-                acc[k] = $madd(x[k], y[k], acc[k]);
-            }
-        }
-        let mut s =
-            ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-        for (x, y) in ra.iter().zip(rb) {
-            s = $madd(*x, *y, s);
-        }
-        s
-    }};
-}
-
-fn dot_portable(a: &[f64], b: &[f64]) -> f64 {
-    dot_body!(a, b, |x: f64, y: f64, z: f64| x * y + z)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn dot_fma(a: &[f64], b: &[f64]) -> f64 {
-    use std::arch::x86_64::*;
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    // Four independent 4-lane accumulators hide the FMA latency.
-    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    let mut acc = [_mm256_setzero_pd(); 4];
-    for (x, y) in ca.zip(cb) {
-        for (k, slot) in acc.iter_mut().enumerate() {
-            // SAFETY: each chunk holds 16 values; unaligned loads are allowed.
-            unsafe {
-                *slot = _mm256_fmadd_pd(
-                    _mm256_loadu_pd(x.as_ptr().add(4 * k)),
-                    _mm256_loadu_pd(y.as_ptr().add(4 * k)),
-                    *slot,
-                );
-            }
-        }
-    }
-    let (ca4, cb4) = (ra.chunks_exact(4), rb.chunks_exact(4));
-    let (ra4, rb4) = (ca4.remainder(), cb4.remainder());
-    for (x, y) in ca4.zip(cb4) {
-        // SAFETY: each chunk holds 4 values.
-        unsafe {
-            acc[0] = _mm256_fmadd_pd(
-                _mm256_loadu_pd(x.as_ptr()),
-                _mm256_loadu_pd(y.as_ptr()),
-                acc[0],
-            );
-        }
-    }
-    let sum = _mm256_add_pd(_mm256_add_pd(acc[0], acc[1]), _mm256_add_pd(acc[2], acc[3]));
-    let mut lanes = [0.0f64; 4];
-    // SAFETY: `lanes` holds four values.
-    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), sum) };
-    let mut s = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
-    for (x, y) in ra4.iter().zip(rb4) {
-        s = x.mul_add(*y, s);
-    }
-    s
-}
-
-/// `y += alpha x` (fused multiply-add where the CPU has it, like [`dot`]).
-#[inline]
-pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { axpy_fma(alpha, x, y) };
-        }
-    }
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn axpy_fma(alpha: f64, x: &[f64], y: &mut [f64]) {
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi = alpha.mul_add(*xi, *yi);
-    }
-}
 
 /// A dense block stored row-major.
 #[derive(Debug, Clone)]
@@ -149,20 +49,132 @@ impl Block {
         &self.data[i * self.cols..(i + 1) * self.cols]
     }
 
+    /// Rows `i..i+R` in one pass (see [`rows`]): returns their dot products with `x` (`DOT`)
+    /// and adds `Σ_r alpha_r row_r` to `y` (`AXPY`).
+    fn group<const R: usize, const DOT: bool, const AXPY: bool>(
+        &self,
+        i: usize,
+        x: &[f64],
+        alpha: &[f64],
+        y: &mut [f64],
+    ) -> [f64; R] {
+        let rs: [&[f64]; R] = std::array::from_fn(|r| self.row(i + r));
+        let a: [f64; R] = std::array::from_fn(|r| if AXPY { alpha[r] } else { 0.0 });
+        rows::<R, DOT, AXPY>(rs, x, a, y)
+    }
+
+    /// `y_rows += B x_cols` (`DOT`) and `y_cols += Bᵀ x_rows` (`AXPY`) in one pass over B,
+    /// four rows at a time.
+    fn sweep<const DOT: bool, const AXPY: bool>(
+        &self,
+        x_cols: &[f64],
+        y_rows: &mut [f64],
+        x_rows: &[f64],
+        y_cols: &mut [f64],
+    ) {
+        let mut i = 0;
+        while i < self.rows {
+            let left = self.rows - i;
+            let a = if AXPY { &x_rows[i..] } else { &[][..] };
+            let d: &[f64] = if left >= 4 {
+                &self.group::<4, DOT, AXPY>(i, x_cols, a, y_cols)
+            } else if left >= 2 {
+                &self.group::<2, DOT, AXPY>(i, x_cols, a, y_cols)
+            } else {
+                &self.group::<1, DOT, AXPY>(i, x_cols, a, y_cols)
+            };
+            if DOT {
+                for (yr, dr) in y_rows[i..].iter_mut().zip(d) {
+                    *yr += dr;
+                }
+            }
+            i += d.len();
+        }
+    }
+
     /// `y += B x`.
     fn mul_add(&self, x: &[f64], y: &mut [f64]) {
-        for (i, yi) in y.iter_mut().enumerate().take(self.rows) {
-            *yi += dot(self.row(i), x);
-        }
+        self.sweep::<true, false>(x, y, &[], &mut []);
     }
 
     /// `y_rows += B x_cols` and `y_cols += Bᵀ x_rows` in one pass over B.
     fn mul_add_both(&self, x_cols: &[f64], y_rows: &mut [f64], x_rows: &[f64], y_cols: &mut [f64]) {
-        for i in 0..self.rows {
-            let r = self.row(i);
-            y_rows[i] += dot(r, x_cols);
-            axpy(x_rows[i], r, y_cols);
+        self.sweep::<true, true>(x_cols, y_rows, x_rows, y_cols);
+    }
+}
+
+/// A symmetric matrix as `σ I + V diag(w) Vᵀ`: the CA mortar's part of the support block.
+///
+/// Uniform intact mortar under sine modes is a multiple of the identity (the modes are
+/// orthogonal under the discrete sum over evenly spaced springs, and under the integral for
+/// continuous mortar); a defect, a cut last slab or a different unit length change it only over a
+/// short stretch of track, which the modes resolve with a few dozen functions. So the
+/// eigenvalues cluster at one value σ (their median) and only the eigenpairs away from it are
+/// kept: those within `1e-14` of the largest eigenvalue's magnitude are dropped, which changes a
+/// product by less than `n · 1e-14` of its scale (n = 200: 2e-12, far inside the 1e-9 the
+/// operator is held to; tested against the dense and per-spring paths).
+#[derive(Debug, Clone)]
+struct ShiftedLowRank {
+    shift: f64,
+    /// Kept eigenvectors as rows.
+    vectors: Block,
+    /// Their eigenvalues minus the shift.
+    weights: Vec<f64>,
+    /// Work space: the projections `Vᵀ x`.
+    proj: Vec<f64>,
+}
+
+impl ShiftedLowRank {
+    fn new(m: DMatrix<f64>) -> Self {
+        let n = m.nrows();
+        if n == 0 {
+            return ShiftedLowRank {
+                shift: 0.0,
+                vectors: Block::from_fn(0, 0, |_, _| 0.0),
+                weights: Vec::new(),
+                proj: Vec::new(),
+            };
         }
+        // Symmetrise the rounding of the assembly before the eigen-decomposition.
+        let sym = (&m + m.transpose()) * 0.5;
+        let eig = sym.symmetric_eigen();
+        let mut sorted: Vec<f64> = eig.eigenvalues.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        let shift = sorted[n / 2];
+        let scale = sorted.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let keep: Vec<usize> = (0..n)
+            .filter(|&i| (eig.eigenvalues[i] - shift).abs() > 1e-14 * scale)
+            .collect();
+        let vectors = Block::from_fn(keep.len(), n, |r, j| eig.eigenvectors[(j, keep[r])]);
+        let weights: Vec<f64> = keep.iter().map(|&i| eig.eigenvalues[i] - shift).collect();
+        ShiftedLowRank {
+            shift,
+            vectors,
+            proj: vec![0.0; weights.len()],
+            weights,
+        }
+    }
+
+    /// `y += (σ I + V diag(w) Vᵀ) x`.
+    fn mul_add(&mut self, x: &[f64], y: &mut [f64]) {
+        for (yi, xi) in y.iter_mut().zip(x) {
+            *yi += self.shift * xi;
+        }
+        if self.weights.is_empty() {
+            return;
+        }
+        self.proj.iter_mut().for_each(|p| *p = 0.0);
+        self.vectors.mul_add(x, &mut self.proj);
+        for (p, w) in self.proj.iter_mut().zip(&self.weights) {
+            *p *= w;
+        }
+        self.vectors
+            .sweep::<false, true>(&[], &mut [], &self.proj, y);
+    }
+
+    /// Number of kept eigenpairs.
+    fn rank(&self) -> usize {
+        self.weights.len()
     }
 }
 
@@ -174,10 +186,6 @@ struct SlabBlocks {
     /// Slab–slab stiffness and damping (bending + mortar, no fasteners).
     kss: Block,
     css: Block,
-    /// Slab–support stiffness; damping is `alpha ·` it where proportional, else `csf`.
-    ksf: Block,
-    alpha: Option<f64>,
-    csf: Option<Block>,
 }
 
 /// The structured evaluation.
@@ -187,8 +195,10 @@ pub struct StructuredTrack {
     nr: usize,
     rail_k_diag: Vec<f64>,
     rail_c_diag: Vec<f64>,
-    /// Rail mode values at each fastener, row-major (fastener × rail mode).
-    rail_at_fastener: Block,
+    /// The rail's sine series at the (uniformly spaced) fasteners and its adjoint.
+    rail_at_fasteners: UniformSineSeries,
+    /// Rail displacement combination `k z + c ż` at each fastener, then the fastener force.
+    fastener_force: Vec<f64>,
     /// (slab index, slab mode values) at each fastener.
     slab_at_fastener: Vec<(usize, Vec<f64>)>,
     kf: f64,
@@ -196,12 +206,18 @@ pub struct StructuredTrack {
     slabs: Vec<SlabBlocks>,
     support_dof0: usize,
     nsup: usize,
-    /// Support block: diagonal (bending + subgrade) and mortar part.
+    /// Support block: diagonal (bending + subgrade) and the mortar's part.
     sup_k_diag: Vec<f64>,
     sup_c_diag: Vec<f64>,
-    sup_k_mortar: Block,
-    sup_alpha: Option<f64>,
-    sup_c_mortar: Option<Block>,
+    sup_k_mortar: ShiftedLowRank,
+    /// Common damping-to-stiffness ratio of every mortar spring, if they share one
+    /// (`C = α K` for the mortar, so `K u + C v = K (u + α v)`).
+    mortar_alpha: Option<f64>,
+    /// Slab–support stiffness of all slabs stacked (slab coordinates × support modes), and the
+    /// damping where it is not proportional.
+    ksf: Block,
+    csf: Option<Block>,
+    sup_c_mortar: Option<ShiftedLowRank>,
 }
 
 /// Common ratio c/k of a set of springs, if every spring has it (to 1e-12 relative).
@@ -232,10 +248,21 @@ impl StructuredTrack {
         let nr = t.rail.count;
         let rail_k_diag = (0..nr).map(|i| k0[(i, i)]).collect();
         let rail_c_diag = (0..nr).map(|i| c0[(i, i)]).collect();
-        let rail_at_fastener = {
-            let rows: Vec<Vec<f64>> = t.fasteners.iter().map(|f| t.rail.eval(f.x_m)).collect();
-            Block::from_fn(rows.len(), nr, |i, j| rows[i][j])
+        let nf = t.fasteners.len();
+        let (x0, d) = match t.fasteners.as_slice() {
+            [] => (0.0, 1.0),
+            [f] => (f.x_m, 1.0),
+            [f0, f1, ..] => (f0.x_m, f1.x_m - f0.x_m),
         };
+        assert!(
+            t.fasteners
+                .iter()
+                .enumerate()
+                .all(|(i, f)| (f.x_m - (x0 + i as f64 * d)).abs() <= 1e-9 * t.length_m),
+            "the track model lays fasteners at a uniform spacing"
+        );
+        let rail_at_fasteners =
+            UniformSineSeries::new(nr, t.rail.length_m, t.rail.amplitude(), x0, d, nf);
         let slab_at_fastener = t
             .fasteners
             .iter()
@@ -251,61 +278,53 @@ impl StructuredTrack {
         let slabs: Vec<SlabBlocks> = t
             .slabs
             .iter()
-            .zip(&t.mortar_points)
-            .map(|(s, pts)| {
+            .map(|s| {
                 let (d0, ns) = (s.dof0, s.modes.count());
-                let ksf = Block::from_fn(ns, nsup, |i, j| k0[(d0 + i, sd + j)]);
-                let alpha = proportional_ratio(
-                    pts.iter()
-                        .map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)),
-                );
-                let csf = match alpha {
-                    Some(_) => None,
-                    None => Some(Block::from_fn(ns, nsup, |i, j| c0[(d0 + i, sd + j)])),
-                };
                 SlabBlocks {
                     dof0: d0,
                     ns,
                     kss: Block::from_fn(ns, ns, |i, j| k0[(d0 + i, d0 + j)]),
                     css: Block::from_fn(ns, ns, |i, j| c0[(d0 + i, d0 + j)]),
-                    ksf,
-                    alpha,
-                    csf,
                 }
             })
             .collect();
-        // Support block: subgrade and bending on the diagonal (as assembled), mortar elsewhere.
-        let (mut sup_k_diag, mut sup_c_diag) = (vec![0.0; nsup], vec![0.0; nsup]);
-        for j in 0..nsup {
-            sup_k_diag[j] = k0[(sd + j, sd + j)];
-            sup_c_diag[j] = c0[(sd + j, sd + j)];
-        }
         let all_points = t.mortar_points.iter().flatten();
-        let sup_alpha =
+        let mortar_alpha =
             proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
-        // The diagonal stays whole in `sup_*_diag`; the mortar block holds the off-diagonal part.
-        let sup_k_mortar =
-            Block::from_fn(
-                nsup,
-                nsup,
-                |i, j| if i == j { 0.0 } else { k0[(sd + i, sd + j)] },
-            );
-        let sup_c_mortar = match sup_alpha {
+        // Slab–support coupling of every slab, stacked: rows are the slab coordinates nr..sd.
+        let slab_rows = sd - nr;
+        let ksf = Block::from_fn(slab_rows, nsup, |i, j| k0[(nr + i, sd + j)]);
+        let csf = match mortar_alpha {
             Some(_) => None,
-            None => Some(Block::from_fn(nsup, nsup, |i, j| {
-                if i == j {
-                    0.0
-                } else {
-                    c0[(sd + i, sd + j)]
-                }
-            })),
+            None => Some(Block::from_fn(slab_rows, nsup, |i, j| c0[(nr + i, sd + j)])),
+        };
+        // Support block: bending and subgrade on the diagonal, the mortar as identity plus a
+        // low-rank correction.
+        let (mut sup_k_diag, mut sup_c_diag) = (vec![0.0; nsup], vec![0.0; nsup]);
+        if let Some(sup) = &t.support {
+            for j in 0..nsup {
+                sup_k_diag[j] = sup.bending_omega2(j + 1) + t.subgrade.0 / sup.mass_per_m;
+                sup_c_diag[j] = t.subgrade.1 / sup.mass_per_m;
+            }
+        }
+        let mortar_part = |m: &DMatrix<f64>, base: &[f64]| {
+            let block = DMatrix::from_fn(nsup, nsup, |i, j| {
+                m[(sd + i, sd + j)] - if i == j { base[i] } else { 0.0 }
+            });
+            ShiftedLowRank::new(block)
+        };
+        let sup_k_mortar = mortar_part(k0, &sup_k_diag);
+        let sup_c_mortar = match mortar_alpha {
+            Some(_) => None,
+            None => Some(mortar_part(c0, &sup_c_diag)),
         };
         StructuredTrack {
             n: t.dof(),
             nr,
             rail_k_diag,
             rail_c_diag,
-            rail_at_fastener,
+            rail_at_fasteners,
+            fastener_force: vec![0.0; nf],
             slab_at_fastener,
             kf: t.fastener_kc.0,
             cf: t.fastener_kc.1,
@@ -315,13 +334,25 @@ impl StructuredTrack {
             sup_k_diag,
             sup_c_diag,
             sup_k_mortar,
-            sup_alpha,
+            mortar_alpha,
+            ksf,
+            csf,
             sup_c_mortar,
         }
     }
 
+    /// Eigenpairs kept in the support block's mortar part (stiffness, damping if not
+    /// proportional) out of the support mode count: the size of its low-rank correction.
+    pub fn support_mortar_rank(&self) -> (usize, Option<usize>, usize) {
+        (
+            self.sup_k_mortar.rank(),
+            self.sup_c_mortar.as_ref().map(|c| c.rank()),
+            self.nsup,
+        )
+    }
+
     /// `out = K u + C v`. `scratch` must hold at least `2 n` values.
-    pub fn apply(&self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+    pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (n, nr) = (self.n, self.nr);
         let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
         // Diagonal terms of rail.
@@ -334,40 +365,42 @@ impl StructuredTrack {
             comb[i] = self.kf * u[i] + self.cf * v[i];
         }
         let (out_rail, out_rest) = out.split_at_mut(nr);
-        for (i, (slab, xs)) in self.slab_at_fastener.iter().enumerate() {
-            let row = self.rail_at_fastener.row(i);
+        let f = &mut self.fastener_force;
+        self.rail_at_fasteners.eval(&comb[..nr], f);
+        for (fi, (slab, xs)) in f.iter_mut().zip(&self.slab_at_fastener) {
             let d0 = self.slabs[*slab].dof0;
-            let f = dot(row, &comb[..nr]) - dot(xs, &comb[d0..d0 + xs.len()]);
-            axpy(f, row, out_rail);
-            axpy(-f, xs, &mut out_rest[d0 - nr..d0 - nr + xs.len()]);
+            *fi -= dot(xs, &comb[d0..d0 + xs.len()]);
+            axpy(-*fi, xs, &mut out_rest[d0 - nr..d0 - nr + xs.len()]);
         }
+        self.rail_at_fasteners.adjoint_add(f, out_rail);
         // Slab blocks and slab–support mortar coupling.
         let (sd, ns_sup) = (self.support_dof0, self.nsup);
         let (out_head, out_sup) = out.split_at_mut(sd);
         for b in &self.slabs {
             let (d0, ns) = (b.dof0, b.ns);
-            let (us, vs) = (&u[d0..d0 + ns], &v[d0..d0 + ns]);
             let os = &mut out_head[d0..d0 + ns];
-            b.kss.mul_add(us, os);
-            b.css.mul_add(vs, os);
-            if ns_sup == 0 {
-                continue;
-            }
-            let (uf, vf) = (&u[sd..sd + ns_sup], &v[sd..sd + ns_sup]);
-            match (b.alpha, &b.csf) {
+            b.kss.mul_add(&u[d0..d0 + ns], os);
+            b.css.mul_add(&v[d0..d0 + ns], os);
+        }
+        if ns_sup > 0 {
+            let nr = self.nr;
+            let (us, vs) = (&u[nr..sd], &v[nr..sd]);
+            let (uf, vf) = (&u[sd..], &v[sd..]);
+            let os = &mut out_head[nr..];
+            match (self.mortar_alpha, &self.csf) {
                 (Some(a), _) => {
                     for j in 0..ns_sup {
                         comb2[j] = uf[j] + a * vf[j];
                     }
                     // The fastener pass is done: `comb` is free for the slab combination.
-                    for j in 0..ns {
-                        comb[j] = us[j] + a * vs[j];
+                    for (c, (x, y)) in comb.iter_mut().zip(us.iter().zip(vs)) {
+                        *c = x + a * y;
                     }
-                    b.ksf
-                        .mul_add_both(&comb2[..ns_sup], os, &comb[..ns], out_sup);
+                    self.ksf
+                        .mul_add_both(&comb2[..ns_sup], os, &comb[..us.len()], out_sup);
                 }
                 (None, Some(csf)) => {
-                    b.ksf.mul_add_both(uf, os, us, out_sup);
+                    self.ksf.mul_add_both(uf, os, us, out_sup);
                     csf.mul_add_both(vf, os, vs, out_sup);
                 }
                 (None, None) => unreachable!("damping block present when not proportional"),
@@ -378,7 +411,7 @@ impl StructuredTrack {
             for j in 0..ns_sup {
                 out_sup[j] += self.sup_k_diag[j] * uf[j] + self.sup_c_diag[j] * vf[j];
             }
-            match (self.sup_alpha, &self.sup_c_mortar) {
+            match (self.mortar_alpha, &mut self.sup_c_mortar) {
                 (Some(a), _) => {
                     for j in 0..ns_sup {
                         comb2[j] = uf[j] + a * vf[j];
@@ -513,7 +546,7 @@ impl TrackForces {
     }
 
     /// `out = K u + C v`; `scratch` holds at least `2 n` values.
-    pub fn apply(&self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+    pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         match self {
             TrackForces::Structured(s) => s.apply(u, v, out, scratch),
             TrackForces::Dense(k, c) => {
