@@ -70,15 +70,58 @@ pub fn write_parquet_atomic(
     rename_into_place(&tmp, path)
 }
 
+/// Writes a text file atomically.
+pub fn write_text_atomic(path: &Path, text: &str) -> Result<()> {
+    let tmp = temp_path(path);
+    std::fs::write(&tmp, text).map_err(|source| Error::Io {
+        path: tmp.clone(),
+        source,
+    })?;
+    rename_into_place(&tmp, path)
+}
+
 /// Writes a JSON document atomically, pretty-printed.
 pub fn write_json_atomic(path: &Path, value: &serde_json::Value) -> Result<()> {
-    let tmp = temp_path(path);
+    let text = serde_json::to_string_pretty(value).expect("JSON serialises");
+    write_text_atomic(path, &(text + "\n"))
+}
+
+/// The name of this machine (`/proc/sys/kernel/hostname`, else `$HOSTNAME`, else `localhost`):
+/// recorded in lock files and temporary names on directories shared by several machines.
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "localhost".to_string())
+}
+
+/// Creates `path` with a JSON document unless it exists, atomically even against processes on
+/// other machines writing the same path on a shared (NFS) file system: the document is written
+/// under a name unique to this host and process, then hard-linked to `path`, which fails if
+/// `path` exists (on a file system without hard links it is renamed into place instead).
+/// Returns whether this call created the file; when it did not, compare the file that is there.
+pub fn write_json_once(path: &Path, value: &serde_json::Value) -> Result<bool> {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp-{}-{}", host_name(), std::process::id()));
+    let tmp = path.with_file_name(name);
     let text = serde_json::to_string_pretty(value).expect("JSON serialises");
     std::fs::write(&tmp, text + "\n").map_err(|source| Error::Io {
         path: tmp.clone(),
         source,
     })?;
-    rename_into_place(&tmp, path)
+    let linked = std::fs::hard_link(&tmp, path);
+    let created = match linked {
+        Ok(()) => true,
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => false,
+        Err(_) if !path.exists() => {
+            return rename_into_place(&tmp, path).map(|()| true);
+        }
+        Err(_) => false,
+    };
+    let _ = std::fs::remove_file(&tmp);
+    Ok(created)
 }
 
 /// A Float64 field with its unit in the field metadata (`unit`).
