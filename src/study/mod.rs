@@ -10,10 +10,12 @@
 pub mod execute;
 pub mod plan;
 pub mod sampled;
+pub mod shard;
 pub mod spec;
 pub mod table;
 
 pub use execute::{execute, progress_bar, RunOptions, Summary};
 pub use plan::{Axis, AxisKind, AxisValue, Plan, PlanOptions, PlannedRun, DEFAULT_MAX_RUNS};
 pub use sampled::write_points;
+pub use shard::{Shard, Split};
 pub use spec::Study;
