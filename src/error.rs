@@ -63,6 +63,16 @@ pub enum Error {
         /// Underlying reason.
         reason: String,
     },
+    /// A campaign's results directory lacks rows of planned runs (`merge` refuses it).
+    #[error("{path}: {missing} planned run(s) have no row yet, so nothing was merged:\n{advice}")]
+    Incomplete {
+        /// The results directory.
+        path: PathBuf,
+        /// Number of planned runs without a row.
+        missing: usize,
+        /// Which shards to run, with the commands.
+        advice: String,
+    },
     /// A figure could not be prepared or drawn (missing channel or column, unknown image format,
     /// drawing failure).
     #[error("{path}: {reason}")]

@@ -1,17 +1,9 @@
-//! The executor: runs a [`Plan`] on a thread pool and stores its rows crash-safely.
+//! The executor: runs a [`Plan`] — or one shard of it — on a thread pool and stores its rows
+//! crash-safely in the results directory (layout in [`super::results`]).
 //!
-//! Layout of the output directory `DIR`:
-//! - `study.json` — the study as read, its resolved base run, the plan digest and the engine
-//!   version; a rerun into `DIR` must plan the same runs.
-//! - `parts/part-<seq>-<pid>.parquet` — rows of finished runs, flushed every few seconds or
-//!   rows while the campaign runs (each written to a `.tmp-<pid>` name and renamed into place).
-//! - `metrics.parquet` — every run exactly once, sorted by plan index; written atomically when
-//!   the campaign completes, after which the parts are removed.
-//! - `histories/run_id=<id>/data.parquet` — per-run time histories with `--histories`.
-//!
-//! On start, the rows of `metrics.parquet` and of every part are read back: those runs are done
-//! and skipped (failed runs too, unless `retry_failed`). Killing the process at any moment loses
-//! at most the rows not yet flushed; rerunning the same command completes the campaign.
+//! On start, the finished rows in `DIR` are read back: those runs are done and skipped (failed
+//! runs too, unless `retry_failed`). Killing the process at any moment loses at most the rows not
+//! yet flushed; rerunning the same command completes the campaign (or the shard).
 
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -23,9 +15,10 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
-use serde_json::{json, Value};
 
 use super::plan::{Plan, PlannedRun};
+use super::results::{claim, io_err, Store};
+use super::shard::Shard;
 use super::table::{self, Row, Status, Units};
 use crate::error::{Error, Result};
 use crate::{solve, store, ENGINE_VERSION};
@@ -47,6 +40,8 @@ pub struct RunOptions {
     /// Set from outside (e.g. on SIGINT) to stop: runs in progress finish, no new run starts,
     /// finished rows are flushed to a part, and [`Summary::interrupted`] is set.
     pub cancel: Option<Arc<AtomicBool>>,
+    /// Run only this shard of the plan (its files go to `DIR/shards/K-of-N`); `None` = all.
+    pub shard: Option<Shard>,
 }
 
 impl Default for RunOptions {
@@ -58,6 +53,7 @@ impl Default for RunOptions {
             flush_rows: 64,
             flush_interval: Duration::from_secs(2),
             cancel: None,
+            shard: None,
         }
     }
 }
@@ -65,7 +61,9 @@ impl Default for RunOptions {
 /// What a campaign did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Summary {
-    /// Runs in the plan.
+    /// The shard run, if any.
+    pub shard: Option<Shard>,
+    /// Runs in the plan (in the shard, when one is run).
     pub total: usize,
     /// Runs found finished in `DIR` and skipped.
     pub skipped: usize,
@@ -75,14 +73,15 @@ pub struct Summary {
     pub ok: usize,
     /// Failed rows in the final dataset.
     pub failed: usize,
-    /// `DIR/metrics.parquet`.
+    /// `DIR/metrics.parquet`, or the shard's `DIR/shards/K-of-N/metrics.parquet`.
     pub metrics_path: PathBuf,
     /// True when everything was already done and no file was touched.
     pub unchanged: bool,
     /// The first failed rows: (plan index, run id, reason).
     pub failures: Vec<(u64, String, String)>,
     /// True when [`RunOptions::cancel`] stopped the campaign before every run finished: the
-    /// finished rows are in `DIR/parts`, `metrics.parquet` is not (re)written; rerun to resume.
+    /// finished rows are in the scope's `parts/`, `metrics.parquet` is not (re)written; rerun
+    /// to resume.
     pub interrupted: bool,
 }
 
@@ -100,233 +99,6 @@ pub fn progress_bar(total: u64) -> ProgressBar {
         bar.set_style(style);
     }
     bar
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-/// `DIR/.lock`: one campaign process per directory.
-struct Lock(PathBuf);
-
-impl Lock {
-    fn take(dir: &Path) -> Result<Lock> {
-        let path = dir.join(".lock");
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            let pid = text.trim();
-            if pid != std::process::id().to_string() && process_alive(pid) {
-                return Err(Error::Store {
-                    path,
-                    reason: format!(
-                        "another slabtrack process (pid {pid}) is running a campaign into this \
-                         directory; wait for it, or delete the lock file if it is not running"
-                    ),
-                });
-            }
-        }
-        std::fs::write(&path, std::process::id().to_string()).map_err(io_err(&path))?;
-        Ok(Lock(path))
-    }
-}
-
-impl Drop for Lock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
-}
-
-fn process_alive(pid: &str) -> bool {
-    if cfg!(target_os = "linux") {
-        !pid.is_empty() && Path::new("/proc").join(pid).exists()
-    } else {
-        true
-    }
-}
-
-fn manifest(plan: &Plan) -> Value {
-    let mut m = json!({
-        "engine_version": ENGINE_VERSION,
-        "study_file": plan.file,
-        "name": plan.study.name,
-        "runs": plan.runs.len(),
-        "plan_digest": plan.digest(),
-        "study": plan.study.to_json(),
-        "base_resolved": plan.base_json,
-    });
-    if let Some(p) = &plan.points_file {
-        m["points_file"] = json!(p);
-    }
-    m
-}
-
-/// Writes `DIR/study.json`, or checks that the one there describes the same plan.
-fn check_manifest(plan: &Plan, dir: &Path) -> Result<()> {
-    let path = dir.join("study.json");
-    let mine = manifest(plan);
-    let text = match std::fs::read_to_string(&path) {
-        Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return store::write_json_atomic(&path, &mine)
-        }
-        Err(source) => return Err(Error::Io { path, source }),
-    };
-    let theirs: Value = serde_json::from_str(&text).map_err(|e| Error::Store {
-        path: path.clone(),
-        reason: format!("not a slabtrack study record ({e}); use another --out directory"),
-    })?;
-    let refuse = |reason: String| Error::Store {
-        path: path.clone(),
-        reason: format!("{reason}; use another --out directory, or rerun the study that made it"),
-    };
-    if theirs["name"] != mine["name"] {
-        return Err(refuse(format!(
-            "this directory holds results of study {} ({}), not {} ({})",
-            theirs["name"], theirs["study_file"], mine["name"], plan.file
-        )));
-    }
-    if theirs["plan_digest"] != mine["plan_digest"] {
-        let mut diffs: Vec<String> = ["base", "axes", "zip", "sampling", "parameters", "derived"]
-            .iter()
-            .filter(|k| theirs["study"][**k] != mine["study"][**k])
-            .map(|k| format!("`{k}` differs"))
-            .collect();
-        if theirs["points_file"] != mine["points_file"] {
-            diffs.push(format!(
-                "points file {} there, {} here",
-                theirs["points_file"], mine["points_file"]
-            ));
-        }
-        if theirs["engine_version"] != mine["engine_version"] {
-            diffs.push(format!(
-                "engine version {} there, {ENGINE_VERSION} here",
-                theirs["engine_version"]
-            ));
-        }
-        if diffs.is_empty() {
-            diffs.push("the resolved runs differ".into());
-        }
-        return Err(refuse(format!(
-            "study {} in this directory was planned differently from {} ({})",
-            theirs["name"],
-            plan.file,
-            diffs.join(", ")
-        )));
-    }
-    Ok(())
-}
-
-/// Rows known to be finished, and where they came from.
-struct Store<'a> {
-    plan: &'a Plan,
-    dir: PathBuf,
-    parts_dir: PathBuf,
-    rows: BTreeMap<u64, Row>,
-    units: Units,
-    parts: Vec<PathBuf>,
-    next_seq: u64,
-}
-
-fn part_seq(name: &str) -> Option<u64> {
-    name.strip_prefix("part-")?
-        .strip_suffix(".parquet")?
-        .split('-')
-        .next()?
-        .parse()
-        .ok()
-}
-
-impl<'a> Store<'a> {
-    fn open(plan: &'a Plan, dir: &Path) -> Result<Store<'a>> {
-        let parts_dir = dir.join("parts");
-        let mut store = Store {
-            plan,
-            dir: dir.to_path_buf(),
-            parts_dir: parts_dir.clone(),
-            rows: BTreeMap::new(),
-            units: Units::new(),
-            parts: Vec::new(),
-            next_seq: 0,
-        };
-        let metrics = store.metrics_path();
-        if metrics.exists() {
-            store.absorb(&metrics)?;
-        }
-        let mut parts: Vec<(u64, PathBuf)> = Vec::new();
-        if parts_dir.is_dir() {
-            for entry in std::fs::read_dir(&parts_dir).map_err(io_err(&parts_dir))? {
-                let path = entry.map_err(io_err(&parts_dir))?.path();
-                let name = path.file_name().unwrap_or_default().to_string_lossy();
-                if name.contains(".tmp-") {
-                    // Left by a killed process: never renamed, so never counted.
-                    let _ = std::fs::remove_file(&path);
-                } else if let Some(seq) = part_seq(&name) {
-                    parts.push((seq, path));
-                }
-            }
-        }
-        parts.sort();
-        for (seq, path) in parts {
-            store.absorb(&path)?;
-            store.next_seq = store.next_seq.max(seq + 1);
-            store.parts.push(path);
-        }
-        Ok(store)
-    }
-
-    fn metrics_path(&self) -> PathBuf {
-        self.dir.join("metrics.parquet")
-    }
-
-    fn absorb(&mut self, path: &Path) -> Result<()> {
-        let (rows, units) = table::read_rows(self.plan, path)?;
-        self.units.extend(units);
-        for row in rows {
-            self.rows.insert(row.plan_index, row);
-        }
-        Ok(())
-    }
-
-    fn flush(&mut self, buffer: &mut Vec<(Row, Units)>) -> Result<()> {
-        if buffer.is_empty() {
-            return Ok(());
-        }
-        std::fs::create_dir_all(&self.parts_dir).map_err(io_err(&self.parts_dir))?;
-        buffer.sort_by_key(|(row, _)| row.plan_index);
-        for (_, units) in buffer.iter() {
-            self.units
-                .extend(units.iter().map(|(k, v)| (k.clone(), v.clone())));
-        }
-        let path = self.parts_dir.join(format!(
-            "part-{:06}-{}.parquet",
-            self.next_seq,
-            std::process::id()
-        ));
-        let rows: Vec<&Row> = buffer.iter().map(|(row, _)| row).collect();
-        let batch = table::to_batch(self.plan, &rows, &self.units, &path)?;
-        store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
-        self.next_seq += 1;
-        self.parts.push(path);
-        for (row, _) in buffer.drain(..) {
-            self.rows.insert(row.plan_index, row);
-        }
-        Ok(())
-    }
-
-    /// Writes every row to `metrics.parquet` atomically, then removes the parts.
-    fn compact(&mut self) -> Result<()> {
-        let path = self.metrics_path();
-        let rows: Vec<&Row> = self.rows.values().collect();
-        let batch = table::to_batch(self.plan, &rows, &self.units, &path)?;
-        store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
-        for part in self.parts.drain(..) {
-            std::fs::remove_file(&part).map_err(io_err(&part))?;
-        }
-        let _ = std::fs::remove_dir(&self.parts_dir);
-        Ok(())
-    }
 }
 
 fn histories_path(dir: &Path, run_id: &str) -> PathBuf {
@@ -389,18 +161,18 @@ fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
     (row, units)
 }
 
-/// Runs every point of `plan` not yet finished in `dir` and compacts the rows into
-/// `dir/metrics.parquet`. Failed runs do not make this an error: see [`Summary::failed`].
+/// Runs every point of `plan` (or of [`RunOptions::shard`]) not yet finished in `dir` and
+/// compacts the rows into `dir/metrics.parquet` (a shard's into its own file). Failed runs do not
+/// make this an error: see [`Summary::failed`].
 pub fn execute(
     plan: &Plan,
     dir: &Path,
     opts: &RunOptions,
     progress: &ProgressBar,
 ) -> Result<Summary> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let _lock = Lock::take(dir)?;
-    check_manifest(plan, dir)?;
-    let mut store = Store::open(plan, dir)?;
+    let mut lock = claim(plan, dir, opts.shard)?;
+    let mut store = Store::open(plan, dir, opts.shard)?;
+    store.remove_temporaries();
 
     let needs_run = |run: &PlannedRun| match store.rows.get(&run.index) {
         None => true,
@@ -409,10 +181,11 @@ pub fn execute(
             Status::Ok => opts.histories && !histories_path(dir, &run.run_id).exists(),
         },
     };
-    let pending: Vec<&PlannedRun> = plan.runs.iter().filter(|r| needs_run(r)).collect();
-    let total = plan.runs.len();
+    let mine: Vec<&PlannedRun> = plan.runs.iter().filter(|r| store.owns(r.index)).collect();
+    let pending: Vec<&PlannedRun> = mine.iter().copied().filter(|r| needs_run(r)).collect();
+    let total = mine.len();
     let skipped = total - pending.len();
-    let unchanged = pending.is_empty() && store.parts.is_empty() && store.metrics_path().exists();
+    let unchanged = pending.is_empty() && store.is_compacted();
     // A point repeated in a design (same run id) is computed once; its row is copied to the
     // repeats' plan indices.
     let mut todo: Vec<&PlannedRun> = Vec::with_capacity(pending.len());
@@ -490,6 +263,7 @@ pub fn execute(
                     Err(mpsc::RecvTimeoutError::Timeout) => true,
                     Err(mpsc::RecvTimeoutError::Disconnected) => break,
                 };
+                lock.refresh();
                 if due && first_error.is_none() {
                     if let Err(e) = store.flush(&mut buffer) {
                         stop.store(true, Ordering::Relaxed);
@@ -524,13 +298,18 @@ pub fn execute(
             )
         })
         .collect();
+    let mut metrics_path = store.metrics_path();
+    if !metrics_path.exists() && unchanged {
+        metrics_path = dir.join("metrics.parquet");
+    }
     Ok(Summary {
+        shard: opts.shard,
         total,
         skipped,
         ran: done_now,
         ok: store.rows.len() - failures.len(),
         failed: failures.len(),
-        metrics_path: store.metrics_path(),
+        metrics_path,
         unchanged,
         failures: failures.into_iter().take(5).collect(),
         interrupted,

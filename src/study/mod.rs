@@ -9,9 +9,11 @@
 
 pub mod execute;
 pub mod plan;
+pub mod results;
 pub mod sampled;
 pub mod shard;
 pub mod spec;
+pub mod status;
 pub mod table;
 
 pub use execute::{execute, progress_bar, RunOptions, Summary};
@@ -19,3 +21,4 @@ pub use plan::{Axis, AxisKind, AxisValue, Plan, PlanOptions, PlannedRun, DEFAULT
 pub use sampled::write_points;
 pub use shard::{Shard, Split};
 pub use spec::Study;
+pub use status::{merge, status, CampaignStatus, Merged, ShardStatus};
