@@ -137,6 +137,61 @@ enum Command {
         /// `sample`) instead of its axes or sampling.
         #[arg(long)]
         points: Option<PathBuf>,
+        /// Run only shard K of N (0-based: 0/3, 1/3, 2/3), a balanced split by run id; its files
+        /// go to DIR/shards/K-of-N. Default inside a Slurm array task: the task's shard.
+        #[arg(long, value_name = "K/N")]
+        shard: Option<String>,
+    },
+    /// Write an sbatch script running the study as a Slurm job array, one task per shard, into
+    /// DIR; prints how to submit it.
+    Slurm {
+        /// Study file.
+        study: PathBuf,
+        /// Results directory shared by the tasks (on a file system every node sees).
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of shards = array tasks (1 to the number of runs).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        shards: u64,
+        /// CPUs per task; each task runs that many worker threads.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        cpus_per_task: u64,
+        /// Time limit per task (minutes, HH:MM:SS, D-HH:MM:SS, …).
+        #[arg(long, default_value = "01:00:00")]
+        time: String,
+        /// Memory per task (e.g. 500M, 2G).
+        #[arg(long, default_value = "1G")]
+        mem: String,
+        /// Slurm partition.
+        #[arg(long)]
+        partition: Option<String>,
+        /// Slurm account.
+        #[arg(long)]
+        account: Option<String>,
+        /// Where to write the script (default DIR/slurm/<study name>.sbatch).
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// The tasks also write per-run time histories (run --histories).
+        #[arg(long)]
+        histories: bool,
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        #[arg(long)]
+        allow_large: bool,
+        /// Run the study's base run at the points of this Parquet file (run --points).
+        #[arg(long)]
+        points: Option<PathBuf>,
+    },
+    /// How many planned runs of a results directory are done, failed and missing, per shard;
+    /// which shards to rerun. Exit 0 all ok, 1 all done but some failed, 3 runs missing.
+    Status {
+        /// Results directory (of `run` or `slurm`).
+        dir: PathBuf,
+    },
+    /// Merge the shards of a results directory into DIR/metrics.parquet (the file a single
+    /// `run` writes), checking that every planned run is there exactly once.
+    Merge {
+        /// Results directory.
+        dir: PathBuf,
     },
     /// Write the points of a sampled study to a Parquet file for external evaluation.
     Sample {
@@ -174,6 +229,9 @@ const EXIT_RUNS_FAILED: u8 = 1;
 
 /// Exit code of `run` stopped by Ctrl-C (128 + SIGINT).
 const EXIT_INTERRUPTED: u8 = 130;
+
+/// Exit code of `status` and `merge` when planned runs have no row yet.
+const EXIT_INCOMPLETE: u8 = 3;
 
 fn plan_study(path: &Path, rows: usize, allow_large: bool) -> Result<()> {
     let plan = study::Plan::from_file(path, study::PlanOptions { allow_large })?;
@@ -218,6 +276,18 @@ fn analyze(dir: &Path, metrics: &[String], boot: sensitivity::Bootstrap) -> Resu
     Ok(())
 }
 
+/// The plan of a study file, or of its base run at the points of a points file.
+fn load_plan(path: &Path, points: Option<&Path>, allow_large: bool) -> Result<study::Plan> {
+    let plan_opts = study::PlanOptions { allow_large };
+    Ok(match points {
+        None => study::Plan::from_file(path, plan_opts)?,
+        Some(p) => {
+            let s = study::Study::from_file(path)?;
+            study::Plan::with_points_file(s, &path.display().to_string(), p, plan_opts)?
+        }
+    })
+}
+
 fn run_study(
     path: &Path,
     out: &Path,
@@ -225,18 +295,18 @@ fn run_study(
     opts: study::RunOptions,
     allow_large: bool,
 ) -> Result<u8> {
-    let plan_opts = study::PlanOptions { allow_large };
-    let plan = match points {
-        None => study::Plan::from_file(path, plan_opts)?,
-        Some(p) => {
-            let s = study::Study::from_file(path)?;
-            study::Plan::with_points_file(s, &path.display().to_string(), p, plan_opts)?
-        }
-    };
+    let plan = load_plan(path, points, allow_large)?;
     let bar = study::progress_bar(plan.runs.len() as u64);
     let summary = study::execute(&plan, out, &opts, &bar)?;
     bar.finish_and_clear();
     let s = &summary;
+    let (what, scope) = match s.shard {
+        Some(shard) => (
+            format!("{} shard {shard}", path.display()),
+            study::results::shard_dir(out, shard),
+        ),
+        None => (path.display().to_string(), out.to_path_buf()),
+    };
     if s.interrupted {
         eprintln!(
             "interrupted: {} of {} runs finished ({} now); their rows are in {}/parts. Rerun the \
@@ -244,27 +314,32 @@ fn run_study(
             s.skipped + s.ran,
             s.total,
             s.ran,
-            out.display()
+            scope.display()
         );
         return Ok(EXIT_INTERRUPTED);
     }
     if s.unchanged {
         eprintln!(
-            "{}: all {} runs already finished; {} unchanged",
-            path.display(),
+            "{what}: all {} runs already finished; {} unchanged",
             s.total,
             s.metrics_path.display()
         );
     } else {
         eprintln!(
-            "{}: {} runs ({} run now, {} already finished): {} ok, {} failed; wrote {}",
-            path.display(),
+            "{what}: {} runs ({} run now, {} already finished): {} ok, {} failed; wrote {}",
             s.total,
             s.ran,
             s.skipped,
             s.ok,
             s.failed,
             s.metrics_path.display()
+        );
+    }
+    if s.shard.is_some() {
+        eprintln!(
+            "`slabtrack status {0}` shows every shard; `slabtrack merge {0}` merges them when all \
+             are complete",
+            out.display()
         );
     }
     if s.failed == 0 {
@@ -282,8 +357,91 @@ fn run_study(
     Ok(EXIT_RUNS_FAILED)
 }
 
-/// A flag set by the first Ctrl-C (workers finish their runs, rows are flushed); a second
-/// Ctrl-C exits at once.
+fn slurm_script(
+    path: &Path,
+    out: &Path,
+    points: Option<&Path>,
+    mut opts: study::slurm::SbatchOptions,
+) -> Result<()> {
+    // Absolute paths: the tasks run on other nodes, from any directory.
+    let absolute = |p: &Path| {
+        p.canonicalize()
+            .with_context(|| format!("{}: cannot resolve the path", p.display()))
+    };
+    opts.program = std::env::current_exe().context("cannot find the slabtrack binary")?;
+    opts.study = absolute(path)?;
+    opts.points = points.map(absolute).transpose()?;
+    let plan = load_plan(&opts.study, opts.points.as_deref(), opts.allow_large)?;
+    let s = study::slurm::write_sbatch(&plan, out, &opts)?;
+    let dir = s.dir.display();
+    eprintln!(
+        "{}: wrote {}: {} runs in {} array tasks of {} runs ({} CPU(s), {} and {} each)",
+        path.display(),
+        s.path.display(),
+        s.runs,
+        opts.shards,
+        match s.shard_sizes {
+            (a, b) if a == b => a.to_string(),
+            (a, b) => format!("{a} to {b}"),
+        },
+        opts.cpus_per_task,
+        opts.time,
+        opts.mem
+    );
+    println!("sbatch {}", s.path.display());
+    eprintln!(
+        "then: `slabtrack status {dir}` for progress (logs in {dir}/slurm/logs), `slabtrack \
+         merge {dir}` when complete"
+    );
+    Ok(())
+}
+
+fn campaign_status(dir: &Path) -> Result<u8> {
+    let st = study::status(dir)?;
+    print!("{st}");
+    Ok(if st.missing() > 0 {
+        EXIT_INCOMPLETE
+    } else if st.failed > 0 {
+        EXIT_RUNS_FAILED
+    } else {
+        0
+    })
+}
+
+fn merge(dir: &Path) -> Result<u8> {
+    let m = match study::merge(dir) {
+        Ok(m) => m,
+        Err(e @ slabtrack::Error::Incomplete { .. }) => {
+            eprintln!("error: {e}");
+            return Ok(EXIT_INCOMPLETE);
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let from = match m.shards {
+        0 => String::new(),
+        n => format!(" from {n} shards"),
+    };
+    if m.unchanged {
+        eprintln!(
+            "{}: already merged, every planned run once ({} ok, {} failed); unchanged",
+            m.path.display(),
+            m.ok,
+            m.failed
+        );
+    } else {
+        eprintln!(
+            "wrote {}: every planned run once, {} rows{from} ({} ok, {} failed)",
+            m.path.display(),
+            m.total,
+            m.ok,
+            m.failed
+        );
+    }
+    Ok(if m.failed > 0 { EXIT_RUNS_FAILED } else { 0 })
+}
+
+/// A flag set by the first Ctrl-C, SIGTERM or SIGHUP (workers finish their runs, rows are
+/// flushed; Slurm sends SIGTERM at a job's time limit or `scancel`); a second one exits at once.
 fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
     let flag = Arc::new(AtomicBool::new(false));
     let set = flag.clone();
@@ -503,6 +661,17 @@ fn error_chain(e: &anyhow::Error) -> String {
     text
 }
 
+/// The exit code of a command that sets its own, or 2 with the error printed.
+fn exit_code(result: Result<u8>) -> ExitCode {
+    match result {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {}", error_chain(&e));
+            ExitCode::from(2)
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -520,23 +689,58 @@ fn main() -> ExitCode {
             allow_large,
             flush_rows,
             points,
+            shard,
         } => {
-            let opts = study::RunOptions {
-                jobs: jobs.map(|j| j as usize),
-                histories,
-                retry_failed,
-                flush_rows: flush_rows as usize,
-                cancel: Some(cancel_on_ctrl_c()),
-                ..Default::default()
-            };
-            return match run_study(&study, &out, points.as_deref(), opts, allow_large) {
-                Ok(code) => ExitCode::from(code),
-                Err(e) => {
-                    eprintln!("error: {}", error_chain(&e));
-                    ExitCode::from(2)
-                }
-            };
+            let code = study::Shard::select(shard.as_deref(), &|k| std::env::var(k).ok())
+                .map_err(anyhow::Error::from)
+                .and_then(|shard| {
+                    let opts = study::RunOptions {
+                        jobs: jobs.map(|j| j as usize),
+                        histories,
+                        retry_failed,
+                        flush_rows: flush_rows as usize,
+                        cancel: Some(cancel_on_ctrl_c()),
+                        shard,
+                        ..Default::default()
+                    };
+                    run_study(&study, &out, points.as_deref(), opts, allow_large)
+                });
+            return exit_code(code);
         }
+        Command::Slurm {
+            study,
+            out,
+            shards,
+            cpus_per_task,
+            time,
+            mem,
+            partition,
+            account,
+            script,
+            histories,
+            allow_large,
+            points,
+        } => slurm_script(
+            &study,
+            &out,
+            points.as_deref(),
+            study::slurm::SbatchOptions {
+                shards: shards as usize,
+                cpus_per_task: cpus_per_task as usize,
+                time,
+                mem,
+                partition,
+                account,
+                program: PathBuf::new(),
+                study: PathBuf::new(),
+                points: None,
+                histories,
+                allow_large,
+                script,
+            },
+        ),
+        Command::Status { dir } => return exit_code(campaign_status(&dir)),
+        Command::Merge { dir } => return exit_code(merge(&dir)),
         Command::Sample {
             study,
             out,
