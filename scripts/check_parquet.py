@@ -3,7 +3,11 @@
 as is: checks the row count, the columns' presence and types, units, and that ok rows have finite
 metrics; prints a short summary. Exits non-zero on any failure.
 
-usage: python3 scripts/check_parquet.py DIR [--runs N] [--histories] [--no-install]
+usage: python3 scripts/check_parquet.py DIR [--runs N] [--histories] [--same-as DIR2] [--no-install]
+
+--same-as DIR2 also checks that DIR/metrics.parquet equals DIR2/metrics.parquet: the same schema
+(names, types, field and schema metadata) and every column except wall_time_s (the one column
+that is not reproducible) equal value for value, floats compared as bit patterns.
 
 Installs pyarrow and duckdb with pip (--quiet, --user fallback) unless they import already.
 """
@@ -12,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -45,11 +50,38 @@ def check(cond, what):
         print(f"FAIL: {what}")
 
 
+def bits(values):
+    """Float64 values as their IEEE bit patterns (None stays None), so -0.0 != 0.0 and NaN == NaN."""
+    return [None if v is None else struct.unpack("<Q", struct.pack("<d", v))[0] for v in values]
+
+
+def same_as(table, other_path, pq, pa):
+    other = pq.read_table(other_path)
+    print(f"  comparing with {other_path}: {other.num_rows} rows")
+    check(table.schema.equals(other.schema, check_metadata=True),
+          f"schema (names, types, metadata) equals that of {other_path}")
+    check(table.num_rows == other.num_rows, f"row count equals that of {other_path}")
+    if FAILURES:
+        return
+    compared = 0
+    for name in table.schema.names:
+        if name == "wall_time_s":
+            continue
+        a, b = table.column(name).to_pylist(), other.column(name).to_pylist()
+        if table.schema.field(name).type == pa.float64():
+            a, b = bits(a), bits(b)
+        check(a == b, f"column {name} equal bit for bit")
+        compared += 1
+    print(f"  {compared} columns equal bit for bit (all but wall_time_s)")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dir", type=Path)
     ap.add_argument("--runs", type=int, help="expected number of rows (default: from study.json)")
     ap.add_argument("--histories", action="store_true", help="also check DIR/histories")
+    ap.add_argument("--same-as", type=Path, metavar="DIR2",
+                    help="also require DIR2/metrics.parquet to be equal except wall_time_s")
     ap.add_argument("--no-install", action="store_true", help="do not pip install")
     args = ap.parse_args()
 
@@ -142,6 +174,9 @@ def main():
         n_ok = len(set(ht.column("run_id").to_pylist()))
         check(n_ok == ok.num_rows, f"histories for every ok run ({n_ok} == {ok.num_rows})")
         print(f"  histories: {ht.num_rows} samples of {n_ok} runs")
+
+    if args.same_as is not None:
+        same_as(table, args.same_as / "metrics.parquet", pq, pa)
 
     if FAILURES:
         print(f"check_parquet: {len(FAILURES)} check(s) failed")
