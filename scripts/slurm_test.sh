@@ -11,7 +11,8 @@
 #      column except wall_time_s equals the single-machine table bit for bit (same schema and
 #      field metadata; floats compared as bit patterns).
 # Needs root (apt-get, daemons) on Debian 12. Idempotent: stops daemons it left running before,
-# starts from a clean state, and stops its daemons on exit. About a minute (see README).
+# starts from a clean state, and stops its daemons on exit. About 15 s once the packages are
+# installed, 30 s with the install (README, "The real-Slurm test").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 repo=$(pwd)
