@@ -7,4 +7,4 @@ pub mod stability;
 pub mod system;
 pub mod track_operator;
 
-pub use system::{prepare, Channel, Histories, Prepared, RunInfo, RunOutput};
+pub use system::{prepare, Channel, Histories, Observe, Prepared, RunInfo, RunOutput};

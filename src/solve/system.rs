@@ -19,7 +19,7 @@ use crate::model::contact::Hertz;
 use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSample};
 use crate::model::slab::FreeFreeModes;
 use crate::model::track::{Layer, ModeCounts, Probe, TrackModel};
-use crate::model::vehicle::VehicleModel;
+use crate::model::vehicle::{VehicleModel, DOF_PER_CAR};
 use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
 
 /// A run ready to integrate: every setting resolved, the model assembled, the static state
@@ -484,9 +484,31 @@ fn row_scaled(m: &DMatrix<f64>, mass: &DVector<f64>) -> DMatrix<f64> {
     out
 }
 
+/// What a run records besides the standard channels of SPEC §10.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Observe {
+    /// Also record the acceleration of every car body, bogie and wheelset of the train and the
+    /// contact force of every wheel: `car_body{c}_acc`, `bogie{i}_acc`, `wheelset{j}_acc` (m/s²)
+    /// and `contact_force{j}` (N), numbered from 1, front to rear (bogies over the whole train).
+    /// Default off; the standard channels are the same either way.
+    pub every_body: bool,
+}
+
+/// Where an extra vehicle channel reads from: a vehicle acceleration DOF or a wheel's force.
+#[derive(Debug, Clone, Copy)]
+enum BodyTap {
+    Acc(usize),
+    Force(usize),
+}
+
 impl Prepared {
     /// Integrates the run from the static state and returns histories and metrics.
     pub fn run(&self) -> Result<RunOutput> {
+        self.run_observing(Observe::default())
+    }
+
+    /// [`Prepared::run`] with extra channels as `observe` asks.
+    pub fn run_observing(&self, observe: Observe) -> Result<RunOutput> {
         let clock = Instant::now();
         let zhai = Zhai::default();
         let (dt, v) = (self.dt_s, self.speed_m_s);
@@ -540,6 +562,24 @@ impl Prepared {
             new_channel("wheelset_acc".into(), "m/s^2", true);
             new_channel("contact_force".into(), "N", true);
         }
+        let mut taps: Vec<BodyTap> = Vec::new();
+        if let Some(vm) = veh.filter(|_| observe.every_body) {
+            let cars = vm.dof() / DOF_PER_CAR;
+            for c in 0..cars {
+                new_channel(format!("car_body{}_acc", c + 1), "m/s^2", true);
+                taps.push(BodyTap::Acc(c * DOF_PER_CAR));
+            }
+            for b in 0..2 * cars {
+                new_channel(format!("bogie{}_acc", b + 1), "m/s^2", true);
+                taps.push(BodyTap::Acc((b / 2) * DOF_PER_CAR + 2 + 2 * (b % 2)));
+            }
+            for (j, w) in vm.wheels.iter().enumerate() {
+                new_channel(format!("wheelset{}_acc", j + 1), "m/s^2", true);
+                taps.push(BodyTap::Acc(w.dof));
+                new_channel(format!("contact_force{}", j + 1), "N", true);
+                taps.push(BodyTap::Force(j));
+            }
+        }
         let mut probes: Vec<(Probe, bool)> = Vec::new(); // (probe, acceleration?)
         for (lab, x) in &self.observation_points {
             let x = *x;
@@ -557,7 +597,7 @@ impl Prepared {
                 }
             }
         }
-        let n_vehicle_channels = if veh.is_some() { 4 } else { 0 };
+        let n_vehicle_channels = if veh.is_some() { 4 + taps.len() } else { 0 };
         let mut time_s = Vec::with_capacity(steps);
         let mut front_m = Vec::with_capacity(steps);
         let mut contact_loss_steps = 0usize;
@@ -621,6 +661,12 @@ impl Prepared {
                 channels[1].values.push(av[2]);
                 channels[2].values.push(av[6]);
                 channels[3].values.push(forces[0]);
+                for (c, tap) in channels[4..n_vehicle_channels].iter_mut().zip(&taps) {
+                    c.values.push(match *tap {
+                        BodyTap::Acc(d) => av[d],
+                        BodyTap::Force(j) => forces[j],
+                    });
+                }
             }
             for (c, (probe, acc)) in channels[n_vehicle_channels..].iter_mut().zip(&probes) {
                 c.values
