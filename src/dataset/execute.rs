@@ -1,0 +1,596 @@
+//! The dataset campaign: every planned run on a thread pool, its windows written as one file
+//! per run and table, a ledger row per run (ok or failed with its reason), resumable.
+//!
+//! Layout of `DIR`:
+//! - `study.json` — the study as read, the `dataset` section, the resolved base run, the plan
+//!   digest, the partition keys and the engine version; a rerun into `DIR` must plan the same.
+//! - `onboard/<key>=<value>/…/run-<run_id>.parquet`, `wayside/…` — the tables
+//!   ([`super::table`]); each file is written to a temporary name and renamed into place by the
+//!   worker that ran the run, before the run's ledger row exists.
+//! - `parts/part-<seq>-<pid>.parquet` — ledger rows flushed while the campaign runs.
+//! - `runs.parquet` — the ledger, one row per run in plan order, in the format of `run`'s
+//!   `metrics.parquet` (run id, axes, status, reason, wall time, engine version, full
+//!   parameters, the solver's metrics) plus the window counts `{table}_windows` and
+//!   `{table}_defect_windows`; written atomically when the campaign completes, then the parts
+//!   are removed.
+//!
+//! A run is finished when the ledger has its row (and, if ok, its files exist). A file is named
+//! by its run id, so a run that is run again (killed before its row was flushed, or its file
+//! removed) replaces its file instead of adding rows: no row is lost or duplicated.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+use super::sensors::extract;
+use super::spec::DatasetPlan;
+use super::table::{onboard_batch, run_file, wayside_batch, TABLES};
+use crate::error::{Error, Result};
+use crate::study::table::{self, metric_units, Row, Status, Units};
+use crate::study::PlannedRun;
+use crate::{store, ENGINE_VERSION};
+
+/// Options of a dataset campaign.
+#[derive(Debug, Clone)]
+pub struct DatasetOptions {
+    /// Worker threads; `None` = every core.
+    pub jobs: Option<usize>,
+    /// Run failed runs again instead of counting them as finished.
+    pub retry_failed: bool,
+    /// Flush finished ledger rows to a part after this many runs…
+    pub flush_rows: usize,
+    /// …or after this long, whichever comes first.
+    pub flush_interval: Duration,
+    /// Set from outside (SIGINT) to stop: runs in progress finish, no new run starts, the
+    /// finished rows are flushed and [`DatasetSummary::interrupted`] is set.
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+impl Default for DatasetOptions {
+    fn default() -> Self {
+        DatasetOptions {
+            jobs: None,
+            retry_failed: false,
+            flush_rows: 16,
+            flush_interval: Duration::from_secs(2),
+            cancel: None,
+        }
+    }
+}
+
+/// Windows of one table over the ok runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Balance {
+    /// `onboard` or `wayside`.
+    pub table: &'static str,
+    /// Rows.
+    pub windows: u64,
+    /// Rows with `defect_present`.
+    pub defect: u64,
+}
+
+/// What a dataset campaign did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetSummary {
+    /// Runs in the plan.
+    pub total: usize,
+    /// Runs found finished in `DIR`.
+    pub skipped: usize,
+    /// Runs executed by this call.
+    pub ran: usize,
+    /// Ok runs in the ledger.
+    pub ok: usize,
+    /// Failed runs in the ledger.
+    pub failed: usize,
+    /// The first failed runs: (plan index, run id, reason).
+    pub failures: Vec<(u64, String, String)>,
+    /// Stopped by [`DatasetOptions::cancel`] before every run finished (rerun to resume).
+    pub interrupted: bool,
+    /// Everything was already done; no file was touched.
+    pub unchanged: bool,
+    /// `DIR/runs.parquet`.
+    pub runs_path: PathBuf,
+    /// Class balance of each table.
+    pub balance: Vec<Balance>,
+}
+
+impl DatasetSummary {
+    /// One line per table: rows, defect and intact windows with their shares.
+    pub fn balance_lines(&self) -> Vec<String> {
+        self.balance
+            .iter()
+            .map(|b| {
+                let share = |k: u64| {
+                    if b.windows == 0 {
+                        0.0
+                    } else {
+                        100.0 * k as f64 / b.windows as f64
+                    }
+                };
+                format!(
+                    "{}: {} windows, {} with a defect ({:.1} %), {} intact ({:.1} %)",
+                    b.table,
+                    b.windows,
+                    b.defect,
+                    share(b.defect),
+                    b.windows - b.defect,
+                    share(b.windows - b.defect)
+                )
+            })
+            .collect()
+    }
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// The tables this dataset writes.
+fn tables(ds: &DatasetPlan) -> Vec<&'static str> {
+    let on = [ds.spec.onboard.is_some(), ds.spec.wayside.is_some()];
+    TABLES
+        .iter()
+        .zip(on)
+        .filter(|(_, o)| *o)
+        .map(|(t, _)| *t)
+        .collect()
+}
+
+fn manifest(ds: &DatasetPlan) -> Value {
+    let keys: Vec<Value> = ds
+        .partitions
+        .iter()
+        .map(|(a, key)| json!({ "path": ds.plan.axes[*a].path, "key": key }))
+        .collect();
+    json!({
+        "engine_version": ENGINE_VERSION,
+        "study_file": ds.plan.file,
+        "name": ds.plan.study.name,
+        "runs": ds.plan.runs.len(),
+        "plan_digest": ds.plan.digest(),
+        "study": ds.plan.study.to_json(),
+        "dataset": ds.spec,
+        "partitions": keys,
+        "tables": tables(ds),
+        "base_resolved": ds.plan.base_json,
+    })
+}
+
+/// Writes `DIR/study.json`, or checks that the one there describes the same dataset.
+fn check_manifest(ds: &DatasetPlan, dir: &Path) -> Result<()> {
+    let path = dir.join("study.json");
+    let mine = manifest(ds);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return store::write_json_atomic(&path, &mine)
+        }
+        Err(source) => return Err(Error::Io { path, source }),
+    };
+    let refuse = |reason: String| Error::Store {
+        path: path.clone(),
+        reason: format!(
+            "{reason}; use another --out directory, or rerun the study that made this one"
+        ),
+    };
+    let theirs: Value = serde_json::from_str(&text)
+        .map_err(|e| refuse(format!("not a slabtrack study record ({e})")))?;
+    if theirs.get("dataset").is_none() {
+        return Err(refuse(
+            "this directory holds a `run` campaign, not a dataset".into(),
+        ));
+    }
+    let differs: Vec<&str> = [
+        "name",
+        "plan_digest",
+        "dataset",
+        "partitions",
+        "engine_version",
+    ]
+    .into_iter()
+    .filter(|k| theirs[*k] != mine[*k])
+    .collect();
+    if differs.is_empty() {
+        return Ok(());
+    }
+    Err(refuse(format!(
+        "the dataset in this directory (study {}, {}) differs from {} in {}",
+        theirs["name"],
+        theirs["study_file"],
+        ds.plan.file,
+        differs.join(", ")
+    )))
+}
+
+/// `DIR/.lock`: one dataset process per directory.
+struct Lock(PathBuf);
+
+impl Lock {
+    fn take(dir: &Path) -> Result<Lock> {
+        let path = dir.join(".lock");
+        let me = std::process::id().to_string();
+        if let Ok(pid) = std::fs::read_to_string(&path) {
+            let pid = pid.trim();
+            let alive = !pid.is_empty() && Path::new("/proc").join(pid).exists();
+            if pid != me && (alive || !cfg!(target_os = "linux")) {
+                return Err(Error::Store {
+                    path,
+                    reason: format!(
+                        "another slabtrack process (pid {pid}) is writing this dataset; wait \
+                         for it, or delete the lock file if it is not running"
+                    ),
+                });
+            }
+        }
+        let mut f = std::fs::File::create(&path).map_err(io_err(&path))?;
+        f.write_all(me.as_bytes()).map_err(io_err(&path))?;
+        Ok(Lock(path))
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// The ledger: one row per finished run, from `runs.parquet` and the parts.
+struct Ledger<'a> {
+    ds: &'a DatasetPlan,
+    dir: PathBuf,
+    rows: BTreeMap<u64, Row>,
+    units: Units,
+    parts: Vec<PathBuf>,
+    next_seq: u64,
+}
+
+impl<'a> Ledger<'a> {
+    fn open(ds: &'a DatasetPlan, dir: &Path) -> Result<Ledger<'a>> {
+        let mut ledger = Ledger {
+            ds,
+            dir: dir.to_path_buf(),
+            rows: BTreeMap::new(),
+            units: Units::new(),
+            parts: Vec::new(),
+            next_seq: 0,
+        };
+        let runs = ledger.path();
+        if runs.exists() {
+            ledger.absorb(&runs)?;
+        }
+        let parts_dir = ledger.parts_dir();
+        let mut parts: Vec<(u64, PathBuf)> = Vec::new();
+        if parts_dir.is_dir() {
+            for entry in std::fs::read_dir(&parts_dir).map_err(io_err(&parts_dir))? {
+                let path = entry.map_err(io_err(&parts_dir))?.path();
+                let name = path.file_name().unwrap_or_default().to_string_lossy();
+                if name.contains(".tmp-") {
+                    let _ = std::fs::remove_file(&path); // never renamed: never counted
+                    continue;
+                }
+                let seq = name
+                    .strip_prefix("part-")
+                    .and_then(|s| s.split('-').next())
+                    .and_then(|s| s.parse::<u64>().ok());
+                if let Some(seq) = seq {
+                    parts.push((seq, path));
+                }
+            }
+        }
+        parts.sort();
+        for (seq, path) in parts {
+            ledger.absorb(&path)?;
+            ledger.next_seq = ledger.next_seq.max(seq + 1);
+            ledger.parts.push(path);
+        }
+        Ok(ledger)
+    }
+
+    fn path(&self) -> PathBuf {
+        self.dir.join("runs.parquet")
+    }
+
+    fn parts_dir(&self) -> PathBuf {
+        self.dir.join("parts")
+    }
+
+    fn absorb(&mut self, path: &Path) -> Result<()> {
+        let (rows, units) = table::read_rows(&self.ds.plan, path)?;
+        self.units.extend(units);
+        for row in rows {
+            self.rows.insert(row.plan_index, row);
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self, buffer: &mut Vec<(Row, Units)>) -> Result<()> {
+        if buffer.is_empty() {
+            return Ok(());
+        }
+        let parts_dir = self.parts_dir();
+        std::fs::create_dir_all(&parts_dir).map_err(io_err(&parts_dir))?;
+        buffer.sort_by_key(|(row, _)| row.plan_index);
+        for (_, units) in buffer.iter() {
+            self.units.extend(units.clone());
+        }
+        let path = parts_dir.join(format!(
+            "part-{:06}-{}.parquet",
+            self.next_seq,
+            std::process::id()
+        ));
+        let rows: Vec<&Row> = buffer.iter().map(|(row, _)| row).collect();
+        let batch = table::to_batch(&self.ds.plan, &rows, &self.units, &path)?;
+        store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
+        self.next_seq += 1;
+        self.parts.push(path);
+        for (row, _) in buffer.drain(..) {
+            self.rows.insert(row.plan_index, row);
+        }
+        Ok(())
+    }
+
+    fn compact(&mut self) -> Result<()> {
+        let path = self.path();
+        let rows: Vec<&Row> = self.rows.values().collect();
+        let batch = table::to_batch(&self.ds.plan, &rows, &self.units, &path)?;
+        store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
+        for part in self.parts.drain(..) {
+            std::fs::remove_file(&part).map_err(io_err(&part))?;
+        }
+        let _ = std::fs::remove_dir(self.parts_dir());
+        Ok(())
+    }
+
+    /// Whether an ok row's files are all there.
+    fn files_present(&self, run: &PlannedRun, row: &Row) -> bool {
+        tables(self.ds).iter().all(|t| {
+            let n = row
+                .metrics
+                .get(&format!("{t}_windows"))
+                .copied()
+                .unwrap_or(0.0);
+            n == 0.0 || run_file(self.ds, &self.dir, t, run).exists()
+        })
+    }
+}
+
+/// Runs one point and writes its files; never fails: a refused or diverging run, or one whose
+/// files cannot be written, becomes a `failed` row (and leaves no file).
+fn run_one(ds: &DatasetPlan, run: &PlannedRun, dir: &Path) -> (Row, Units) {
+    let clock = Instant::now();
+    let outcome = catch_unwind(AssertUnwindSafe(
+        || -> Result<(BTreeMap<String, f64>, Units)> {
+            let ex = extract(&ds.spec, run)?;
+            let mut metrics = ex.output.metrics.clone();
+            let mut units = metric_units(&metrics, &ex.output.histories);
+            let mut files: Vec<(PathBuf, arrow::array::RecordBatch)> = Vec::new();
+            for t in tables(ds) {
+                let path = run_file(ds, dir, t, run);
+                let batch = match t {
+                    "onboard" => onboard_batch(ds, run, &ex, &path)?,
+                    _ => wayside_batch(ds, run, &ex, &path)?,
+                };
+                let Some(batch) = batch else { continue };
+                let defect = match t {
+                    "onboard" => ex
+                        .onboard
+                        .as_ref()
+                        .map_or(0, |(_, r)| r.iter().filter(|w| w.labels.present).count()),
+                    _ => ex
+                        .wayside
+                        .as_ref()
+                        .map_or(0, |(_, r)| r.iter().filter(|w| w.labels.present).count()),
+                };
+                metrics.insert(format!("{t}_windows"), batch.num_rows() as f64);
+                metrics.insert(format!("{t}_defect_windows"), defect as f64);
+                units.insert(format!("{t}_windows"), "windows".into());
+                units.insert(format!("{t}_defect_windows"), "windows".into());
+                if batch.num_rows() > 0 {
+                    files.push((path, batch));
+                }
+            }
+            let mut written: Vec<&Path> = Vec::new();
+            for (path, batch) in &files {
+                let result = path
+                    .parent()
+                    .map_or(Ok(()), |p| std::fs::create_dir_all(p).map_err(io_err(p)))
+                    .and_then(|()| {
+                        store::write_parquet_atomic(
+                            path,
+                            batch.schema(),
+                            std::slice::from_ref(batch),
+                        )
+                    });
+                if let Err(e) = result {
+                    for w in written {
+                        let _ = std::fs::remove_file(w);
+                    }
+                    return Err(e);
+                }
+                written.push(path);
+            }
+            Ok((metrics, units))
+        },
+    ));
+    let (status, reason, metrics, units) = match outcome {
+        Ok(Ok((metrics, units))) => (Status::Ok, None, metrics, units),
+        Ok(Err(e)) => (
+            Status::Failed,
+            Some(e.to_string()),
+            BTreeMap::new(),
+            Units::new(),
+        ),
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            let reason = format!("internal error (please report): {msg}");
+            (Status::Failed, Some(reason), BTreeMap::new(), Units::new())
+        }
+    };
+    let row = Row {
+        plan_index: run.index,
+        run_id: run.run_id.clone(),
+        status,
+        reason,
+        wall_time_s: clock.elapsed().as_secs_f64(),
+        engine_version: ENGINE_VERSION.to_string(),
+        metrics,
+    };
+    (row, units)
+}
+
+/// Runs every point of the dataset not yet finished in `dir`, then compacts the ledger into
+/// `dir/runs.parquet`. Failed runs do not make this an error: see [`DatasetSummary::failed`].
+pub fn execute(
+    ds: &DatasetPlan,
+    dir: &Path,
+    opts: &DatasetOptions,
+    progress: &ProgressBar,
+) -> Result<DatasetSummary> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let _lock = Lock::take(dir)?;
+    check_manifest(ds, dir)?;
+    let mut ledger = Ledger::open(ds, dir)?;
+    let pending: Vec<&PlannedRun> = ds
+        .plan
+        .runs
+        .iter()
+        .filter(|run| match ledger.rows.get(&run.index) {
+            None => true,
+            Some(row) => match row.status {
+                Status::Failed => opts.retry_failed,
+                Status::Ok => !ledger.files_present(run, row),
+            },
+        })
+        .collect();
+    let total = ds.plan.runs.len();
+    let skipped = total - pending.len();
+    let unchanged = pending.is_empty() && ledger.parts.is_empty() && ledger.path().exists();
+    let cancelled = || {
+        opts.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    };
+    progress.set_length(total as u64);
+    progress.set_position(skipped as u64);
+    let mut done_now = 0usize;
+    let mut failed_now = 0usize;
+    let mut first_error: Option<Error> = None;
+    if !pending.is_empty() {
+        let jobs = opts
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs.max(1))
+            .build()
+            .map_err(|e| Error::Store {
+                path: dir.to_path_buf(),
+                reason: format!("cannot start {jobs} worker threads: {e}"),
+            })?;
+        let stop = AtomicBool::new(false);
+        let (tx, rx) = mpsc::channel::<(Row, Units)>();
+        std::thread::scope(|scope| {
+            let (pending, stop) = (&pending, &stop);
+            scope.spawn(move || {
+                pool.install(|| {
+                    pending.par_iter().for_each_with(tx, |tx, run| {
+                        if stop.load(Ordering::Relaxed) || cancelled() {
+                            return;
+                        }
+                        let _ = tx.send(run_one(ds, run, dir));
+                    })
+                })
+            });
+            let mut buffer: Vec<(Row, Units)> = Vec::new();
+            let mut last_flush = Instant::now();
+            loop {
+                let wait = opts.flush_interval.saturating_sub(last_flush.elapsed());
+                let due = match rx.recv_timeout(wait) {
+                    Ok(item) => {
+                        if item.0.status == Status::Failed {
+                            failed_now += 1;
+                            progress.set_message(format!("{failed_now} failed"));
+                        }
+                        progress.inc(1);
+                        done_now += 1;
+                        buffer.push(item);
+                        buffer.len() >= opts.flush_rows.max(1)
+                            || last_flush.elapsed() >= opts.flush_interval
+                    }
+                    Err(mpsc::RecvTimeoutError::Timeout) => true,
+                    Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                };
+                if due && first_error.is_none() {
+                    if let Err(e) = ledger.flush(&mut buffer) {
+                        stop.store(true, Ordering::Relaxed);
+                        first_error = Some(e);
+                    }
+                    last_flush = Instant::now();
+                }
+            }
+            if first_error.is_none() {
+                if let Err(e) = ledger.flush(&mut buffer) {
+                    first_error = Some(e);
+                }
+            }
+        });
+    }
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let interrupted = done_now < pending.len();
+    if !unchanged && !interrupted {
+        ledger.compact()?;
+    }
+    let failures: Vec<(u64, String, String)> = ledger
+        .rows
+        .values()
+        .filter(|r| r.status == Status::Failed)
+        .map(|r| {
+            let reason = r.reason.clone().unwrap_or_default();
+            (r.plan_index, r.run_id.clone(), reason)
+        })
+        .collect();
+    let count = |name: String| -> u64 {
+        ledger
+            .rows
+            .values()
+            .filter(|r| r.status == Status::Ok)
+            .map(|r| r.metrics.get(&name).copied().unwrap_or(0.0) as u64)
+            .sum()
+    };
+    let balance = tables(ds)
+        .into_iter()
+        .map(|t| Balance {
+            table: t,
+            windows: count(format!("{t}_windows")),
+            defect: count(format!("{t}_defect_windows")),
+        })
+        .collect();
+    Ok(DatasetSummary {
+        total,
+        skipped,
+        ran: done_now,
+        ok: ledger.rows.len() - failures.len(),
+        failed: failures.len(),
+        failures: failures.into_iter().take(5).collect(),
+        interrupted,
+        unchanged,
+        runs_path: ledger.path(),
+        balance,
+    })
+}
