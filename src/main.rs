@@ -9,7 +9,9 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use slabtrack::{plot, sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION};
+use slabtrack::{
+    dataset, plot, sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION,
+};
 
 #[derive(Parser)]
 #[command(
@@ -137,6 +139,28 @@ enum Command {
         /// `sample`) instead of its axes or sampling.
         #[arg(long)]
         points: Option<PathBuf>,
+    },
+    /// Build labelled detection tables (on-board and wayside windows with features and defect
+    /// labels) from a study file with a "dataset" section into DIR (resumable).
+    Dataset {
+        /// Study file with a "dataset" section.
+        study: PathBuf,
+        /// Output directory: onboard/ and wayside/ (Hive-partitioned Parquet), runs.parquet,
+        /// study.json.
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: every core).
+        #[arg(short = 'j', long, value_parser = clap::value_parser!(u64).range(1..))]
+        jobs: Option<u64>,
+        /// Run failed runs again instead of counting them as finished.
+        #[arg(long)]
+        retry_failed: bool,
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        #[arg(long)]
+        allow_large: bool,
+        /// Flush finished runs to the ledger (DIR/parts) after this many runs (or every 2 s).
+        #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..))]
+        flush_rows: u64,
     },
     /// Write the points of a sampled study to a Parquet file for external evaluation.
     Sample {
@@ -278,6 +302,53 @@ fn run_study(
          --retry-failed to try them again)",
         s.failed,
         s.metrics_path.display()
+    );
+    Ok(EXIT_RUNS_FAILED)
+}
+
+fn build_dataset(
+    path: &Path,
+    out: &Path,
+    opts: dataset::DatasetOptions,
+    allow_large: bool,
+) -> Result<u8> {
+    let ds = dataset::DatasetPlan::from_file(path, study::PlanOptions { allow_large })?;
+    let bar = study::progress_bar(ds.plan.runs.len() as u64);
+    let s = dataset::execute(&ds, out, &opts, &bar)?;
+    bar.finish_and_clear();
+    if s.interrupted {
+        eprintln!(
+            "interrupted: {} of {} runs finished ({} now); rerun the same command to resume.",
+            s.skipped + s.ran,
+            s.total,
+            s.ran
+        );
+        return Ok(EXIT_INTERRUPTED);
+    }
+    eprintln!(
+        "{}: {} runs ({} run now, {} already finished): {} ok, {} failed; tables in {}",
+        path.display(),
+        s.total,
+        s.ran,
+        s.skipped,
+        s.ok,
+        s.failed,
+        out.display()
+    );
+    for line in s.balance_lines() {
+        eprintln!("  {line}");
+    }
+    if s.failed == 0 {
+        return Ok(0);
+    }
+    for (index, id, reason) in &s.failures {
+        eprintln!("  failed: run {index} ({id}): {reason}");
+    }
+    eprintln!(
+        "{} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
+         --retry-failed to try them again)",
+        s.failed,
+        s.runs_path.display()
     );
     Ok(EXIT_RUNS_FAILED)
 }
@@ -530,6 +601,29 @@ fn main() -> ExitCode {
                 ..Default::default()
             };
             return match run_study(&study, &out, points.as_deref(), opts, allow_large) {
+                Ok(code) => ExitCode::from(code),
+                Err(e) => {
+                    eprintln!("error: {}", error_chain(&e));
+                    ExitCode::from(2)
+                }
+            };
+        }
+        Command::Dataset {
+            study,
+            out,
+            jobs,
+            retry_failed,
+            allow_large,
+            flush_rows,
+        } => {
+            let opts = dataset::DatasetOptions {
+                jobs: jobs.map(|j| j as usize),
+                retry_failed,
+                flush_rows: flush_rows as usize,
+                cancel: Some(cancel_on_ctrl_c()),
+                ..Default::default()
+            };
+            return match build_dataset(&study, &out, opts, allow_large) {
                 Ok(code) => ExitCode::from(code),
                 Err(e) => {
                     eprintln!("error: {}", error_chain(&e));
