@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{Error, Result};
-use crate::params::Load;
+use crate::params::{Load, RunParams};
 use crate::study::{AxisKind, Plan, PlanOptions, Study};
 
 /// A sensor kind. On-board kinds ride on the train (one instance per wheelset, bogie or car
@@ -369,6 +369,12 @@ impl DatasetPlan {
         })?;
         let mut study = Study::from_json_str(&value.to_string(), file)?;
         if let Some(w) = &spec.wayside {
+            // Positions off the base run's track are refused here, naming the dataset field
+            // (the planner would name `run.observe_at_m`); varied track lengths are checked
+            // run by run after planning.
+            if let Ok(base) = RunParams::from_overrides(study.base.clone(), file) {
+                on_track(file, &w.positions_m, base.track.length_m, "the base run")?;
+            }
             observe_wayside(file, &mut study, &w.positions_m)?;
         }
         let plan = Plan::new(study, file, opts)?;
@@ -415,6 +421,20 @@ fn observe_wayside(file: &str, study: &mut Study, positions: &[f64]) -> Result<(
         }
     }
     run.insert("observe_at_m".into(), Value::Array(points));
+    Ok(())
+}
+
+/// Refuses a wayside position outside the track `(0, length_m)` of `what`.
+fn on_track(file: &str, positions: &[f64], length_m: f64, what: &str) -> Result<()> {
+    for (i, &x) in positions.iter().enumerate() {
+        if !(x.is_finite() && x > 0.0 && x < length_m) {
+            return Err(refuse(
+                file,
+                format!("dataset.wayside.positions_m.{i}"),
+                format!("{x} m is not on the track (0, {length_m}) m of {what}"),
+            ));
+        }
+    }
     Ok(())
 }
 
@@ -528,19 +548,13 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
                 "empty; give at least one sensor position (m)",
             ));
         }
+        for run in &plan.runs {
+            let what = format!("run {}", run.index);
+            on_track(file, &w.positions_m, run.params.track.length_m, &what)?;
+        }
         for (i, &x) in w.positions_m.iter().enumerate() {
-            let path = format!("dataset.wayside.positions_m.{i}");
-            for run in &plan.runs {
-                let l = run.params.track.length_m;
-                if !(x.is_finite() && x > 0.0 && x < l) {
-                    return Err(refuse(
-                        file,
-                        path,
-                        format!("{x} m is not on the track (0, {l}) m of run {}", run.index),
-                    ));
-                }
-            }
             if w.positions_m[..i].contains(&x) {
+                let path = format!("dataset.wayside.positions_m.{i}");
                 return Err(refuse(file, path, format!("{x} m is listed twice")));
             }
         }

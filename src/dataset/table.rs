@@ -186,10 +186,12 @@ fn metadata(
         "dataset".into(),
         serde_json::to_string(&ds.spec).expect("dataset section serialises"),
     );
-    meta.insert(
-        "run_info".into(),
-        serde_json::to_string(&ex.output.info).expect("run info serialises"),
-    );
+    // The run info without its wall time, so that the file is reproducible to the bit.
+    let mut info = serde_json::to_value(&ex.output.info).expect("run info serialises");
+    if let Some(o) = info.as_object_mut() {
+        o.remove("wall_time_s");
+    }
+    meta.insert("run_info".into(), info.to_string());
     meta.insert("sample_interval_s".into(), format!("{:e}", ex.dt_s));
     meta
 }
