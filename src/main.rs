@@ -104,7 +104,8 @@ enum Command {
     },
     /// Expand a study file and print the number of runs and the first rows; runs nothing.
     Plan {
-        /// Study file (JSON: name, base, axes, optional zip and max_runs).
+        /// Study file (JSON: name, base, axes, optional zip and max_runs; a "dataset" section
+        /// is planned as `dataset` would).
         study: PathBuf,
         /// Rows of the expanded table to print.
         #[arg(long, default_value_t = 10)]
@@ -200,8 +201,15 @@ const EXIT_RUNS_FAILED: u8 = 1;
 const EXIT_INTERRUPTED: u8 = 130;
 
 fn plan_study(path: &Path, rows: usize, allow_large: bool) -> Result<()> {
-    let plan = study::Plan::from_file(path, study::PlanOptions { allow_large })?;
-    print!("{}", plan.summary(rows));
+    let opts = study::PlanOptions { allow_large };
+    if dataset::spec::has_dataset_section(path) {
+        print!(
+            "{}",
+            dataset::DatasetPlan::from_file(path, opts)?.summary(rows)
+        );
+    } else {
+        print!("{}", study::Plan::from_file(path, opts)?.summary(rows));
+    }
     Ok(())
 }
 

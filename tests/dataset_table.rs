@@ -286,6 +286,26 @@ fn tables_are_partitioned_typed_and_labelled_from_the_defect_geometry() {
     assert_eq!(manifest["engine_version"], slabtrack::ENGINE_VERSION);
     assert_eq!(manifest["dataset"]["measurement"]["seed"], 7);
     assert!(!out.join("parts").exists());
+    // The directory belongs to this dataset: another `dataset` section is refused.
+    let mut changed = study(&[250.0, 350.0], 2);
+    changed["dataset"]["features"]["raw"] = json!(true);
+    let changed = write_study(&dir, "changed.json", &changed);
+    let err = execute(
+        &plan(&changed),
+        &out,
+        &DatasetOptions::default(),
+        &ProgressBar::hidden(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("study.json") && err.contains("differs from"),
+        "{err}"
+    );
+    assert!(
+        err.contains("dataset") && err.contains("another --out directory"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -113,7 +113,8 @@ pub struct Extracted {
     pub dt_s: f64,
     /// On-board sensors and rows.
     pub onboard: Option<(Vec<Instance>, Vec<OnboardRow>)>,
-    /// Wayside sensors (of the first position; every position has the same kinds) and rows.
+    /// Wayside sensor kinds (every position has the same; `position_m` is the last one's) and
+    /// rows.
     pub wayside: Option<(Vec<Instance>, Vec<WaysideRow>)>,
 }
 

@@ -386,10 +386,48 @@ impl DatasetPlan {
         })
     }
 
-    /// The study file.
-    pub fn file(&self) -> &str {
-        &self.plan.file
+    /// The plan's summary ([`Plan::summary`]) followed by what the dataset measures.
+    pub fn summary(&self, rows: usize) -> String {
+        let mut out = self.plan.summary(rows);
+        let names = |s: &[Sensor]| s.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ");
+        if let Some(o) = &self.spec.onboard {
+            let len = o
+                .windows
+                .length_m
+                .map_or("slab-long".to_string(), |l| format!("{l} m"));
+            out += &format!(
+                "dataset: onboard {} ({len} windows, {})\n",
+                names(&o.sensors),
+                serde_json::to_value(o.windows.placement).expect("serialises")
+            );
+        }
+        if let Some(w) = &self.spec.wayside {
+            out += &format!(
+                "dataset: wayside {} at {:?} m (one window per {})\n",
+                names(&w.sensors),
+                w.positions_m,
+                serde_json::to_value(w.windows.per).expect("serialises")
+            );
+        }
+        let keys: Vec<&str> = self.partitions.iter().map(|(_, k)| k.as_str()).collect();
+        out += &format!(
+            "dataset: partitioned by {}\n",
+            if keys.is_empty() {
+                "nothing (one directory per table)".to_string()
+            } else {
+                keys.join(", ")
+            }
+        );
+        out
     }
+}
+
+/// Whether `path` is a JSON object with a `dataset` member (false if it cannot be read).
+pub fn has_dataset_section(path: &Path) -> bool {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .is_some_and(|v| v.get("dataset").is_some())
 }
 
 /// Adds the wayside positions to the base run's `run.observe_at_m` (after any it lists).
