@@ -255,10 +255,13 @@ pub fn extract(spec: &DatasetSpec, run: &PlannedRun) -> Result<Extracted> {
                 let n = signals.first().map_or(0, Vec::len);
                 let zone = match w.zone_length_m {
                     Some(z) => (x - 0.5 * z, x + 0.5 * z),
-                    None => slabs
-                        .iter()
-                        .find(|&&(s, l)| s <= x && x < s + l)
-                        .map_or((x, x), |&(s, l)| (s, s + l)),
+                    None => slabs.iter().find(|&&(s, l)| s <= x && x < s + l).map_or(
+                        (
+                            x - 0.5 * p.track.slab.length_m,
+                            x + 0.5 * p.track.slab.length_m,
+                        ),
+                        |&(s, l)| (s, s + l),
+                    ),
                 };
                 let labels = label(&p.track.defects, zone.0, zone.1, x, threshold);
                 let windows =
