@@ -110,9 +110,10 @@ impl Block {
 /// continuous mortar); a defect, a cut last slab or a different unit length change it only over a
 /// short stretch of track, which the modes resolve with a few dozen functions. So the
 /// eigenvalues cluster at one value σ (their median) and only the eigenpairs away from it are
-/// kept: those within `1e-14` of the largest eigenvalue's magnitude are dropped, which changes a
-/// product by less than `n · 1e-14` of its scale (n = 200: 2e-12, far inside the 1e-9 the
-/// operator is held to; tested against the dense and per-spring paths).
+/// kept: those within `1e-13` of the largest eigenvalue's magnitude are dropped, which changes a
+/// product by less than `n · 1e-13` of its scale (n = 200: 2e-11, inside the 1e-9 the operator
+/// is held to; tested against the dense and per-spring paths). The threshold sits above the
+/// eigen-solver's own rounding (~`n ε` = 2e-14), so intact mortar keeps none.
 #[derive(Debug, Clone)]
 struct ShiftedLowRank {
     shift: f64,
@@ -143,7 +144,7 @@ impl ShiftedLowRank {
         let shift = sorted[n / 2];
         let scale = sorted.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let keep: Vec<usize> = (0..n)
-            .filter(|&i| (eig.eigenvalues[i] - shift).abs() > 1e-14 * scale)
+            .filter(|&i| (eig.eigenvalues[i] - shift).abs() > 1e-13 * scale)
             .collect();
         let vectors = Block::from_fn(keep.len(), n, |r, j| eig.eigenvectors[(j, keep[r])]);
         let weights: Vec<f64> = keep.iter().map(|&i| eig.eigenvalues[i] - shift).collect();
