@@ -381,40 +381,46 @@ fn add_mortar(
     let nsup = support.map_or(0, |m| m.count);
     let np = points.len();
     let mut b = DMatrix::zeros(np, ns + nsup);
-    let mut buf = vec![0.0; nsup];
-    for (p, pt) in points.iter().enumerate() {
-        for j in 0..ns {
-            b[(p, j)] = s.modes.shape(j, pt.x_m - s.start_m);
-        }
+    let mut bufs = vec![vec![0.0; nsup]; 4];
+    for (c, chunk) in points.chunks(4).enumerate() {
         if let Some(sup) = support {
-            sup.eval_into(pt.x_m, &mut buf);
-            for (j, w) in buf.iter().enumerate() {
-                b[(p, ns + j)] = -w;
+            let xs: Vec<f64> = chunk.iter().map(|pt| pt.x_m).collect();
+            sup.eval_many_into(&xs, &mut bufs[..chunk.len()]);
+        }
+        for (q, pt) in chunk.iter().enumerate() {
+            let p = 4 * c + q;
+            for j in 0..ns {
+                b[(p, j)] = s.modes.shape(j, pt.x_m - s.start_m);
+            }
+            if support.is_some() {
+                for (j, w) in bufs[q].iter().enumerate() {
+                    b[(p, ns + j)] = -w;
+                }
             }
         }
     }
     let x = b.columns(0, ns);
-    for (target, weights) in [
-        (
-            &mut *k,
-            points
-                .iter()
-                .map(|p| p.stiffness_n_per_m)
-                .collect::<Vec<_>>(),
-        ),
-        (
-            &mut *c,
-            points
-                .iter()
-                .map(|p| p.damping_n_s_per_m)
-                .collect::<Vec<_>>(),
-        ),
-    ] {
+    let weighted = |weights: &mut dyn Iterator<Item = f64>| {
         let mut wx = x.clone_owned();
-        for (p, w) in weights.iter().enumerate() {
-            wx.row_mut(p).scale_mut(*w);
+        for (p, w) in weights.enumerate() {
+            wx.row_mut(p).scale_mut(w);
         }
-        let local = wx.tr_mul(&b); // ns × (ns + nsup)
+        wx.tr_mul(&b) // ns × (ns + nsup)
+    };
+    let local_k = weighted(&mut points.iter().map(|p| p.stiffness_n_per_m));
+    // Damping proportional to stiffness spring by spring (intact mortar, or a defect with equal
+    // factors) gives the damping block as the same multiple of the stiffness block.
+    let ratio = points[0].damping_n_s_per_m / points[0].stiffness_n_per_m;
+    let proportional = points[0].stiffness_n_per_m != 0.0
+        && points
+            .iter()
+            .all(|p| p.damping_n_s_per_m == ratio * p.stiffness_n_per_m);
+    let local_c = if proportional {
+        &local_k * ratio
+    } else {
+        weighted(&mut points.iter().map(|p| p.damping_n_s_per_m))
+    };
+    for (target, local) in [(&mut *k, local_k), (&mut *c, local_c)] {
         for i in 0..ns {
             for j in 0..ns {
                 target[(s.dof0 + i, s.dof0 + j)] += local[(i, j)];
@@ -427,19 +433,31 @@ fn add_mortar(
         }
     }
     if let Some(sup) = support {
+        // Four points at a time (a short last group padded with weightless points): their
+        // rotation recurrences are independent, so they run side by side in vector lanes
+        // (a fixed order, so fixed bits).
         let jmax = sums.0.len();
-        for pt in points {
-            let theta = std::f64::consts::PI * pt.x_m / sup.length_m;
-            let (s1, c1) = theta.sin_cos();
-            let (mut sj, mut cj) = (0.0f64, 1.0f64);
+        for chunk in points.chunks(4) {
+            let lane = |f: &dyn Fn(&MortarPoint) -> f64| -> [f64; 4] {
+                std::array::from_fn(|q| chunk.get(q).map_or(0.0, f))
+            };
+            let theta = lane(&|pt| std::f64::consts::PI * pt.x_m / sup.length_m);
+            let (kq, cq) = (
+                lane(&|pt| pt.stiffness_n_per_m),
+                lane(&|pt| pt.damping_n_s_per_m),
+            );
+            let (s1, c1) = (theta.map(f64::sin), theta.map(f64::cos));
+            let (mut sj, mut cj) = ([0.0f64; 4], [1.0f64; 4]);
             for j in 0..jmax {
                 if j > 0 && j % 64 == 0 {
-                    (sj, cj) = (j as f64 * theta).sin_cos();
+                    for q in 0..4 {
+                        (sj[q], cj[q]) = (j as f64 * theta[q]).sin_cos();
+                    }
                 }
-                sums.0[j] += pt.stiffness_n_per_m * cj;
-                sums.1[j] += pt.damping_n_s_per_m * cj;
-                let s_next = sj * c1 + cj * s1;
-                cj = cj * c1 - sj * s1;
+                sums.0[j] += (kq[0] * cj[0] + kq[1] * cj[1]) + (kq[2] * cj[2] + kq[3] * cj[3]);
+                sums.1[j] += (cq[0] * cj[0] + cq[1] * cj[1]) + (cq[2] * cj[2] + cq[3] * cj[3]);
+                let s_next: [f64; 4] = std::array::from_fn(|q| sj[q] * c1[q] + cj[q] * s1[q]);
+                cj = std::array::from_fn(|q| cj[q] * c1[q] - sj[q] * s1[q]);
                 sj = s_next;
             }
         }
