@@ -187,6 +187,11 @@ struct SlabBlocks {
     /// Slab–slab stiffness and damping (bending + mortar, no fasteners).
     kss: Block,
     css: Block,
+    /// The slab's fasteners (a contiguous range of the track's) and minus its mode values
+    /// there (fastener × slab mode): `f += −S u_s` gives rail − slab, `out_s += (−S)ᵀ f` the
+    /// reaction.
+    fasteners: std::ops::Range<usize>,
+    minus_at_fasteners: Block,
 }
 
 /// The structured evaluation.
@@ -200,8 +205,6 @@ pub struct StructuredTrack {
     rail_at_fasteners: UniformSineSeries,
     /// Rail displacement combination `k z + c ż` at each fastener, then the fastener force.
     fastener_force: Vec<f64>,
-    /// (slab index, slab mode values) at each fastener.
-    slab_at_fastener: Vec<(usize, Vec<f64>)>,
     kf: f64,
     cf: f64,
     slabs: Vec<SlabBlocks>,
@@ -264,28 +267,35 @@ impl StructuredTrack {
         );
         let rail_at_fasteners =
             UniformSineSeries::new(nr, t.rail.length_m, t.rail.amplitude(), x0, d, nf);
-        let slab_at_fastener = t
-            .fasteners
-            .iter()
-            .map(|f| {
-                let s = &t.slabs[f.slab];
-                let mut w = vec![0.0; s.modes.count()];
-                s.modes.eval_into(f.x_m - s.start_m, &mut w);
-                (f.slab, w)
-            })
-            .collect();
         let nsup = t.support.as_ref().map_or(0, |s| s.count);
         let sd = t.support_dof0;
         let slabs: Vec<SlabBlocks> = t
             .slabs
             .iter()
-            .map(|s| {
+            .enumerate()
+            .map(|(si, s)| {
                 let (d0, ns) = (s.dof0, s.modes.count());
+                let mine: Vec<usize> = (0..nf).filter(|&i| t.fasteners[i].slab == si).collect();
+                let fasteners = mine.first().map_or(0..0, |&a| a..a + mine.len());
+                assert!(
+                    mine.iter().copied().eq(fasteners.clone()),
+                    "the track model assigns fasteners to slabs in order along the track"
+                );
+                let mut w = vec![0.0; ns];
+                let rows: Vec<Vec<f64>> = fasteners
+                    .clone()
+                    .map(|i| {
+                        s.modes.eval_into(t.fasteners[i].x_m - s.start_m, &mut w);
+                        w.iter().map(|v| -v).collect()
+                    })
+                    .collect();
                 SlabBlocks {
                     dof0: d0,
                     ns,
                     kss: Block::from_fn(ns, ns, |i, j| k0[(d0 + i, d0 + j)]),
                     css: Block::from_fn(ns, ns, |i, j| c0[(d0 + i, d0 + j)]),
+                    minus_at_fasteners: Block::from_fn(rows.len(), ns, |i, j| rows[i][j]),
+                    fasteners,
                 }
             })
             .collect();
@@ -326,7 +336,6 @@ impl StructuredTrack {
             rail_c_diag,
             rail_at_fasteners,
             fastener_force: vec![0.0; nf],
-            slab_at_fastener,
             kf: t.fastener_kc.0,
             cf: t.fastener_kc.1,
             slabs,
@@ -368,10 +377,12 @@ impl StructuredTrack {
         let (out_rail, out_rest) = out.split_at_mut(nr);
         let f = &mut self.fastener_force;
         self.rail_at_fasteners.eval(&comb[..nr], f);
-        for (fi, (slab, xs)) in f.iter_mut().zip(&self.slab_at_fastener) {
-            let d0 = self.slabs[*slab].dof0;
-            *fi -= dot(xs, &comb[d0..d0 + xs.len()]);
-            axpy(-*fi, xs, &mut out_rest[d0 - nr..d0 - nr + xs.len()]);
+        for b in &self.slabs {
+            let (d0, ns) = (b.dof0, b.ns);
+            let fs = &mut f[b.fasteners.clone()];
+            let s = &b.minus_at_fasteners;
+            s.sweep::<true, false>(&comb[d0..d0 + ns], fs, &[], &mut []);
+            s.sweep::<false, true>(&[], &mut [], fs, &mut out_rest[d0 - nr..d0 - nr + ns]);
         }
         self.rail_at_fasteners.adjoint_add(f, out_rail);
         // Slab blocks and slab–support mortar coupling.
