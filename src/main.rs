@@ -377,19 +377,24 @@ fn run_study(
             out.display()
         );
     }
-    if s.failed == 0 {
-        return Ok(0);
+    Ok(report_failures(s.failed, &s.failures, &s.metrics_path))
+}
+
+/// Lists a campaign's first failed runs (plan index, run id, reason) and where all `failed` of
+/// them are recorded (`table`); the exit code: 0 when none failed.
+fn report_failures(failed: usize, failures: &[(u64, String, String)], table: &Path) -> u8 {
+    if failed == 0 {
+        return 0;
     }
-    for (index, id, reason) in &s.failures {
+    for (index, id, reason) in failures {
         eprintln!("  failed: run {index} ({id}): {reason}");
     }
     eprintln!(
-        "{} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
+        "{failed} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
          --retry-failed to try them again)",
-        s.failed,
-        s.metrics_path.display()
+        table.display()
     );
-    Ok(EXIT_RUNS_FAILED)
+    EXIT_RUNS_FAILED
 }
 
 fn slurm_script(
@@ -507,19 +512,7 @@ fn build_dataset(
     for line in s.balance_lines() {
         eprintln!("  {line}");
     }
-    if s.failed == 0 {
-        return Ok(0);
-    }
-    for (index, id, reason) in &s.failures {
-        eprintln!("  failed: run {index} ({id}): {reason}");
-    }
-    eprintln!(
-        "{} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
-         --retry-failed to try them again)",
-        s.failed,
-        s.runs_path.display()
-    );
-    Ok(EXIT_RUNS_FAILED)
+    Ok(report_failures(s.failed, &s.failures, &s.runs_path))
 }
 
 /// A flag set by the first Ctrl-C, SIGTERM or SIGHUP (workers finish their runs, rows are

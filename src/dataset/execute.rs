@@ -19,22 +19,21 @@
 //! removed) replaces its file instead of adding rows: no row is lost or duplicated.
 
 use std::collections::BTreeMap;
-use std::io::Write;
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
-use std::time::{Duration, Instant};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
 
 use indicatif::ProgressBar;
-use rayon::prelude::*;
 use serde_json::{json, Value};
 
 use super::sensors::extract;
 use super::spec::DatasetPlan;
 use super::table::{onboard_batch, run_file, wayside_batch, TABLES};
 use crate::error::{Error, Result};
-use crate::study::table::{self, metric_units, Row, Status, Units};
+use crate::study::execute::{run_guarded, run_pool, Drive};
+use crate::study::results::{Lock, Store};
+use crate::study::table::{metric_units, Row, Status, Units};
 use crate::study::PlannedRun;
 use crate::{store, ENGINE_VERSION};
 
@@ -213,244 +212,72 @@ fn check_manifest(ds: &DatasetPlan, dir: &Path) -> Result<()> {
     )))
 }
 
-/// `DIR/.lock`: one dataset process per directory.
-struct Lock(PathBuf);
+/// The ledger's compacted file in `DIR`.
+const LEDGER_FILE: &str = "runs.parquet";
 
-impl Lock {
-    fn take(dir: &Path) -> Result<Lock> {
-        let path = dir.join(".lock");
-        let me = std::process::id().to_string();
-        if let Ok(pid) = std::fs::read_to_string(&path) {
-            let pid = pid.trim();
-            let alive = !pid.is_empty() && Path::new("/proc").join(pid).exists();
-            if pid != me && (alive || !cfg!(target_os = "linux")) {
-                return Err(Error::Store {
-                    path,
-                    reason: format!(
-                        "another slabtrack process (pid {pid}) is writing this dataset; wait \
-                         for it, or delete the lock file if it is not running"
-                    ),
-                });
-            }
-        }
-        let mut f = std::fs::File::create(&path).map_err(io_err(&path))?;
-        f.write_all(me.as_bytes()).map_err(io_err(&path))?;
-        Ok(Lock(path))
-    }
-}
-
-impl Drop for Lock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
-}
-
-/// The ledger: one row per finished run, from `runs.parquet` and the parts.
-struct Ledger<'a> {
-    ds: &'a DatasetPlan,
-    dir: PathBuf,
-    rows: BTreeMap<u64, Row>,
-    units: Units,
-    parts: Vec<PathBuf>,
-    next_seq: u64,
-}
-
-impl<'a> Ledger<'a> {
-    fn open(ds: &'a DatasetPlan, dir: &Path) -> Result<Ledger<'a>> {
-        let mut ledger = Ledger {
-            ds,
-            dir: dir.to_path_buf(),
-            rows: BTreeMap::new(),
-            units: Units::new(),
-            parts: Vec::new(),
-            next_seq: 0,
-        };
-        let runs = ledger.path();
-        if runs.exists() {
-            ledger.absorb(&runs)?;
-        }
-        let parts_dir = ledger.parts_dir();
-        let mut parts: Vec<(u64, PathBuf)> = Vec::new();
-        if parts_dir.is_dir() {
-            for entry in std::fs::read_dir(&parts_dir).map_err(io_err(&parts_dir))? {
-                let path = entry.map_err(io_err(&parts_dir))?.path();
-                let name = path.file_name().unwrap_or_default().to_string_lossy();
-                if name.contains(".tmp-") {
-                    let _ = std::fs::remove_file(&path); // never renamed: never counted
-                    continue;
-                }
-                let seq = name
-                    .strip_prefix("part-")
-                    .and_then(|s| s.split('-').next())
-                    .and_then(|s| s.parse::<u64>().ok());
-                if let Some(seq) = seq {
-                    parts.push((seq, path));
-                }
-            }
-        }
-        parts.sort();
-        for (seq, path) in parts {
-            ledger.absorb(&path)?;
-            ledger.next_seq = ledger.next_seq.max(seq + 1);
-            ledger.parts.push(path);
-        }
-        Ok(ledger)
-    }
-
-    fn path(&self) -> PathBuf {
-        self.dir.join("runs.parquet")
-    }
-
-    fn parts_dir(&self) -> PathBuf {
-        self.dir.join("parts")
-    }
-
-    fn absorb(&mut self, path: &Path) -> Result<()> {
-        let (rows, units) = table::read_rows(&self.ds.plan, path)?;
-        self.units.extend(units);
-        for row in rows {
-            self.rows.insert(row.plan_index, row);
-        }
-        Ok(())
-    }
-
-    fn flush(&mut self, buffer: &mut Vec<(Row, Units)>) -> Result<()> {
-        if buffer.is_empty() {
-            return Ok(());
-        }
-        let parts_dir = self.parts_dir();
-        std::fs::create_dir_all(&parts_dir).map_err(io_err(&parts_dir))?;
-        buffer.sort_by_key(|(row, _)| row.plan_index);
-        for (_, units) in buffer.iter() {
-            self.units.extend(units.clone());
-        }
-        let path = parts_dir.join(format!(
-            "part-{:06}-{}.parquet",
-            self.next_seq,
-            std::process::id()
-        ));
-        let rows: Vec<&Row> = buffer.iter().map(|(row, _)| row).collect();
-        let batch = table::to_batch(&self.ds.plan, &rows, &self.units, &path)?;
-        store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
-        self.next_seq += 1;
-        self.parts.push(path);
-        for (row, _) in buffer.drain(..) {
-            self.rows.insert(row.plan_index, row);
-        }
-        Ok(())
-    }
-
-    fn compact(&mut self) -> Result<()> {
-        let path = self.path();
-        let rows: Vec<&Row> = self.rows.values().collect();
-        let batch = table::to_batch(&self.ds.plan, &rows, &self.units, &path)?;
-        store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
-        for part in self.parts.drain(..) {
-            std::fs::remove_file(&part).map_err(io_err(&part))?;
-        }
-        let _ = std::fs::remove_dir(self.parts_dir());
-        Ok(())
-    }
-
-    /// Whether an ok row's files are all there.
-    fn files_present(&self, run: &PlannedRun, row: &Row) -> bool {
-        tables(self.ds).iter().all(|t| {
-            let n = row
-                .metrics
-                .get(&format!("{t}_windows"))
-                .copied()
-                .unwrap_or(0.0);
-            n == 0.0 || run_file(self.ds, &self.dir, t, run).exists()
-        })
-    }
+/// Whether an ok row's files are all there.
+fn files_present(ds: &DatasetPlan, dir: &Path, run: &PlannedRun, row: &Row) -> bool {
+    tables(ds).iter().all(|t| {
+        let n = row
+            .metrics
+            .get(&format!("{t}_windows"))
+            .copied()
+            .unwrap_or(0.0);
+        n == 0.0 || run_file(ds, dir, t, run).exists()
+    })
 }
 
 /// Runs one point and writes its files; never fails: a refused or diverging run, or one whose
 /// files cannot be written, becomes a `failed` row (and leaves no file).
 fn run_one(ds: &DatasetPlan, run: &PlannedRun, dir: &Path) -> (Row, Units) {
-    let clock = Instant::now();
-    let outcome = catch_unwind(AssertUnwindSafe(
-        || -> Result<(BTreeMap<String, f64>, Units)> {
-            let ex = extract(&ds.spec, run)?;
-            let mut metrics = ex.output.metrics.clone();
-            let mut units = metric_units(&metrics, &ex.output.histories);
-            let mut files: Vec<(PathBuf, arrow::array::RecordBatch)> = Vec::new();
-            for t in tables(ds) {
-                let path = run_file(ds, dir, t, run);
-                let batch = match t {
-                    "onboard" => onboard_batch(ds, run, &ex, &path)?,
-                    _ => wayside_batch(ds, run, &ex, &path)?,
-                };
-                let Some(batch) = batch else { continue };
-                let defect = match t {
-                    "onboard" => ex
-                        .onboard
-                        .as_ref()
-                        .map_or(0, |(_, r)| r.iter().filter(|w| w.labels.present).count()),
-                    _ => ex
-                        .wayside
-                        .as_ref()
-                        .map_or(0, |(_, r)| r.iter().filter(|w| w.labels.present).count()),
-                };
-                metrics.insert(format!("{t}_windows"), batch.num_rows() as f64);
-                metrics.insert(format!("{t}_defect_windows"), defect as f64);
-                units.insert(format!("{t}_windows"), "windows".into());
-                units.insert(format!("{t}_defect_windows"), "windows".into());
-                if batch.num_rows() > 0 {
-                    files.push((path, batch));
-                }
+    run_guarded(run, || {
+        let ex = extract(&ds.spec, run)?;
+        let mut metrics = ex.output.metrics.clone();
+        let mut units = metric_units(&metrics, &ex.output.histories);
+        let mut files: Vec<(PathBuf, arrow::array::RecordBatch)> = Vec::new();
+        for t in tables(ds) {
+            let path = run_file(ds, dir, t, run);
+            let batch = match t {
+                "onboard" => onboard_batch(ds, run, &ex, &path)?,
+                _ => wayside_batch(ds, run, &ex, &path)?,
+            };
+            let Some(batch) = batch else { continue };
+            let defect = match t {
+                "onboard" => ex
+                    .onboard
+                    .as_ref()
+                    .map_or(0, |(_, r)| r.iter().filter(|w| w.labels.present).count()),
+                _ => ex
+                    .wayside
+                    .as_ref()
+                    .map_or(0, |(_, r)| r.iter().filter(|w| w.labels.present).count()),
+            };
+            metrics.insert(format!("{t}_windows"), batch.num_rows() as f64);
+            metrics.insert(format!("{t}_defect_windows"), defect as f64);
+            units.insert(format!("{t}_windows"), "windows".into());
+            units.insert(format!("{t}_defect_windows"), "windows".into());
+            if batch.num_rows() > 0 {
+                files.push((path, batch));
             }
-            let mut written: Vec<&Path> = Vec::new();
-            for (path, batch) in &files {
-                let result = path
-                    .parent()
-                    .map_or(Ok(()), |p| std::fs::create_dir_all(p).map_err(io_err(p)))
-                    .and_then(|()| {
-                        store::write_parquet_atomic(
-                            path,
-                            batch.schema(),
-                            std::slice::from_ref(batch),
-                        )
-                    });
-                if let Err(e) = result {
-                    for w in written {
-                        let _ = std::fs::remove_file(w);
-                    }
-                    return Err(e);
-                }
-                written.push(path);
-            }
-            Ok((metrics, units))
-        },
-    ));
-    let (status, reason, metrics, units) = match outcome {
-        Ok(Ok((metrics, units))) => (Status::Ok, None, metrics, units),
-        Ok(Err(e)) => (
-            Status::Failed,
-            Some(e.to_string()),
-            BTreeMap::new(),
-            Units::new(),
-        ),
-        Err(panic) => {
-            let msg = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_default();
-            let reason = format!("internal error (please report): {msg}");
-            (Status::Failed, Some(reason), BTreeMap::new(), Units::new())
         }
-    };
-    let row = Row {
-        plan_index: run.index,
-        run_id: run.run_id.clone(),
-        status,
-        reason,
-        wall_time_s: clock.elapsed().as_secs_f64(),
-        engine_version: ENGINE_VERSION.to_string(),
-        metrics,
-    };
-    (row, units)
+        let mut written: Vec<&Path> = Vec::new();
+        for (path, batch) in &files {
+            let result = path
+                .parent()
+                .map_or(Ok(()), |p| std::fs::create_dir_all(p).map_err(io_err(p)))
+                .and_then(|()| {
+                    store::write_parquet_atomic(path, batch.schema(), std::slice::from_ref(batch))
+                });
+            if let Err(e) = result {
+                for w in written {
+                    let _ = std::fs::remove_file(w);
+                }
+                return Err(e);
+            }
+            written.push(path);
+        }
+        Ok((metrics, units))
+    })
 }
 
 /// Runs every point of the dataset not yet finished in `dir`, then compacts the ledger into
@@ -462,9 +289,10 @@ pub fn execute(
     progress: &ProgressBar,
 ) -> Result<DatasetSummary> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let _lock = Lock::take(dir)?;
+    let mut lock = Lock::take_dir(dir)?;
     check_manifest(ds, dir)?;
-    let mut ledger = Ledger::open(ds, dir)?;
+    let mut ledger = Store::open_ledger(&ds.plan, dir, LEDGER_FILE)?;
+    ledger.remove_temporaries();
     let pending: Vec<&PlannedRun> = ds
         .plan
         .runs
@@ -473,85 +301,34 @@ pub fn execute(
             None => true,
             Some(row) => match row.status {
                 Status::Failed => opts.retry_failed,
-                Status::Ok => !ledger.files_present(run, row),
+                Status::Ok => !files_present(ds, dir, run, row),
             },
         })
         .collect();
     let total = ds.plan.runs.len();
     let skipped = total - pending.len();
-    let unchanged = pending.is_empty() && ledger.parts.is_empty() && ledger.path().exists();
-    let cancelled = || {
-        opts.cancel
-            .as_ref()
-            .is_some_and(|c| c.load(Ordering::Relaxed))
-    };
+    let unchanged = pending.is_empty() && ledger.is_compacted();
     progress.set_length(total as u64);
     progress.set_position(skipped as u64);
-    let mut done_now = 0usize;
-    let mut failed_now = 0usize;
-    let mut first_error: Option<Error> = None;
-    if !pending.is_empty() {
-        let jobs = opts
-            .jobs
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(jobs.max(1))
-            .build()
-            .map_err(|e| Error::Store {
-                path: dir.to_path_buf(),
-                reason: format!("cannot start {jobs} worker threads: {e}"),
-            })?;
-        let stop = AtomicBool::new(false);
-        let (tx, rx) = mpsc::channel::<(Row, Units)>();
-        std::thread::scope(|scope| {
-            let (pending, stop) = (&pending, &stop);
-            scope.spawn(move || {
-                pool.install(|| {
-                    pending.par_iter().for_each_with(tx, |tx, run| {
-                        if stop.load(Ordering::Relaxed) || cancelled() {
-                            return;
-                        }
-                        let _ = tx.send(run_one(ds, run, dir));
-                    })
-                })
-            });
-            let mut buffer: Vec<(Row, Units)> = Vec::new();
-            let mut last_flush = Instant::now();
-            loop {
-                let wait = opts.flush_interval.saturating_sub(last_flush.elapsed());
-                let due = match rx.recv_timeout(wait) {
-                    Ok(item) => {
-                        if item.0.status == Status::Failed {
-                            failed_now += 1;
-                            progress.set_message(format!("{failed_now} failed"));
-                        }
-                        progress.inc(1);
-                        done_now += 1;
-                        buffer.push(item);
-                        buffer.len() >= opts.flush_rows.max(1)
-                            || last_flush.elapsed() >= opts.flush_interval
-                    }
-                    Err(mpsc::RecvTimeoutError::Timeout) => true,
-                    Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                };
-                if due && first_error.is_none() {
-                    if let Err(e) = ledger.flush(&mut buffer) {
-                        stop.store(true, Ordering::Relaxed);
-                        first_error = Some(e);
-                    }
-                    last_flush = Instant::now();
-                }
-            }
-            if first_error.is_none() {
-                if let Err(e) = ledger.flush(&mut buffer) {
-                    first_error = Some(e);
-                }
-            }
-        });
-    }
-    if let Some(e) = first_error {
-        return Err(e);
-    }
+    let drive = Drive {
+        jobs: opts.jobs,
+        flush_rows: opts.flush_rows,
+        flush_interval: opts.flush_interval,
+        cancel: opts.cancel.as_deref(),
+    };
+    // Every planned run is run on its own, a repeated point too: its windows carry its plan
+    // index.
+    let no_repeats = BTreeMap::new();
+    let done_now = run_pool(
+        &pending,
+        &no_repeats,
+        &drive,
+        dir,
+        &mut ledger,
+        &mut lock,
+        progress,
+        |run| run_one(ds, run, dir),
+    )?;
     let interrupted = done_now < pending.len();
     if !unchanged && !interrupted {
         ledger.compact()?;
@@ -590,7 +367,7 @@ pub fn execute(
         failures: failures.into_iter().take(5).collect(),
         interrupted,
         unchanged,
-        runs_path: ledger.path(),
+        runs_path: ledger.compacted_path(),
         balance,
     })
 }

@@ -17,7 +17,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
 use super::plan::{Plan, PlannedRun};
-use super::results::{claim, io_err, Store};
+use super::results::{claim, io_err, Lock, Store};
 use super::shard::Shard;
 use super::table::{self, Row, Status, Units};
 use crate::error::{Error, Result};
@@ -109,29 +109,37 @@ fn histories_path(dir: &Path, run_id: &str) -> PathBuf {
 
 /// Runs one point; never fails: a refused or diverging run becomes a `failed` row.
 fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
-    let clock = Instant::now();
-    let outcome = catch_unwind(AssertUnwindSafe(
-        || -> Result<(BTreeMap<String, f64>, Units)> {
-            let prepared = solve::prepare(&run.params)?;
-            let output = prepared.run()?;
-            if let Some(path) = histories {
-                if let Some(parent) = path.parent() {
-                    std::fs::create_dir_all(parent).map_err(io_err(parent))?;
-                }
-                let info = serde_json::to_value(&output.info).expect("run info serialises");
-                let meta = BTreeMap::from([
-                    ("engine_version".to_string(), ENGINE_VERSION.to_string()),
-                    ("run_id".to_string(), run.run_id.clone()),
-                    ("params".to_string(), run.params_json.clone()),
-                    ("run_info".to_string(), info.to_string()),
-                ]);
-                store::write_histories(path, &output.histories, meta)?;
+    run_guarded(run, || {
+        let prepared = solve::prepare(&run.params)?;
+        let output = prepared.run()?;
+        if let Some(path) = histories {
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent).map_err(io_err(parent))?;
             }
-            let units = table::metric_units(&output.metrics, &output.histories);
-            Ok((output.metrics, units))
-        },
-    ));
-    let (status, reason, metrics, units) = match outcome {
+            let info = serde_json::to_value(&output.info).expect("run info serialises");
+            let meta = BTreeMap::from([
+                ("engine_version".to_string(), ENGINE_VERSION.to_string()),
+                ("run_id".to_string(), run.run_id.clone()),
+                ("params".to_string(), run.params_json.clone()),
+                ("run_info".to_string(), info.to_string()),
+            ]);
+            store::write_histories(path, &output.histories, meta)?;
+        }
+        let units = table::metric_units(&output.metrics, &output.histories);
+        Ok((output.metrics, units))
+    })
+}
+
+/// The row of one planned run: `work` computes its metrics (and writes whatever files the
+/// campaign keeps for it); an error or a panic in `work` becomes a `failed` row with the reason
+/// (a panic is reported as an internal error) and no metrics. Records the wall time [s] and the
+/// engine version. Shared by `run` and `dataset` campaigns.
+pub(crate) fn run_guarded(
+    run: &PlannedRun,
+    work: impl FnOnce() -> Result<(BTreeMap<String, f64>, Units)>,
+) -> (Row, Units) {
+    let clock = Instant::now();
+    let (status, reason, metrics, units) = match catch_unwind(AssertUnwindSafe(work)) {
         Ok(Ok((metrics, units))) => (Status::Ok, None, metrics, units),
         Ok(Err(e)) => (
             Status::Failed,
@@ -159,6 +167,114 @@ fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
         metrics,
     };
     (row, units)
+}
+
+/// How a campaign's runs are driven: worker threads, how often finished rows are flushed, and
+/// the flag that stops it.
+pub(crate) struct Drive<'a> {
+    /// Worker threads; `None` = every core.
+    pub jobs: Option<usize>,
+    /// Flush finished rows to a part after this many rows…
+    pub flush_rows: usize,
+    /// …or after this long, whichever comes first.
+    pub flush_interval: Duration,
+    /// Set from outside to stop: runs in progress finish, no new run starts.
+    pub cancel: Option<&'a AtomicBool>,
+}
+
+/// Runs `todo` with `work` on a pool of worker threads, flushing the rows to `store` as they
+/// finish (and keeping `lock` fresh) until every run is done, the campaign is cancelled, or a
+/// flush fails (then no new run starts and the error is returned). A run whose id has
+/// `repeats` (plan indices of the same point repeated in a design) is run once; its row is
+/// copied to them. Returns the number of rows finished, repeats included.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_pool(
+    todo: &[&PlannedRun],
+    repeats: &BTreeMap<&str, Vec<u64>>,
+    drive: &Drive,
+    dir: &Path,
+    store: &mut Store,
+    lock: &mut Lock,
+    progress: &ProgressBar,
+    work: impl Fn(&PlannedRun) -> (Row, Units) + Sync,
+) -> Result<usize> {
+    if todo.is_empty() {
+        return Ok(0);
+    }
+    let cancelled = || drive.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
+    let jobs = drive
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.max(1))
+        .build()
+        .map_err(|e| Error::Store {
+            path: dir.to_path_buf(),
+            reason: format!("cannot start {jobs} worker threads: {e}"),
+        })?;
+    let stop = AtomicBool::new(false);
+    let (tx, rx) = mpsc::channel::<(Row, Units)>();
+    let mut done_now = 0usize;
+    let mut failed_now = 0usize;
+    let mut first_error: Option<Error> = None;
+    std::thread::scope(|scope| {
+        let (stop, work) = (&stop, &work);
+        scope.spawn(move || {
+            pool.install(|| {
+                todo.par_iter().for_each_with(tx, |tx, run| {
+                    if stop.load(Ordering::Relaxed) || cancelled() {
+                        return;
+                    }
+                    let _ = tx.send(work(run));
+                })
+            })
+        });
+        let mut buffer: Vec<(Row, Units)> = Vec::new();
+        let mut last_flush = Instant::now();
+        loop {
+            let wait = drive.flush_interval.saturating_sub(last_flush.elapsed());
+            let due = match rx.recv_timeout(wait) {
+                Ok(item) => {
+                    let copies = repeats
+                        .get(item.0.run_id.as_str())
+                        .map_or(&[][..], Vec::as_slice);
+                    if item.0.status == Status::Failed {
+                        failed_now += 1 + copies.len();
+                        progress.set_message(format!("{failed_now} failed"));
+                    }
+                    progress.inc(1 + copies.len() as u64);
+                    done_now += 1 + copies.len();
+                    for &index in copies {
+                        let mut row = item.0.clone();
+                        row.plan_index = index;
+                        buffer.push((row, item.1.clone()));
+                    }
+                    buffer.push(item);
+                    buffer.len() >= drive.flush_rows.max(1)
+                        || last_flush.elapsed() >= drive.flush_interval
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => true,
+                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            };
+            lock.refresh();
+            if due && first_error.is_none() {
+                if let Err(e) = store.flush(&mut buffer) {
+                    stop.store(true, Ordering::Relaxed);
+                    first_error = Some(e);
+                }
+                last_flush = Instant::now();
+            }
+        }
+        if first_error.is_none() {
+            if let Err(e) = store.flush(&mut buffer) {
+                first_error = Some(e);
+            }
+        }
+    });
+    match first_error {
+        Some(e) => Err(e),
+        None => Ok(done_now),
+    }
 }
 
 /// Runs every point of `plan` (or of [`RunOptions::shard`]) not yet finished in `dir` and
@@ -199,89 +315,22 @@ pub fn execute(
             }
         }
     }
-    let cancelled = || {
-        opts.cancel
-            .as_ref()
-            .is_some_and(|c| c.load(Ordering::Relaxed))
-    };
-    let mut done_now = 0usize;
-
     progress.set_length(total as u64);
     progress.set_position(skipped as u64);
-    let mut failed_now = 0usize;
-    let mut first_error: Option<Error> = None;
-    if !todo.is_empty() {
-        let jobs = opts
-            .jobs
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(jobs.max(1))
-            .build()
-            .map_err(|e| Error::Store {
-                path: dir.to_path_buf(),
-                reason: format!("cannot start {jobs} worker threads: {e}"),
-            })?;
-        let stop = AtomicBool::new(false);
-        let (tx, rx) = mpsc::channel::<(Row, Units)>();
-        let hist_dir = opts.histories.then_some(dir);
-        std::thread::scope(|scope| {
-            let todo = &todo;
-            let stop = &stop;
-            scope.spawn(move || {
-                pool.install(|| {
-                    todo.par_iter().for_each_with(tx, |tx, run| {
-                        if stop.load(Ordering::Relaxed) || cancelled() {
-                            return;
-                        }
-                        let hist = hist_dir.map(|d| histories_path(d, &run.run_id));
-                        let _ = tx.send(run_one(run, hist.as_deref()));
-                    })
-                })
-            });
-            let mut buffer: Vec<(Row, Units)> = Vec::new();
-            let mut last_flush = Instant::now();
-            loop {
-                let wait = opts.flush_interval.saturating_sub(last_flush.elapsed());
-                let due = match rx.recv_timeout(wait) {
-                    Ok(item) => {
-                        let copies = &twins[item.0.run_id.as_str()];
-                        if item.0.status == Status::Failed {
-                            failed_now += 1 + copies.len();
-                            progress.set_message(format!("{failed_now} failed"));
-                        }
-                        progress.inc(1 + copies.len() as u64);
-                        done_now += 1 + copies.len();
-                        for &index in copies {
-                            let mut row = item.0.clone();
-                            row.plan_index = index;
-                            buffer.push((row, item.1.clone()));
-                        }
-                        buffer.push(item);
-                        buffer.len() >= opts.flush_rows.max(1)
-                            || last_flush.elapsed() >= opts.flush_interval
-                    }
-                    Err(mpsc::RecvTimeoutError::Timeout) => true,
-                    Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                };
-                lock.refresh();
-                if due && first_error.is_none() {
-                    if let Err(e) = store.flush(&mut buffer) {
-                        stop.store(true, Ordering::Relaxed);
-                        first_error = Some(e);
-                    }
-                    last_flush = Instant::now();
-                }
-            }
-            if first_error.is_none() {
-                if let Err(e) = store.flush(&mut buffer) {
-                    first_error = Some(e);
-                }
-            }
-        });
-    }
-    if let Some(e) = first_error {
-        return Err(e);
-    }
+    let drive = Drive {
+        jobs: opts.jobs,
+        flush_rows: opts.flush_rows,
+        flush_interval: opts.flush_interval,
+        cancel: opts.cancel.as_deref(),
+    };
+    let hist_dir = opts.histories.then_some(dir);
+    let work = |run: &PlannedRun| {
+        let hist = hist_dir.map(|d| histories_path(d, &run.run_id));
+        run_one(run, hist.as_deref())
+    };
+    let done_now = run_pool(
+        &todo, &twins, &drive, dir, &mut store, &mut lock, progress, work,
+    )?;
     let interrupted = done_now < pending.len();
     if !unchanged && !interrupted {
         store.compact()?;
@@ -298,7 +347,7 @@ pub fn execute(
             )
         })
         .collect();
-    let mut metrics_path = store.metrics_path();
+    let mut metrics_path = store.compacted_path();
     if !metrics_path.exists() && unchanged {
         metrics_path = dir.join("metrics.parquet");
     }

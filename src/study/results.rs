@@ -67,8 +67,9 @@ fn lock_path(dir: &Path, shard: Option<Shard>) -> PathBuf {
 
 /// A lock file: one process per directory (whole plan) or per shard. It records the holder's
 /// pid and host; a holder on this host is alive while its pid is, one on another host while
-/// it refreshes the file within [`LOCK_LEASE`].
-pub(super) struct Lock {
+/// it refreshes the file within [`LOCK_LEASE`]. Also the lock of a dataset directory
+/// ([`crate::dataset`]).
+pub(crate) struct Lock {
     path: PathBuf,
     refreshed: std::time::Instant,
 }
@@ -93,6 +94,12 @@ pub fn lock_holder(path: &Path) -> Option<String> {
 }
 
 impl Lock {
+    /// Takes `DIR/.lock` of a directory written by one process at a time (a whole-plan run, a
+    /// merge, a dataset).
+    pub(crate) fn take_dir(dir: &Path) -> Result<Lock> {
+        Lock::take(lock_path(dir, None))
+    }
+
     fn take(path: PathBuf) -> Result<Lock> {
         if let Some(holder) = lock_holder(&path) {
             return Err(Error::Store {
@@ -114,7 +121,7 @@ impl Lock {
     }
 
     /// Refreshes the lock's modification time if [`LOCK_REFRESH`] has passed.
-    pub(super) fn refresh(&mut self) {
+    pub(crate) fn refresh(&mut self) {
         if self.refreshed.elapsed() >= LOCK_REFRESH {
             if let Ok(f) = std::fs::File::options().append(true).open(&self.path) {
                 let _ = f.set_modified(SystemTime::now());
@@ -383,11 +390,17 @@ fn parts_in(parts_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     Ok(parts)
 }
 
+/// The compacted file of a `run` campaign (and of each shard's directory).
+pub const METRICS_FILE: &str = "metrics.parquet";
+
 /// The rows known to be finished for one scope (the whole plan, or one shard), and where they
-/// came from.
-pub(super) struct Store<'a> {
+/// came from. Also the ledger of a dataset directory ([`Store::open_ledger`]).
+pub(crate) struct Store<'a> {
     plan: &'a Plan,
     dir: PathBuf,
+    /// The name of the compacted file in `DIR` (and in each shard directory):
+    /// [`METRICS_FILE`], or a dataset's `runs.parquet`.
+    compacted: &'static str,
     /// The shard this store writes for, and the split it belongs to; `None` = the whole plan.
     shard: Option<(Shard, Split)>,
     /// Where this scope writes: `DIR` or `DIR/shards/K-of-N`.
@@ -412,10 +425,31 @@ pub(super) struct Store<'a> {
 impl<'a> Store<'a> {
     /// Reads every finished row of the scope (see the module doc for the order).
     pub(super) fn open(plan: &'a Plan, dir: &Path, shard: Option<Shard>) -> Result<Store<'a>> {
+        Store::open_in(plan, dir, shard, METRICS_FILE)
+    }
+
+    /// Reads the rows of a directory written by one process that compacts them into
+    /// `DIR/<compacted>` (a dataset's `runs.parquet`), with the same parts, resume and
+    /// compaction as a whole-plan `run`.
+    pub(crate) fn open_ledger(
+        plan: &'a Plan,
+        dir: &Path,
+        compacted: &'static str,
+    ) -> Result<Store<'a>> {
+        Store::open_in(plan, dir, None, compacted)
+    }
+
+    fn open_in(
+        plan: &'a Plan,
+        dir: &Path,
+        shard: Option<Shard>,
+        compacted: &'static str,
+    ) -> Result<Store<'a>> {
         let own = shard.map_or_else(|| dir.to_path_buf(), |s| shard_dir(dir, s));
         let mut store = Store {
             plan,
             dir: dir.to_path_buf(),
+            compacted,
             shard: shard
                 .map(|s| Split::new(plan, s.count).map(|split| (s, split)))
                 .transpose()?,
@@ -429,7 +463,7 @@ impl<'a> Store<'a> {
             split: None,
             next_seq: 0,
         };
-        let merged = dir.join("metrics.parquet");
+        let merged = dir.join(compacted);
         if merged.exists() {
             store.absorb(&merged, None)?;
         }
@@ -467,7 +501,7 @@ impl<'a> Store<'a> {
     /// Reads a shard directory's compacted file and parts; a row of another shard there means
     /// the directory mixes splits, and is refused.
     fn absorb_shard(&mut self, path: &Path, s: Shard, split: &Split) -> Result<()> {
-        let compacted = path.join("metrics.parquet");
+        let compacted = path.join(self.compacted);
         if compacted.exists() {
             self.absorb(&compacted, Some((s, split)))?;
             self.shard_files += 1;
@@ -483,17 +517,18 @@ impl<'a> Store<'a> {
         Ok(())
     }
 
-    /// This scope's compacted file: `DIR/metrics.parquet` or `DIR/shards/K-of-N/metrics.parquet`.
-    pub(super) fn metrics_path(&self) -> PathBuf {
-        self.own.join("metrics.parquet")
+    /// This scope's compacted file: `DIR/metrics.parquet` or `DIR/shards/K-of-N/metrics.parquet`
+    /// (a dataset's `DIR/runs.parquet`).
+    pub(crate) fn compacted_path(&self) -> PathBuf {
+        self.own.join(self.compacted)
     }
 
     /// Whether the scope's rows all sit in compacted files already (nothing to compact).
-    pub(super) fn is_compacted(&self) -> bool {
+    pub(crate) fn is_compacted(&self) -> bool {
         self.parts.is_empty()
             && self.foreign_parts == 0
             && (self.shard.is_some() || self.shard_files == 0)
-            && (self.metrics_path().exists() || self.dir.join("metrics.parquet").exists())
+            && (self.compacted_path().exists() || self.dir.join(self.compacted).exists())
     }
 
     /// Whether the run at `plan_index` belongs to this scope.
@@ -532,7 +567,7 @@ impl<'a> Store<'a> {
 
     /// Removes temporary files left in this scope's parts by a killed process (call with the
     /// scope's lock held: never counted, they are garbage).
-    pub(super) fn remove_temporaries(&self) {
+    pub(crate) fn remove_temporaries(&self) {
         if let Ok(entries) = std::fs::read_dir(self.own.join("parts")) {
             for entry in entries.flatten() {
                 if entry.file_name().to_string_lossy().contains(".tmp-") {
@@ -543,7 +578,7 @@ impl<'a> Store<'a> {
     }
 
     /// Writes finished rows to a new part of this scope.
-    pub(super) fn flush(&mut self, buffer: &mut Vec<(Row, Units)>) -> Result<()> {
+    pub(crate) fn flush(&mut self, buffer: &mut Vec<(Row, Units)>) -> Result<()> {
         if buffer.is_empty() {
             return Ok(());
         }
@@ -572,8 +607,8 @@ impl<'a> Store<'a> {
 
     /// Writes every row of the scope to its compacted file atomically, then removes what it
     /// replaces: the scope's parts and, for the whole plan, the shard directories read.
-    pub(super) fn compact(&mut self) -> Result<()> {
-        let path = self.metrics_path();
+    pub(crate) fn compact(&mut self) -> Result<()> {
+        let path = self.compacted_path();
         let rows: Vec<&Row> = self.rows.values().collect();
         let batch = table::to_batch(self.plan, &rows, &self.units, &path)?;
         store::write_parquet_atomic(&path, batch.schema(), &[batch])?;
