@@ -497,6 +497,33 @@ fn a_killed_dataset_resumes_without_losing_or_duplicating_rows() {
 /// An edit of a study file.
 type Edit = Box<dyn Fn(&mut Value)>;
 
+/// The dataset directory's `.lock` (shared with `run`): a live holder on this machine makes a
+/// second process refuse before touching anything; a lock left by a dead process is taken
+/// over; the lock is released at the end.
+#[test]
+fn a_dataset_directory_is_written_by_one_process_at_a_time() {
+    let dir = scratch("dataset-lock");
+    let path = write_study(&dir, "ds.json", &study(&[250.0], 1));
+    let out = dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let lock = out.join(".lock");
+    // pid 1 (init) is alive on every Linux machine; a lock without a host is this machine's.
+    std::fs::write(&lock, "1").unwrap();
+    let opts = DatasetOptions::default();
+    let err = execute(&plan(&path), &out, &opts, &ProgressBar::hidden())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("another slabtrack process (pid 1"), "{err}");
+    assert!(err.contains(".lock"), "names the lock file: {err}");
+    assert!(!out.join("study.json").exists(), "refused before writing");
+    // A pid above Linux's largest (2^22) belongs to no process: the lock is stale.
+    std::fs::write(&lock, "4194305").unwrap();
+    let s = build(&path, &out, 1);
+    assert_eq!((s.total, s.ok, s.failed), (1, 1, 0));
+    assert!(out.join("runs.parquet").exists());
+    assert!(!lock.exists(), "released at the end");
+}
+
 #[test]
 fn bad_dataset_sections_are_refused_naming_the_file_and_the_field() {
     let refuse = |edit: &dyn Fn(&mut Value)| {

@@ -17,6 +17,10 @@
 //! A run is finished when the ledger has its row (and, if ok, its files exist). A file is named
 //! by its run id, so a run that is run again (killed before its row was flushed, or its file
 //! removed) replaces its file instead of adding rows: no row is lost or duplicated.
+//!
+//! The machinery is the study engine's: `DIR/.lock` is its `Lock`, the ledger its row
+//! `Store` (parts, resume, compaction) under another file name, and the runs go through its
+//! worker pool (`run_pool`) and guarded single run (`run_guarded`), all in [`crate::study`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -333,15 +337,7 @@ pub fn execute(
     if !unchanged && !interrupted {
         ledger.compact()?;
     }
-    let failures: Vec<(u64, String, String)> = ledger
-        .rows
-        .values()
-        .filter(|r| r.status == Status::Failed)
-        .map(|r| {
-            let reason = r.reason.clone().unwrap_or_default();
-            (r.plan_index, r.run_id.clone(), reason)
-        })
-        .collect();
+    let failures = ledger.failures();
     let count = |name: String| -> u64 {
         ledger
             .rows

@@ -335,18 +335,7 @@ pub fn execute(
     if !unchanged && !interrupted {
         store.compact()?;
     }
-    let failures: Vec<(u64, String, String)> = store
-        .rows
-        .values()
-        .filter(|r| r.status == Status::Failed)
-        .map(|r| {
-            (
-                r.plan_index,
-                r.run_id.clone(),
-                r.reason.clone().unwrap_or_default(),
-            )
-        })
-        .collect();
+    let failures = store.failures();
     let mut metrics_path = store.compacted_path();
     if !metrics_path.exists() && unchanged {
         metrics_path = dir.join("metrics.parquet");

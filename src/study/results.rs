@@ -1,6 +1,7 @@
 //! The results directory `DIR` of a campaign: its files, the study record, the locks, and the
 //! rows stored so far. Shared by the executor ([`super::execute`]), `status` and `merge`
-//! ([`super::status`]).
+//! ([`super::status`]); the lock and the row store also serve a dataset's directory and its
+//! `runs.parquet` ledger ([`crate::dataset`]).
 //!
 //! Layout:
 //! - `study.json` — the study as read, its resolved base run, the plan digest and the engine
@@ -30,7 +31,7 @@ use serde_json::{json, Value};
 use super::plan::{Plan, PlanOptions};
 use super::shard::{Shard, Split};
 use super::spec::Study;
-use super::table::{self, Row, Units};
+use super::table::{self, Row, Status, Units};
 use crate::error::{Error, Result};
 use crate::{store, ENGINE_VERSION};
 
@@ -563,6 +564,18 @@ impl<'a> Store<'a> {
             }
         }
         Ok(())
+    }
+
+    /// The failed rows of the scope, in plan order: (plan index, run id, reason).
+    pub(crate) fn failures(&self) -> Vec<(u64, String, String)> {
+        self.rows
+            .values()
+            .filter(|r| r.status == Status::Failed)
+            .map(|r| {
+                let reason = r.reason.clone().unwrap_or_default();
+                (r.plan_index, r.run_id.clone(), reason)
+            })
+            .collect()
     }
 
     /// Removes temporary files left in this scope's parts by a killed process (call with the
