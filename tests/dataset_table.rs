@@ -18,7 +18,7 @@ use serde_json::{json, Value};
 use slabtrack::dataset::{execute, DatasetOptions, DatasetPlan, DatasetSummary};
 use slabtrack::study::PlanOptions;
 use slabtrack::RunParams;
-use study_support::{f64_bits, read_table, scratch, strings, u64s, write_study};
+use study_support::{f64_bits, finished_before, read_table, scratch, strings, u64s, write_study};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
@@ -459,12 +459,7 @@ fn a_killed_dataset_resumes_without_losing_or_duplicating_rows() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(0), "{err}");
-    let before: usize = err
-        .split(" run now, ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no skip count in {err:?}"));
+    let before = finished_before(&err);
     assert!((2..16).contains(&before), "{err}");
 
     let reference = dir.join("reference");

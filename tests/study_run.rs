@@ -14,7 +14,10 @@ use indicatif::ProgressBar;
 use serde_json::{json, Value};
 use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study, Summary};
 use slabtrack::{solve, RunParams};
-use study_support::{f64_bits, read_table, scratch, small_base, strings, u64s, write_study};
+use study_support::{
+    f64_bits, finished_before, irregular_study, read_table, scratch, small_base, strings, u64s,
+    write_study,
+};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
@@ -380,23 +383,6 @@ fn plan_command_prints_the_table_and_refusals_exit_2() {
     }
 }
 
-/// 40 runs of ~50 ms: the small base on a 60 m track with irregularity, 4 speeds × 10 seeds.
-fn resume_study() -> Value {
-    let mut base = small_base();
-    base["track"] = json!({ "length_m": 60, "defects": [{ "start_m": 29.5, "length_m": 1.0 }] });
-    base["irregularity"] = json!({ "source": "german_low" });
-    base["run"]["end_front_wheel_m"] = json!(55);
-    base["run"]["window_front_wheel_m"] = json!([30, 55]);
-    json!({
-        "name": "resume",
-        "base": base,
-        "axes": [
-            { "path": "run.speed_kmh", "values": [200, 250, 300, 350] },
-            { "path": "irregularity.seed", "range": { "from": 1, "to": 10, "step": 1 } }
-        ]
-    })
-}
-
 fn parts_in(dir: &Path) -> usize {
     std::fs::read_dir(dir.join("parts")).map_or(0, |rd| {
         rd.filter(|e| {
@@ -411,7 +397,7 @@ fn parts_in(dir: &Path) -> usize {
 #[test]
 fn a_killed_campaign_resumes_to_exactly_the_uninterrupted_result() {
     let dir = scratch("resume");
-    let study = write_study(&dir, "resume.json", &resume_study());
+    let study = write_study(&dir, "resume.json", &irregular_study("resume", 10));
     let out = dir.join("killed");
     let mut child = Command::new(BIN)
         .arg("run")
@@ -455,12 +441,7 @@ fn a_killed_campaign_resumes_to_exactly_the_uninterrupted_result() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(0), "{err}");
-    let done_before: usize = err
-        .split(" run now, ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no skip count in {err:?}"));
+    let done_before = finished_before(&err);
     assert!(done_before >= 2 * parts, "{err}");
     assert!(done_before < 40, "{err}");
 

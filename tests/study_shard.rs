@@ -20,7 +20,10 @@ use serde_json::{json, Value};
 use slabtrack::study::{
     execute, merge, status, Plan, PlanOptions, RunOptions, Shard, Split, Study,
 };
-use study_support::{f64_bits, read_table, scratch, small_base, strings, u64s, write_study};
+use study_support::{
+    f64_bits, finished_before, irregular_study, read_table, scratch, small_base, strings, u64s,
+    write_study,
+};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
@@ -564,27 +567,10 @@ fn status_counts_done_failed_and_missing_per_shard_and_merge_names_the_shard_to_
     }
 }
 
-/// 16 runs of ~50 ms: a 60 m track with irregularity, 4 speeds × 4 seeds.
-fn slow_study() -> Value {
-    let mut base = small_base();
-    base["track"] = json!({ "length_m": 60, "defects": [{ "start_m": 29.5, "length_m": 1.0 }] });
-    base["irregularity"] = json!({ "source": "german_low" });
-    base["run"]["end_front_wheel_m"] = json!(55);
-    base["run"]["window_front_wheel_m"] = json!([30, 55]);
-    json!({
-        "name": "slow",
-        "base": base,
-        "axes": [
-            { "path": "run.speed_kmh", "values": [200, 250, 300, 350] },
-            { "path": "irregularity.seed", "range": { "from": 1, "to": 4, "step": 1 } }
-        ]
-    })
-}
-
 #[test]
 fn a_killed_shard_resumes_without_duplicates() {
     let dir = scratch("shard-resume");
-    let study = write_study(&dir, "slow.json", &slow_study());
+    let study = write_study(&dir, "slow.json", &irregular_study("slow", 4));
     let plan = plan_of(&study);
     let out = dir.join("out");
     let parts = out.join("shards/0-of-2/parts");
@@ -637,13 +623,8 @@ fn a_killed_shard_resumes_without_duplicates() {
     );
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("shard 0/2: 8 runs"), "{err}");
-    let finished_before: usize = err
-        .split(" run now, ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no skip count in {err:?}"));
-    assert!((2..8).contains(&finished_before), "{err}");
+    let done_before = finished_before(&err);
+    assert!((2..8).contains(&done_before), "{err}");
     let split = Split::new(&plan, 2).unwrap();
     let (_, cols, _) = read_table(&out.join("shards/0-of-2/metrics.parquet"));
     assert_eq!(u64s(&cols, "plan_index"), split.indices(0), "each run once");
@@ -804,7 +785,7 @@ fn a_lock_from_another_machine_holds_until_its_lease_expires() {
 #[test]
 fn sigterm_at_a_time_limit_stops_a_shard_cleanly_and_a_rerun_completes_it() {
     let dir = scratch("shard-sigterm");
-    let study = write_study(&dir, "slow.json", &slow_study());
+    let study = write_study(&dir, "slow.json", &irregular_study("slow", 4));
     let out = dir.join("out");
     let own = out.join("shards/1-of-2");
     let child = cli()

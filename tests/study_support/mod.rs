@@ -24,6 +24,35 @@ pub fn small_base() -> Value {
     })
 }
 
+/// `4 × seeds` runs of ~50 ms (long enough to interrupt): the small base on a 60 m track with
+/// irregularity, speeds 200–350 km/h × seeds 1..=`seeds`.
+pub fn irregular_study(name: &str, seeds: u64) -> Value {
+    let mut base = small_base();
+    base["track"] = json!({ "length_m": 60, "defects": [{ "start_m": 29.5, "length_m": 1.0 }] });
+    base["irregularity"] = json!({ "source": "german_low" });
+    base["run"]["end_front_wheel_m"] = json!(55);
+    base["run"]["window_front_wheel_m"] = json!([30, 55]);
+    json!({
+        "name": name,
+        "base": base,
+        "axes": [
+            { "path": "run.speed_kmh", "values": [200, 250, 300, 350] },
+            { "path": "irregularity.seed", "range": { "from": 1, "to": seeds, "step": 1 } }
+        ]
+    })
+}
+
+/// The number of runs a resumed campaign found already finished, from its closing line
+/// ("… (N run now, M already finished) …").
+pub fn finished_before(stderr: &str) -> usize {
+    stderr
+        .split(" run now, ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no skip count in {stderr:?}"))
+}
+
 /// A fresh (emptied) scratch directory for one test.
 pub fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("study-{name}"));
