@@ -427,3 +427,10 @@ fn bundled_studies_plan() {
     assert!(summary.contains("105 run(s) (5 × 7 × 3)"), "{summary}");
     assert!(summary.contains("… 100 more run(s)"), "{summary}");
 }
+
+#[test]
+fn a_dataset_study_given_to_the_planner_points_to_the_dataset_command() {
+    let mut s = study(json!([{ "path": "run.speed_kmh", "values": [300] }]));
+    s["dataset"] = json!({ "wayside": { "positions_m": [15.0] } });
+    refused(s, &[FILE, "unknown field `dataset`", "slabtrack dataset"]);
+}

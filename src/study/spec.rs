@@ -174,7 +174,13 @@ impl Study {
                 p if p == "." => "(top level)".to_string(),
                 p => p,
             },
-            reason: e.inner().to_string(),
+            reason: match e.inner().to_string() {
+                r if r.starts_with("unknown field `dataset`") => format!(
+                    "{r}; a study with a `dataset` section builds detection tables: run it with \
+                     `slabtrack dataset`"
+                ),
+                r => r,
+            },
         })?;
         de.end().map_err(|e| Error::Parse {
             file: origin.to_string(),
