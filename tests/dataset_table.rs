@@ -18,7 +18,9 @@ use serde_json::{json, Value};
 use slabtrack::dataset::{execute, DatasetOptions, DatasetPlan, DatasetSummary};
 use slabtrack::study::PlanOptions;
 use slabtrack::RunParams;
-use study_support::{f64_bits, finished_before, read_table, scratch, strings, u64s, write_study};
+use study_support::{
+    column_values, f64_bits, finished_before, read_table, scratch, strings, u64s, write_study,
+};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
@@ -86,24 +88,6 @@ fn table_files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
         }
     }
     out
-}
-
-/// The ledger's columns except the wall time, as comparable text.
-fn ledger(dir: &Path) -> Vec<(String, String)> {
-    let (schema, cols, _) = read_table(&dir.join("runs.parquet"));
-    schema
-        .fields()
-        .iter()
-        .filter(|f| f.name() != "wall_time_s")
-        .map(|f| {
-            let v = match f.data_type() {
-                DataType::Float64 => format!("{:?}", f64_bits(&cols, f.name())),
-                DataType::UInt64 => format!("{:?}", u64s(&cols, f.name())),
-                _ => format!("{:?}", strings(&cols, f.name())),
-            };
-            (f.name().clone(), v)
-        })
-        .collect()
 }
 
 fn bools(cols: &BTreeMap<String, Vec<arrow::array::ArrayRef>>, name: &str) -> Vec<bool> {
@@ -317,7 +301,10 @@ fn tables_are_bit_identical_for_any_thread_count_and_follow_the_noise_seed() {
     let (a, b) = (table_files(&dir.join("j1")), table_files(&dir.join("j2")));
     assert_eq!(a.len(), 8);
     assert!(a == b, "table files differ between -j 1 and -j 2");
-    assert_eq!(ledger(&dir.join("j1")), ledger(&dir.join("j2")));
+    assert_eq!(
+        column_values(&dir.join("j1/runs.parquet")),
+        column_values(&dir.join("j2/runs.parquet"))
+    );
 
     // Another noise seed: other noise, the same labels and solver metrics.
     let mut other = study(&[250.0, 350.0], 2);
@@ -468,7 +455,10 @@ fn a_killed_dataset_resumes_without_losing_or_duplicating_rows() {
         table_files(&out) == table_files(&reference),
         "tables differ after resume"
     );
-    assert_eq!(ledger(&out), ledger(&reference));
+    assert_eq!(
+        column_values(&out.join("runs.parquet")),
+        column_values(&reference.join("runs.parquet"))
+    );
     // Every window exactly once: as many rows as the ledger counts, no stray files.
     let files = table_files(&out);
     assert_eq!(files.len(), 32);

@@ -15,8 +15,8 @@ use serde_json::{json, Value};
 use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study, Summary};
 use slabtrack::{solve, RunParams};
 use study_support::{
-    f64_bits, finished_before, irregular_study, read_table, scratch, small_base, strings, u64s,
-    write_study,
+    column_values, f64_bits, finished_before, irregular_study, read_table, scratch, small_base,
+    strings, u64s, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -49,24 +49,6 @@ fn mixed_study() -> Value {
             { "path": "track.mortar.model", "values": ["discrete", "continuous"] }
         ]
     })
-}
-
-/// Every column except `wall_time_s`, as comparable values (floats as bit patterns).
-fn comparable(path: &Path) -> Vec<(String, String)> {
-    let (schema, cols, _) = read_table(path);
-    schema
-        .fields()
-        .iter()
-        .filter(|f| f.name() != "wall_time_s")
-        .map(|f| {
-            let v = match f.data_type() {
-                DataType::Float64 => format!("{:?}", f64_bits(&cols, f.name())),
-                DataType::UInt64 => format!("{:?}", u64s(&cols, f.name())),
-                _ => format!("{:?}", strings(&cols, f.name())),
-            };
-            (f.name().clone(), v)
-        })
-        .collect()
 }
 
 #[test]
@@ -206,8 +188,8 @@ fn results_are_bit_identical_with_one_and_two_threads() {
     let study = write_study(&dir, "mixed.json", &mixed_study());
     run_lib(&study, &dir.join("j1"), jobs(1));
     run_lib(&study, &dir.join("j2"), jobs(2));
-    let a = comparable(&dir.join("j1/metrics.parquet"));
-    let b = comparable(&dir.join("j2/metrics.parquet"));
+    let a = column_values(&dir.join("j1/metrics.parquet"));
+    let b = column_values(&dir.join("j2/metrics.parquet"));
     assert!(a.len() > 60);
     assert_eq!(a, b);
 }
@@ -334,7 +316,7 @@ fn histories_form_a_dataset_keyed_by_run_id() {
     run_lib(&study, &out, jobs(2));
     assert!(!out.join("histories").exists());
     // Asking for histories later runs the ok runs again (same metrics) to write them.
-    let before = comparable(&out.join("metrics.parquet"));
+    let before = column_values(&out.join("metrics.parquet"));
     let s = run_lib(
         &study,
         &out,
@@ -344,7 +326,7 @@ fn histories_form_a_dataset_keyed_by_run_id() {
         },
     );
     assert_eq!(s.ran, 8);
-    assert_eq!(comparable(&out.join("metrics.parquet")), before);
+    assert_eq!(column_values(&out.join("metrics.parquet")), before);
     for run in &plan_of(&study).runs {
         let path = out
             .join("histories")
@@ -456,8 +438,8 @@ fn a_killed_campaign_resumes_to_exactly_the_uninterrupted_result() {
     let s = run_lib(&study, &reference, jobs(2));
     assert_eq!(s.ok, 40);
     assert_eq!(
-        comparable(&out.join("metrics.parquet")),
-        comparable(&reference.join("metrics.parquet"))
+        column_values(&out.join("metrics.parquet")),
+        column_values(&reference.join("metrics.parquet"))
     );
     assert!(!out.join("parts").exists());
 }

@@ -21,8 +21,8 @@ use slabtrack::study::{
     execute, merge, status, Plan, PlanOptions, RunOptions, Shard, Split, Study,
 };
 use study_support::{
-    f64_bits, finished_before, irregular_study, read_table, scratch, small_base, strings, u64s,
-    write_study,
+    column_values, finished_before, irregular_study, read_table, scratch, small_base, strings,
+    u64s, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -97,21 +97,8 @@ fn failing_study() -> Value {
 /// Every column except `wall_time_s`, as comparable values (floats as bit patterns), and the
 /// schema with its metadata.
 fn comparable(path: &Path) -> (String, Vec<(String, String)>) {
-    let (schema, cols, _) = read_table(path);
-    let values = schema
-        .fields()
-        .iter()
-        .filter(|f| f.name() != "wall_time_s")
-        .map(|f| {
-            let v = match f.data_type() {
-                DataType::Float64 => format!("{:?}", f64_bits(&cols, f.name())),
-                DataType::UInt64 => format!("{:?}", u64s(&cols, f.name())),
-                _ => format!("{:?}", strings(&cols, f.name())),
-            };
-            (f.name().clone(), v)
-        })
-        .collect();
-    (format!("{schema:?}"), values)
+    let (schema, _, _) = read_table(path);
+    (format!("{schema:?}"), column_values(path))
 }
 
 /// Every file under `dir`, relative, sorted.

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::SchemaRef;
+use arrow::datatypes::{DataType, SchemaRef};
 use serde_json::{json, Value};
 
 /// A tiny base run (30 m track, 40/4/40 modes, smooth rail, one 1 m defect at 14.5 m): a run
@@ -122,5 +122,24 @@ pub fn u64s(columns: &BTreeMap<String, Vec<ArrayRef>>, name: &str) -> Vec<u64> {
     values(columns, name, |a: &UInt64Array, i| a.value(i))
         .into_iter()
         .map(|v| v.unwrap_or_else(|| panic!("{name} has nulls")))
+        .collect()
+}
+
+/// Every column of a Parquet file except `wall_time_s`, as comparable text (floats as bit
+/// patterns): what "bit-identical results" compares.
+pub fn column_values(path: &Path) -> Vec<(String, String)> {
+    let (schema, cols, _) = read_table(path);
+    schema
+        .fields()
+        .iter()
+        .filter(|f| f.name() != "wall_time_s")
+        .map(|f| {
+            let v = match f.data_type() {
+                DataType::Float64 => format!("{:?}", f64_bits(&cols, f.name())),
+                DataType::UInt64 => format!("{:?}", u64s(&cols, f.name())),
+                _ => format!("{:?}", strings(&cols, f.name())),
+            };
+            (f.name().clone(), v)
+        })
         .collect()
 }
