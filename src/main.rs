@@ -58,7 +58,7 @@ enum Command {
         /// Also write the report as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// Also run the mode-convergence study (NM, NMS, NMSS doubled; takes minutes).
+        /// Also run the mode-convergence study (NM, NMS, NMSS doubled; about 15 s more).
         #[arg(long)]
         convergence: bool,
         /// Also write the paper's Figure 4 and 5 and the irregularity PSD as PNGs into DIR.
