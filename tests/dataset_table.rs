@@ -9,7 +9,6 @@ mod study_support;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 use arrow::array::{Array, BooleanArray};
 use arrow::datatypes::DataType;
@@ -19,7 +18,8 @@ use slabtrack::dataset::{execute, DatasetOptions, DatasetPlan, DatasetSummary};
 use slabtrack::study::PlanOptions;
 use slabtrack::RunParams;
 use study_support::{
-    column_values, f64_bits, finished_before, read_table, scratch, strings, u64s, write_study,
+    column_values, f64_bits, finished_before, kill_when, read_table, scratch, strings, u64s,
+    write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -417,20 +417,7 @@ fn a_killed_dataset_resumes_without_losing_or_duplicating_rows() {
             .count()
         })
     };
-    let t0 = Instant::now();
-    while parts() < 2 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "no ledger parts appeared"
-        );
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "finished before the kill"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_when(&mut child, || parts() >= 2);
     assert!(
         !out.join("runs.parquet").exists(),
         "the campaign was not interrupted"

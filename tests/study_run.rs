@@ -7,7 +7,6 @@ mod study_support;
 
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 use arrow::datatypes::DataType;
 use indicatif::ProgressBar;
@@ -15,8 +14,8 @@ use serde_json::{json, Value};
 use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study, Summary};
 use slabtrack::{solve, RunParams};
 use study_support::{
-    column_values, f64_bits, finished_before, irregular_study, read_table, scratch, small_base,
-    strings, u64s, write_study,
+    column_values, f64_bits, finished_before, irregular_study, kill_when, read_table, scratch,
+    small_base, strings, u64s, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -390,21 +389,7 @@ fn a_killed_campaign_resumes_to_exactly_the_uninterrupted_result() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while parts_in(&out) < 2 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "no parts appeared in {}",
-            out.display()
-        );
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "finished before the kill"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_when(&mut child, || parts_in(&out) >= 2);
     assert!(
         !out.join("metrics.parquet").exists(),
         "the campaign was not interrupted"

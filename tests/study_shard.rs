@@ -21,8 +21,8 @@ use slabtrack::study::{
     execute, merge, status, Plan, PlanOptions, RunOptions, Shard, Split, Study,
 };
 use study_support::{
-    column_values, finished_before, irregular_study, read_table, scratch, small_base, strings,
-    u64s, write_study,
+    column_values, finished_before, irregular_study, kill_when, read_table, scratch, small_base,
+    strings, u64s, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -580,17 +580,7 @@ fn a_killed_shard_resumes_without_duplicates() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while count_parts() < 2 {
-        assert!(t0.elapsed() < Duration::from_secs(60), "no parts appeared");
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "finished before the kill"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_when(&mut child, || count_parts() >= 2);
     assert!(
         !out.join("shards/0-of-2/metrics.parquet").exists(),
         "not interrupted"

@@ -4,6 +4,8 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::process::Child;
+use std::time::{Duration, Instant};
 
 use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow::datatypes::{DataType, SchemaRef};
@@ -142,4 +144,21 @@ pub fn column_values(path: &Path) -> Vec<(String, String)> {
             (f.name().clone(), v)
         })
         .collect()
+}
+
+/// Kills a running campaign `child` as soon as `ready()` holds (e.g. two flushed parts exist):
+/// the kill-and-resume tests' interruption. Fails if `ready()` does not hold within 60 s or the
+/// child finishes first (then nothing was interrupted).
+pub fn kill_when(child: &mut Child, mut ready: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !ready() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no parts appeared");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "finished before the kill"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
 }
