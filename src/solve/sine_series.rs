@@ -180,11 +180,6 @@ impl UniformSineSeries {
             *o += (self.buf[k + 1] * ph).im;
         }
     }
-
-    /// Number of points.
-    pub fn points(&self) -> usize {
-        self.points
-    }
 }
 
 #[cfg(test)]
