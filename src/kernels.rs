@@ -8,7 +8,7 @@
 
 /// Whether the AVX2 + FMA kernels can run on this CPU (cached by the standard library).
 #[inline]
-fn has_fma() -> bool {
+pub(crate) fn has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
@@ -124,6 +124,264 @@ pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
 unsafe fn axpy_fma(alpha: f64, x: &[f64], y: &mut [f64]) {
     for (yi, xi) in y.iter_mut().zip(x) {
         *yi = alpha.mul_add(*xi, *yi);
+    }
+}
+
+/// Dot products of four lanes at once: `Σ_k lanes[k][w] x[k]` for w = 0..4 (the wheel–rail
+/// contact reads the rail under four wheels this way). Fixed order: four interleaved partial
+/// sums over k mod 4, combined pairwise.
+#[inline]
+pub fn lanes_dot(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { lanes_dot_fma(lanes, x) };
+        }
+    }
+    lanes_dot_portable(lanes, x)
+}
+
+#[allow(clippy::needless_range_loop)] // lanes and partial sums indexed together
+fn lanes_dot_portable(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
+    let mut acc = [[0.0f64; 4]; 4];
+    for (k, (l, xk)) in lanes.iter().zip(x).enumerate() {
+        for w in 0..4 {
+            acc[k % 4][w] += l[w] * xk;
+        }
+    }
+    std::array::from_fn(|w| (acc[0][w] + acc[1][w]) + (acc[2][w] + acc[3][w]))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lanes_dot_fma(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    let n = lanes.len().min(x.len());
+    let mut acc = [_mm256_setzero_pd(); 4];
+    let p = lanes.as_ptr().cast::<f64>();
+    let mut k = 0;
+    while k + 4 <= n {
+        for (r, slot) in acc.iter_mut().enumerate() {
+            // SAFETY: k + r < n ≤ both lengths; each lane group holds four values.
+            unsafe {
+                let l = _mm256_loadu_pd(p.add(4 * (k + r)));
+                *slot = _mm256_fmadd_pd(l, _mm256_set1_pd(*x.get_unchecked(k + r)), *slot);
+            }
+        }
+        k += 4;
+    }
+    for (r, slot) in acc.iter_mut().enumerate().take(n - k) {
+        // SAFETY: as above.
+        unsafe {
+            let l = _mm256_loadu_pd(p.add(4 * (k + r)));
+            *slot = _mm256_fmadd_pd(l, _mm256_set1_pd(*x.get_unchecked(k + r)), *slot);
+        }
+    }
+    let sum = _mm256_add_pd(_mm256_add_pd(acc[0], acc[1]), _mm256_add_pd(acc[2], acc[3]));
+    let mut out = [0.0f64; 4];
+    // SAFETY: `out` holds four values.
+    unsafe { _mm256_storeu_pd(out.as_mut_ptr(), sum) };
+    out
+}
+
+/// `y[k] += Σ_w lanes[k][w] f[w]`, summed as `(l₀f₀ + l₁f₁) + (l₂f₂ + l₃f₃)`: the adjoint of
+/// [`lanes_dot`] (the contact forces of four wheels onto the rail modes).
+#[inline]
+pub fn lanes_combine(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) {
+    for (yk, l) in y.iter_mut().zip(lanes) {
+        *yk += (l[0] * f[0] + l[1] * f[1]) + (l[2] * f[2] + l[3] * f[3]);
+    }
+}
+
+/// Complex products of interleaved (re, im) arrays: `out[n] = a[n] b[n]`, or with `ACC`
+/// `out[n] += a[n] b[n]` — the pointwise spectra products of the chirp-z transforms.
+/// Lengths are the shortest of the three.
+#[inline]
+pub fn complex_mul<const ACC: bool>(a: &[[f64; 2]], b: &[[f64; 2]], out: &mut [[f64; 2]]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { complex_mul_fma::<ACC>(a, b, out) };
+        }
+    }
+    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
+        let re = x[0] * y[0] - x[1] * y[1];
+        let im = x[0] * y[1] + x[1] * y[0];
+        if ACC {
+            *o = [o[0] + re, o[1] + im];
+        } else {
+            *o = [re, im];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn complex_mul_fma<const ACC: bool>(a: &[[f64; 2]], b: &[[f64; 2]], out: &mut [[f64; 2]]) {
+    use std::arch::x86_64::*;
+    let n = a.len().min(b.len()).min(out.len());
+    let (pa, pb, po) = (
+        a.as_ptr().cast::<f64>(),
+        b.as_ptr().cast::<f64>(),
+        out.as_mut_ptr().cast::<f64>(),
+    );
+    let mut k = 0;
+    while k + 2 <= n {
+        // SAFETY: k + 2 ≤ n ≤ every length; each element holds two values.
+        unsafe {
+            let x = _mm256_loadu_pd(pa.add(2 * k));
+            let y = _mm256_loadu_pd(pb.add(2 * k));
+            let (y_re, y_im) = (_mm256_movedup_pd(y), _mm256_permute_pd::<0b1111>(y));
+            let x_swap = _mm256_permute_pd::<0b0101>(x);
+            // (x_re y_re − x_im y_im, x_im y_re + x_re y_im)
+            let p = _mm256_fmaddsub_pd(x, y_re, _mm256_mul_pd(x_swap, y_im));
+            let r = if ACC {
+                _mm256_add_pd(_mm256_loadu_pd(po.add(2 * k)), p)
+            } else {
+                p
+            };
+            _mm256_storeu_pd(po.add(2 * k), r);
+        }
+        k += 2;
+    }
+    for j in k..n {
+        let (x, y) = (a[j], b[j]);
+        let re = x[0].mul_add(y[0], -(x[1] * y[1]));
+        let im = x[1].mul_add(y[0], x[0] * y[1]);
+        out[j] = if ACC {
+            [out[j][0] + re, out[j][1] + im]
+        } else {
+            [re, im]
+        };
+    }
+}
+
+/// Row chunk of [`slab_lanes`]: its products run as this many independent multiply-add
+/// chains (enough to hide the FMA latency). Block sizes must be multiples of it.
+pub const SLAB_CHUNK: usize = 5;
+
+/// The per-slab products of four slabs at once, every value a 4-lane vector (one lane per
+/// slab; see `solve::slab_blocks`). With `S` (fasteners `p` × modes `m`), `K` and `C`
+/// (`m` × `m`), given column by column (`st[j][k] = S[k][j]`, `s[k][i] = S[k][i]`,
+/// `kt[j][i] = K[i][j]`, `ct` likewise) so that every pass runs down contiguous columns:
+/// `f += S comb`, then `out = Sᵀ f + K u + C v`. `m` and `p` are multiples of
+/// [`SLAB_CHUNK`].
+#[allow(clippy::too_many_arguments)] // the blocks and vectors of one product chain
+#[inline]
+pub fn slab_lanes(
+    m: usize,
+    p: usize,
+    blocks: [&[[f64; 4]]; 4],
+    comb: &[[f64; 4]],
+    u: &[[f64; 4]],
+    v: &[[f64; 4]],
+    f: &mut [[f64; 4]],
+    out: &mut [[f64; 4]],
+) {
+    let [st, s, kt, ct] = blocks;
+    assert!(
+        m % SLAB_CHUNK == 0 && p % SLAB_CHUNK == 0,
+        "blocks not padded"
+    );
+    assert!(
+        st.len() >= p * m && s.len() >= p * m,
+        "fastener block too short"
+    );
+    assert!(
+        kt.len() >= m * m && ct.len() >= m * m,
+        "slab block too short"
+    );
+    assert!(comb.len() >= m && u.len() >= m && v.len() >= m && out.len() >= m && f.len() >= p);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA; the lengths were checked above.
+            return unsafe { slab_lanes_fma(m, p, blocks, comb, u, v, f, out) };
+        }
+    }
+    const R: usize = SLAB_CHUNK;
+    let madd = |a: &[f64; 4], b: &[f64; 4], acc: &mut [f64; 4]| {
+        for l in 0..4 {
+            acc[l] += a[l] * b[l];
+        }
+    };
+    for k0 in (0..p).step_by(R) {
+        let mut acc: [[f64; 4]; R] = std::array::from_fn(|t| f[k0 + t]);
+        for j in 0..m {
+            for (t, a) in acc.iter_mut().enumerate() {
+                madd(&st[j * p + k0 + t], &comb[j], a);
+            }
+        }
+        f[k0..k0 + R].copy_from_slice(&acc);
+    }
+    for i0 in (0..m).step_by(R) {
+        let mut acc = [[0.0; 4]; R];
+        for kk in 0..p {
+            for (t, a) in acc.iter_mut().enumerate() {
+                madd(&s[kk * m + i0 + t], &f[kk], a);
+            }
+        }
+        for j in 0..m {
+            for (t, a) in acc.iter_mut().enumerate() {
+                madd(&kt[j * m + i0 + t], &u[j], a);
+                madd(&ct[j * m + i0 + t], &v[j], a);
+            }
+        }
+        out[i0..i0 + R].copy_from_slice(&acc);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn slab_lanes_fma(
+    m: usize,
+    p: usize,
+    blocks: [&[[f64; 4]]; 4],
+    comb: &[[f64; 4]],
+    u: &[[f64; 4]],
+    v: &[[f64; 4]],
+    f: &mut [[f64; 4]],
+    out: &mut [[f64; 4]],
+) {
+    use std::arch::x86_64::*;
+    const R: usize = SLAB_CHUNK;
+    let [st, s, kt, ct] = blocks;
+    // SAFETY (every load and store): indices stay below the lengths the caller checked;
+    // each element holds four values.
+    let ld = |x: &[[f64; 4]], i: usize| unsafe { _mm256_loadu_pd(x.as_ptr().add(i).cast()) };
+    for k0 in (0..p).step_by(R) {
+        let mut acc: [__m256d; R] = std::array::from_fn(|t| ld(f, k0 + t));
+        for j in 0..m {
+            let c = ld(comb, j);
+            for (t, a) in acc.iter_mut().enumerate() {
+                *a = _mm256_fmadd_pd(ld(st, j * p + k0 + t), c, *a);
+            }
+        }
+        for (t, a) in acc.iter().enumerate() {
+            unsafe { _mm256_storeu_pd(f.as_mut_ptr().add(k0 + t).cast(), *a) };
+        }
+    }
+    for i0 in (0..m).step_by(R) {
+        let mut acc = [_mm256_setzero_pd(); R];
+        for kk in 0..p {
+            let x = ld(f, kk);
+            for (t, a) in acc.iter_mut().enumerate() {
+                *a = _mm256_fmadd_pd(ld(s, kk * m + i0 + t), x, *a);
+            }
+        }
+        for j in 0..m {
+            let (x, y) = (ld(u, j), ld(v, j));
+            for (t, a) in acc.iter_mut().enumerate() {
+                *a = _mm256_fmadd_pd(ld(kt, j * m + i0 + t), x, *a);
+                *a = _mm256_fmadd_pd(ld(ct, j * m + i0 + t), y, *a);
+            }
+        }
+        for (t, a) in acc.iter().enumerate() {
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(i0 + t).cast(), *a) };
+        }
     }
 }
 
@@ -295,6 +553,82 @@ mod tests {
 
     fn data(n: usize, seed: f64) -> Vec<f64> {
         (0..n).map(|i| ((i as f64 + seed) * 0.731).sin()).collect()
+    }
+
+    /// The lane and complex kernels against plain sums, including lengths that leave tails:
+    /// agreement to 1e-13 (a few dozen roundings of values of order one).
+    #[test]
+    fn lane_and_complex_kernels_match_plain_sums() {
+        for n in [0usize, 1, 3, 4, 7, 10, 13] {
+            let lanes: Vec<[f64; 4]> = (0..n)
+                .map(|k| std::array::from_fn(|w| data(1, (4 * k + w) as f64)[0]))
+                .collect();
+            let x = data(n, 2.0);
+            let d = lanes_dot(&lanes, &x);
+            let f = [0.3, -1.1, 0.7, 2.0];
+            let mut y = data(n, 4.0);
+            let y0 = y.clone();
+            lanes_combine(&lanes, f, &mut y);
+            for w in 0..4 {
+                let want: f64 = (0..n).map(|k| lanes[k][w] * x[k]).sum();
+                assert!((d[w] - want).abs() < 1e-13, "lanes_dot n {n} lane {w}");
+            }
+            for k in 0..n {
+                let want = y0[k] + (0..4).map(|w| lanes[k][w] * f[w]).sum::<f64>();
+                assert!((y[k] - want).abs() < 1e-13, "lanes_combine n {n} mode {k}");
+            }
+            let a: Vec<[f64; 2]> = (0..n)
+                .map(|k| [data(1, k as f64)[0], data(1, 0.5 + k as f64)[0]])
+                .collect();
+            let b: Vec<[f64; 2]> = (0..n)
+                .map(|k| [data(1, 3.0 + k as f64)[0], data(1, 7.0 + k as f64)[0]])
+                .collect();
+            let mut out = vec![[1.0, -2.0]; n];
+            complex_mul::<true>(&a, &b, &mut out);
+            for k in 0..n {
+                let (re, im) = (
+                    a[k][0] * b[k][0] - a[k][1] * b[k][1],
+                    a[k][0] * b[k][1] + a[k][1] * b[k][0],
+                );
+                assert!(
+                    (out[k][0] - (1.0 + re)).abs() < 1e-13
+                        && (out[k][1] - (im - 2.0)).abs() < 1e-13
+                );
+            }
+        }
+        // Slab lanes: two blocks of 5 modes and 5 fasteners in four lanes.
+        let (m, p) = (5, 5);
+        let mk = |len: usize, seed: f64| -> Vec<[f64; 4]> {
+            (0..len)
+                .map(|e| std::array::from_fn(|l| data(1, seed + (4 * e + l) as f64)[0]))
+                .collect()
+        };
+        let (st, k, c) = (mk(p * m, 0.0), mk(m * m, 100.0), mk(m * m, 200.0));
+        // `s[k][i]` is the same matrix as `st[j][k]` read by rows.
+        let s: Vec<[f64; 4]> = (0..p * m).map(|e| st[(e % m) * p + e / m]).collect();
+        let (comb, u, v) = (mk(m, 300.0), mk(m, 400.0), mk(m, 500.0));
+        let f0 = mk(p, 600.0);
+        let (mut f, mut out) = (f0.clone(), vec![[0.0; 4]; m]);
+        slab_lanes(m, p, [&st, &s, &k, &c], &comb, &u, &v, &mut f, &mut out);
+        for l in 0..4 {
+            for kk in 0..p {
+                let want = f0[kk][l] + (0..m).map(|j| st[j * p + kk][l] * comb[j][l]).sum::<f64>();
+                assert!(
+                    (f[kk][l] - want).abs() < 1e-13,
+                    "slab_lanes f {kk} lane {l}"
+                );
+            }
+            for i in 0..m {
+                let want = (0..p).map(|kk| st[i * p + kk][l] * f[kk][l]).sum::<f64>()
+                    + (0..m)
+                        .map(|j| k[j * m + i][l] * u[j][l] + c[j * m + i][l] * v[j][l])
+                        .sum::<f64>();
+                assert!(
+                    (out[i][l] - want).abs() < 1e-13,
+                    "slab_lanes out {i} lane {l}"
+                );
+            }
+        }
     }
 
     /// Every length from 0 to 40 (covering the 8-wide body and every tail) against a plain

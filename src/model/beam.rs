@@ -3,6 +3,10 @@
 
 use std::f64::consts::PI;
 
+/// Modes between re-anchorings of the rotation recurrence of [`SineModes::eval_into`]: its
+/// rounding grows like k·ε, so 256 modes keep it below ~1e-13 of the amplitude.
+const REANCHOR: usize = 256;
+
 /// Mass-normalised sine modes `Y_k(x) = sqrt(2/(m l)) sin(kπx/l)`, k = 1..count, of a simply
 /// supported beam of length `l`, mass per metre `m` and flexural rigidity `EI`.
 #[derive(Debug, Clone, PartialEq)]
@@ -67,7 +71,7 @@ impl SineModes {
         let (s1, c1) = theta.sin_cos();
         let (mut s, mut c) = (s1, c1);
         for (k, y) in out.iter_mut().enumerate() {
-            if k > 0 && k % 64 == 0 {
+            if k > 0 && k % REANCHOR == 0 {
                 // Re-anchor the recurrence so rounding never accumulates over many modes.
                 let (sk, ck) = ((k + 1) as f64 * theta).sin_cos();
                 s = sk;
@@ -80,39 +84,51 @@ impl SineModes {
         }
     }
 
-    /// [`eval_into`](Self::eval_into) at several positions at once, `outs[w]` for `xs[w]`:
-    /// the same arithmetic (so the same bits), with the recurrences of up to four positions
-    /// interleaved so they run in parallel instead of waiting on each other.
-    #[allow(clippy::needless_range_loop)] // k indexes every output at once
+    /// [`eval_into`](Self::eval_into) at several positions at once, `outs[w]` for `xs[w]`
+    /// (the same bits; see [`eval_lanes`](Self::eval_lanes)).
     pub fn eval_many_into(&self, xs: &[f64], outs: &mut [Vec<f64>]) {
+        let mut lanes = Vec::new();
         for (xc, oc) in xs.chunks(4).zip(outs.chunks_mut(4)) {
-            let w = xc.len();
-            let inside: [bool; 4] =
-                std::array::from_fn(|j| j < w && (0.0..=self.length_m).contains(&xc[j]));
-            let a = self.amplitude();
-            let theta: [f64; 4] = std::array::from_fn(|j| {
-                if inside[j] {
-                    PI * xc[j] / self.length_m
-                } else {
-                    0.0
-                }
-            });
-            let first: [(f64, f64); 4] = std::array::from_fn(|j| theta[j].sin_cos());
-            let (mut s, mut c) = (first.map(|f| f.0), first.map(|f| f.1));
             let n = oc.iter().map(|o| o.len()).min().unwrap_or(0);
-            for k in 0..n {
-                if k > 0 && k % 64 == 0 {
-                    for j in 0..w {
-                        (s[j], c[j]) = ((k + 1) as f64 * theta[j]).sin_cos();
-                    }
-                }
-                for j in 0..w {
-                    oc[j][k] = if inside[j] { a * s[j] } else { 0.0 };
-                    let s_next = s[j] * first[j].1 + c[j] * first[j].0;
-                    c[j] = c[j] * first[j].1 - s[j] * first[j].0;
-                    s[j] = s_next;
+            lanes.resize(n, [0.0; 4]);
+            let x4: [f64; 4] = std::array::from_fn(|j| xc.get(j).copied().unwrap_or(f64::NAN));
+            self.eval_lanes(x4, &mut lanes);
+            for (j, o) in oc.iter_mut().enumerate() {
+                for (y, l) in o.iter_mut().zip(&lanes) {
+                    *y = l[j];
                 }
             }
+        }
+    }
+
+    /// `out[k][w] = Y_{k+1}(xs[w])` for four positions at once (a position outside [0, l],
+    /// or NaN, gives zeros): the arithmetic of [`eval_into`](Self::eval_into), so the same
+    /// bits, with the four rotation recurrences side by side in vector lanes instead of
+    /// waiting on each other. The mode-major layout is what the wheel–rail contact reads.
+    pub fn eval_lanes(&self, xs: [f64; 4], out: &mut [[f64; 4]]) {
+        let inside = xs.map(|x| (0.0..=self.length_m).contains(&x));
+        let a = self.amplitude();
+        let theta: [f64; 4] = std::array::from_fn(|j| {
+            if inside[j] {
+                PI * xs[j] / self.length_m
+            } else {
+                0.0
+            }
+        });
+        let amp: [f64; 4] = std::array::from_fn(|j| if inside[j] { a } else { 0.0 });
+        let first: [(f64, f64); 4] = std::array::from_fn(|j| theta[j].sin_cos());
+        let (s1, c1) = (first.map(|f| f.0), first.map(|f| f.1));
+        let (mut s, mut c) = (s1, c1);
+        for (k, y) in out.iter_mut().enumerate() {
+            if k > 0 && k % REANCHOR == 0 {
+                for j in 0..4 {
+                    (s[j], c[j]) = ((k + 1) as f64 * theta[j]).sin_cos();
+                }
+            }
+            *y = std::array::from_fn(|j| amp[j] * s[j]);
+            let s_next: [f64; 4] = std::array::from_fn(|j| s[j] * c1[j] + c[j] * s1[j]);
+            c = std::array::from_fn(|j| c[j] * c1[j] - s[j] * s1[j]);
+            s = s_next;
         }
     }
 

@@ -4,6 +4,7 @@ pub mod equilibrium;
 pub mod integrator;
 pub mod metrics;
 pub mod sine_series;
+pub mod slab_blocks;
 pub mod stability;
 pub mod system;
 pub mod track_operator;

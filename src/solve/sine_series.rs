@@ -17,24 +17,36 @@ use std::f64::consts::PI;
 use std::sync::Arc;
 
 use rustfft::num_complex::Complex;
+
+use crate::kernels::complex_mul;
 use rustfft::{Fft, FftPlanner};
 
 /// `z_i = a Σ_{k=1}^{K} c_k sin(kπ x_i/l)` at `x_i = x₀ + i d`, i < `points`, and the adjoint
 /// `g_k = a Σ_i f_i sin(kπ x_i/l)`. Owns its work buffers (no allocation per call).
+///
+/// The modes are split into `B` blocks of consecutive modes, each convolved on its own by FFTs
+/// of a length `N ≥ modes/B + points − 1`, the blocks' spectra summed before one inverse
+/// transform (eval) or one forward transform shared by all blocks (adjoint): `B + 1` FFTs of
+/// length N per direction. B and N come from a fixed cost model (see [`plan`]), so the
+/// arithmetic, and the bits, do not depend on timings.
 pub struct UniformSineSeries {
     modes: usize,
     points: usize,
+    /// Modes per block (the last block may hold fewer).
+    block: usize,
     fft: Arc<dyn Fft<f64>>,
     ifft: Arc<dyn Fft<f64>>,
     /// `a e^{i(kγ + βk²/2)}`, k = 1..=modes.
     mode_phase: Vec<Complex<f64>>,
     /// `e^{iβi²/2}`, i = 0..points.
     point_chirp: Vec<Complex<f64>>,
-    /// FFT of the kernel `conj(w_m)`, m = i − k, divided by N (mode index → point index).
-    kernel_eval: Vec<Complex<f64>>,
+    /// Per block, the FFT of the kernel `conj(w_m)`, m = i − k, shifted to the block's first
+    /// mode and divided by N (mode index → point index).
+    kernel_eval: Vec<Vec<Complex<f64>>>,
     /// The same for m = k − i (point index → mode index).
-    kernel_adjoint: Vec<Complex<f64>>,
+    kernel_adjoint: Vec<Vec<Complex<f64>>>,
     buf: Vec<Complex<f64>>,
+    acc: Vec<Complex<f64>>,
     scratch: Vec<Complex<f64>>,
 }
 
@@ -43,6 +55,7 @@ impl std::fmt::Debug for UniformSineSeries {
         f.debug_struct("UniformSineSeries")
             .field("modes", &self.modes)
             .field("points", &self.points)
+            .field("block", &self.block)
             .field("fft_len", &self.buf.len())
             .finish()
     }
@@ -53,6 +66,7 @@ impl Clone for UniformSineSeries {
         UniformSineSeries {
             modes: self.modes,
             points: self.points,
+            block: self.block,
             fft: Arc::clone(&self.fft),
             ifft: Arc::clone(&self.ifft),
             mode_phase: self.mode_phase.clone(),
@@ -60,6 +74,7 @@ impl Clone for UniformSineSeries {
             kernel_eval: self.kernel_eval.clone(),
             kernel_adjoint: self.kernel_adjoint.clone(),
             buf: self.buf.clone(),
+            acc: self.acc.clone(),
             scratch: self.scratch.clone(),
         }
     }
@@ -78,6 +93,42 @@ fn smooth_length(n: usize) -> usize {
         p3 *= 3;
     }
     best
+}
+
+/// Blocks B and FFT length N for `modes` and `points`: the B ≤ 4 that minimises the modelled
+/// cost `(B + 1) · N log₂N`, with lengths that are not powers of two counted 20 % dearer (what
+/// rustfft's AVX transforms of 256, 384 and 512 points measure on x86-64). For the rail (200
+/// modes, 154 fasteners) this gives two blocks of 100 modes with N = 256 instead of one with
+/// N = 384: three transforms of 256 points cost less than two of 384.
+fn plan(modes: usize, points: usize) -> (usize, usize) {
+    let cost = |n: usize| {
+        let base = n as f64 * (n.max(2) as f64).log2();
+        if n.is_power_of_two() {
+            base
+        } else {
+            1.2 * base
+        }
+    };
+    (1..=4usize.min(modes.max(1)))
+        .map(|b| {
+            let block = modes.div_ceil(b);
+            let n = smooth_length((block + points).saturating_sub(1).max(block + 1));
+            (b, n, (b + 1) as f64 * cost(n))
+        })
+        .min_by(|x, y| x.2.total_cmp(&y.2))
+        .map_or((1, 1), |(b, n, _)| (modes.div_ceil(b).max(1), n))
+}
+
+/// A complex array as (re, im) pairs, the layout `Complex` guarantees (`#[repr(C)]`).
+fn pairs(x: &[Complex<f64>]) -> &[[f64; 2]] {
+    // SAFETY: `Complex<f64>` is `#[repr(C)]` with fields `re, im`: the layout of `[f64; 2]`.
+    unsafe { std::slice::from_raw_parts(x.as_ptr().cast(), x.len()) }
+}
+
+/// [`pairs`], mutable.
+fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
+    // SAFETY: as in `pairs`; the borrow is unique.
+    unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr().cast(), x.len()) }
 }
 
 /// `e^{iβm²/2}`. The phase reaches ~βN²/2 ≈ 1.3e3 rad for the rail, so it carries an
@@ -99,8 +150,7 @@ impl UniformSineSeries {
         points: usize,
     ) -> Self {
         let (gamma, beta) = (PI * x0_m / length_m, PI * d_m / length_m);
-        // Mode k sits at index k (1..=modes); the kernel spans modes + points − 1 offsets.
-        let n = smooth_length((modes + points).saturating_sub(1).max(modes + 1));
+        let (block, n) = plan(modes, points);
         let mut planner = FftPlanner::<f64>::new();
         let (fft, ifft) = (planner.plan_fft_forward(n), planner.plan_fft_inverse(n));
         let mode_phase = (1..=modes)
@@ -111,23 +161,31 @@ impl UniformSineSeries {
             })
             .collect();
         let point_chirp = (0..points).map(|i| chirp(beta, i as i64)).collect();
-        let kernel = |lo: i64, hi: i64| {
+        // The kernel conj(w_{m + shift}) at the offsets lo..=hi, wrapped and transformed.
+        let kernel = |lo: i64, hi: i64, shift: i64| {
             let mut h = vec![Complex::new(0.0, 0.0); n];
             for m in lo..=hi {
-                h[m.rem_euclid(n as i64) as usize] = chirp(beta, m).conj() / n as f64;
+                h[m.rem_euclid(n as i64) as usize] = chirp(beta, m + shift).conj() / n as f64;
             }
             fft.process(&mut h);
             h
         };
-        let (k, p) = (modes as i64, points as i64);
-        let kernel_eval = kernel(-k, p - 2);
-        let kernel_adjoint = kernel(2 - p, k);
+        let (p, nb) = (points as i64, block as i64);
+        let first_modes = (0..modes.div_ceil(block)).map(|b| (b * block + 1) as i64);
+        // Eval: z_i += Σ_{k'} g_{k₀+k'} conj(w_{i − k₀ − k'}), offsets i − k' ∈ [1 − nb, p − 1].
+        let kernel_eval = first_modes
+            .clone()
+            .map(|k0| kernel(1 - nb, p - 1, -k0))
+            .collect();
+        // Adjoint: g_{k₀+k'} = Σ_i x_i conj(w_{k₀ + k' − i}), offsets k' − i ∈ [1 − p, nb − 1].
+        let kernel_adjoint = first_modes.map(|k0| kernel(1 - p, nb - 1, k0)).collect();
         let scratch_len = fft
             .get_inplace_scratch_len()
             .max(ifft.get_inplace_scratch_len());
         UniformSineSeries {
             modes,
             points,
+            block,
             fft,
             ifft,
             mode_phase,
@@ -135,49 +193,109 @@ impl UniformSineSeries {
             kernel_eval,
             kernel_adjoint,
             buf: vec![Complex::new(0.0, 0.0); n],
+            acc: vec![Complex::new(0.0, 0.0); n],
             scratch: vec![Complex::new(0.0, 0.0); scratch_len],
         }
     }
 
-    /// Circular convolution of `buf` with a transformed kernel, in place.
-    fn convolve(&mut self, adjoint: bool) {
-        self.fft
-            .process_with_scratch(&mut self.buf, &mut self.scratch);
-        let kernel = if adjoint {
-            &self.kernel_adjoint
-        } else {
-            &self.kernel_eval
-        };
-        for (b, h) in self.buf.iter_mut().zip(kernel) {
-            *b *= h;
-        }
-        self.ifft
-            .process_with_scratch(&mut self.buf, &mut self.scratch);
-    }
-
     /// `out[i] = a Σ_k c[k-1] sin(kπ x_i/l)` for i < points.
     pub fn eval(&mut self, c: &[f64], out: &mut [f64]) {
-        let zero = Complex::new(0.0, 0.0);
-        self.buf.iter_mut().for_each(|b| *b = zero);
-        for (k, (ck, ph)) in c.iter().zip(&self.mode_phase).enumerate() {
-            self.buf[k + 1] = ph * ck;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::kernels::has_fma() {
+                // SAFETY: the CPU supports the features the function is compiled for.
+                return unsafe { self.eval_avx2(c, out) };
+            }
         }
-        self.convolve(false);
-        for ((o, q), w) in out.iter_mut().zip(&self.buf).zip(&self.point_chirp) {
+        self.eval_body(c, out)
+    }
+
+    /// [`eval`](Self::eval) compiled for AVX2 (wider elementwise loops, the same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn eval_avx2(&mut self, c: &[f64], out: &mut [f64]) {
+        self.eval_body(c, out)
+    }
+
+    #[inline(always)]
+    fn eval_body(&mut self, c: &[f64], out: &mut [f64]) {
+        let zero = Complex::new(0.0, 0.0);
+        let c = &c[..self.modes];
+        for (b, (cb, phase)) in c
+            .chunks(self.block)
+            .zip(self.mode_phase.chunks(self.block))
+            .enumerate()
+        {
+            for (x, (ck, ph)) in self.buf.iter_mut().zip(cb.iter().zip(phase)) {
+                *x = ph * ck;
+            }
+            self.buf[cb.len()..].iter_mut().for_each(|x| *x = zero);
+            self.fft
+                .process_with_scratch(&mut self.buf, &mut self.scratch);
+            let (x, h, acc) = (
+                pairs(&self.buf),
+                pairs(&self.kernel_eval[b]),
+                pairs_mut(&mut self.acc),
+            );
+            if b == 0 {
+                complex_mul::<false>(x, h, acc);
+            } else {
+                complex_mul::<true>(x, h, acc);
+            }
+        }
+        self.ifft
+            .process_with_scratch(&mut self.acc, &mut self.scratch);
+        for ((o, q), w) in out.iter_mut().zip(&self.acc).zip(&self.point_chirp) {
             *o = (q * w).im;
         }
     }
 
     /// `out[k-1] += a Σ_i f[i] sin(kπ x_i/l)` for k = 1..=modes.
     pub fn adjoint_add(&mut self, f: &[f64], out: &mut [f64]) {
-        let zero = Complex::new(0.0, 0.0);
-        self.buf.iter_mut().for_each(|b| *b = zero);
-        for (i, (fi, w)) in f.iter().zip(&self.point_chirp).enumerate() {
-            self.buf[i] = w * fi;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::kernels::has_fma() {
+                // SAFETY: the CPU supports the features the function is compiled for.
+                return unsafe { self.adjoint_add_avx2(f, out) };
+            }
         }
-        self.convolve(true);
-        for (k, (o, ph)) in out.iter_mut().zip(&self.mode_phase).enumerate() {
-            *o += (self.buf[k + 1] * ph).im;
+        self.adjoint_add_body(f, out)
+    }
+
+    /// [`adjoint_add`](Self::adjoint_add) compiled for AVX2 (wider elementwise loops, the
+    /// same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn adjoint_add_avx2(&mut self, f: &[f64], out: &mut [f64]) {
+        self.adjoint_add_body(f, out)
+    }
+
+    #[inline(always)]
+    fn adjoint_add_body(&mut self, f: &[f64], out: &mut [f64]) {
+        let zero = Complex::new(0.0, 0.0);
+        let f = &f[..self.points];
+        for (x, (fi, w)) in self.acc.iter_mut().zip(f.iter().zip(&self.point_chirp)) {
+            *x = w * fi;
+        }
+        self.acc[f.len()..].iter_mut().for_each(|x| *x = zero);
+        self.fft
+            .process_with_scratch(&mut self.acc, &mut self.scratch);
+        let out = &mut out[..self.modes];
+        for (b, (ob, phase)) in out
+            .chunks_mut(self.block)
+            .zip(self.mode_phase.chunks(self.block))
+            .enumerate()
+        {
+            complex_mul::<false>(
+                pairs(&self.acc),
+                pairs(&self.kernel_adjoint[b]),
+                pairs_mut(&mut self.buf),
+            );
+            self.ifft
+                .process_with_scratch(&mut self.buf, &mut self.scratch);
+            for ((o, x), ph) in ob.iter_mut().zip(&self.buf).zip(phase) {
+                *o += (x * ph).im;
+            }
         }
     }
 }
@@ -231,6 +349,17 @@ mod tests {
                     "adjoint {modes}/{points} mode {k}"
                 );
             }
+        }
+    }
+
+    /// The rail's case takes two blocks of 100 modes on 256 points: (2 + 1)·256·8 = 6144
+    /// against 1.2·(1 + 1)·384·log₂384 ≈ 7913 for one block on 384 points.
+    #[test]
+    fn plans_blocks_by_the_cost_model() {
+        assert_eq!(plan(200, 154), (100, 256));
+        for (modes, points) in [(1, 1), (7, 3), (50, 120), (400, 300)] {
+            let (block, n) = plan(modes, points);
+            assert!(block >= modes.div_ceil(4) && n >= block + points - 1);
         }
     }
 

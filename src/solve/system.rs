@@ -14,7 +14,7 @@ use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
-use crate::kernels::{axpy, dot};
+use crate::kernels::{lanes_combine, lanes_dot};
 use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSample};
@@ -543,7 +543,10 @@ impl Prepared {
         let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
         let fixed_forces = self.static_state.contact_forces.clone();
         let nw = self.wheel_offsets_m.len();
-        let mut shapes = vec![vec![0.0; nr]; nw];
+        // Rail mode values under the wheels, four wheels per group side by side (mode-major).
+        let groups = nw.div_ceil(4);
+        let mut shapes = vec![vec![[0.0; 4]; nr]; groups];
+        let mut rail_under = vec![[0.0; 4]; groups];
         let mut forces = vec![0.0; nw];
         let mut wheel_x = vec![0.0; nw];
 
@@ -611,13 +614,20 @@ impl Prepared {
             for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
                 *xw = front - off;
             }
-            track.rail.eval_many_into(&wheel_x, &mut shapes);
+            for (g, (sh, zr)) in shapes.iter_mut().zip(&mut rail_under).enumerate() {
+                let x4 =
+                    std::array::from_fn(|l| wheel_x.get(4 * g + l).copied().unwrap_or(f64::NAN));
+                track.rail.eval_lanes(x4, sh);
+                if veh.is_some() {
+                    *zr = lanes_dot(sh, &xt.as_slice()[..nr]);
+                }
+            }
             for j in 0..nw {
                 let x = wheel_x[j];
                 forces[j] = match veh {
                     None => fixed_forces[j],
                     Some(_) => {
-                        let zr = dot(&shapes[j], &xt.as_slice()[..nr]);
+                        let zr = rail_under[j / 4][j % 4];
                         if zr.is_nan() || zr.abs() >= 0.1 {
                             return Err(Error::Diverged {
                                 time_s: t,
@@ -640,8 +650,9 @@ impl Prepared {
                 at.as_mut_slice(),
                 &mut scratch,
             );
-            for j in 0..nw {
-                axpy(-forces[j], &shapes[j], &mut at.as_mut_slice()[..nr]);
+            for (g, sh) in shapes.iter().enumerate() {
+                let f4 = std::array::from_fn(|l| -forces.get(4 * g + l).copied().unwrap_or(0.0));
+                lanes_combine(sh, f4, &mut at.as_mut_slice()[..nr]);
             }
             at.iter_mut().zip(&inv_mass).for_each(|(a, im)| *a *= -im);
             // Vehicle accelerations.

@@ -21,6 +21,7 @@
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
 use super::sine_series::UniformSineSeries;
+use super::slab_blocks::{SlabBlock, SlabBlocks};
 use crate::kernels::{axpy, dot, rows};
 
 use crate::model::track::TrackModel;
@@ -179,21 +180,6 @@ impl ShiftedLowRank {
     }
 }
 
-/// Mortar coupling of one slab with the support layer.
-#[derive(Debug, Clone)]
-struct SlabBlocks {
-    dof0: usize,
-    ns: usize,
-    /// Slab–slab stiffness and damping (bending + mortar, no fasteners).
-    kss: Block,
-    css: Block,
-    /// The slab's fasteners (a contiguous range of the track's) and minus its mode values
-    /// there (fastener × slab mode): `f += −S u_s` gives rail − slab, `out_s += (−S)ᵀ f` the
-    /// reaction.
-    fasteners: std::ops::Range<usize>,
-    minus_at_fasteners: Block,
-}
-
 /// The structured evaluation.
 #[derive(Debug, Clone)]
 pub struct StructuredTrack {
@@ -207,7 +193,8 @@ pub struct StructuredTrack {
     fastener_force: Vec<f64>,
     kf: f64,
     cf: f64,
-    slabs: Vec<SlabBlocks>,
+    /// Each slab's fastener and slab blocks, four slabs per pass.
+    slabs: SlabBlocks,
     support_dof0: usize,
     nsup: usize,
     /// Support block: diagonal (bending + subgrade) and the mortar's part.
@@ -269,7 +256,7 @@ impl StructuredTrack {
             UniformSineSeries::new(nr, t.rail.length_m, t.rail.amplitude(), x0, d, nf);
         let nsup = t.support.as_ref().map_or(0, |s| s.count);
         let sd = t.support_dof0;
-        let slabs: Vec<SlabBlocks> = t
+        let slabs: Vec<SlabBlock> = t
             .slabs
             .iter()
             .enumerate()
@@ -282,23 +269,27 @@ impl StructuredTrack {
                     "the track model assigns fasteners to slabs in order along the track"
                 );
                 let mut w = vec![0.0; ns];
-                let rows: Vec<Vec<f64>> = fasteners
-                    .clone()
-                    .map(|i| {
-                        s.modes.eval_into(t.fasteners[i].x_m - s.start_m, &mut w);
-                        w.iter().map(|v| -v).collect()
-                    })
-                    .collect();
-                SlabBlocks {
+                let mut minus_at_fasteners = Vec::with_capacity(ns * mine.len());
+                for i in fasteners.clone() {
+                    s.modes.eval_into(t.fasteners[i].x_m - s.start_m, &mut w);
+                    minus_at_fasteners.extend(w.iter().map(|v| -v));
+                }
+                let block = |m: &DMatrix<f64>| {
+                    (0..ns * ns)
+                        .map(|e| m[(d0 + e / ns, d0 + e % ns)])
+                        .collect()
+                };
+                SlabBlock {
                     dof0: d0,
-                    ns,
-                    kss: Block::from_fn(ns, ns, |i, j| k0[(d0 + i, d0 + j)]),
-                    css: Block::from_fn(ns, ns, |i, j| c0[(d0 + i, d0 + j)]),
-                    minus_at_fasteners: Block::from_fn(rows.len(), ns, |i, j| rows[i][j]),
+                    modes: ns,
                     fasteners,
+                    minus_at_fasteners,
+                    stiffness: block(k0),
+                    damping: block(c0),
                 }
             })
             .collect();
+        let slabs = SlabBlocks::new(&slabs);
         let all_points = t.mortar_points.iter().flatten();
         let mortar_alpha =
             proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
@@ -363,6 +354,27 @@ impl StructuredTrack {
 
     /// `out = K u + C v`. `scratch` must hold at least `2 n` values.
     pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::kernels::has_fma() {
+                // SAFETY: the CPU supports the features the function is compiled for.
+                return unsafe { self.apply_avx2(u, v, out, scratch) };
+            }
+        }
+        self.apply_body(u, v, out, scratch)
+    }
+
+    /// [`apply`](Self::apply) compiled for AVX2: the elementwise loops inlined into it run
+    /// four lanes wide. Results are the same bits as the portable build (Rust never fuses
+    /// `a * b + c` on its own, and elementwise loops have no order to change).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn apply_avx2(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+        self.apply_body(u, v, out, scratch)
+    }
+
+    #[inline(always)]
+    fn apply_body(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (n, nr) = (self.n, self.nr);
         let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
         // Diagonal terms of rail.
@@ -371,29 +383,16 @@ impl StructuredTrack {
         }
         out[nr..].iter_mut().for_each(|x| *x = 0.0);
         // Fastener layer: force F_i = k (z_r − z_s) + c (ż_r − ż_s) at each fastener.
-        for i in 0..n {
+        let (sd, ns_sup) = (self.support_dof0, self.nsup);
+        for i in 0..sd {
             comb[i] = self.kf * u[i] + self.cf * v[i];
         }
-        let (out_rail, out_rest) = out.split_at_mut(nr);
         let f = &mut self.fastener_force;
         self.rail_at_fasteners.eval(&comb[..nr], f);
-        for b in &self.slabs {
-            let (d0, ns) = (b.dof0, b.ns);
-            let fs = &mut f[b.fasteners.clone()];
-            let s = &b.minus_at_fasteners;
-            s.sweep::<true, false>(&comb[d0..d0 + ns], fs, &[], &mut []);
-            s.sweep::<false, true>(&[], &mut [], fs, &mut out_rest[d0 - nr..d0 - nr + ns]);
-        }
-        self.rail_at_fasteners.adjoint_add(f, out_rail);
-        // Slab blocks and slab–support mortar coupling.
-        let (sd, ns_sup) = (self.support_dof0, self.nsup);
+        // Each slab's fasteners (f += −S comb) and blocks, then the fastener forces on the rail.
+        self.slabs.apply(comb, u, v, f, out);
+        self.rail_at_fasteners.adjoint_add(f, &mut out[..nr]);
         let (out_head, out_sup) = out.split_at_mut(sd);
-        for b in &self.slabs {
-            let (d0, ns) = (b.dof0, b.ns);
-            let os = &mut out_head[d0..d0 + ns];
-            b.kss.mul_add(&u[d0..d0 + ns], os);
-            b.css.mul_add(&v[d0..d0 + ns], os);
-        }
         if ns_sup > 0 {
             let nr = self.nr;
             let (us, vs) = (&u[nr..sd], &v[nr..sd]);
