@@ -428,18 +428,14 @@ fn rows_portable<const R: usize, const DOT: bool, const AXPY: bool>(
     for j0 in (0..full).step_by(8) {
         for l in 0..8 {
             let j = j0 + l;
-            let mut t = [0.0; 2];
             for r in 0..R {
                 let k = rows[r][j];
                 if DOT {
                     acc[r][l] += k * x[j];
                 }
                 if AXPY {
-                    t[r % 2] += alpha[r] * k;
+                    y[j] += alpha[r] * k;
                 }
-            }
-            if AXPY {
-                y[j] += t[0] + t[1];
             }
         }
     }
@@ -449,18 +445,14 @@ fn rows_portable<const R: usize, const DOT: bool, const AXPY: bool>(
         out[r] = ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]));
     }
     for j in full..n {
-        let mut t = 0.0;
         for r in 0..R {
             let k = rows[r][j];
             if DOT {
                 out[r] += k * x[j];
             }
             if AXPY {
-                t += alpha[r] * k;
+                y[j] += alpha[r] * k;
             }
-        }
-        if AXPY {
-            y[j] += t;
         }
     }
     out
@@ -491,12 +483,17 @@ unsafe fn rows_fma<const R: usize, const DOT: bool, const AXPY: bool>(
         // y's (AXPY) length, checked by the caller.
         unsafe {
             let (mut x0, mut x1) = (_mm256_setzero_pd(), _mm256_setzero_pd());
-            // Column updates in two chains (even and odd rows) to halve their latency.
-            let mut t0 = [_mm256_setzero_pd(); 2];
-            let mut t1 = [_mm256_setzero_pd(); 2];
+            // The column update accumulates straight into y, row after row: one multiply-add
+            // per entry and nothing else (a chain of R, independent from slice to slice).
+            let (mut t0, mut t1) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+            let py = y.as_mut_ptr().add(j);
             if DOT {
                 x0 = _mm256_loadu_pd(x.as_ptr().add(j));
                 x1 = _mm256_loadu_pd(x.as_ptr().add(j + 4));
+            }
+            if AXPY {
+                t0 = _mm256_loadu_pd(py);
+                t1 = _mm256_loadu_pd(py.add(4));
             }
             for r in 0..R {
                 let k0 = _mm256_loadu_pd(rows[r].as_ptr().add(j));
@@ -506,16 +503,13 @@ unsafe fn rows_fma<const R: usize, const DOT: bool, const AXPY: bool>(
                     acc1[r] = _mm256_fmadd_pd(k1, x1, acc1[r]);
                 }
                 if AXPY {
-                    t0[r % 2] = _mm256_fmadd_pd(a[r], k0, t0[r % 2]);
-                    t1[r % 2] = _mm256_fmadd_pd(a[r], k1, t1[r % 2]);
+                    t0 = _mm256_fmadd_pd(a[r], k0, t0);
+                    t1 = _mm256_fmadd_pd(a[r], k1, t1);
                 }
             }
-            let (t0, t1) = (_mm256_add_pd(t0[0], t0[1]), _mm256_add_pd(t1[0], t1[1]));
             if AXPY {
-                let py = y.as_mut_ptr().add(j);
-                _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), t0));
-                let py = py.add(4);
-                _mm256_storeu_pd(py, _mm256_add_pd(_mm256_loadu_pd(py), t1));
+                _mm256_storeu_pd(py, t0);
+                _mm256_storeu_pd(py.add(4), t1);
             }
         }
         j += 8;
@@ -530,18 +524,14 @@ unsafe fn rows_fma<const R: usize, const DOT: bool, const AXPY: bool>(
         }
     }
     for j in full..n {
-        let mut t = 0.0f64;
         for r in 0..R {
             let k = rows[r][j];
             if DOT {
                 out[r] = k.mul_add(x[j], out[r]);
             }
             if AXPY {
-                t = alpha[r].mul_add(k, t);
+                y[j] = alpha[r].mul_add(k, y[j]);
             }
-        }
-        if AXPY {
-            y[j] += t;
         }
     }
     out

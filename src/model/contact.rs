@@ -18,7 +18,10 @@ impl Hertz {
     /// Contact force (N) for compression δ (m, positive = wheel pressed into rail).
     pub fn force(&self, delta_m: f64) -> f64 {
         if delta_m > 0.0 {
-            (delta_m / self.g).powf(1.5)
+            // r^{3/2} as r·√r: within two roundings of `powf(1.5)` at a fraction of its cost
+            // (it is evaluated for every wheel at every step).
+            let r = delta_m / self.g;
+            r * r.sqrt()
         } else {
             0.0
         }

@@ -21,6 +21,7 @@ impl Default for Zhai {
 impl Zhai {
     /// Advances `x`, `v` by one step of `dt` given the accelerations `a` at this step and
     /// `a_prev` at the previous one; `first` selects ψ = φ = 0 (no history yet).
+    #[inline]
     pub fn step(
         &self,
         dt: f64,

@@ -510,6 +510,27 @@ impl Prepared {
 
     /// [`Prepared::run`] with extra channels as `observe` asks.
     pub fn run_observing(&self, observe: Observe) -> Result<RunOutput> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::kernels::has_fma() {
+                // SAFETY: the CPU supports the features the function is compiled for.
+                return unsafe { self.run_avx2(observe) };
+            }
+        }
+        self.run_body(observe)
+    }
+
+    /// The step loop compiled for AVX2: its elementwise loops (the integrator update, the mass
+    /// scaling) run four lanes wide. The same bits as the portable build: Rust never fuses
+    /// `a * b + c` on its own, and elementwise loops have no order to change.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn run_avx2(&self, observe: Observe) -> Result<RunOutput> {
+        self.run_body(observe)
+    }
+
+    #[inline(always)]
+    fn run_body(&self, observe: Observe) -> Result<RunOutput> {
         let clock = Instant::now();
         let zhai = Zhai::default();
         let (dt, v) = (self.dt_s, self.speed_m_s);
@@ -654,7 +675,9 @@ impl Prepared {
                 let f4 = std::array::from_fn(|l| -forces.get(4 * g + l).copied().unwrap_or(0.0));
                 lanes_combine(sh, f4, &mut at.as_mut_slice()[..nr]);
             }
-            at.iter_mut().zip(&inv_mass).for_each(|(a, im)| *a *= -im);
+            for (a, im) in at.as_mut_slice().iter_mut().zip(&inv_mass) {
+                *a *= -im;
+            }
             // Vehicle accelerations.
             if let Some(vm) = veh {
                 av.copy_from(&gv);
