@@ -27,7 +27,7 @@ use rustfft::{Fft, FftPlanner};
 /// The modes are split into `B` blocks of consecutive modes, each convolved on its own by FFTs
 /// of a length `N ≥ modes/B + points − 1`, the blocks' spectra summed before one inverse
 /// transform (eval) or one forward transform shared by all blocks (adjoint): `B + 1` FFTs of
-/// length N per direction. B and N come from a fixed cost model (see [`plan`]), so the
+/// length N per direction. B and N come from a fixed cost model (`plan`), so the
 /// arithmetic, and the bits, do not depend on timings.
 pub struct UniformSineSeries {
     modes: usize,

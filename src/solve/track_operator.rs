@@ -4,6 +4,8 @@
 //!   - the fastener layer in physical space: rail displacement at the evenly spaced fasteners
 //!     and the back-projection of the fastener forces by chirp-z FFTs
 //!     ([`UniformSineSeries`]), slab displacement from each slab's few modes;
+//!   - each slab's fastener and slab–slab blocks, four slabs per vector pass
+//!     ([`SlabBlocks`]);
 //!   - the mortar's part of the support block as a multiple of the identity plus a low-rank
 //!     correction ([`ShiftedLowRank`]; rank 0 for intact uniform mortar);
 //!   - the slab–support coupling of all slabs as one stacked block, read once per step for
