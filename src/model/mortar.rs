@@ -12,8 +12,11 @@ use crate::params::Defect;
 /// One mortar spring–damper (or quadrature point) under a slab.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MortarPoint {
-    /// Position along the track (m).
+    /// Position along the track (m): the slab start plus `offset_m`.
     pub x_m: f64,
+    /// Position relative to the start of its slab (m). Slabs of the same length with the same
+    /// mortar layout have bit-identical offsets, so their mode values are computed once.
+    pub offset_m: f64,
     /// Stiffness (N/m).
     pub stiffness_n_per_m: f64,
     /// Damping (N s/m).
@@ -42,10 +45,13 @@ impl MortarLayer<'_> {
             })
     }
 
-    fn point(&self, x: f64, weight_m: f64) -> MortarPoint {
+    /// The point at `offset` from the slab start `start`, standing for `weight_m` of mortar.
+    fn point(&self, start: f64, offset: f64, weight_m: f64) -> MortarPoint {
+        let x = start + offset;
         let (fk, fc) = self.factors_at(x);
         MortarPoint {
             x_m: x,
+            offset_m: offset,
             stiffness_n_per_m: self.stiffness_n_per_m2 * weight_m * fk,
             damping_n_s_per_m: self.damping_n_s_per_m2 * weight_m * fc,
         }
@@ -58,18 +64,19 @@ impl MortarLayer<'_> {
         let m0 = ((length / unit_length).round() as usize).max(1);
         let w = length / m0 as f64;
         (0..m0)
-            .map(|p| self.point(start + (p as f64 + 0.5) * w, w))
+            .map(|p| self.point(start, (p as f64 + 0.5) * w, w))
             .collect()
     }
 
     /// Exact integration of the mortar under a slab: composite Gauss–Legendre with sub-intervals
     /// no longer than `max_panel_m` on every piece between the slab ends and the defect edges.
+    /// The pieces are laid out from the slab start (local coordinates), so slabs of one length
+    /// without defect edges get the same offsets.
     pub fn continuous(&self, start: f64, length: f64, max_panel_m: f64) -> Vec<MortarPoint> {
-        let end = start + length;
-        let mut cuts = vec![start, end];
+        let mut cuts = vec![0.0, length];
         for d in self.defects {
-            for e in [d.start_m, d.end_m()] {
-                if e > start && e < end {
+            for e in [d.start_m - start, d.end_m() - start] {
+                if e > 0.0 && e < length {
                     cuts.push(e);
                 }
             }
@@ -85,7 +92,7 @@ impl MortarLayer<'_> {
             for j in 0..panels {
                 let lo = a + j as f64 * h;
                 for (t, w) in nodes.iter().zip(&weights) {
-                    out.push(self.point(lo + 0.5 * h * (t + 1.0), 0.5 * h * w));
+                    out.push(self.point(start, lo + 0.5 * h * (t + 1.0), 0.5 * h * w));
                 }
             }
         }

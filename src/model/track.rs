@@ -205,56 +205,38 @@ impl TrackModel {
             damping_n_s_per_m2: track.mortar.damping_n_s_per_m2,
             defects: &track.defects,
         };
-        let mut mortar_points = Vec::with_capacity(slabs.len());
         let beta_max = slabs
             .iter()
             .flat_map(|s| s.modes.beta.iter().copied())
             .fold(0.0, f64::max);
         let k_max = beta_max + support.as_ref().map_or(0.0, |s| s.wavenumber(s.count));
         let max_panel = (3.0 / k_max.max(1e-9)).min(0.5);
-        let nsup_all = support.as_ref().map_or(0, |m| m.count);
-        // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
-        let mut support_sums = (vec![0.0; 2 * nsup_all + 1], vec![0.0; 2 * nsup_all + 1]);
-        for s in &slabs {
-            let len = s.modes.length_m;
-            let points = match track.mortar.model {
-                MortarModel::Traditional => {
-                    for j in 0..s.modes.count() {
-                        let dd = s.dof0 + j;
-                        k[(dd, dd)] += layer.stiffness_n_per_m2 * len;
-                        c[(dd, dd)] += layer.damping_n_s_per_m2 * len;
+        let mortar_points: Vec<Vec<MortarPoint>> = slabs
+            .iter()
+            .map(|s| {
+                let len = s.modes.length_m;
+                match track.mortar.model {
+                    MortarModel::Traditional => {
+                        for j in 0..s.modes.count() {
+                            let dd = s.dof0 + j;
+                            k[(dd, dd)] += layer.stiffness_n_per_m2 * len;
+                            c[(dd, dd)] += layer.damping_n_s_per_m2 * len;
+                        }
+                        Vec::new()
                     }
-                    Vec::new()
+                    MortarModel::Discrete => layer.discrete(s.start_m, len, unit_length_m),
+                    MortarModel::Continuous => layer.continuous(s.start_m, len, max_panel),
                 }
-                MortarModel::Discrete => layer.discrete(s.start_m, len, unit_length_m),
-                MortarModel::Continuous => layer.continuous(s.start_m, len, max_panel),
-            };
-            if !points.is_empty() {
-                add_mortar(
-                    &mut k,
-                    &mut c,
-                    s,
-                    support.as_ref(),
-                    support_dof0,
-                    &points,
-                    &mut support_sums,
-                );
-            }
-            mortar_points.push(points);
-        }
-        if let Some(sup) = &support {
-            // W_m W_n = (a²/2) [cos((m−n)θ) − cos((m+n)θ)]: the support block is Toeplitz minus
-            // Hankel in the cosine sums of the mortar forces.
-            let h = 0.5 * sup.amplitude().powi(2);
-            let (ck, cc) = &support_sums;
-            for i in 0..nsup_all {
-                for j in 0..nsup_all {
-                    let (dm, sm) = (i.abs_diff(j), i + j + 2);
-                    k[(support_dof0 + i, support_dof0 + j)] += h * (ck[dm] - ck[sm]);
-                    c[(support_dof0 + i, support_dof0 + j)] += h * (cc[dm] - cc[sm]);
-                }
-            }
-        }
+            })
+            .collect();
+        add_mortar(
+            &mut k,
+            &mut c,
+            &slabs,
+            &mortar_points,
+            support.as_ref(),
+            support_dof0,
+        );
         // Everything but the fasteners, kept for the structured operator that evaluates the
         // fastener layer in physical space.
         let stiffness_without_fasteners = k.clone();
@@ -277,24 +259,7 @@ impl TrackModel {
             track.fastener.stiffness_n_per_m,
             track.fastener.damping_n_s_per_m,
         );
-        {
-            let dofs: Vec<usize> = (0..support_dof0).collect();
-            let mut b = DMatrix::zeros(fasteners.len(), dofs.len());
-            let mut buf = vec![0.0; rail.count];
-            for (p, f) in fasteners.iter().enumerate() {
-                rail.eval_into(f.x_m, &mut buf);
-                for (j, y) in buf.iter().enumerate() {
-                    b[(p, j)] = *y;
-                }
-                let s = &slabs[f.slab];
-                for j in 0..s.modes.count() {
-                    b[(p, s.dof0 + j)] = -s.modes.shape(j, f.x_m - s.start_m);
-                }
-            }
-            let kw = vec![fastener_kc.0; fasteners.len()];
-            let cw = vec![fastener_kc.1; fasteners.len()];
-            add_springs(&mut k, &mut c, &dofs, &b, &kw, &cw);
-        }
+        add_fasteners(&mut k, &mut c, &rail, &slabs, &fasteners, fastener_kc);
 
         if !k.iter().all(|x| x.is_finite()) {
             return Err(Error::invalid(
@@ -366,142 +331,310 @@ impl TrackModel {
     }
 }
 
-/// Adds the mortar under one slab: the slab–slab and slab–support blocks by one product each,
-/// and the point forces' cosine sums for the support–support block (added once for all slabs).
+/// Adds the mortar under every slab (SPEC §6): the slab–slab and slab–support blocks, and the
+/// point forces' cosine sums that give the support–support block.
+///
+/// Slabs with the same layout (length, mode count and point offsets from the slab start: all full
+/// slabs) share their mode values at the points, and those that also share the point weights (all
+/// intact ones) share their blocks. A support mode `a sin(jπ(s₀+ξ)/l)` under a slab starting at
+/// s₀ follows from `cos(jπξ/l)` and `sin(jπξ/l)` at the offsets ξ by angle addition, so each
+/// distinct (layout, weights) costs one set of products and each slab only a rotation.
 fn add_mortar(
     k: &mut DMatrix<f64>,
     c: &mut DMatrix<f64>,
-    s: &SlabPiece,
+    slabs: &[SlabPiece],
+    points: &[Vec<MortarPoint>],
     support: Option<&SineModes>,
     support_dof0: usize,
-    points: &[MortarPoint],
-    sums: &mut (Vec<f64>, Vec<f64>),
 ) {
-    let ns = s.modes.count();
     let nsup = support.map_or(0, |m| m.count);
-    let np = points.len();
-    let mut b = DMatrix::zeros(np, ns + nsup);
-    let mut bufs = vec![vec![0.0; nsup]; 4];
-    for (c, chunk) in points.chunks(4).enumerate() {
-        if let Some(sup) = support {
-            let xs: Vec<f64> = chunk.iter().map(|pt| pt.x_m).collect();
-            sup.eval_many_into(&xs, &mut bufs[..chunk.len()]);
+    // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
+    let mut sums = (vec![0.0; 2 * nsup + 1], vec![0.0; 2 * nsup + 1]);
+    let same_layout = |a: usize, b: usize| {
+        let (sa, sb) = (&slabs[a].modes, &slabs[b].modes);
+        sa.length_m.to_bits() == sb.length_m.to_bits()
+            && sa.count() == sb.count()
+            && points[a].len() == points[b].len()
+            && points[a]
+                .iter()
+                .zip(&points[b])
+                .all(|(p, q)| p.offset_m.to_bits() == q.offset_m.to_bits())
+    };
+    let same_weights = |a: usize, b: usize| {
+        points[a].iter().zip(&points[b]).all(|(p, q)| {
+            p.stiffness_n_per_m.to_bits() == q.stiffness_n_per_m.to_bits()
+                && p.damping_n_s_per_m.to_bits() == q.damping_n_s_per_m.to_bits()
+        })
+    };
+    let mut done: Vec<bool> = points.iter().map(|p| p.is_empty()).collect();
+    for first in 0..slabs.len() {
+        if done[first] {
+            continue;
         }
-        for (q, pt) in chunk.iter().enumerate() {
-            let p = 4 * c + q;
-            for j in 0..ns {
-                b[(p, j)] = s.modes.shape(j, pt.x_m - s.start_m);
+        let layout_members: Vec<usize> = (first..slabs.len())
+            .filter(|&i| !done[i] && same_layout(first, i))
+            .collect();
+        let layout = MortarLayout::new(&slabs[first], &points[first], support);
+        for &lead in &layout_members {
+            if done[lead] {
+                continue;
             }
-            if support.is_some() {
-                for (j, w) in bufs[q].iter().enumerate() {
-                    b[(p, ns + j)] = -w;
+            let blocks = layout.blocks(&points[lead]);
+            for &i in &layout_members {
+                if !done[i] && same_weights(lead, i) {
+                    blocks.add_to(k, c, &slabs[i], support, support_dof0, &mut sums);
+                    done[i] = true;
                 }
-            }
-        }
-    }
-    let x = b.columns(0, ns);
-    let weighted = |weights: &mut dyn Iterator<Item = f64>| {
-        let mut wx = x.clone_owned();
-        for (p, w) in weights.enumerate() {
-            wx.row_mut(p).scale_mut(w);
-        }
-        wx.tr_mul(&b) // ns × (ns + nsup)
-    };
-    let local_k = weighted(&mut points.iter().map(|p| p.stiffness_n_per_m));
-    // Damping proportional to stiffness spring by spring (intact mortar, or a defect with equal
-    // factors) gives the damping block as the same multiple of the stiffness block.
-    let ratio = points[0].damping_n_s_per_m / points[0].stiffness_n_per_m;
-    let proportional = points[0].stiffness_n_per_m != 0.0
-        && points
-            .iter()
-            .all(|p| p.damping_n_s_per_m == ratio * p.stiffness_n_per_m);
-    let local_c = if proportional {
-        &local_k * ratio
-    } else {
-        weighted(&mut points.iter().map(|p| p.damping_n_s_per_m))
-    };
-    for (target, local) in [(&mut *k, local_k), (&mut *c, local_c)] {
-        for i in 0..ns {
-            for j in 0..ns {
-                target[(s.dof0 + i, s.dof0 + j)] += local[(i, j)];
-            }
-            for j in 0..nsup {
-                let v = local[(i, ns + j)];
-                target[(s.dof0 + i, support_dof0 + j)] += v;
-                target[(support_dof0 + j, s.dof0 + i)] += v;
             }
         }
     }
     if let Some(sup) = support {
-        // Four points at a time (a short last group padded with weightless points): their
-        // rotation recurrences are independent, so they run side by side in vector lanes
-        // (a fixed order, so fixed bits).
-        let jmax = sums.0.len();
-        for chunk in points.chunks(4) {
-            let lane = |f: &dyn Fn(&MortarPoint) -> f64| -> [f64; 4] {
-                std::array::from_fn(|q| chunk.get(q).map_or(0.0, f))
-            };
-            let theta = lane(&|pt| std::f64::consts::PI * pt.x_m / sup.length_m);
-            let (kq, cq) = (
-                lane(&|pt| pt.stiffness_n_per_m),
-                lane(&|pt| pt.damping_n_s_per_m),
-            );
-            let (s1, c1) = (theta.map(f64::sin), theta.map(f64::cos));
-            let (mut sj, mut cj) = ([0.0f64; 4], [1.0f64; 4]);
-            for j in 0..jmax {
-                if j > 0 && j % 64 == 0 {
-                    for q in 0..4 {
-                        (sj[q], cj[q]) = (j as f64 * theta[q]).sin_cos();
-                    }
-                }
-                sums.0[j] += (kq[0] * cj[0] + kq[1] * cj[1]) + (kq[2] * cj[2] + kq[3] * cj[3]);
-                sums.1[j] += (cq[0] * cj[0] + cq[1] * cj[1]) + (cq[2] * cj[2] + cq[3] * cj[3]);
-                let s_next: [f64; 4] = std::array::from_fn(|q| sj[q] * c1[q] + cj[q] * s1[q]);
-                cj = std::array::from_fn(|q| cj[q] * c1[q] - sj[q] * s1[q]);
-                sj = s_next;
+        // W_m W_n = (a²/2) [cos((m−n)θ) − cos((m+n)θ)]: the support block is Toeplitz minus
+        // Hankel in the cosine sums of the mortar forces.
+        let h = 0.5 * sup.amplitude().powi(2);
+        let (ck, cc) = &sums;
+        for i in 0..nsup {
+            for j in 0..nsup {
+                let (dm, sm) = (i.abs_diff(j), i + j + 2);
+                k[(support_dof0 + i, support_dof0 + j)] += h * (ck[dm] - ck[sm]);
+                c[(support_dof0 + i, support_dof0 + j)] += h * (cc[dm] - cc[sm]);
             }
         }
     }
 }
 
-/// Adds the point springs `Σ_p k_p b_p b_pᵀ` (and dampers) on the coordinates `dofs`, where row
-/// p of `b` holds `b_p` over `dofs`. Uses one matrix product per layer; damping reuses the
-/// stiffness product when damping is proportional to stiffness point by point.
-fn add_springs(
+/// Calls `f(j, cos jθ, sin jθ)` for j = 0..jmax at four angles at once: rotation recurrences
+/// (independent, so they run side by side in vector lanes), re-anchored every 64 steps so
+/// rounding never accumulates over many modes.
+fn rotations4(theta: [f64; 4], jmax: usize, mut f: impl FnMut(usize, [f64; 4], [f64; 4])) {
+    let (s1, c1) = (theta.map(f64::sin), theta.map(f64::cos));
+    let (mut sj, mut cj) = ([0.0f64; 4], [1.0f64; 4]);
+    for j in 0..jmax {
+        if j > 0 && j % 64 == 0 {
+            for q in 0..4 {
+                (sj[q], cj[q]) = (j as f64 * theta[q]).sin_cos();
+            }
+        }
+        f(j, cj, sj);
+        let s_next: [f64; 4] = std::array::from_fn(|q| sj[q] * c1[q] + cj[q] * s1[q]);
+        cj = std::array::from_fn(|q| cj[q] * c1[q] - sj[q] * s1[q]);
+        sj = s_next;
+    }
+}
+
+/// Mode values at the mortar points of one slab layout, in slab-local coordinates.
+struct MortarLayout {
+    /// Slab mode values `X_n(ξ_p)`, points × slab modes.
+    slab_modes: DMatrix<f64>,
+    /// `cos(jπξ_p/l)` for j = 1..=NMSS, then `sin(jπξ_p/l)` likewise: 2 NMSS × points.
+    support_trig: DMatrix<f64>,
+    /// `πξ_p/l` (rad).
+    theta: Vec<f64>,
+}
+
+/// The mortar blocks of one (layout, weights) pair before the rotation to a slab's position.
+struct MortarBlocks {
+    /// Slab–slab stiffness (N/m) and damping (N s/m), slab modes × slab modes.
+    slab: [DMatrix<f64>; 2],
+    /// `Σ_p w_p cos(jπξ_p/l) X_n(ξ_p)` (rows j = 1..=NMSS), then the same with sin, for
+    /// stiffness and damping weights: 2 NMSS × slab modes.
+    cross: [DMatrix<f64>; 2],
+    /// `Σ_p w_p cos(jπξ_p/l)` and `Σ_p w_p sin(jπξ_p/l)`, j = 0..=2 NMSS, stiffness then damping.
+    sums: [(Vec<f64>, Vec<f64>); 2],
+}
+
+impl MortarLayout {
+    fn new(slab: &SlabPiece, points: &[MortarPoint], support: Option<&SineModes>) -> Self {
+        let (np, ns) = (points.len(), slab.modes.count());
+        let mut slab_modes = DMatrix::zeros(np, ns);
+        let mut buf = vec![0.0; ns];
+        for (p, pt) in points.iter().enumerate() {
+            slab.modes.eval_into(pt.offset_m, &mut buf);
+            for (n, y) in buf.iter().enumerate() {
+                slab_modes[(p, n)] = *y;
+            }
+        }
+        let nsup = support.map_or(0, |m| m.count);
+        let theta: Vec<f64> = support.map_or(Vec::new(), |sup| {
+            points
+                .iter()
+                .map(|pt| std::f64::consts::PI * pt.offset_m / sup.length_m)
+                .collect()
+        });
+        let mut support_trig = DMatrix::zeros(2 * nsup, np);
+        for (g, chunk) in theta.chunks(4).enumerate() {
+            let lanes: [f64; 4] = std::array::from_fn(|q| chunk.get(q).copied().unwrap_or(0.0));
+            rotations4(lanes, nsup + 1, |j, cj, sj| {
+                if j > 0 {
+                    for q in 0..chunk.len() {
+                        support_trig[(j - 1, 4 * g + q)] = cj[q];
+                        support_trig[(nsup + j - 1, 4 * g + q)] = sj[q];
+                    }
+                }
+            });
+        }
+        MortarLayout {
+            slab_modes,
+            support_trig,
+            theta,
+        }
+    }
+
+    /// The blocks for the weights of `points` (which have this layout).
+    fn blocks(&self, points: &[MortarPoint]) -> MortarBlocks {
+        let x = &self.slab_modes;
+        let product = |w: &dyn Fn(&MortarPoint) -> f64| {
+            let wx = DMatrix::from_fn(x.nrows(), x.ncols(), |p, n| w(&points[p]) * x[(p, n)]);
+            (x.tr_mul(&wx), &self.support_trig * &wx)
+        };
+        let (slab_k, cross_k) = product(&|p| p.stiffness_n_per_m);
+        // Damping proportional to stiffness spring by spring (intact mortar, or a defect with
+        // equal factors) gives the damping blocks as the same multiple of the stiffness blocks.
+        let ratio = points[0].damping_n_s_per_m / points[0].stiffness_n_per_m;
+        let proportional = points[0].stiffness_n_per_m != 0.0
+            && points
+                .iter()
+                .all(|p| p.damping_n_s_per_m == ratio * p.stiffness_n_per_m);
+        let (slab_c, cross_c) = if proportional {
+            (&slab_k * ratio, &cross_k * ratio)
+        } else {
+            product(&|p| p.damping_n_s_per_m)
+        };
+        // Cosine and sine sums of the point forces, four points at a time (a short last group
+        // padded with weightless points), in a fixed order.
+        let jmax = self.support_trig.nrows() + 1; // j = 0..=2 NMSS
+        let mut sums = [
+            (vec![0.0; jmax], vec![0.0; jmax]),
+            (vec![0.0; jmax], vec![0.0; jmax]),
+        ];
+        if !self.theta.is_empty() {
+            for (chunk, pts) in self.theta.chunks(4).zip(points.chunks(4)) {
+                let lanes: [f64; 4] = std::array::from_fn(|q| chunk.get(q).copied().unwrap_or(0.0));
+                let kq: [f64; 4] =
+                    std::array::from_fn(|q| pts.get(q).map_or(0.0, |p| p.stiffness_n_per_m));
+                let cq: [f64; 4] =
+                    std::array::from_fn(|q| pts.get(q).map_or(0.0, |p| p.damping_n_s_per_m));
+                let [(kc, ks), (cc, cs)] = &mut sums;
+                rotations4(lanes, jmax, |j, cj, sj| {
+                    kc[j] += (kq[0] * cj[0] + kq[1] * cj[1]) + (kq[2] * cj[2] + kq[3] * cj[3]);
+                    ks[j] += (kq[0] * sj[0] + kq[1] * sj[1]) + (kq[2] * sj[2] + kq[3] * sj[3]);
+                    cc[j] += (cq[0] * cj[0] + cq[1] * cj[1]) + (cq[2] * cj[2] + cq[3] * cj[3]);
+                    cs[j] += (cq[0] * sj[0] + cq[1] * sj[1]) + (cq[2] * sj[2] + cq[3] * sj[3]);
+                });
+            }
+        }
+        MortarBlocks {
+            slab: [slab_k, slab_c],
+            cross: [cross_k, cross_c],
+            sums,
+        }
+    }
+}
+
+impl MortarBlocks {
+    /// Adds the blocks to K and C at slab `s`, rotated to its position: with φ = πs₀/l,
+    /// `sin(j(φ+θ)) = sin jφ cos jθ + cos jφ sin jθ` and `cos(j(φ+θ)) = cos jφ cos jθ −
+    /// sin jφ sin jθ`.
+    fn add_to(
+        &self,
+        k: &mut DMatrix<f64>,
+        c: &mut DMatrix<f64>,
+        s: &SlabPiece,
+        support: Option<&SineModes>,
+        support_dof0: usize,
+        sums: &mut (Vec<f64>, Vec<f64>),
+    ) {
+        let ns = s.modes.count();
+        let nsup = support.map_or(0, |m| m.count);
+        let (a, phi) = support.map_or((0.0, 0.0), |sup| {
+            (
+                sup.amplitude(),
+                std::f64::consts::PI * s.start_m / sup.length_m,
+            )
+        });
+        let rot: Vec<(f64, f64)> = (0..=2 * nsup).map(|j| (j as f64 * phi).sin_cos()).collect();
+        for (target, slab, cross) in [
+            (&mut *k, &self.slab[0], &self.cross[0]),
+            (&mut *c, &self.slab[1], &self.cross[1]),
+        ] {
+            for i in 0..ns {
+                for j in 0..ns {
+                    target[(s.dof0 + i, s.dof0 + j)] += slab[(i, j)];
+                }
+                for j in 0..nsup {
+                    let (sin, cos) = rot[j + 1];
+                    // Slab mode minus support mode: b_p = [X(ξ_p) | −W(x_p)].
+                    let v = -a * (sin * cross[(j, i)] + cos * cross[(nsup + j, i)]);
+                    target[(s.dof0 + i, support_dof0 + j)] += v;
+                    target[(support_dof0 + j, s.dof0 + i)] += v;
+                }
+            }
+        }
+        if support.is_some() {
+            for (total, (cs, sn)) in [(&mut sums.0, &self.sums[0]), (&mut sums.1, &self.sums[1])] {
+                for (j, t) in total.iter_mut().enumerate() {
+                    let (sin, cos) = rot[j];
+                    *t += cos * cs[j] - sin * sn[j];
+                }
+            }
+        }
+    }
+}
+
+/// Adds the fastener layer `Σ_f b_f b_fᵀ` (times k, and c for damping) with `b_f` the rail modes
+/// at fastener f minus the modes of the one slab it is tied to. It splits into the rail–rail
+/// Gram `Σ_f r_f r_fᵀ` (one product over all fasteners) and, slab by slab over its fasteners,
+/// `−Σ r_f s_fᵀ` and `Σ s_f s_fᵀ`: the same sums as the dense product, without its zeros.
+fn add_fasteners(
     k: &mut DMatrix<f64>,
     c: &mut DMatrix<f64>,
-    dofs: &[usize],
-    b: &DMatrix<f64>,
-    kw: &[f64],
-    cw: &[f64],
+    rail: &SineModes,
+    slabs: &[SlabPiece],
+    fasteners: &[FastenerSite],
+    (kf, cf): (f64, f64),
 ) {
-    let weighted = |w: &[f64]| {
-        let mut bw = b.clone();
-        for (p, wp) in w.iter().enumerate() {
-            bw.row_mut(p).scale_mut(*wp);
+    let nr = rail.count;
+    // Column f: the rail modes at fastener f.
+    let mut rail_at = DMatrix::zeros(nr, fasteners.len());
+    for (f, site) in fasteners.iter().enumerate() {
+        rail.eval_into(site.x_m, &mut rail_at.as_mut_slice()[f * nr..(f + 1) * nr]);
+    }
+    let gram = &rail_at * rail_at.transpose();
+    for (target, w) in [(&mut *k, kf), (&mut *c, cf)] {
+        add_scaled(target, (0, 0), w, &gram);
+    }
+    for (si, s) in slabs.iter().enumerate() {
+        let on: Vec<usize> = (0..fasteners.len())
+            .filter(|&f| fasteners[f].slab == si)
+            .collect();
+        if on.is_empty() {
+            continue;
         }
-        b.tr_mul(&bw)
-    };
-    let kl = weighted(kw);
-    let ratio = if kw[0] != 0.0 {
-        cw[0] / kw[0]
-    } else {
-        f64::NAN
-    };
-    let proportional = ratio.is_finite()
-        && kw
-            .iter()
-            .zip(cw)
-            .all(|(kp, cp)| (cp - ratio * kp).abs() <= 1e-14 * cp.abs().max(ratio * kp.abs()));
-    let cl = if proportional {
-        &kl * ratio
-    } else {
-        weighted(cw)
-    };
-    for (a, &i) in dofs.iter().enumerate() {
-        for (bb, &j) in dofs.iter().enumerate() {
-            k[(i, j)] += kl[(a, bb)];
-            c[(i, j)] += cl[(a, bb)];
+        let ns = s.modes.count();
+        let mut slab_at = DMatrix::zeros(on.len(), ns);
+        let mut buf = vec![0.0; ns];
+        for (q, &f) in on.iter().enumerate() {
+            s.modes.eval_into(fasteners[f].x_m - s.start_m, &mut buf);
+            for (n, y) in buf.iter().enumerate() {
+                slab_at[(q, n)] = *y;
+            }
+        }
+        let rail_on = DMatrix::from_fn(nr, on.len(), |i, q| rail_at[(i, on[q])]);
+        let cross = &rail_on * &slab_at; // Σ_f r_f s_fᵀ, rail modes × slab modes
+        let slab_gram = slab_at.tr_mul(&slab_at);
+        for (target, w) in [(&mut *k, kf), (&mut *c, cf)] {
+            add_scaled(target, (0, s.dof0), -w, &cross);
+            add_scaled(target, (s.dof0, 0), -w, &cross.transpose());
+            add_scaled(target, (s.dof0, s.dof0), w, &slab_gram);
+        }
+    }
+}
+
+/// `target[at + (i, j)] += w · block[(i, j)]`.
+fn add_scaled(target: &mut DMatrix<f64>, at: (usize, usize), w: f64, block: &DMatrix<f64>) {
+    for j in 0..block.ncols() {
+        for i in 0..block.nrows() {
+            target[(at.0 + i, at.1 + j)] += w * block[(i, j)];
         }
     }
 }
