@@ -1,10 +1,12 @@
 //! Static equilibrium of the whole system with the vehicle at its start position (SPEC §9),
 //! solved with Newton's method on the Hertz contacts after condensing the linear track onto the
-//! wheel positions (one Cholesky factorisation of the track stiffness).
+//! wheel positions (one Cholesky factorisation of the track stiffness, by panels that skip the
+//! zero blocks of the track's coupling pattern).
 
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
+use crate::kernels::{axpy, dot};
 use crate::model::contact::Hertz;
 use crate::model::track::TrackModel;
 use crate::model::vehicle::VehicleModel;
@@ -32,7 +34,7 @@ pub fn static_equilibrium(
     fixed_forces: &[f64],
 ) -> Result<StaticState> {
     let nt = track.dof();
-    let chol = track.stiffness.clone().cholesky().ok_or_else(|| {
+    let chol = Cholesky::new(&track.stiffness).ok_or_else(|| {
         Error::invalid(
             "track",
             "(assembled)",
@@ -41,30 +43,27 @@ pub fn static_equilibrium(
         )
     })?;
     let nr = track.rail.count;
-    let shapes: Vec<Vec<f64>> = wheel_x.iter().map(|&x| track.rail.eval(x)).collect();
-    let green: Vec<DVector<f64>> = shapes
+    // With K = L Lᵀ and b_i the rail mode values at wheel i (zero off the rail coordinates),
+    // y_i = L⁻¹ b_i gives the compliance A_ij = b_i · K⁻¹ b_j = y_i · y_j (m/N) and the track
+    // under wheel forces p as K⁻¹ Σ_j p_j b_j = L⁻ᵀ Σ_j p_j y_j.
+    let mut reduced: Vec<Vec<f64>> = wheel_x
         .iter()
-        .map(|y| {
-            let mut b = DVector::zeros(nt);
-            b.rows_mut(0, nr).copy_from_slice(y);
-            chol.solve(&b)
+        .map(|&x| {
+            let mut y = vec![0.0; nt];
+            track.rail.eval_into(x, &mut y[..nr]);
+            y
         })
         .collect();
+    chol.forward(&mut reduced);
     let nw = wheel_x.len();
-    // Track compliance at the wheels: A_ij = b_i · K⁻¹ b_j (m/N).
-    let a = DMatrix::from_fn(nw, nw, |i, j| {
-        shapes[i]
-            .iter()
-            .zip(green[j].iter())
-            .map(|(y, g)| y * g)
-            .sum::<f64>()
-    });
+    let a = DMatrix::from_fn(nw, nw, |i, j| dot(&reduced[i], &reduced[j]));
     let track_for = |p: &[f64]| {
-        let mut u = DVector::zeros(nt);
-        for (g, pj) in green.iter().zip(p) {
-            u.axpy(*pj, g, 1.0);
+        let mut u = vec![0.0; nt];
+        for (y, pj) in reduced.iter().zip(p) {
+            axpy(*pj, y, &mut u);
         }
-        u
+        chol.backward(&mut u);
+        DVector::from_vec(u)
     };
     let Some(veh) = vehicle else {
         return Ok(StaticState {
@@ -159,4 +158,208 @@ pub fn static_equilibrium(
         time_s: 0.0,
         reason: "static equilibrium did not converge in 60 Newton iterations".into(),
     })
+}
+
+/// Cholesky factor `K = L Lᵀ` of a symmetric positive definite matrix, computed by panels of
+/// columns: column by column within a panel, then one matrix product (a fused multiply–add
+/// kernel) for the part of the matrix to its lower right. Each panel stops at its last nonzero
+/// row, so the factorisation follows the matrix's profile: in the track's order [rail | slabs |
+/// support] the rail couples to the support layer only through the slabs, so the support rows
+/// below the rail columns are zero in K and stay exactly zero in L, and that block is skipped.
+struct Cholesky {
+    /// L in the lower triangle; the strict upper triangle is scratch.
+    l: DMatrix<f64>,
+    /// Per column j: one past the last row where L may be nonzero.
+    end: Vec<usize>,
+}
+
+impl Cholesky {
+    /// Columns per panel.
+    const PANEL: usize = 32;
+
+    /// The factor of `a` (its lower triangle is read), or `None` if `a` is not positive definite.
+    fn new(a: &DMatrix<f64>) -> Option<Self> {
+        let n = a.nrows();
+        let mut l = a.clone();
+        let mut end = vec![n; n];
+        let mut k0 = 0;
+        while k0 < n {
+            let k1 = (k0 + Self::PANEL).min(n);
+            let m_end = (k1..n)
+                .rev()
+                .find(|&r| (k0..k1).any(|c| l[(r, c)] != 0.0))
+                .map_or(k1, |r| r + 1);
+            let data = l.as_mut_slice();
+            for j in k0..k1 {
+                let (left, right) = data.split_at_mut(j * n);
+                let col_j = &mut right[..n];
+                for k in k0..j {
+                    let col_k = &left[k * n..(k + 1) * n];
+                    let f = col_k[j];
+                    if f != 0.0 {
+                        axpy(-f, &col_k[j..m_end], &mut col_j[j..m_end]);
+                    }
+                }
+                let d = col_j[j];
+                // Zero, negative or NaN pivot: not positive definite.
+                if d.is_nan() || d <= 0.0 {
+                    return None;
+                }
+                let d = d.sqrt();
+                col_j[j] = d;
+                col_j[j + 1..m_end].iter_mut().for_each(|x| *x /= d);
+                end[j] = m_end;
+            }
+            // A[k1.., k1..] −= L_panel L_panelᵀ on the lower triangle, a block column at a time.
+            let (panel, mut rest) = l.columns_range_pair_mut(k0..k1, k1..);
+            let mut c0 = k1;
+            while c0 < m_end {
+                let c1 = (c0 + Self::PANEL).min(m_end);
+                let right = panel.rows_range(c0..c1).transpose();
+                rest.view_mut((c0, c0 - k1), (m_end - c0, c1 - c0)).gemm(
+                    -1.0,
+                    &panel.rows_range(c0..m_end),
+                    &right,
+                    1.0,
+                );
+                c0 = c1;
+            }
+            k0 = k1;
+        }
+        Some(Cholesky { l, end })
+    }
+
+    /// Overwrites each `b` with `L⁻¹ b` (forward substitution, all right-hand sides per column).
+    fn forward(&self, bs: &mut [Vec<f64>]) {
+        let n = self.l.nrows();
+        let l = self.l.as_slice();
+        for j in 0..n {
+            let col = &l[j * n..(j + 1) * n];
+            let below = &col[j + 1..self.end[j]];
+            for b in bs.iter_mut() {
+                b[j] /= col[j];
+                let f = b[j];
+                if f != 0.0 {
+                    axpy(-f, below, &mut b[j + 1..self.end[j]]);
+                }
+            }
+        }
+    }
+
+    /// Overwrites `y` with `L⁻ᵀ y` (back substitution).
+    fn backward(&self, y: &mut [f64]) {
+        let n = self.l.nrows();
+        let l = self.l.as_slice();
+        for j in (0..n).rev() {
+            let col = &l[j * n..(j + 1) * n];
+            let e = self.end[j];
+            y[j] = (y[j] - dot(&col[j + 1..e], &y[j + 1..e])) / col[j];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A symmetric positive definite matrix with the track's pattern: a dense "rail" block, a
+    /// "slab" block coupled to both, a "support" block not coupled to the rail.
+    fn patterned(nr: usize, ns: usize, nsup: usize) -> DMatrix<f64> {
+        let n = nr + ns + nsup;
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let g = DMatrix::from_fn(n, n, |i, j| {
+            let rail = |k: usize| k < nr;
+            let sup = |k: usize| k >= nr + ns;
+            if (rail(i) && sup(j)) || (sup(i) && rail(j)) {
+                0.0
+            } else {
+                rnd()
+            }
+        });
+        // The symmetric part of G (G Gᵀ would fill the zero blocks), made positive definite by
+        // a dominant diagonal.
+        let mut a = DMatrix::zeros(n, n);
+        for i in 0..n {
+            for j in 0..n {
+                a[(i, j)] = 0.5 * (g[(i, j)] + g[(j, i)]);
+            }
+            // Diagonal dominance with scales over six decades, like rail and slab modes.
+            a[(i, i)] = (n as f64) * 10f64.powf(6.0 * (i % 7) as f64 / 6.0);
+        }
+        a
+    }
+
+    #[test]
+    fn factor_reproduces_the_matrix_and_solves() {
+        for (nr, ns, nsup) in [(40, 30, 50), (1, 2, 0), (70, 5, 33)] {
+            let a = patterned(nr, ns, nsup);
+            let n = a.nrows();
+            let ch = Cholesky::new(&a).expect("positive definite");
+            let l = DMatrix::from_fn(n, n, |i, j| if i >= j { ch.l[(i, j)] } else { 0.0 });
+            // L Lᵀ = A to rounding: entries ~ n · ε · max|A| (backward stability of Cholesky).
+            let r = &l * l.transpose() - &a;
+            let scale = a.amax();
+            assert!(r.amax() <= 1e-13 * scale, "‖LLᵀ − A‖ = {:e}", r.amax());
+            // The pattern: rows beyond `end` are exactly zero in L.
+            for j in 0..n {
+                for i in ch.end[j]..n {
+                    assert_eq!(ch.l[(i, j)], 0.0);
+                }
+            }
+            if nsup > 0 && nr >= Cholesky::PANEL {
+                assert!(
+                    ch.end[0] <= nr + ns,
+                    "the support rows under the rail are skipped"
+                );
+            }
+            // Solve A x = b through forward and back substitution; residual to rounding.
+            let b: Vec<f64> = (0..n).map(|i| ((i * 7 % 11) as f64) - 5.0).collect();
+            let mut y = vec![b.clone()];
+            ch.forward(&mut y);
+            let mut x = y.pop().unwrap();
+            ch.backward(&mut x);
+            let res = &a * DVector::from_column_slice(&x) - DVector::from_column_slice(&b);
+            let bn = DVector::from_column_slice(&b).amax();
+            assert!(res.amax() <= 1e-12 * bn, "residual {:e}", res.amax());
+        }
+    }
+
+    #[test]
+    fn singular_or_indefinite_matrix_is_refused() {
+        let mut a = patterned(10, 5, 8);
+        for j in 0..a.ncols() {
+            a[(12, j)] = 0.0;
+            a[(j, 12)] = 0.0;
+        }
+        assert!(Cholesky::new(&a).is_none(), "zero row");
+        let mut b = patterned(10, 5, 8);
+        b[(3, 3)] = -1.0;
+        assert!(Cholesky::new(&b).is_none(), "negative pivot");
+    }
+
+    #[test]
+    fn track_without_static_support_is_refused() {
+        // No fastener or mortar stiffness: the slabs' rigid modes have zero stiffness.
+        let mut t = crate::params::Track {
+            length_m: 13.0,
+            ..Default::default()
+        };
+        t.fastener.stiffness_n_per_m = 0.0;
+        t.mortar.stiffness_n_per_m2 = 0.0;
+        let counts = crate::model::track::ModeCounts {
+            rail: 10,
+            slab: 4,
+            support: 8,
+        };
+        let tm = TrackModel::assemble(&t, counts, 0.05).expect("assemble");
+        let err = static_equilibrium(None, &Hertz::for_wheel_radius(0.43), &tm, &[5.0], &[5e4])
+            .expect_err("singular stiffness");
+        assert!(err.to_string().contains("no static support"), "{err}");
+    }
 }
