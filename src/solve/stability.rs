@@ -7,6 +7,7 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::integrator::Zhai;
+use crate::kernels::{axpy, dot};
 
 /// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
 /// matrix-vector products.
@@ -36,6 +37,44 @@ impl LinearOperator for crate::model::track::TrackModel {
     fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
         let v = &self.damping * DVector::from_column_slice(x);
         y.copy_from_slice(v.as_slice());
+    }
+}
+
+/// A dense matrix with the rows its columns are nonzero on, so that products skip the zero
+/// blocks (in the track's K and C: rail against support layer).
+pub struct ProfiledMatrix<'a> {
+    matrix: &'a DMatrix<f64>,
+    /// Per column: the first and one past the last nonzero row.
+    rows: Vec<(usize, usize)>,
+}
+
+impl<'a> ProfiledMatrix<'a> {
+    /// Finds the profile of `matrix`.
+    pub fn new(matrix: &'a DMatrix<f64>) -> Self {
+        let n = matrix.nrows().max(1);
+        let rows = matrix
+            .as_slice()
+            .chunks(n)
+            .map(|col| match col.iter().position(|v| *v != 0.0) {
+                None => (0, 0),
+                Some(first) => (
+                    first,
+                    n - col.iter().rev().take_while(|v| **v == 0.0).count(),
+                ),
+            })
+            .collect();
+        ProfiledMatrix { matrix, rows }
+    }
+
+    /// `y += alpha M x`, column by column over each column's nonzero rows.
+    pub fn mul_add(&self, alpha: f64, x: &[f64], y: &mut [f64]) {
+        let n = self.matrix.nrows();
+        let data = self.matrix.as_slice();
+        for (j, (&xj, &(r0, r1))) in x.iter().zip(&self.rows).enumerate() {
+            if xj != 0.0 && r0 < r1 {
+                axpy(alpha * xj, &data[j * n + r0..j * n + r1], &mut y[r0..r1]);
+            }
+        }
     }
 }
 
@@ -70,7 +109,7 @@ pub fn stability_limit(op: &dyn LinearOperator, zhai: &Zhai) -> StabilityLimit {
     let mut q0: Vec<f64> = (0..n)
         .map(|_| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
         .collect();
-    let norm = q0.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let norm = dot(&q0, &q0).sqrt();
     q0.iter_mut().for_each(|x| *x /= norm);
 
     let mut m_max = n.min(60);
@@ -80,15 +119,14 @@ pub fn stability_limit(op: &dyn LinearOperator, zhai: &Zhai) -> StabilityLimit {
         let mut w = vec![0.0; n];
         for j in 0..m_max {
             apply(&stiff, &basis[j], &mut w, &mut tmp);
-            let a: f64 = w.iter().zip(&basis[j]).map(|(x, y)| x * y).sum();
+            let a = dot(&w, &basis[j]);
             alpha.push(a);
             for _ in 0..2 {
                 for q in &basis {
-                    let d: f64 = w.iter().zip(q).map(|(x, y)| x * y).sum();
-                    w.iter_mut().zip(q).for_each(|(x, y)| *x -= d * y);
+                    axpy(-dot(&w, q), q, &mut w);
                 }
             }
-            let b = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let b = dot(&w, &w).sqrt();
             if j + 1 == m_max || b <= 1e-12 * a.abs().max(1e-300) {
                 beta.push(b);
                 break;
@@ -125,10 +163,10 @@ pub fn stability_limit(op: &dyn LinearOperator, zhai: &Zhai) -> StabilityLimit {
             let s: DVector<f64> = eig.eigenvectors.column(i).into_owned();
             let mut y = vec![0.0; n];
             for (k, q) in basis.iter().enumerate().take(m) {
-                y.iter_mut().zip(q).for_each(|(a, b)| *a += s[k] * b);
+                axpy(s[k], q, &mut y);
             }
             apply(&damp, &y, &mut cy, &mut tmp);
-            let c: f64 = y.iter().zip(&cy).map(|(a, b)| a * b).sum();
+            let c = dot(&y, &cy);
             dt_max = dt_max.min(zhai.stable_dt(lam.sqrt(), c.max(0.0)));
         }
         return StabilityLimit {
@@ -153,4 +191,48 @@ pub fn omega_max_dense(op: &dyn LinearOperator) -> f64 {
         }
     }
     SymmetricEigen::new(k).eigenvalues.max().max(0.0).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profiled_product_equals_dense_product() {
+        // Zero blocks off the diagonal, an all-zero column and zero leading and trailing rows:
+        // the product over each column's nonzero rows must equal the full product (the same
+        // terms, summed in another order: 1e-14 of the largest term).
+        let n = 23;
+        let m = DMatrix::from_fn(n, n, |i, j| {
+            if (i < 8 && j > 15) || (j < 8 && i > 15) || j == 11 {
+                0.0
+            } else {
+                ((3 * i + 7 * j) % 13) as f64 - 6.0
+            }
+        });
+        let x: Vec<f64> = (0..n).map(|i| (i as f64 - 9.5) * 0.25).collect();
+        let want = &m * DVector::from_column_slice(&x) * 2.5;
+        let mut got = vec![1.0; n];
+        ProfiledMatrix::new(&m).mul_add(2.5, &x, &mut got);
+        for i in 0..n {
+            assert!(
+                (got[i] - 1.0 - want[i]).abs() <= 1e-14 * 6.0 * 2.5 * 3.0 * n as f64,
+                "row {i}: {} vs {}",
+                got[i] - 1.0,
+                want[i]
+            );
+        }
+        let p = ProfiledMatrix::new(&m);
+        assert_eq!(p.rows[11], (0, 0), "zero column");
+        assert_eq!(
+            p.rows[20],
+            (8, n),
+            "support-like column skips the rail-like rows"
+        );
+        assert_eq!(
+            p.rows[2],
+            (0, 16),
+            "rail-like column skips the support-like rows"
+        );
+    }
 }

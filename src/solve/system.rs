@@ -245,7 +245,8 @@ fn build_profile(p: &RunParams) -> Result<Profile> {
 /// wheelset so that the contact coupling is symmetric.
 struct Linearised<'a> {
     vehicle: Option<&'a VehicleModel>,
-    track: &'a TrackModel,
+    /// The track's K and C with their zero blocks marked, for the products.
+    track_kc: [super::stability::ProfiledMatrix<'a>; 2],
     /// (wheel dof, rail mode values at the wheel, contact stiffness N/m).
     contacts: Vec<(usize, Vec<f64>, f64)>,
     mass: Vec<f64>,
@@ -281,7 +282,10 @@ impl<'a> Linearised<'a> {
         };
         Linearised {
             vehicle,
-            track,
+            track_kc: [
+                super::stability::ProfiledMatrix::new(&track.stiffness),
+                super::stability::ProfiledMatrix::new(&track.damping),
+            ],
             contacts,
             mass,
             weight,
@@ -295,15 +299,14 @@ impl<'a> Linearised<'a> {
     fn mul(
         &self,
         mv: Option<&DMatrix<f64>>,
-        mt: &DMatrix<f64>,
+        mt: &super::stability::ProfiledMatrix,
         contact: bool,
         x: &[f64],
         y: &mut [f64],
     ) {
         let nv = self.nv();
-        let xt = DVector::from_column_slice(&x[nv..]);
-        let yt = mt * &xt * self.weight;
-        y[nv..].copy_from_slice(yt.as_slice());
+        y[nv..].fill(0.0);
+        mt.mul_add(self.weight, &x[nv..], &mut y[nv..]);
         if let Some(mv) = mv {
             let xv = DVector::from_column_slice(&x[..nv]);
             y[..nv].copy_from_slice((mv * xv).as_slice());
@@ -331,7 +334,7 @@ impl LinearOperator for Linearised<'_> {
     fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
         self.mul(
             self.vehicle.map(|v| &v.stiffness),
-            &self.track.stiffness,
+            &self.track_kc[0],
             true,
             x,
             y,
@@ -340,7 +343,7 @@ impl LinearOperator for Linearised<'_> {
     fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
         self.mul(
             self.vehicle.map(|v| &v.damping),
-            &self.track.damping,
+            &self.track_kc[1],
             false,
             x,
             y,
