@@ -261,7 +261,7 @@ impl TrackModel {
         );
         add_fasteners(&mut k, &mut c, &rail, &slabs, &fasteners, fastener_kc);
 
-        if !k.iter().all(|x| x.is_finite()) {
+        if !k.as_slice().iter().all(|x| x.is_finite()) {
             return Err(Error::invalid(
                 "track",
                 "(assembled)",
