@@ -139,6 +139,28 @@ impl ShiftedLowRank {
                 proj: Vec::new(),
             };
         }
+        // Already σ I to the threshold (intact evenly spaced mortar)? With E = M − σ I and σ the
+        // median diagonal entry, every eigenvalue lies within ‖E‖₂ ≤ ‖E‖_F of σ (Weyl), so
+        // ‖E‖_F ≤ 1e-13 · max|M_ii| keeps no eigenpair under the rule below: no need to
+        // decompose (that is most of a baseline run's preparation otherwise).
+        let mut diag: Vec<f64> = m.diagonal().iter().copied().collect();
+        diag.sort_by(f64::total_cmp);
+        let sigma = diag[n / 2];
+        let diag_scale = diag.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let off = m
+            .iter()
+            .enumerate()
+            .map(|(e, v)| if e % (n + 1) == 0 { v - sigma } else { *v })
+            .fold(0.0f64, |a, v| a + v * v)
+            .sqrt();
+        if off <= 1e-13 * diag_scale {
+            return ShiftedLowRank {
+                shift: sigma,
+                vectors: Block::from_fn(0, n, |_, _| 0.0),
+                weights: Vec::new(),
+                proj: Vec::new(),
+            };
+        }
         // Symmetrise the rounding of the assembly before the eigen-decomposition.
         let sym = (&m + m.transpose()) * 0.5;
         let eig = sym.symmetric_eigen();
