@@ -415,3 +415,38 @@ fn two_car_train_is_two_independent_cars() {
         assert!((d - 25.0).abs() < 1e-12, "car 2 wheel {j} offset diff {d}");
     }
 }
+
+/// The four-lane evaluation used under the wheels gives the bits of the one-position
+/// evaluation (same arithmetic), and both match `a sin(kπx/l)` to 1e-12 of the amplitude: the
+/// rotation recurrence's rounding grows like k·ε (≤ 256·2.2e-16 ≈ 6e-14 between anchors), and
+/// the reference's own argument kπx/l reaches 1.3e3 rad, whose rounding is ~2e-13; a position
+/// off the beam, or NaN for an unused lane, reads as zero.
+#[test]
+fn lane_evaluation_matches_single_positions_and_closed_form() {
+    use slabtrack::model::beam::SineModes;
+    let beam = SineModes::new(100.0, 60.64, 6.62e6, 400);
+    let xs = [0.0, 37.3, 99.99, 120.0];
+    let mut lanes = vec![[0.0; 4]; beam.count];
+    beam.eval_lanes(xs, &mut lanes);
+    for (w, &x) in xs.iter().enumerate() {
+        let single = beam.eval(x);
+        for k in 0..beam.count {
+            assert_eq!(
+                lanes[k][w].to_bits(),
+                single[k].to_bits(),
+                "x {x} mode {}",
+                k + 1
+            );
+            let exact = if (0.0..=beam.length_m).contains(&x) {
+                beam.amplitude() * ((k + 1) as f64 * std::f64::consts::PI * x / beam.length_m).sin()
+            } else {
+                0.0
+            };
+            let err = (lanes[k][w] - exact).abs() / beam.amplitude();
+            assert!(err <= 1e-12, "x {x} mode {}: {err:e}", k + 1);
+        }
+    }
+    let mut nan_lane = vec![[1.0; 4]; 3];
+    beam.eval_lanes([f64::NAN, 1.0, 2.0, 3.0], &mut nan_lane);
+    assert!(nan_lane.iter().all(|l| l[0] == 0.0));
+}

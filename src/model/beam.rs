@@ -84,23 +84,6 @@ impl SineModes {
         }
     }
 
-    /// [`eval_into`](Self::eval_into) at several positions at once, `outs[w]` for `xs[w]`
-    /// (the same bits; see [`eval_lanes`](Self::eval_lanes)).
-    pub fn eval_many_into(&self, xs: &[f64], outs: &mut [Vec<f64>]) {
-        let mut lanes = Vec::new();
-        for (xc, oc) in xs.chunks(4).zip(outs.chunks_mut(4)) {
-            let n = oc.iter().map(|o| o.len()).min().unwrap_or(0);
-            lanes.resize(n, [0.0; 4]);
-            let x4: [f64; 4] = std::array::from_fn(|j| xc.get(j).copied().unwrap_or(f64::NAN));
-            self.eval_lanes(x4, &mut lanes);
-            for (j, o) in oc.iter_mut().enumerate() {
-                for (y, l) in o.iter_mut().zip(&lanes) {
-                    *y = l[j];
-                }
-            }
-        }
-    }
-
     /// `out[k][w] = Y_{k+1}(xs[w])` for four positions at once (a position outside [0, l],
     /// or NaN, gives zeros): the arithmetic of [`eval_into`](Self::eval_into), so the same
     /// bits, with the four rotation recurrences side by side in vector lanes instead of
