@@ -19,6 +19,29 @@ pub(crate) fn has_fma() -> bool {
     }
 }
 
+/// Runs `f` compiled for AVX2 and FMA when the CPU has them, else as is: the elementwise loops
+/// inlined into `f` then run four lanes wide (pass `#[inline(always)] || body(…)` with an
+/// `#[inline(always)]` body: a closure that is not inlined keeps the portable code). The
+/// results are the same bits either way: Rust never fuses `a * b + c` on its own,
+/// and elementwise loops have no order to change.
+#[inline(always)]
+pub fn wide<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { wide_avx2(f) };
+        }
+    }
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn wide_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
 /// Dot product. Fixed summation order (eight interleaved partial sums), so results do not
 /// depend on threads; on x86-64 with AVX2 and FMA a fused multiply-add version is used (chosen
 /// once per process from the CPU, so one machine always computes the same bits).

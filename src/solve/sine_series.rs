@@ -200,21 +200,10 @@ impl UniformSineSeries {
 
     /// `out[i] = a Σ_k c[k-1] sin(kπ x_i/l)` for i < points.
     pub fn eval(&mut self, c: &[f64], out: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if crate::kernels::has_fma() {
-                // SAFETY: the CPU supports the features the function is compiled for.
-                return unsafe { self.eval_avx2(c, out) };
-            }
-        }
-        self.eval_body(c, out)
-    }
-
-    /// [`eval`](Self::eval) compiled for AVX2 (wider elementwise loops, the same bits).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn eval_avx2(&mut self, c: &[f64], out: &mut [f64]) {
-        self.eval_body(c, out)
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.eval_body(c, out),
+        )
     }
 
     #[inline(always)]
@@ -252,22 +241,10 @@ impl UniformSineSeries {
 
     /// `out[k-1] += a Σ_i f[i] sin(kπ x_i/l)` for k = 1..=modes.
     pub fn adjoint_add(&mut self, f: &[f64], out: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if crate::kernels::has_fma() {
-                // SAFETY: the CPU supports the features the function is compiled for.
-                return unsafe { self.adjoint_add_avx2(f, out) };
-            }
-        }
-        self.adjoint_add_body(f, out)
-    }
-
-    /// [`adjoint_add`](Self::adjoint_add) compiled for AVX2 (wider elementwise loops, the
-    /// same bits).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn adjoint_add_avx2(&mut self, f: &[f64], out: &mut [f64]) {
-        self.adjoint_add_body(f, out)
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.adjoint_add_body(f, out),
+        )
     }
 
     #[inline(always)]

@@ -513,23 +513,10 @@ impl Prepared {
 
     /// [`Prepared::run`] with extra channels as `observe` asks.
     pub fn run_observing(&self, observe: Observe) -> Result<RunOutput> {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if crate::kernels::has_fma() {
-                // SAFETY: the CPU supports the features the function is compiled for.
-                return unsafe { self.run_avx2(observe) };
-            }
-        }
-        self.run_body(observe)
-    }
-
-    /// The step loop compiled for AVX2: its elementwise loops (the integrator update, the mass
-    /// scaling) run four lanes wide. The same bits as the portable build: Rust never fuses
-    /// `a * b + c` on its own, and elementwise loops have no order to change.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn run_avx2(&self, observe: Observe) -> Result<RunOutput> {
-        self.run_body(observe)
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.run_body(observe),
+        )
     }
 
     #[inline(always)]

@@ -378,23 +378,10 @@ impl StructuredTrack {
 
     /// `out = K u + C v`. `scratch` must hold at least `2 n` values.
     pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if crate::kernels::has_fma() {
-                // SAFETY: the CPU supports the features the function is compiled for.
-                return unsafe { self.apply_avx2(u, v, out, scratch) };
-            }
-        }
-        self.apply_body(u, v, out, scratch)
-    }
-
-    /// [`apply`](Self::apply) compiled for AVX2: the elementwise loops inlined into it run
-    /// four lanes wide. Results are the same bits as the portable build (Rust never fuses
-    /// `a * b + c` on its own, and elementwise loops have no order to change).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn apply_avx2(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
-        self.apply_body(u, v, out, scratch)
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.apply_body(u, v, out, scratch),
+        )
     }
 
     #[inline(always)]
