@@ -87,6 +87,8 @@ pub struct BenchReport {
     pub operator: Vec<OperatorTiming>,
     /// Kept eigenpairs of the structured path's support-mortar correction, of NMSS.
     pub support_mortar_rank: (usize, usize),
+    /// The structured path's sine grid on the baseline track.
+    pub grid: GridReport,
     /// Runs per second with 1 and 2 threads, and their ratio.
     pub throughput: (f64, f64, f64),
     /// Peak resident memory after one baseline run (MiB), if the OS reports it.
@@ -128,12 +130,27 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// The structured path's sine grid (see `solve::sine_grid`): its size and how closely its maps
+/// reproduce the exact point sums, measured when it is built.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct GridReport {
+    /// Grid intervals over the track (the length of its FFT).
+    pub intervals: usize,
+    /// Grid nodes each point reads.
+    pub window_nodes: usize,
+    /// Largest difference of the fastener map from `a sin(jπx/l)`, relative to a.
+    pub fastener_error: f64,
+    /// Largest difference of the slab–support block from the assembled one, relative to its
+    /// largest entry.
+    pub coupling_error: f64,
+}
+
 /// Best-of-5 time of `reps` evaluations of each track operator on the baseline track, at a
 /// fixed non-trivial state.
 fn operator_timings(
     p: &RunParams,
     skip_direct: bool,
-) -> Result<(Vec<OperatorTiming>, (usize, usize))> {
+) -> Result<(Vec<OperatorTiming>, (usize, usize), GridReport)> {
     let prep = prepare(p)?;
     let t = &prep.track;
     let n = t.dof();
@@ -149,11 +166,20 @@ fn operator_timings(
     }
     let mut res: Vec<OperatorTiming> = Vec::new();
     let mut rank = (0, 0);
+    let mut grid = GridReport::default();
     for (op, label) in ops {
         let mut f = TrackForces::new(op, t);
         if let TrackForces::Structured(s) = &f {
             let (k, _, n) = s.support_mortar_rank();
             rank = (k, n);
+            let ((intervals, window_nodes), (fastener_error, coupling_error)) =
+                (s.grid_shape(), s.grid_error());
+            grid = GridReport {
+                intervals,
+                window_nodes,
+                fastener_error,
+                coupling_error,
+            };
         }
         let reps = if op == TrackOperator::Direct {
             20
@@ -176,7 +202,7 @@ fn operator_timings(
             ratio_to_structured: best * 1e6 / base,
         });
     }
-    Ok((res, rank))
+    Ok((res, rank, grid))
 }
 
 fn with_operator(p: &RunParams, op: TrackOperator) -> RunParams {
@@ -228,7 +254,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     }
 
     progress("track operator alone");
-    let (operator, support_mortar_rank) = operator_timings(&base, opts.skip_direct)?;
+    let (operator, support_mortar_rank, grid) = operator_timings(&base, opts.skip_direct)?;
     if opts.baseline_only {
         return Ok(BenchReport {
             steps,
@@ -236,6 +262,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
             timings,
             operator,
             support_mortar_rank,
+            grid,
             throughput: (f64::NAN, f64::NAN, f64::NAN),
             peak_rss_mib,
             length_scaling: Vec::new(),
@@ -314,6 +341,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         timings,
         operator,
         support_mortar_rank,
+        grid,
         throughput: (rates[0], rates[1], rates[1] / rates[0]),
         peak_rss_mib,
         length_scaling,

@@ -217,68 +217,153 @@ pub fn lanes_combine(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) {
     }
 }
 
-/// Complex products of interleaved (re, im) arrays: `out[n] = a[n] b[n]`, or with `ACC`
-/// `out[n] += a[n] b[n]` — the pointwise spectra products of the chirp-z transforms.
-/// Lengths are the shortest of the three.
-#[inline]
-pub fn complex_mul<const ACC: bool>(a: &[[f64; 2]], b: &[[f64; 2]], out: &mut [[f64; 2]]) {
+/// First pass of two DST-I's of length n − 1 by one complex FFT of n points
+/// (`solve::sine_grid`): for j = 1..n/2,
+/// `P = s_j (x_j + x_{n−j})`, `Q = ½ (x_j − x_{n−j})`, `buf[j] = P + Q` and `buf[n−j] = P − Q`,
+/// x = `a` in the real and `b` in the imaginary parts (`s_j = sines[j]`); `buf[0] = 0`.
+/// Multiplies and adds only, in the same order on every path, so the bits do not depend on
+/// the CPU.
+pub fn dst_fold(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]) {
+    let n = buf.len();
+    assert!(n % 2 == 0 && a.len() >= n && b.len() >= n && sines.len() > n / 2);
+    buf[0] = [0.0, 0.0];
+    let mut j = 1;
     #[cfg(target_arch = "x86_64")]
     {
         if has_fma() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { complex_mul_fma::<ACC>(a, b, out) };
+            // SAFETY: the CPU supports AVX2; the lengths were checked above.
+            j = unsafe { dst_fold_avx(a, b, sines, buf) };
         }
     }
-    for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
-        let re = x[0] * y[0] - x[1] * y[1];
-        let im = x[0] * y[1] + x[1] * y[0];
-        if ACC {
-            *o = [o[0] + re, o[1] + im];
-        } else {
-            *o = [re, im];
-        }
+    for j in j..=n / 2 {
+        let s = sines[j];
+        let (pa, qa) = (s * (a[j] + a[n - j]), 0.5 * (a[j] - a[n - j]));
+        let (pb, qb) = (s * (b[j] + b[n - j]), 0.5 * (b[j] - b[n - j]));
+        buf[j] = [pa + qa, pb + qb];
+        buf[n - j] = [pa - qa, pb - qb];
     }
 }
 
+/// [`dst_fold`] four j at a time; returns the first j left to the caller.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn complex_mul_fma<const ACC: bool>(a: &[[f64; 2]], b: &[[f64; 2]], out: &mut [[f64; 2]]) {
+unsafe fn dst_fold_avx(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]) -> usize {
     use std::arch::x86_64::*;
-    let n = a.len().min(b.len()).min(out.len());
-    let (pa, pb, po) = (
-        a.as_ptr().cast::<f64>(),
-        b.as_ptr().cast::<f64>(),
-        out.as_mut_ptr().cast::<f64>(),
-    );
-    let mut k = 0;
-    while k + 2 <= n {
-        // SAFETY: k + 2 ≤ n ≤ every length; each element holds two values.
+    let n = buf.len();
+    let pbuf = buf.as_mut_ptr().cast::<f64>();
+    let half = _mm256_set1_pd(0.5);
+    let mut j = 1;
+    // Lanes hold j..j+4; the mirrored values x_{n−j} are loaded from n−j−3 and reversed.
+    while j + 4 <= n / 2 {
+        // SAFETY: j + 3 < n/2 and n − j − 3 > n/2: every access lies in 1..n.
         unsafe {
-            let x = _mm256_loadu_pd(pa.add(2 * k));
-            let y = _mm256_loadu_pd(pb.add(2 * k));
-            let (y_re, y_im) = (_mm256_movedup_pd(y), _mm256_permute_pd::<0b1111>(y));
-            let x_swap = _mm256_permute_pd::<0b0101>(x);
-            // (x_re y_re − x_im y_im, x_im y_re + x_re y_im)
-            let p = _mm256_fmaddsub_pd(x, y_re, _mm256_mul_pd(x_swap, y_im));
-            let r = if ACC {
-                _mm256_add_pd(_mm256_loadu_pd(po.add(2 * k)), p)
-            } else {
-                p
+            let rev = |v: __m256d| _mm256_permute4x64_pd::<0x1B>(v);
+            let s = _mm256_loadu_pd(sines.as_ptr().add(j));
+            let (xa, xra) = (
+                _mm256_loadu_pd(a.as_ptr().add(j)),
+                rev(_mm256_loadu_pd(a.as_ptr().add(n - j - 3))),
+            );
+            let (xb, xrb) = (
+                _mm256_loadu_pd(b.as_ptr().add(j)),
+                rev(_mm256_loadu_pd(b.as_ptr().add(n - j - 3))),
+            );
+            let pa = _mm256_mul_pd(s, _mm256_add_pd(xa, xra));
+            let qa = _mm256_mul_pd(half, _mm256_sub_pd(xa, xra));
+            let pb = _mm256_mul_pd(s, _mm256_add_pd(xb, xrb));
+            let qb = _mm256_mul_pd(half, _mm256_sub_pd(xb, xrb));
+            let store = |at: usize, re: __m256d, im: __m256d| {
+                let (u0, u1) = (_mm256_unpacklo_pd(re, im), _mm256_unpackhi_pd(re, im));
+                _mm256_storeu_pd(pbuf.add(2 * at), _mm256_permute2f128_pd::<0x20>(u0, u1));
+                _mm256_storeu_pd(pbuf.add(2 * at + 4), _mm256_permute2f128_pd::<0x31>(u0, u1));
             };
-            _mm256_storeu_pd(po.add(2 * k), r);
+            store(j, _mm256_add_pd(pa, qa), _mm256_add_pd(pb, qb));
+            store(
+                n - j - 3,
+                rev(_mm256_sub_pd(pa, qa)),
+                rev(_mm256_sub_pd(pb, qb)),
+            );
         }
-        k += 2;
+        j += 4;
     }
-    for j in k..n {
-        let (x, y) = (a[j], b[j]);
-        let re = x[0].mul_add(y[0], -(x[1] * y[1]));
-        let im = x[1].mul_add(y[0], x[0] * y[1]);
-        out[j] = if ACC {
-            [out[j][0] + re, out[j][1] + im]
-        } else {
-            [re, im]
-        };
+    j
+}
+
+/// Last pass of [`dst_fold`]'s transforms: from `Z = FFT(buf)`, for k = 1..n/2,
+/// `ra[k] = ½(Re Z_k + Re Z_{n−k})·back[0]`, `rb[k] = ½(Im Z_k + Im Z_{n−k})·back[1]`,
+/// `ea[k] = ½(Im Z_k − Im Z_{n−k})·back[0]`, `eb[k] = ½(Re Z_{n−k} − Re Z_k)·back[1]`
+/// (the two sequences' `R_k` and `I_k`). Multiplies and adds only, as [`dst_fold`].
+pub fn dst_unfold(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4]) {
+    let n = buf.len();
+    let h = n / 2;
+    assert!(n % 2 == 0 && out.iter().all(|o| o.len() >= h));
+    let [ra, rb, ea, eb] = out;
+    let mut k = 1;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports AVX2; the lengths were checked above.
+            k = unsafe { dst_unfold_avx(buf, back, [&mut *ra, &mut *rb, &mut *ea, &mut *eb]) };
+        }
     }
+    for k in k..h {
+        let (z, zc) = (buf[k], buf[n - k]);
+        ra[k] = 0.5 * (z[0] + zc[0]) * back[0];
+        rb[k] = 0.5 * (z[1] + zc[1]) * back[1];
+        ea[k] = 0.5 * (z[1] - zc[1]) * back[0];
+        eb[k] = 0.5 * (zc[0] - z[0]) * back[1];
+    }
+}
+
+/// [`dst_unfold`] four k at a time; returns the first k left to the caller.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dst_unfold_avx(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4]) -> usize {
+    use std::arch::x86_64::*;
+    let n = buf.len();
+    let pbuf = buf.as_ptr().cast::<f64>();
+    let half = _mm256_set1_pd(0.5);
+    let (b0, b1) = (_mm256_set1_pd(back[0]), _mm256_set1_pd(back[1]));
+    let [ra, rb, ea, eb] = out;
+    let mut k = 1;
+    while k + 4 <= n / 2 {
+        // SAFETY: k + 3 < n/2 and n − k − 3 > n/2: every access lies in 1..n; the outputs
+        // hold n/2 values.
+        unsafe {
+            let rev = |v: __m256d| _mm256_permute4x64_pd::<0x1B>(v);
+            // Four complex values from `at` as (real parts, imaginary parts).
+            let load = |at: usize| {
+                let (v0, v1) = (
+                    _mm256_loadu_pd(pbuf.add(2 * at)),
+                    _mm256_loadu_pd(pbuf.add(2 * at + 4)),
+                );
+                let t0 = _mm256_permute2f128_pd::<0x20>(v0, v1);
+                let t1 = _mm256_permute2f128_pd::<0x31>(v0, v1);
+                (_mm256_unpacklo_pd(t0, t1), _mm256_unpackhi_pd(t0, t1))
+            };
+            let (re, im) = load(k);
+            let (rc, ic) = load(n - k - 3);
+            let (rc, ic) = (rev(rc), rev(ic));
+            let st = |o: &mut [f64], v: __m256d| _mm256_storeu_pd(o.as_mut_ptr().add(k), v);
+            st(
+                ra,
+                _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(re, rc)), b0),
+            );
+            st(
+                rb,
+                _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(im, ic)), b1),
+            );
+            st(
+                ea,
+                _mm256_mul_pd(_mm256_mul_pd(half, _mm256_sub_pd(im, ic)), b0),
+            );
+            st(
+                eb,
+                _mm256_mul_pd(_mm256_mul_pd(half, _mm256_sub_pd(rc, re)), b1),
+            );
+        }
+        k += 4;
+    }
+    k
 }
 
 /// Row chunk of [`slab_lanes`]: its products run as this many independent multiply-add
@@ -417,7 +502,7 @@ unsafe fn slab_lanes_fma(
 ///
 /// # Panics
 /// If the rows differ in length or `x`/`y` are shorter than the rows (a programming error).
-#[inline]
+#[inline(always)]
 pub fn rows<const R: usize, const DOT: bool, const AXPY: bool>(
     rows: [&[f64]; R],
     x: &[f64],
@@ -464,8 +549,9 @@ fn rows_portable<const R: usize, const DOT: bool, const AXPY: bool>(
     }
     let mut out = [0.0; R];
     for r in 0..R {
+        // The vector path's order: lanes l = (a[l] + a[l+4]), summed (l0 + l1) + (l2 + l3).
         let a = &acc[r];
-        out[r] = ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]));
+        out[r] = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
     }
     for j in full..n {
         for r in 0..R {
@@ -482,6 +568,7 @@ fn rows_portable<const R: usize, const DOT: bool, const AXPY: bool>(
 }
 
 #[cfg(target_arch = "x86_64")]
+#[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn rows_fma<const R: usize, const DOT: bool, const AXPY: bool>(
     rows: [&[f64]; R],
@@ -539,11 +626,24 @@ unsafe fn rows_fma<const R: usize, const DOT: bool, const AXPY: bool>(
     }
     let mut out = [0.0; R];
     if DOT {
-        for r in 0..R {
+        // Lane sums `(l0 + l1) + (l2 + l3)`, four rows per horizontal-add transpose.
+        let mut r = 0;
+        while r < R {
+            let s: [__m256d; 4] = std::array::from_fn(|q| {
+                _mm256_add_pd(acc0[(r + q).min(R - 1)], acc1[(r + q).min(R - 1)])
+            });
+            let (h01, h23) = (_mm256_hadd_pd(s[0], s[1]), _mm256_hadd_pd(s[2], s[3]));
+            let sums = _mm256_add_pd(
+                _mm256_permute2f128_pd::<0x20>(h01, h23),
+                _mm256_permute2f128_pd::<0x31>(h01, h23),
+            );
             let mut lanes = [0.0f64; 4];
             // SAFETY: `lanes` holds four values.
-            unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), _mm256_add_pd(acc0[r], acc1[r])) };
-            out[r] = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+            unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), sums) };
+            for (q, v) in lanes.iter().enumerate().take(R - r) {
+                out[r + q] = *v;
+            }
+            r += 4;
         }
     }
     for j in full..n {
@@ -590,23 +690,37 @@ mod tests {
                 let want = y0[k] + (0..4).map(|w| lanes[k][w] * f[w]).sum::<f64>();
                 assert!((y[k] - want).abs() < 1e-13, "lanes_combine n {n} mode {k}");
             }
-            let a: Vec<[f64; 2]> = (0..n)
-                .map(|k| [data(1, k as f64)[0], data(1, 0.5 + k as f64)[0]])
-                .collect();
-            let b: Vec<[f64; 2]> = (0..n)
-                .map(|k| [data(1, 3.0 + k as f64)[0], data(1, 7.0 + k as f64)[0]])
-                .collect();
-            let mut out = vec![[1.0, -2.0]; n];
-            complex_mul::<true>(&a, &b, &mut out);
-            for k in 0..n {
-                let (re, im) = (
-                    a[k][0] * b[k][0] - a[k][1] * b[k][1],
-                    a[k][0] * b[k][1] + a[k][1] * b[k][0],
+        }
+        // DST passes: the dispatched kernels (AVX2 here) against the plain definition, with
+        // the same operations in the same order, so bit for bit; n = 8 has no full vector
+        // pass, 256 many plus a remainder.
+        for n in [8usize, 22, 256] {
+            let (a, b) = (data(n, 0.1), data(n, 0.7));
+            let sines: Vec<f64> = (0..=n / 2).map(|j| (j as f64 * 0.37).sin()).collect();
+            let mut buf = vec![[9.0, 9.0]; n];
+            dst_fold(&a, &b, &sines, &mut buf);
+            assert_eq!(buf[0], [0.0, 0.0]);
+            for j in 1..=n / 2 {
+                let s = sines[j];
+                let (pa, qa) = (s * (a[j] + a[n - j]), 0.5 * (a[j] - a[n - j]));
+                let (pb, qb) = (s * (b[j] + b[n - j]), 0.5 * (b[j] - b[n - j]));
+                assert_eq!(buf[j], [pa + qa, pb + qb], "fold n {n} j {j}");
+                assert_eq!(buf[n - j], [pa - qa, pb - qb], "fold n {n} j {}", n - j);
+            }
+            let back = [0.25, 4.0];
+            let mut out: [Vec<f64>; 4] = std::array::from_fn(|_| vec![0.0; n / 2]);
+            let [ra, rb, ea, eb] = &mut out;
+            dst_unfold(&buf, back, [ra, rb, ea, eb]);
+            for k in 1..n / 2 {
+                let (z, zc) = (buf[k], buf[n - k]);
+                assert_eq!(
+                    out[0][k],
+                    0.5 * (z[0] + zc[0]) * back[0],
+                    "unfold n {n} k {k}"
                 );
-                assert!(
-                    (out[k][0] - (1.0 + re)).abs() < 1e-13
-                        && (out[k][1] - (im - 2.0)).abs() < 1e-13
-                );
+                assert_eq!(out[1][k], 0.5 * (z[1] + zc[1]) * back[1]);
+                assert_eq!(out[2][k], 0.5 * (z[1] - zc[1]) * back[0]);
+                assert_eq!(out[3][k], 0.5 * (zc[0] - z[0]) * back[1]);
             }
         }
         // Slab lanes: two blocks of 5 modes and 5 fasteners in four lanes.

@@ -706,6 +706,12 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
         "support-mortar block of the structured path: identity plus rank {} of {}",
         r.support_mortar_rank.0, r.support_mortar_rank.1
     );
+    let g = &r.grid;
+    println!(
+        "sine grid of the structured path: {} intervals (FFT length), {} nodes per window; \
+         largest error against the exact point sums: fasteners {:.1e}, slab-support {:.1e}",
+        g.intervals, g.window_nodes, g.fastener_error, g.coupling_error
+    );
     let (r1, r2, ratio) = r.throughput;
     if r1.is_nan() {
         return write_bench_json(&r, json);

@@ -3,7 +3,7 @@
 pub mod equilibrium;
 pub mod integrator;
 pub mod metrics;
-pub mod sine_series;
+pub mod sine_grid;
 pub mod slab_blocks;
 pub mod stability;
 pub mod system;

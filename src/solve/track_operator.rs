@@ -1,15 +1,14 @@
 //! Evaluation of the track's internal generalised forces `K u + C u̇` at every step, three ways:
 //!
 //! * [`TrackOperator::Structured`] (default), which uses the structure of the track:
-//!   - the fastener layer in physical space: rail displacement at the evenly spaced fasteners
-//!     and the back-projection of the fastener forces by chirp-z FFTs
-//!     ([`UniformSineSeries`]), slab displacement from each slab's few modes;
+//!   - the rail's and the support layer's sine series on one uniform grid ([`SineGrid`]): one
+//!     FFT gives both beams' values at the grid nodes, each fastener reads the rail from the
+//!     few nodes of its window, each slab's modes read the support from the nodes under the
+//!     slab ([`GridRows`]), and the forces go back the same way (the transpose: one more FFT);
 //!   - each slab's fastener and slab–slab blocks, four slabs per vector pass
 //!     ([`SlabBlocks`]);
 //!   - the mortar's part of the support block as a multiple of the identity plus a low-rank
 //!     correction ([`ShiftedLowRank`]; rank 0 for intact uniform mortar);
-//!   - the slab–support coupling of all slabs as one stacked block, read once per step for
-//!     both directions;
 //!   - the mortar damping folded into the stiffness product where it is proportional
 //!     (`C = α K` ⇒ `K u + C u̇ = K (u + α u̇)`).
 //! * [`TrackOperator::Dense`]: the assembled dense matrices (what a straightforward
@@ -18,11 +17,14 @@
 //!   and every mortar spring summed over all modes at every step — the reference the others are
 //!   checked against.
 //!
-//! All three compute the same forces; they differ only in rounding.
+//! Dense and Direct compute the same forces and differ only in rounding. The structured path's
+//! grid reproduces the point sums to about 1e-11 of their scale (measured when it is built and
+//! printed by `slabtrack bench`), so its runs agree with the others to about 1e-12 of a peak:
+//! three decades inside the 1e-9 the benchmark and the tests hold it to.
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
-use super::sine_series::UniformSineSeries;
+use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
 use crate::kernels::{axpy, dot, rows};
 
@@ -98,11 +100,6 @@ impl Block {
     /// `y += B x`.
     fn mul_add(&self, x: &[f64], y: &mut [f64]) {
         self.sweep::<true, false>(x, y, &[], &mut []);
-    }
-
-    /// `y_rows += B x_cols` and `y_cols += Bᵀ x_rows` in one pass over B.
-    fn mul_add_both(&self, x_cols: &[f64], y_rows: &mut [f64], x_rows: &[f64], y_cols: &mut [f64]) {
-        self.sweep::<true, true>(x_cols, y_rows, x_rows, y_cols);
     }
 }
 
@@ -211,10 +208,21 @@ pub struct StructuredTrack {
     nr: usize,
     rail_k_diag: Vec<f64>,
     rail_c_diag: Vec<f64>,
-    /// The rail's sine series at the (uniformly spaced) fasteners and its adjoint.
-    rail_at_fasteners: UniformSineSeries,
+    /// The grid of the rail's (series 0) and the support's (series 1) sine modes.
+    grid: SineGrid,
+    /// The fasteners' windows on the grid, one row per fastener.
+    fasteners: GridRows,
     /// Rail displacement combination `k z + c ż` at each fastener, then the fastener force.
     fastener_force: Vec<f64>,
+    /// Node values of the rail's and the support's inputs, and of the support velocity where
+    /// the mortar damping is not proportional.
+    nodes: [Vec<f64>; 3],
+    /// Node accumulators of the forces on the rail and on the support.
+    node_forces: [Vec<f64>; 2],
+    /// Largest difference between the grid's maps and the exact point sums, measured when
+    /// built: fasteners (relative to the rail mode amplitude) and slab–support coupling
+    /// (relative to its largest entry).
+    grid_error: (f64, f64),
     kf: f64,
     cf: f64,
     /// Each slab's fastener and slab blocks, four slabs per pass.
@@ -228,10 +236,10 @@ pub struct StructuredTrack {
     /// Common damping-to-stiffness ratio of every mortar spring, if they share one
     /// (`C = α K` for the mortar, so `K u + C v = K (u + α v)`).
     mortar_alpha: Option<f64>,
-    /// Slab–support stiffness of all slabs stacked (slab coordinates × support modes), and the
-    /// damping where it is not proportional.
-    ksf: Block,
-    csf: Option<Block>,
+    /// Slab–support stiffness of every slab on the grid (rows: the slab coordinates nr..sd),
+    /// and the damping where it is not proportional.
+    mortar_k: GridRows,
+    mortar_c: Option<GridRows>,
     sup_c_mortar: Option<ShiftedLowRank>,
 }
 
@@ -255,6 +263,43 @@ fn proportional_ratio(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
     Some(ratio.unwrap_or(0.0))
 }
 
+/// Largest difference, relative to the amplitude, between the rail mode values each fastener's
+/// window stands for and the exact `a sin(jπx/l)`.
+fn fastener_error(grid: &SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
+    let (nr, a) = (t.rail.count, t.rail.amplitude());
+    let (mut row, mut exact) = (vec![0.0; nr], vec![0.0; nr]);
+    let mut worst = 0.0f64;
+    for (i, first, w) in fasteners.rows() {
+        grid.represented_row(0, first, w, &mut row);
+        t.rail.eval_into(t.fasteners[i].x_m, &mut exact);
+        for (p, q) in row.iter().zip(&exact) {
+            worst = worst.max((p - q).abs() / a);
+        }
+    }
+    worst
+}
+
+/// Largest difference, relative to the largest entry, between the slab–support block the grid
+/// rows stand for and the assembled one in `m` (rows nr.., columns sd..).
+fn coupling_error(grid: &SineGrid, rows: &GridRows, m: &DMatrix<f64>, nr: usize, sd: usize) -> f64 {
+    let nsup = m.nrows() - sd;
+    let scale = (nr..sd)
+        .flat_map(|i| (sd..sd + nsup).map(move |j| (i, j)))
+        .fold(0.0f64, |a, e| a.max(m[e].abs()));
+    if scale == 0.0 {
+        return 0.0;
+    }
+    let mut row = vec![0.0; nsup];
+    let mut worst = 0.0f64;
+    for (r, first, w) in rows.rows() {
+        grid.represented_row(1, first, w, &mut row);
+        for (j, v) in row.iter().enumerate() {
+            worst = worst.max((v - m[(nr + r, sd + j)]).abs() / scale);
+        }
+    }
+    worst
+}
+
 impl StructuredTrack {
     /// Builds the structured evaluation of an assembled track.
     pub fn new(t: &TrackModel) -> Self {
@@ -264,22 +309,27 @@ impl StructuredTrack {
         let rail_k_diag = (0..nr).map(|i| k0[(i, i)]).collect();
         let rail_c_diag = (0..nr).map(|i| c0[(i, i)]).collect();
         let nf = t.fasteners.len();
-        let (x0, d) = match t.fasteners.as_slice() {
-            [] => (0.0, 1.0),
-            [f] => (f.x_m, 1.0),
-            [f0, f1, ..] => (f0.x_m, f1.x_m - f0.x_m),
-        };
-        assert!(
-            t.fasteners
-                .iter()
-                .enumerate()
-                .all(|(i, f)| (f.x_m - (x0 + i as f64 * d)).abs() <= 1e-9 * t.length_m),
-            "the track model lays fasteners at a uniform spacing"
-        );
-        let rail_at_fasteners =
-            UniformSineSeries::new(nr, t.rail.length_m, t.rail.amplitude(), x0, d, nf);
         let nsup = t.support.as_ref().map_or(0, |s| s.count);
         let sd = t.support_dof0;
+        let sup_amplitude = t.support.as_ref().map_or(0.0, |s| {
+            assert!(
+                s.length_m.to_bits() == t.rail.length_m.to_bits(),
+                "the track model gives rail and support one length"
+            );
+            s.amplitude()
+        });
+        let grid = SineGrid::new(
+            t.rail.length_m,
+            [(t.rail.amplitude(), nr), (sup_amplitude, nsup)],
+            0,
+        );
+        let fastener_x: Vec<f64> = t.fasteners.iter().map(|f| f.x_m).collect();
+        assert!(
+            fastener_x.windows(2).all(|p| p[0] <= p[1]),
+            "the track model lays fasteners in order along the track"
+        );
+        // Eight fasteners to a band: their windows span about 32 nodes together.
+        let fasteners = GridRows::points(&grid, &fastener_x, 8);
         let slabs: Vec<SlabBlock> = t
             .slabs
             .iter()
@@ -317,13 +367,52 @@ impl StructuredTrack {
         let all_points = t.mortar_points.iter().flatten();
         let mortar_alpha =
             proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
-        // Slab–support coupling of every slab, stacked: rows are the slab coordinates nr..sd.
-        let slab_rows = sd - nr;
-        let ksf = Block::from_fn(slab_rows, nsup, |i, j| k0[(nr + i, sd + j)]);
-        let csf = match mortar_alpha {
-            Some(_) => None,
-            None => Some(Block::from_fn(slab_rows, nsup, |i, j| c0[(nr + i, sd + j)])),
+        // Slab–support coupling on the grid: row (slab coordinate) i of slab s gets
+        // −Σ_p k_p φ_i(ξ_p) ψ(x_p − x_m) over the slab's mortar points p (K = Σ k b bᵀ with
+        // b = slab modes minus support modes).
+        let mortar_rows = |weight: &dyn Fn(&crate::model::mortar::MortarPoint) -> f64| {
+            let mut rows = GridRows::default();
+            if nsup == 0 {
+                return rows;
+            }
+            let mut w = vec![0.0; grid.width()];
+            for (s, points) in t.slabs.iter().zip(&t.mortar_points) {
+                let (Some(lo), Some(hi)) = (points.first(), points.last()) else {
+                    continue;
+                };
+                let ns = s.modes.count();
+                let band = rows.add_band(&grid, s.dof0 - nr, ns, lo.x_m, hi.x_m);
+                let mut phi = vec![0.0; ns];
+                for p in points {
+                    s.modes.eval_into(p.offset_m, &mut phi);
+                    let kp = weight(p);
+                    phi.iter_mut().for_each(|v| *v *= -kp);
+                    rows.add_point(&grid, band, p.x_m, &phi, &mut w);
+                }
+            }
+            rows
         };
+        let mortar_k = mortar_rows(&|p| p.stiffness_n_per_m);
+        let mortar_c = match mortar_alpha {
+            Some(_) => None,
+            None => Some(mortar_rows(&|p| p.damping_n_s_per_m)),
+        };
+        let grid_error = (
+            fastener_error(&grid, &fasteners, t),
+            [Some(&mortar_k), mortar_c.as_ref()]
+                .into_iter()
+                .flatten()
+                .zip([k0, c0])
+                .map(|(rows, m)| coupling_error(&grid, rows, m, nr, sd))
+                .fold(0.0, f64::max),
+        );
+        // The operator is held to 1e-9 of the forces; the grid's maps measure ~1e-11 for any
+        // mode count (the window is chosen for the oversampling, tested from 1 to 400 modes),
+        // so this only fails on a programming error.
+        assert!(
+            grid_error.0 <= 1e-10 && grid_error.1 <= 1e-10,
+            "the sine grid reproduces the point sums (measured {grid_error:?})"
+        );
         // Support block: bending and subgrade on the diagonal, the mortar as identity plus a
         // low-rank correction.
         let (mut sup_k_diag, mut sup_c_diag) = (vec![0.0; nsup], vec![0.0; nsup]);
@@ -349,8 +438,12 @@ impl StructuredTrack {
             nr,
             rail_k_diag,
             rail_c_diag,
-            rail_at_fasteners,
+            nodes: std::array::from_fn(|_| vec![0.0; grid.len()]),
+            node_forces: std::array::from_fn(|_| vec![0.0; grid.len()]),
+            grid,
+            fasteners,
             fastener_force: vec![0.0; nf],
+            grid_error,
             kf: t.fastener_kc.0,
             cf: t.fastener_kc.1,
             slabs,
@@ -360,10 +453,23 @@ impl StructuredTrack {
             sup_c_diag,
             sup_k_mortar,
             mortar_alpha,
-            ksf,
-            csf,
+            mortar_k,
+            mortar_c,
             sup_c_mortar,
         }
+    }
+
+    /// Largest measured difference of the grid's maps from the exact point sums: fasteners
+    /// (relative to the rail mode amplitude) and slab–support coupling (relative to its
+    /// largest entry).
+    pub fn grid_error(&self) -> (f64, f64) {
+        self.grid_error
+    }
+
+    /// The grid: intervals over the track (its FFT has twice as many points) and nodes per
+    /// window.
+    pub fn grid_shape(&self) -> (usize, usize) {
+        (self.grid.intervals(), self.grid.width())
     }
 
     /// Eigenpairs kept in the support block's mortar part (stiffness, damping if not
@@ -386,60 +492,66 @@ impl StructuredTrack {
 
     #[inline(always)]
     fn apply_body(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
-        let (n, nr) = (self.n, self.nr);
+        let (n, nr, sd, nsup) = (self.n, self.nr, self.support_dof0, self.nsup);
         let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
-        // Diagonal terms of rail.
+        // Diagonal terms of rail and support (bending, subgrade).
         for i in 0..nr {
             out[i] = self.rail_k_diag[i] * u[i] + self.rail_c_diag[i] * v[i];
         }
-        out[nr..].iter_mut().for_each(|x| *x = 0.0);
-        // Fastener layer: force F_i = k (z_r − z_s) + c (ż_r − ż_s) at each fastener.
-        let (sd, ns_sup) = (self.support_dof0, self.nsup);
+        out[nr..sd].iter_mut().for_each(|x| *x = 0.0);
+        let (uf, vf) = (&u[sd..], &v[sd..]);
+        for j in 0..nsup {
+            out[sd + j] = self.sup_k_diag[j] * uf[j] + self.sup_c_diag[j] * vf[j];
+        }
+        // Fastener combination k z + c ż of rail and slabs; the support's mortar input
+        // (u + α u̇ where the mortar damping is proportional, else u, with u̇ on its own).
         for i in 0..sd {
             comb[i] = self.kf * u[i] + self.cf * v[i];
         }
+        let alpha = self.mortar_alpha;
+        for j in 0..nsup {
+            comb2[j] = uf[j] + alpha.map_or(0.0, |a| a * vf[j]);
+        }
+        let [g_rail, g_sup, g_sup_v] = &mut self.nodes;
+        self.grid
+            .node_values([&comb[..nr], &comb2[..nsup]], [g_rail, g_sup]);
+        if alpha.is_none() {
+            let (a, b) = (g_sup_v, &mut self.node_forces[0]);
+            self.grid.node_values([&[], vf], [b, a]);
+        }
+        // Fastener forces F = k (z_r − z_s) + c (ż_r − ż_s): the rail's part from the grid, the
+        // slabs' part and their blocks per slab, then the forces spread onto the rail's nodes.
         let f = &mut self.fastener_force;
-        self.rail_at_fasteners.eval(&comb[..nr], f);
-        // Each slab's fasteners (f += −S comb) and blocks, then the fastener forces on the rail.
+        f.iter_mut().for_each(|x| *x = 0.0);
+        self.fasteners.mul_add(g_rail, f);
         self.slabs.apply(comb, u, v, f, out);
-        self.rail_at_fasteners.adjoint_add(f, &mut out[..nr]);
-        let (out_head, out_sup) = out.split_at_mut(sd);
-        if ns_sup > 0 {
-            let nr = self.nr;
+        let [acc_rail, acc_sup] = &mut self.node_forces;
+        acc_rail.iter_mut().for_each(|x| *x = 0.0);
+        acc_sup.iter_mut().for_each(|x| *x = 0.0);
+        self.fasteners.mul_t_add(f, acc_rail);
+        // Slab–support coupling: each slab's rows read the support's nodes under the slab and
+        // spread the slab's mortar input onto them, one pass for both directions. `comb` is
+        // free again for the slabs' input.
+        if nsup > 0 {
             let (us, vs) = (&u[nr..sd], &v[nr..sd]);
-            let (uf, vf) = (&u[sd..], &v[sd..]);
-            let os = &mut out_head[nr..];
-            match (self.mortar_alpha, &self.csf) {
-                (Some(a), _) => {
-                    for j in 0..ns_sup {
-                        comb2[j] = uf[j] + a * vf[j];
-                    }
-                    // The fastener pass is done: `comb` is free for the slab combination.
-                    for (c, (x, y)) in comb.iter_mut().zip(us.iter().zip(vs)) {
-                        *c = x + a * y;
-                    }
-                    self.ksf
-                        .mul_add_both(&comb2[..ns_sup], os, &comb[..us.len()], out_sup);
-                }
-                (None, Some(csf)) => {
-                    self.ksf.mul_add_both(uf, os, us, out_sup);
-                    csf.mul_add_both(vf, os, vs, out_sup);
-                }
-                (None, None) => unreachable!("damping block present when not proportional"),
+            let (os, xs) = (&mut out[nr..sd], &mut comb[..sd - nr]);
+            for (x, (ui, vi)) in xs.iter_mut().zip(us.iter().zip(vs)) {
+                *x = ui + alpha.map_or(0.0, |a| a * vi);
+            }
+            self.mortar_k.sweep(g_sup, os, xs, acc_sup);
+            if let Some(c) = &self.mortar_c {
+                c.sweep(&self.nodes[2], os, vs, acc_sup);
             }
         }
-        if ns_sup > 0 {
-            let (uf, vf) = (&u[sd..], &v[sd..]);
-            for j in 0..ns_sup {
-                out_sup[j] += self.sup_k_diag[j] * uf[j] + self.sup_c_diag[j] * vf[j];
-            }
-            match (self.mortar_alpha, &mut self.sup_c_mortar) {
-                (Some(a), _) => {
-                    for j in 0..ns_sup {
-                        comb2[j] = uf[j] + a * vf[j];
-                    }
-                    self.sup_k_mortar.mul_add(&comb2[..ns_sup], out_sup);
-                }
+        let (out_rail, out_sup) = out.split_at_mut(sd);
+        self.grid.project_add(
+            [&self.node_forces[0], &self.node_forces[1]],
+            [&mut out_rail[..nr], out_sup],
+        );
+        // The mortar's part of the support block.
+        if nsup > 0 {
+            match (alpha, &mut self.sup_c_mortar) {
+                (Some(_), _) => self.sup_k_mortar.mul_add(&comb2[..nsup], out_sup),
                 (None, Some(c)) => {
                     self.sup_k_mortar.mul_add(uf, out_sup);
                     c.mul_add(vf, out_sup);

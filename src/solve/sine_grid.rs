@@ -1,0 +1,782 @@
+//! Sine-mode beams meeting point springs through a uniform grid: a non-uniform FFT whose points
+//! never move.
+//!
+//! The rail's and the support layer's modes `a sin(k_j x)`, `k_j = jπ/l`, meet the slabs only
+//! at points: the fasteners, and the mortar springs (or quadrature points). Evaluating a series
+//! at every point, and projecting point forces back onto the modes, costs `points × modes`
+//! multiply-adds either way when done directly (the slab–support coupling alone is 64 000 per
+//! step for the paper's track). Here both go through the nodes `x_m = m h`, `h = l/n`, of one
+//! grid. By Poisson summation, for a window ψ and its Fourier transform ψ̂,
+//!
+//! ```text
+//! Σ_m ψ(x − mh) sin(k m h) = (1/h) Σ_p ψ̂(k − 2πp/h) sin((k − 2πp/h) x),
+//! ```
+//!
+//! and keeping only p = 0,
+//!
+//! ```text
+//! Σ_j c_j a sin(k_j x) ≈ Σ_m ψ(x − x_m) G_m,   G_m = Σ_j (c_j a h / ψ̂(k_j)) sin(k_j x_m).
+//! ```
+//!
+//! The node values `G_m` of two series (rail and support) come from one complex FFT of `n`
+//! points (a DST-I of each, both in one transform), and each point then reads the
+//! `w` nodes its window covers; the projection back is the transpose, the same FFT. ψ is the
+//! "exponential of semicircle" window `e^{β(√(1−z²) − 1)}`, `z = (x − x_m)/(w h/2)`
+//! (Barnett, Magland & af Klinteberg, SIAM J. Sci. Comput. 41, 2019). The dropped aliases
+//! p ≠ 0 are at most about `e^{−π w √(1 − 1/σ)}` of the result, with the oversampling
+//! `σ = n / modes`; the width is chosen for [`ALIAS_TARGET`]. The grid only represents the
+//! exact point–mode sums to that accuracy, so every use checks its own map against the exact
+//! sums once, when it is built ([`SineGrid::represented_row`]).
+
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+use rustfft::num_complex::Complex;
+use rustfft::{Fft, FftPlanner};
+
+use crate::kernels::{dst_fold, dst_unfold, rows};
+use crate::model::mortar::gauss_legendre;
+
+/// Smallest oversampling `n / modes`: the grid's FFT stays short (512 points for 200 modes)
+/// at the price of a wider window.
+const MIN_OVERSAMPLING: f64 = 1.25;
+
+/// Aliasing error the window width is chosen for, relative to the series' scale. The window
+/// also amplifies rounding by `ψ̂(0)/ψ̂(k_max)` (about 7e3 at σ = 1.28 with 20 nodes), so a
+/// wider window does not help: the grid's maps agree with the exact sums to about 1e-11 (the
+/// tests measure it), still two decades inside the 1e-9 the track operator is held to.
+pub const ALIAS_TARGET: f64 = 2e-13;
+
+/// Gauss–Legendre nodes for ψ̂: the integrand `e^{β(cos θ − 1)} cos(k a sin θ) cos θ` is smooth
+/// and oscillates fewer than ten times over [−π/2, π/2] for the widths used here.
+const TRANSFORM_NODES: usize = 128;
+
+/// The smallest `2^a 3^b ≥ n` (lengths rustfft transforms fastest).
+fn smooth_length(n: usize) -> usize {
+    let mut best = n.next_power_of_two().max(1);
+    let mut p3 = 1;
+    while p3 < best {
+        let mut m = p3;
+        while m < n {
+            m *= 2;
+        }
+        best = best.min(m);
+        p3 *= 3;
+    }
+    best
+}
+
+/// The power of two that brings the largest |x| to [1, 2) (1 for zeros or non-finite values).
+///
+/// The two series share one FFT, whose rounding is relative to the larger of them; the rail's
+/// fastener input (k·z, ~1e8) would otherwise drown the support's (z, ~1e-3). Scaling each by
+/// a power of two is exact, so it costs no rounding of its own.
+#[inline(always)]
+fn unit_scale(x: &[f64]) -> f64 {
+    // Four lanes of running maxima (comparisons, not `f64::max`, so that they vectorise; a NaN
+    // is skipped here and caught by the integrator's own check).
+    let mut lanes = [0.0f64; 4];
+    let chunks = x.chunks_exact(4);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            let v = c[l].abs();
+            lanes[l] = if v > lanes[l] { v } else { lanes[l] };
+        }
+    }
+    let m = tail
+        .iter()
+        .chain(&lanes)
+        .fold(0.0f64, |a, v| if v.abs() > a { v.abs() } else { a });
+    if m > 0.0 && m.is_finite() {
+        2f64.powi(-(m.log2().floor() as i32))
+    } else {
+        1.0
+    }
+}
+
+/// A complex array as (re, im) pairs, the layout `Complex` guarantees (`#[repr(C)]`).
+fn pairs(x: &[Complex<f64>]) -> &[[f64; 2]] {
+    // SAFETY: `Complex<f64>` is `#[repr(C)]` with fields `re, im`: the layout of `[f64; 2]`.
+    unsafe { std::slice::from_raw_parts(x.as_ptr().cast(), x.len()) }
+}
+
+/// [`pairs`], mutable.
+fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
+    // SAFETY: as in `pairs`; the borrow is unique.
+    unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr().cast(), x.len()) }
+}
+
+/// Two DST-I's of length n − 1 at once, by one complex FFT of n points (n even).
+struct Dst {
+    n: usize,
+    /// `sin(π j / n)`, j = 0..=n/2.
+    sines: Vec<f64>,
+    fft: Arc<dyn Fft<f64>>,
+    buf: Vec<Complex<f64>>,
+    scratch: Vec<Complex<f64>>,
+    /// Both sequences' `R_k` (the odd outputs' increments) and `I_k` (the even outputs),
+    /// k = 0..n/2.
+    steps: [Vec<f64>; 4],
+}
+
+impl Clone for Dst {
+    fn clone(&self) -> Self {
+        Dst {
+            n: self.n,
+            sines: self.sines.clone(),
+            fft: Arc::clone(&self.fft),
+            buf: self.buf.clone(),
+            scratch: self.scratch.clone(),
+            steps: self.steps.clone(),
+        }
+    }
+}
+
+impl Dst {
+    fn new(n: usize) -> Self {
+        assert!(n >= 2 && n % 2 == 0, "an even transform length");
+        let fft = FftPlanner::<f64>::new().plan_fft_inverse(n);
+        Dst {
+            n,
+            sines: (0..=n / 2)
+                .map(|j| (PI * j as f64 / n as f64).sin())
+                .collect(),
+            scratch: vec![Complex::new(0.0, 0.0); fft.get_inplace_scratch_len()],
+            fft,
+            buf: vec![Complex::new(0.0, 0.0); n],
+            steps: std::array::from_fn(|_| vec![0.0; n / 2]),
+        }
+    }
+
+    /// `out_s[k] = back_s Σ_{m=1}^{n−1} x_s[m] sin(πkm/n)` for k = 1..n−1 and `out_s[0] = 0`,
+    /// s = 0, 1 (`x_s[0]` is not read).
+    ///
+    /// With `y_j = sin(jπ/n)(x_j + x_{n−j}) + ½(x_j − x_{n−j})` and `F_k = Σ_j y_j e^{2πijk/n} =
+    /// R_k + i I_k`, the part of y symmetric in j ↔ n−j gives `R_k = S_{2k+1} − S_{2k−1}` and
+    /// the antisymmetric part `I_k = S_{2k}` (S_{−1} = −S_1). The two real sequences y share one
+    /// transform as real and imaginary parts, separated by `F_k = (Z_k + conj Z_{n−k})/2` and
+    /// `(Z_k − conj Z_{n−k})/(2i)`.
+    #[inline(always)]
+    fn pair(&mut self, x: [&[f64]; 2], out: [&mut [f64]; 2], back: [f64; 2]) {
+        let (n, h) = (self.n, self.n / 2);
+        dst_fold(x[0], x[1], &self.sines, pairs_mut(&mut self.buf));
+        self.fft
+            .process_with_scratch(&mut self.buf, &mut self.scratch);
+        let [ra, rb, ea, eb] = &mut self.steps;
+        dst_unfold(pairs(&self.buf), back, [ra, rb, ea, eb]);
+        // k = 0: F_0 is real for both (Z_n = Z_0) and S_1 = R_0/2; S_0 = 0.
+        ra[0] = 0.5 * self.buf[0].re * back[0];
+        rb[0] = 0.5 * self.buf[0].im * back[1];
+        ea[0] = 0.0;
+        eb[0] = 0.0;
+        let [oa, ob] = out;
+        let (oa, ob) = (&mut oa[..n], &mut ob[..n]);
+        let (mut sa, mut sb) = (0.0, 0.0);
+        for (k, (oa, ob)) in oa
+            .chunks_exact_mut(2)
+            .zip(ob.chunks_exact_mut(2))
+            .enumerate()
+        {
+            sa += ra[k];
+            sb += rb[k];
+            oa[0] = ea[k];
+            oa[1] = sa;
+            ob[0] = eb[k];
+            ob[1] = sb;
+        }
+        debug_assert_eq!(oa.len(), 2 * h);
+    }
+}
+
+/// A grid on [0, l] for two sine series `a_s Σ_j c_j sin(jπx/l)`, j = 1..=modes_s, s = 0, 1,
+/// with the window that links it to arbitrary points in [0, l]. Owns its FFT buffers (no
+/// allocation per call).
+///
+/// Node values live in *padded* arrays of [`len`](Self::len) values: node m, −pad ≤ m ≤ n + pad,
+/// at index `m + pad`, so a window near either end reads and writes the odd extension of the
+/// series instead of wrapping.
+pub struct SineGrid {
+    /// Grid intervals over the length.
+    n: usize,
+    /// Node spacing h = l/n (m).
+    h_m: f64,
+    /// Nodes per window (a multiple of four).
+    width: usize,
+    /// Window shape parameter β.
+    beta: f64,
+    /// Nodes beyond each end.
+    pad: usize,
+    /// Per series: `a h / ψ̂(k_j)`, j = 1..=modes.
+    scale: [Vec<f64>; 2],
+    /// `sin(π r / n)`, r = 0..2n: the node values of every mode (for the checks).
+    sines: Vec<f64>,
+    /// The padding nodes as (padded index, node r in 0..=n, sign): node m outside [0, n]
+    /// holds `sign · G_r` (odd and 2n-periodic extension).
+    mirror: Vec<(usize, usize, f64)>,
+    dst: Dst,
+    /// Work space, index 0..n: scaled mode coefficients (zero beyond the modes), folded node
+    /// forces, and the transform of the latter.
+    modal_in: [Vec<f64>; 2],
+    nodal_in: [Vec<f64>; 2],
+    modal_out: [Vec<f64>; 2],
+}
+
+impl std::fmt::Debug for SineGrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SineGrid")
+            .field("n", &self.n)
+            .field("width", &self.width)
+            .field("beta", &self.beta)
+            .field("modes", &[self.scale[0].len(), self.scale[1].len()])
+            .finish()
+    }
+}
+
+impl Clone for SineGrid {
+    fn clone(&self) -> Self {
+        SineGrid {
+            n: self.n,
+            h_m: self.h_m,
+            width: self.width,
+            beta: self.beta,
+            pad: self.pad,
+            scale: self.scale.clone(),
+            sines: self.sines.clone(),
+            mirror: self.mirror.clone(),
+            dst: self.dst.clone(),
+            modal_in: self.modal_in.clone(),
+            nodal_in: self.nodal_in.clone(),
+            modal_out: self.modal_out.clone(),
+        }
+    }
+}
+
+impl SineGrid {
+    /// A grid for two series on a beam of length `length_m`, given as (amplitude a, modes) each
+    /// (a series with 0 modes is unused). `extra_width` widens the window beyond what
+    /// [`ALIAS_TARGET`] asks (by an even number of nodes), for a caller whose check of the map
+    /// failed.
+    pub fn new(length_m: f64, series: [(f64, usize); 2], extra_width: usize) -> Self {
+        let modes = series[0].1.max(series[1].1).max(1);
+        // An even n (the DSTs take an FFT of n points).
+        let least = ((MIN_OVERSAMPLING * modes as f64).ceil() as usize).max(modes + 1);
+        let n = 2 * smooth_length(least.div_ceil(2));
+        let sigma = n as f64 / modes as f64;
+        let decay = PI * (1.0 - 1.0 / sigma).sqrt();
+        let base = (ALIAS_TARGET.recip().ln() / decay).ceil() as usize;
+        // A multiple of four nodes: the point windows are read four lanes at a time.
+        let width = (base + extra_width).div_ceil(4) * 4;
+        // FINUFFT's shape parameter for oversampling σ ≠ 2.
+        let beta = 0.97 * PI * width as f64 * (1.0 - 0.5 / sigma);
+        Self::with_shape(length_m, series, n, width, beta)
+    }
+
+    /// The grid of `n` intervals with a window of `width` nodes and shape `beta`.
+    fn with_shape(
+        length_m: f64,
+        series: [(f64, usize); 2],
+        n: usize,
+        width: usize,
+        beta: f64,
+    ) -> Self {
+        let h_m = length_m / n as f64;
+        let half_m = 0.5 * width as f64 * h_m;
+        let (nodes, weights) = gauss_legendre(TRANSFORM_NODES);
+        // ψ̂(k) = ∫ ψ(x) cos(kx) dx over |x| ≤ wh/2, with z = sin θ.
+        let psi_hat = |k: f64| {
+            let s: f64 = nodes
+                .iter()
+                .zip(&weights)
+                .map(|(t, w)| {
+                    let th = 0.5 * PI * t;
+                    let (s, c) = th.sin_cos();
+                    w * (beta * (c - 1.0)).exp() * (k * half_m * s).cos() * c
+                })
+                .sum();
+            s * 0.5 * PI * half_m
+        };
+        let scale = series.map(|(a, count)| {
+            (1..=count)
+                .map(|j| a * h_m / psi_hat(j as f64 * PI / length_m))
+                .collect()
+        });
+        let pad = width / 2 + 1;
+        let two_n = 2 * n as i64;
+        let mirror = (0..pad)
+            .chain(pad + n + 1..pad + n + 1 + pad)
+            .map(|p| {
+                let r = (p as i64 - pad as i64).rem_euclid(two_n);
+                if r <= n as i64 {
+                    (p, r as usize, 1.0)
+                } else {
+                    (p, (two_n - r) as usize, -1.0)
+                }
+            })
+            .collect();
+        SineGrid {
+            n,
+            h_m,
+            width,
+            beta,
+            pad,
+            mirror,
+            scale,
+            sines: (0..2 * n)
+                .map(|r| (PI * r as f64 / n as f64).sin())
+                .collect(),
+            dst: Dst::new(n),
+            modal_in: [vec![0.0; n], vec![0.0; n]],
+            nodal_in: [vec![0.0; n], vec![0.0; n]],
+            modal_out: [vec![0.0; n], vec![0.0; n]],
+        }
+    }
+
+    /// Length of a padded node array: the nodes −pad..=n+pad and eight more (always zero) that
+    /// let a band round its span up to a multiple of eight.
+    pub fn len(&self) -> usize {
+        self.n + 1 + 2 * self.pad + 8
+    }
+
+    /// Whether the grid has no nodes (never: it has at least two intervals).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Nodes per window.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Grid intervals n over the length (also the FFT's length).
+    pub fn intervals(&self) -> usize {
+        self.n
+    }
+
+    /// The window at `x_m` (clamped to [0, l]): writes `ψ(x − x_m)` for the [`width`](Self::width)
+    /// nodes it covers into `weights` and returns the padded index of the first.
+    pub fn window(&self, x_m: f64, weights: &mut [f64]) -> usize {
+        let t = (x_m / self.h_m).clamp(0.0, self.n as f64);
+        let half = (self.width / 2) as f64;
+        let first = t.floor() as i64 - (self.width / 2) as i64 + 1;
+        for (q, w) in weights[..self.width].iter_mut().enumerate() {
+            let z = (t - (first + q as i64) as f64) / half;
+            let r = 1.0 - z * z;
+            *w = if r > 0.0 {
+                (self.beta * (r.sqrt() - 1.0)).exp()
+            } else {
+                0.0
+            };
+        }
+        (first + self.pad as i64) as usize
+    }
+
+    /// Node values of both series: `g[s][m + pad] = Σ_j c[s][j−1] (a_s h/ψ̂(k_j)) sin(k_j x_m)`
+    /// (one FFT). A series may be given fewer coefficients than its modes (the rest are zero).
+    pub fn node_values(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.node_values_body(c, g),
+        )
+    }
+
+    #[inline(always)]
+    fn node_values_body(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
+        let (n, pad) = (self.n, self.pad);
+        let e = c.map(unit_scale);
+        // The coefficients, scaled, at 1..=modes of `modal_in`; the rest stay zero.
+        for (s, x) in self.modal_in.iter_mut().enumerate() {
+            let count = self.scale[s].len();
+            x[1 + c[s].len().min(count)..=count]
+                .iter_mut()
+                .for_each(|v| *v = 0.0);
+            for (v, (ck, sk)) in x[1..].iter_mut().zip(c[s].iter().zip(&self.scale[s])) {
+                *v = ck * e[s] * sk;
+            }
+        }
+        let [g0, g1] = g;
+        let [x0, x1] = &self.modal_in;
+        self.dst.pair(
+            [x0, x1],
+            [&mut g0[pad..pad + n], &mut g1[pad..pad + n]],
+            e.map(|x| 1.0 / x),
+        );
+        for g in [g0, g1] {
+            g[pad + n] = 0.0;
+            // Odd, 2n-periodic extension beyond both ends.
+            for &(p, r, sign) in &self.mirror {
+                g[p] = sign * g[pad + r];
+            }
+        }
+    }
+
+    /// The transpose of [`node_values`](Self::node_values): `y[s][j−1] += (a_s h/ψ̂(k_j)) Σ_m
+    /// acc[s][m + pad] sin(k_j x_m)` over every padded node (one FFT).
+    pub fn project_add(&mut self, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.project_add_body(acc, y),
+        )
+    }
+
+    #[inline(always)]
+    fn project_add_body(&mut self, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
+        let (n, pad) = (self.n, self.pad);
+        let e = acc.map(unit_scale);
+        for (s, x) in self.nodal_in.iter_mut().enumerate() {
+            for (v, a) in x.iter_mut().zip(&acc[s][pad..pad + n]) {
+                *v = a * e[s];
+            }
+            // Fold the padding onto the nodes it mirrors; nodes 0 and n carry sin = 0.
+            for &(p, r, sign) in &self.mirror {
+                if r != 0 && r != n {
+                    x[r] += sign * e[s] * acc[s][p];
+                }
+            }
+        }
+        let [x0, x1] = &self.nodal_in;
+        let [o0, o1] = &mut self.modal_out;
+        self.dst.pair([x0, x1], [o0, o1], e.map(|x| 1.0 / x));
+        for (s, y) in y.into_iter().enumerate() {
+            for (yj, (sj, x)) in y
+                .iter_mut()
+                .zip(self.scale[s].iter().zip(&self.modal_out[s][1..]))
+            {
+                *yj += sj * x;
+            }
+        }
+    }
+
+    /// The mode coefficients that node weights `weights` (from padded index `first`) stand
+    /// for in series `s`: `out[j−1] = (a_s h/ψ̂(k_j)) Σ_q weights[q] sin(k_j x_{first+q−pad})`,
+    /// straight from the definition. A point's window gives `≈ a_s sin(k_j x)`; callers compare
+    /// it with the exact sums to check a map once, when they build it.
+    pub fn represented_row(&self, s: usize, first: usize, weights: &[f64], out: &mut [f64]) {
+        let two_n = 2 * self.n;
+        let len = self.scale[s].len().min(out.len());
+        let out = &mut out[..len];
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for (q, w) in weights.iter().enumerate() {
+            // Node m's value in mode j is sin(πjm/n) = sines[(j m) mod 2n]: step by m.
+            let m = (first + q) as i64 - self.pad as i64;
+            let step = m.rem_euclid(two_n as i64) as usize;
+            let mut r = 0;
+            for o in out.iter_mut() {
+                r += step;
+                if r >= two_n {
+                    r -= two_n;
+                }
+                *o += w * self.sines[r];
+            }
+        }
+        for (o, sj) in out.iter_mut().zip(&self.scale[s]) {
+            *o *= sj;
+        }
+    }
+}
+
+/// Rows that couple to a [`SineGrid`] over a stretch of nodes: a slab's modes over the mortar
+/// under it, or a few consecutive fasteners. Row r of band b is `Σ_p coeff_pr ψ(x_p − x_m)`
+/// over the band's points p. Bands span a multiple of eight nodes (zeros beyond the windows),
+/// the stride of the row kernel ([`rows`]).
+#[derive(Debug, Clone, Default)]
+pub struct GridRows {
+    bands: Vec<Band>,
+}
+
+#[derive(Debug, Clone)]
+struct Band {
+    /// First row (coordinate index relative to the caller's row vector) and row count.
+    row0: usize,
+    rows: usize,
+    /// Padded index of the first node and the band's node count.
+    first: usize,
+    len: usize,
+    /// Rows × len, row-major.
+    data: Vec<f64>,
+}
+
+impl GridRows {
+    /// One row per point (coefficient 1: the series' value at the point), `per_band`
+    /// consecutive points to a band. The points must be in increasing order.
+    pub fn points(grid: &SineGrid, xs_m: &[f64], per_band: usize) -> Self {
+        let mut out = GridRows::default();
+        let mut w = vec![0.0; grid.width()];
+        for (c, chunk) in xs_m.chunks(per_band.max(1)).enumerate() {
+            let (lo, hi) = (chunk[0], chunk[chunk.len() - 1]);
+            let b = out.add_band(grid, c * per_band, chunk.len(), lo, hi);
+            let mut unit = vec![0.0; chunk.len()];
+            for (r, &x) in chunk.iter().enumerate() {
+                unit.iter_mut().for_each(|u| *u = 0.0);
+                unit[r] = 1.0;
+                out.add_point(grid, b, x, &unit, &mut w);
+            }
+        }
+        out
+    }
+
+    /// A band of `rows` rows from `row0` whose points all lie in [x_lo, x_hi] (m); returns
+    /// its index for [`add_point`](Self::add_point).
+    pub fn add_band(
+        &mut self,
+        grid: &SineGrid,
+        row0: usize,
+        rows: usize,
+        x_lo: f64,
+        x_hi: f64,
+    ) -> usize {
+        let mut w = vec![0.0; grid.width()];
+        let first = grid.window(x_lo, &mut w);
+        let len = (grid.window(x_hi, &mut w) + grid.width() - first).div_ceil(8) * 8;
+        assert!(
+            first + len <= grid.len(),
+            "a band ends within the grid's slack"
+        );
+        self.bands.push(Band {
+            row0,
+            rows,
+            first,
+            len,
+            data: vec![0.0; rows * len],
+        });
+        self.bands.len() - 1
+    }
+
+    /// Adds `coeffs[r] ψ(x − x_m)` to row r of band `b` (a point of the band at `x_m`).
+    pub fn add_point(
+        &mut self,
+        grid: &SineGrid,
+        b: usize,
+        x_m: f64,
+        coeffs: &[f64],
+        w: &mut [f64],
+    ) {
+        let first = grid.window(x_m, w);
+        let band = &mut self.bands[b];
+        let off = first - band.first;
+        for (r, c) in coeffs.iter().enumerate().take(band.rows) {
+            let row = &mut band.data[r * band.len + off..r * band.len + off + grid.width()];
+            for (x, wq) in row.iter_mut().zip(&w[..grid.width()]) {
+                *x += c * wq;
+            }
+        }
+    }
+
+    /// Every row as (row index, padded first node, weights).
+    pub fn rows(&self) -> impl Iterator<Item = (usize, usize, &[f64])> + '_ {
+        self.bands.iter().flat_map(|b| {
+            (0..b.rows).map(move |r| (b.row0 + r, b.first, &b.data[r * b.len..(r + 1) * b.len]))
+        })
+    }
+
+    /// `y_rows[row] += Σ_m W[row, m] g[m]` and `acc[m] += Σ_row W[row, m] x_rows[row]` in one
+    /// pass over the rows, four at a time (see [`rows`]). Inlined into the caller's
+    /// [`wide`](crate::kernels::wide) build.
+    #[inline(always)]
+    pub fn sweep(&self, g: &[f64], y_rows: &mut [f64], x_rows: &[f64], acc: &mut [f64]) {
+        self.pass::<true, true>(g, y_rows, x_rows, acc);
+    }
+
+    /// `y_rows[row] += Σ_m W[row, m] g[m]` (the points' values from the nodes).
+    #[inline(always)]
+    pub fn mul_add(&self, g: &[f64], y_rows: &mut [f64]) {
+        self.pass::<true, false>(g, y_rows, &[], &mut []);
+    }
+
+    /// `acc[m] += Σ_row W[row, m] x_rows[row]` (the points' forces onto the nodes).
+    #[inline(always)]
+    pub fn mul_t_add(&self, x_rows: &[f64], acc: &mut [f64]) {
+        self.pass::<false, true>(&[], &mut [], x_rows, acc);
+    }
+
+    #[inline(always)]
+    fn pass<const DOT: bool, const AXPY: bool>(
+        &self,
+        g: &[f64],
+        y_rows: &mut [f64],
+        x_rows: &[f64],
+        acc: &mut [f64],
+    ) {
+        for b in &self.bands {
+            let span = b.first..b.first + b.len;
+            let gb = if DOT { &g[span.clone()] } else { &[][..] };
+            let ab = if AXPY { &mut acc[span] } else { &mut [][..] };
+            let row = |r: usize| &b.data[r * b.len..(r + 1) * b.len];
+            let alpha = |i: usize| if AXPY { x_rows[i] } else { 0.0 };
+            let mut r = 0;
+            while r < b.rows {
+                let left = b.rows - r;
+                let i = b.row0 + r;
+                let d: &[f64] = if left >= 4 {
+                    &rows::<4, DOT, AXPY>(
+                        std::array::from_fn(|q| row(r + q)),
+                        gb,
+                        std::array::from_fn(|q| alpha(i + q)),
+                        ab,
+                    )
+                } else if left >= 2 {
+                    &rows::<2, DOT, AXPY>(
+                        std::array::from_fn(|q| row(r + q)),
+                        gb,
+                        std::array::from_fn(|q| alpha(i + q)),
+                        ab,
+                    )
+                } else {
+                    &rows::<1, DOT, AXPY>([row(r)], gb, [alpha(i)], ab)
+                };
+                if DOT {
+                    for (y, v) in y_rows[i..].iter_mut().zip(d) {
+                        *y += v;
+                    }
+                }
+                r += d.len();
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Exact `a sin(jπx/l)`, j = 1..=modes.
+    fn exact(modes: usize, l: f64, a: f64, x: f64) -> Vec<f64> {
+        (1..=modes)
+            .map(|j| a * (j as f64 * PI * x / l).sin())
+            .collect()
+    }
+
+    /// Points spread over the whole beam, ends included.
+    fn points(l: f64, count: usize) -> Vec<f64> {
+        (0..count)
+            .map(|i| l * ((i as f64 * 0.618_033_988_75).fract()))
+            .chain([0.0, l, 1e-9 * l, l * (1.0 - 1e-9)])
+            .collect()
+    }
+
+    /// Each point's window stands for the point's exact mode values `a sin(jπx/l)`, for mode
+    /// counts from 1 to 400 and points at and next to both ends. The bound 5e-11 of the
+    /// amplitude is the aliasing target (2e-13) times the window's rounding amplification
+    /// `ψ̂(0)/ψ̂(k_max)` (~7e3 at σ = 1.28), with a factor 3 of margin over the 1.5e-11
+    /// measured; it is four decades above what a misplaced node or a wrong ψ̂ gives (≥ 1e-6).
+    #[test]
+    fn windows_represent_exact_mode_values() {
+        let mut worst = 0.0f64;
+        for &(modes, l) in &[
+            (200usize, 100.0),
+            (1, 5.0),
+            (7, 10.0),
+            (50, 30.0),
+            (400, 400.0),
+        ] {
+            let (a0, a1) = (0.37, 1.9);
+            let g = SineGrid::new(l, [(a0, modes), (a1, modes / 2)], 0);
+            let mut w = vec![0.0; g.width()];
+            let mut row = vec![0.0; modes];
+            for x in points(l, 97) {
+                let first = g.window(x, &mut w);
+                for (s, a, count) in [(0, a0, modes), (1, a1, modes / 2)] {
+                    g.represented_row(s, first, &w, &mut row[..count]);
+                    for (p, q) in row[..count].iter().zip(exact(count, l, a, x)) {
+                        worst = worst.max((p - q).abs() / a);
+                    }
+                }
+            }
+        }
+        eprintln!("largest window error: {worst:e} of the amplitude");
+        assert!(worst <= 5e-11, "window error {worst:e}");
+    }
+
+    /// The FFT paths equal the direct sums: `mul_add` after `node_values` gives Σ_j c_j a sin(k_j x)
+    /// at each point, and `project_add` after `mul_t_add` gives Σ_i f_i a sin(k_j x_i), both
+    /// series at once and with inputs 1e8 apart (the rail's k·z against the support's z, which
+    /// share one FFT). Measured 6e-13 of Σ|c|·a; the bound 5e-12 leaves a decade of margin and
+    /// is still far below what a wrong sign, node or scale gives (≥ 1e-4).
+    #[test]
+    fn fft_paths_match_direct_sums() {
+        let mut worst = 0.0f64;
+        for &(m0, m1, l) in &[(200usize, 200usize, 100.0), (200, 0, 100.0), (13, 40, 12.0)] {
+            let (a0, a1) = (0.37, 2.1);
+            let mut g = SineGrid::new(l, [(a0, m0), (a1, m1)], 0);
+            let mut xs = points(l, 154);
+            xs.sort_by(f64::total_cmp);
+            let pts = GridRows::points(&g, &xs, 8);
+            let c0: Vec<f64> = (0..m0).map(|k| 1e8 * ((k * 7 + 3) as f64).sin()).collect();
+            let c1: Vec<f64> = (0..m1).map(|k| ((k * 5 + 2) as f64).cos()).collect();
+            let (mut g0, mut g1) = (vec![0.0; g.len()], vec![0.0; g.len()]);
+            g.node_values([&c0, &c1], [&mut g0, &mut g1]);
+            let (mut z0, mut z1) = (vec![0.0; xs.len()], vec![0.0; xs.len()]);
+            pts.mul_add(&g0, &mut z0);
+            pts.mul_add(&g1, &mut z1);
+            let scale = |a: f64, c: &[f64]| a * c.iter().map(|x| x.abs()).sum::<f64>();
+            for (i, &x) in xs.iter().enumerate() {
+                for (z, c, a, m) in [(z0[i], &c0, a0, m0), (z1[i], &c1, a1, m1)] {
+                    let d: f64 = exact(m, l, a, x).iter().zip(c).map(|(p, q)| p * q).sum();
+                    if m > 0 {
+                        worst = worst.max((z - d).abs() / scale(a, c));
+                    }
+                }
+            }
+            let f0: Vec<f64> = (0..xs.len())
+                .map(|i| 1e8 * ((i * 3 + 1) as f64).cos())
+                .collect();
+            let f1: Vec<f64> = (0..xs.len()).map(|i| ((i * 11 + 4) as f64).sin()).collect();
+            let (mut acc0, mut acc1) = (vec![0.0; g.len()], vec![0.0; g.len()]);
+            pts.mul_t_add(&f0, &mut acc0);
+            pts.mul_t_add(&f1, &mut acc1);
+            let (mut y0, mut y1) = (vec![1.0; m0], vec![-1.0; m1]);
+            g.project_add([&acc0, &acc1], [&mut y0, &mut y1]);
+            for (y, f, a, m, base) in [(&y0, &f0, a0, m0, 1.0), (&y1, &f1, a1, m1, -1.0)] {
+                let mut direct = vec![base; m];
+                for (fi, &x) in f.iter().zip(&xs) {
+                    for (d, e) in direct.iter_mut().zip(exact(m, l, a, x)) {
+                        *d += fi * e;
+                    }
+                }
+                for (p, q) in y.iter().zip(&direct) {
+                    worst = worst.max((p - q).abs() / scale(a, f));
+                }
+            }
+        }
+        eprintln!("largest FFT-path error: {worst:e} of the inputs' scale");
+        assert!(worst <= 5e-12, "FFT-path error {worst:e}");
+    }
+
+    /// A band sweep equals its rows' dot products and transposed sums computed plainly.
+    #[test]
+    fn band_sweep_matches_plain_sums() {
+        let g = SineGrid::new(20.0, [(1.0, 30), (1.0, 30)], 0);
+        let mut bands = GridRows::default();
+        let mut w = vec![0.0; g.width()];
+        for (b0, (lo, hi)) in [(0usize, (0.0, 6.45)), (7, (6.45, 12.9)), (14, (12.9, 20.0))] {
+            let b = bands.add_band(&g, b0, 7, lo, hi);
+            for p in 0..40 {
+                let x = lo + (hi - lo) * (p as f64 + 0.5) / 40.0;
+                let coeffs: Vec<f64> = (0..7).map(|r| ((r * 3 + p) as f64).sin()).collect();
+                bands.add_point(&g, b, x, &coeffs, &mut w);
+            }
+        }
+        let gv: Vec<f64> = (0..g.len()).map(|m| (m as f64 * 0.3).cos()).collect();
+        let x_rows: Vec<f64> = (0..21).map(|r| (r as f64 * 0.7).sin()).collect();
+        let (mut y, mut acc) = (vec![0.5; 21], vec![0.25; g.len()]);
+        bands.sweep(&gv, &mut y, &x_rows, &mut acc);
+        let (mut y_ref, mut acc_ref) = (vec![0.5; 21], vec![0.25; g.len()]);
+        for (r, first, row) in bands.rows() {
+            for (q, v) in row.iter().enumerate() {
+                y_ref[r] += v * gv[first + q];
+                acc_ref[first + q] += v * x_rows[r];
+            }
+        }
+        for (a, b) in y.iter().zip(&y_ref).chain(acc.iter().zip(&acc_ref)) {
+            assert!((a - b).abs() <= 1e-13 * (1.0 + b.abs()));
+        }
+    }
+
+    #[test]
+    fn smooth_lengths() {
+        assert_eq!(smooth_length(250), 256);
+        assert_eq!(smooth_length(1), 1);
+        assert_eq!(smooth_length(5), 6);
+        assert_eq!(smooth_length(513), 576);
+    }
+}
