@@ -343,23 +343,18 @@ unsafe fn dst_unfold_avx(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4])
             let (re, im) = load(k);
             let (rc, ic) = load(n - k - 3);
             let (rc, ic) = (rev(rc), rev(ic));
-            let st = |o: &mut [f64], v: __m256d| _mm256_storeu_pd(o.as_mut_ptr().add(k), v);
-            st(
-                ra,
+            let values = [
                 _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(re, rc)), b0),
-            );
-            st(
-                rb,
                 _mm256_mul_pd(_mm256_mul_pd(half, _mm256_add_pd(im, ic)), b1),
-            );
-            st(
-                ea,
                 _mm256_mul_pd(_mm256_mul_pd(half, _mm256_sub_pd(im, ic)), b0),
-            );
-            st(
-                eb,
                 _mm256_mul_pd(_mm256_mul_pd(half, _mm256_sub_pd(rc, re)), b1),
-            );
+            ];
+            for (o, v) in [&mut *ra, &mut *rb, &mut *ea, &mut *eb]
+                .into_iter()
+                .zip(values)
+            {
+                _mm256_storeu_pd(o.as_mut_ptr().add(k), v);
+            }
         }
         k += 4;
     }
@@ -521,6 +516,47 @@ pub fn rows<const R: usize, const DOT: bool, const AXPY: bool>(
         }
     }
     rows_portable::<R, DOT, AXPY>(rows, x, alpha, y, n)
+}
+
+/// Rows `0..count` of a block (`row(r)`, all of one length) through [`rows`], four, two or one
+/// at a time: `y_rows[r] += row(r) · x` (`DOT`) and `y += Σ_r alpha[r] row(r)` (`AXPY`).
+#[inline(always)]
+pub fn row_block<'a, const DOT: bool, const AXPY: bool>(
+    count: usize,
+    row: impl Fn(usize) -> &'a [f64],
+    x: &[f64],
+    alpha: &[f64],
+    y: &mut [f64],
+    y_rows: &mut [f64],
+) {
+    let a = |r: usize| if AXPY { alpha[r] } else { 0.0 };
+    let mut r = 0;
+    while r < count {
+        let left = count - r;
+        let d: &[f64] = if left >= 4 {
+            &rows::<4, DOT, AXPY>(
+                std::array::from_fn(|q| row(r + q)),
+                x,
+                std::array::from_fn(|q| a(r + q)),
+                y,
+            )
+        } else if left >= 2 {
+            &rows::<2, DOT, AXPY>(
+                std::array::from_fn(|q| row(r + q)),
+                x,
+                std::array::from_fn(|q| a(r + q)),
+                y,
+            )
+        } else {
+            &rows::<1, DOT, AXPY>([row(r)], x, [a(r)], y)
+        };
+        if DOT {
+            for (yr, v) in y_rows[r..].iter_mut().zip(d) {
+                *yr += v;
+            }
+        }
+        r += d.len();
+    }
 }
 
 #[allow(clippy::needless_range_loop)] // indices run over rows and lanes together

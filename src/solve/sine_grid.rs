@@ -34,7 +34,7 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
-use crate::kernels::{dst_fold, dst_unfold, rows};
+use crate::kernels::{dst_fold, dst_unfold, row_block};
 use crate::model::mortar::gauss_legendre;
 
 /// Smallest oversampling `n / modes`: the grid's FFT stays short (512 points for 200 modes)
@@ -478,7 +478,7 @@ impl SineGrid {
 /// Rows that couple to a [`SineGrid`] over a stretch of nodes: a slab's modes over the mortar
 /// under it, or a few consecutive fasteners. Row r of band b is `Σ_p coeff_pr ψ(x_p − x_m)`
 /// over the band's points p. Bands span a multiple of eight nodes (zeros beyond the windows),
-/// the stride of the row kernel ([`rows`]).
+/// the stride of the row kernel ([`row_block`]).
 #[derive(Debug, Clone, Default)]
 pub struct GridRows {
     bands: Vec<Band>,
@@ -570,7 +570,7 @@ impl GridRows {
     }
 
     /// `y_rows[row] += Σ_m W[row, m] g[m]` and `acc[m] += Σ_row W[row, m] x_rows[row]` in one
-    /// pass over the rows, four at a time (see [`rows`]). Inlined into the caller's
+    /// pass over the rows, four at a time (see [`row_block`]). Inlined into the caller's
     /// [`wide`](crate::kernels::wide) build.
     #[inline(always)]
     pub fn sweep(&self, g: &[f64], y_rows: &mut [f64], x_rows: &[f64], acc: &mut [f64]) {
@@ -601,36 +601,20 @@ impl GridRows {
             let span = b.first..b.first + b.len;
             let gb = if DOT { &g[span.clone()] } else { &[][..] };
             let ab = if AXPY { &mut acc[span] } else { &mut [][..] };
-            let row = |r: usize| &b.data[r * b.len..(r + 1) * b.len];
-            let alpha = |i: usize| if AXPY { x_rows[i] } else { 0.0 };
-            let mut r = 0;
-            while r < b.rows {
-                let left = b.rows - r;
-                let i = b.row0 + r;
-                let d: &[f64] = if left >= 4 {
-                    &rows::<4, DOT, AXPY>(
-                        std::array::from_fn(|q| row(r + q)),
-                        gb,
-                        std::array::from_fn(|q| alpha(i + q)),
-                        ab,
-                    )
-                } else if left >= 2 {
-                    &rows::<2, DOT, AXPY>(
-                        std::array::from_fn(|q| row(r + q)),
-                        gb,
-                        std::array::from_fn(|q| alpha(i + q)),
-                        ab,
-                    )
-                } else {
-                    &rows::<1, DOT, AXPY>([row(r)], gb, [alpha(i)], ab)
-                };
-                if DOT {
-                    for (y, v) in y_rows[i..].iter_mut().zip(d) {
-                        *y += v;
-                    }
-                }
-                r += d.len();
-            }
+            let xb = if AXPY { &x_rows[b.row0..] } else { &[][..] };
+            let yb = if DOT {
+                &mut y_rows[b.row0..]
+            } else {
+                &mut [][..]
+            };
+            row_block::<DOT, AXPY>(
+                b.rows,
+                |r| &b.data[r * b.len..(r + 1) * b.len],
+                gb,
+                xb,
+                ab,
+                yb,
+            );
         }
     }
 }

@@ -26,7 +26,7 @@ use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
 use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
-use crate::kernels::{axpy, dot, rows};
+use crate::kernels::{axpy, dot, row_block};
 
 use crate::model::track::TrackModel;
 use crate::params::{MortarModel, TrackOperator};
@@ -54,20 +54,6 @@ impl Block {
         &self.data[i * self.cols..(i + 1) * self.cols]
     }
 
-    /// Rows `i..i+R` in one pass (see [`rows`]): returns their dot products with `x` (`DOT`)
-    /// and adds `Σ_r alpha_r row_r` to `y` (`AXPY`).
-    fn group<const R: usize, const DOT: bool, const AXPY: bool>(
-        &self,
-        i: usize,
-        x: &[f64],
-        alpha: &[f64],
-        y: &mut [f64],
-    ) -> [f64; R] {
-        let rs: [&[f64]; R] = std::array::from_fn(|r| self.row(i + r));
-        let a: [f64; R] = std::array::from_fn(|r| if AXPY { alpha[r] } else { 0.0 });
-        rows::<R, DOT, AXPY>(rs, x, a, y)
-    }
-
     /// `y_rows += B x_cols` (`DOT`) and `y_cols += Bᵀ x_rows` (`AXPY`) in one pass over B,
     /// four rows at a time.
     fn sweep<const DOT: bool, const AXPY: bool>(
@@ -77,24 +63,7 @@ impl Block {
         x_rows: &[f64],
         y_cols: &mut [f64],
     ) {
-        let mut i = 0;
-        while i < self.rows {
-            let left = self.rows - i;
-            let a = if AXPY { &x_rows[i..] } else { &[][..] };
-            let d: &[f64] = if left >= 4 {
-                &self.group::<4, DOT, AXPY>(i, x_cols, a, y_cols)
-            } else if left >= 2 {
-                &self.group::<2, DOT, AXPY>(i, x_cols, a, y_cols)
-            } else {
-                &self.group::<1, DOT, AXPY>(i, x_cols, a, y_cols)
-            };
-            if DOT {
-                for (yr, dr) in y_rows[i..].iter_mut().zip(d) {
-                    *yr += dr;
-                }
-            }
-            i += d.len();
-        }
+        row_block::<DOT, AXPY>(self.rows, |r| self.row(r), x_cols, x_rows, y_cols, y_rows);
     }
 
     /// `y += B x`.
