@@ -57,6 +57,9 @@ pub struct Prepared {
     pub observation_points: Vec<(String, f64)>,
     /// Static state at t = 0.
     pub static_state: StaticState,
+    /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator`; each
+    /// run works on its own copy (its buffers change every step).
+    pub forces: TrackForces,
 }
 
 /// A recorded time history.
@@ -461,6 +464,7 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
             format!("the run would take {n_steps} steps; shorten it or raise the time step"),
         ));
     }
+    let forces = TrackForces::new(p.run.track_operator, &asm.track);
     Ok(Prepared {
         params: p.clone(),
         speed_m_s: speed,
@@ -477,6 +481,7 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
         front_start_m: front_start,
         observation_points: p.observation_points(),
         static_state: asm.static_state,
+        forces,
     })
 }
 
@@ -527,7 +532,7 @@ impl Prepared {
         let track = &self.track;
         let nr = track.rail.count;
         let nt = track.dof();
-        let mut forces_op = TrackForces::new(self.params.run.track_operator, track);
+        let mut forces_op = self.forces.clone();
         let inv_mass: Vec<f64> = track.mass.iter().map(|m| 1.0 / m).collect();
         let mut scratch = vec![0.0; 2 * nt];
         let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));

@@ -345,17 +345,39 @@ impl StructuredTrack {
                 return rows;
             }
             let mut w = vec![0.0; grid.width()];
-            for (s, points) in t.slabs.iter().zip(&t.mortar_points) {
+            // Slab mode values at the points, kept while consecutive slabs share the layout
+            // (slab length, mode count, point offsets: every full slab), as in the assembly.
+            let mut cached: Option<(usize, Vec<f64>)> = None;
+            for (si, (s, points)) in t.slabs.iter().zip(&t.mortar_points).enumerate() {
                 let (Some(lo), Some(hi)) = (points.first(), points.last()) else {
                     continue;
                 };
                 let ns = s.modes.count();
+                let same_layout = |c: usize| {
+                    let (a, b) = (&t.slabs[c].modes, &s.modes);
+                    a.length_m.to_bits() == b.length_m.to_bits()
+                        && a.count() == ns
+                        && t.mortar_points[c].len() == points.len()
+                        && t.mortar_points[c]
+                            .iter()
+                            .zip(points)
+                            .all(|(p, q)| p.offset_m.to_bits() == q.offset_m.to_bits())
+                };
+                if !cached.as_ref().is_some_and(|(c, _)| same_layout(*c)) {
+                    let mut values = vec![0.0; ns * points.len()];
+                    for (p, v) in points.iter().zip(values.chunks_mut(ns)) {
+                        s.modes.eval_into(p.offset_m, v);
+                    }
+                    cached = Some((si, values));
+                }
+                let values = &cached.as_ref().expect("filled above").1;
                 let band = rows.add_band(&grid, s.dof0 - nr, ns, lo.x_m, hi.x_m);
                 let mut phi = vec![0.0; ns];
-                for p in points {
-                    s.modes.eval_into(p.offset_m, &mut phi);
+                for (p, v) in points.iter().zip(values.chunks(ns)) {
                     let kp = weight(p);
-                    phi.iter_mut().for_each(|v| *v *= -kp);
+                    for (f, x) in phi.iter_mut().zip(v) {
+                        *f = -kp * x;
+                    }
                     rows.add_point(&grid, band, p.x_m, &phi, &mut w);
                 }
             }
@@ -464,22 +486,29 @@ impl StructuredTrack {
         let (n, nr, sd, nsup) = (self.n, self.nr, self.support_dof0, self.nsup);
         let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
         // Diagonal terms of rail and support (bending, subgrade).
-        for i in 0..nr {
-            out[i] = self.rail_k_diag[i] * u[i] + self.rail_c_diag[i] * v[i];
-        }
+        let diag = |k: &[f64], c: &[f64], u: &[f64], v: &[f64], out: &mut [f64]| {
+            for (o, ((k, c), (u, v))) in out.iter_mut().zip(k.iter().zip(c).zip(u.iter().zip(v))) {
+                *o = k * u + c * v;
+            }
+        };
+        diag(&self.rail_k_diag, &self.rail_c_diag, u, v, &mut out[..nr]);
         out[nr..sd].iter_mut().for_each(|x| *x = 0.0);
         let (uf, vf) = (&u[sd..], &v[sd..]);
-        for j in 0..nsup {
-            out[sd + j] = self.sup_k_diag[j] * uf[j] + self.sup_c_diag[j] * vf[j];
-        }
+        diag(&self.sup_k_diag, &self.sup_c_diag, uf, vf, &mut out[sd..]);
         // Fastener combination k z + c ż of rail and slabs; the support's mortar input
         // (u + α u̇ where the mortar damping is proportional, else u, with u̇ on its own).
-        for i in 0..sd {
-            comb[i] = self.kf * u[i] + self.cf * v[i];
+        let (kf, cf) = (self.kf, self.cf);
+        for (c, (u, v)) in comb[..sd].iter_mut().zip(u.iter().zip(v)) {
+            *c = kf * u + cf * v;
         }
         let alpha = self.mortar_alpha;
-        for j in 0..nsup {
-            comb2[j] = uf[j] + alpha.map_or(0.0, |a| a * vf[j]);
+        match alpha {
+            Some(a) => {
+                for (c, (u, v)) in comb2[..nsup].iter_mut().zip(uf.iter().zip(vf)) {
+                    *c = u + a * v;
+                }
+            }
+            None => comb2[..nsup].copy_from_slice(uf),
         }
         let [g_rail, g_sup, g_sup_v] = &mut self.nodes;
         self.grid
@@ -504,8 +533,13 @@ impl StructuredTrack {
         if nsup > 0 {
             let (us, vs) = (&u[nr..sd], &v[nr..sd]);
             let (os, xs) = (&mut out[nr..sd], &mut comb[..sd - nr]);
-            for (x, (ui, vi)) in xs.iter_mut().zip(us.iter().zip(vs)) {
-                *x = ui + alpha.map_or(0.0, |a| a * vi);
+            match alpha {
+                Some(a) => {
+                    for (x, (ui, vi)) in xs.iter_mut().zip(us.iter().zip(vs)) {
+                        *x = ui + a * vi;
+                    }
+                }
+                None => xs.copy_from_slice(us),
             }
             self.mortar_k.sweep(g_sup, os, xs, acc_sup);
             if let Some(c) = &self.mortar_c {
