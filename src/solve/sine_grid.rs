@@ -29,7 +29,7 @@
 //! sums once, when it is built ([`SineGrid::represented_row`]).
 
 use std::f64::consts::PI;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
@@ -107,6 +107,17 @@ fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
     unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr().cast(), x.len()) }
 }
 
+/// rustfft's plan of an inverse FFT of n points, from one planner per process: planning costs
+/// about 2 ms, and every run of a campaign asks for the same length.
+fn planned_inverse_fft(n: usize) -> Arc<dyn Fft<f64>> {
+    static PLANNER: OnceLock<Mutex<FftPlanner<f64>>> = OnceLock::new();
+    PLANNER
+        .get_or_init(|| Mutex::new(FftPlanner::new()))
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .plan_fft_inverse(n)
+}
+
 /// Two DST-I's of length n − 1 at once, by one complex FFT of n points (n even).
 struct Dst {
     n: usize,
@@ -136,7 +147,7 @@ impl Clone for Dst {
 impl Dst {
     fn new(n: usize) -> Self {
         assert!(n >= 2 && n % 2 == 0, "an even transform length");
-        let fft = FftPlanner::<f64>::new().plan_fft_inverse(n);
+        let fft = planned_inverse_fft(n);
         Dst {
             n,
             sines: (0..=n / 2)
@@ -553,11 +564,11 @@ impl GridRows {
     ) {
         let first = grid.window(x_m, w);
         let band = &mut self.bands[b];
-        let off = first - band.first;
-        for (r, c) in coeffs.iter().enumerate().take(band.rows) {
-            let row = &mut band.data[r * band.len + off..r * band.len + off + grid.width()];
-            for (x, wq) in row.iter_mut().zip(&w[..grid.width()]) {
-                *x += c * wq;
+        let (off, width) = (first - band.first, grid.width());
+        let wq = &w[..width];
+        for (row, c) in band.data.chunks_exact_mut(band.len).zip(coeffs) {
+            for (x, wv) in row[off..off + width].iter_mut().zip(wq) {
+                *x += c * wv;
             }
         }
     }
