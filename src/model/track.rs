@@ -331,6 +331,23 @@ impl TrackModel {
     }
 }
 
+/// Whether two slabs have the same mortar layout — slab length, mode count and point offsets
+/// from the slab start, to the bit (every full slab) — so their mode values at the points
+/// are the same.
+pub fn same_mortar_layout(
+    a: (&FreeFreeModes, &[MortarPoint]),
+    b: (&FreeFreeModes, &[MortarPoint]),
+) -> bool {
+    let ((ma, pa), (mb, pb)) = (a, b);
+    ma.length_m.to_bits() == mb.length_m.to_bits()
+        && ma.count() == mb.count()
+        && pa.len() == pb.len()
+        && pa
+            .iter()
+            .zip(pb)
+            .all(|(p, q)| p.offset_m.to_bits() == q.offset_m.to_bits())
+}
+
 /// Adds the mortar under every slab (SPEC §6): the slab–slab and slab–support blocks, and the
 /// point forces' cosine sums that give the support–support block.
 ///
@@ -351,14 +368,7 @@ fn add_mortar(
     // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
     let mut sums = (vec![0.0; 2 * nsup + 1], vec![0.0; 2 * nsup + 1]);
     let same_layout = |a: usize, b: usize| {
-        let (sa, sb) = (&slabs[a].modes, &slabs[b].modes);
-        sa.length_m.to_bits() == sb.length_m.to_bits()
-            && sa.count() == sb.count()
-            && points[a].len() == points[b].len()
-            && points[a]
-                .iter()
-                .zip(&points[b])
-                .all(|(p, q)| p.offset_m.to_bits() == q.offset_m.to_bits())
+        same_mortar_layout((&slabs[a].modes, &points[a]), (&slabs[b].modes, &points[b]))
     };
     let same_weights = |a: usize, b: usize| {
         points[a].iter().zip(&points[b]).all(|(p, q)| {

@@ -204,9 +204,9 @@ impl Dst {
 /// with the window that links it to arbitrary points in [0, l]. Owns its FFT buffers (no
 /// allocation per call).
 ///
-/// Node values live in *padded* arrays of [`len`](Self::len) values: node m, −pad ≤ m ≤ n + pad,
-/// at index `m + pad`, so a window near either end reads and writes the odd extension of the
-/// series instead of wrapping.
+/// Node values live in *padded* arrays of [`padded_len`](Self::padded_len) values: node m,
+/// −pad ≤ m ≤ n + pad, at index `m + pad`, so a window near either end reads and writes the
+/// odd extension of the series instead of wrapping.
 pub struct SineGrid {
     /// Grid intervals over the length.
     n: usize,
@@ -265,10 +265,8 @@ impl Clone for SineGrid {
 
 impl SineGrid {
     /// A grid for two series on a beam of length `length_m`, given as (amplitude a, modes) each
-    /// (a series with 0 modes is unused). `extra_width` widens the window beyond what
-    /// [`ALIAS_TARGET`] asks (by an even number of nodes), for a caller whose check of the map
-    /// failed.
-    pub fn new(length_m: f64, series: [(f64, usize); 2], extra_width: usize) -> Self {
+    /// (a series with 0 modes is unused).
+    pub fn new(length_m: f64, series: [(f64, usize); 2]) -> Self {
         let modes = series[0].1.max(series[1].1).max(1);
         // An even n (the DSTs take an FFT of n points).
         let least = ((MIN_OVERSAMPLING * modes as f64).ceil() as usize).max(modes + 1);
@@ -277,7 +275,7 @@ impl SineGrid {
         let decay = PI * (1.0 - 1.0 / sigma).sqrt();
         let base = (ALIAS_TARGET.recip().ln() / decay).ceil() as usize;
         // A multiple of four nodes: the point windows are read four lanes at a time.
-        let width = (base + extra_width).div_ceil(4) * 4;
+        let width = base.div_ceil(4) * 4;
         // FINUFFT's shape parameter for oversampling σ ≠ 2.
         let beta = 0.97 * PI * width as f64 * (1.0 - 0.5 / sigma);
         Self::with_shape(length_m, series, n, width, beta)
@@ -345,13 +343,8 @@ impl SineGrid {
 
     /// Length of a padded node array: the nodes −pad..=n+pad and eight more (always zero) that
     /// let a band round its span up to a multiple of eight.
-    pub fn len(&self) -> usize {
+    pub fn padded_len(&self) -> usize {
         self.n + 1 + 2 * self.pad + 8
-    }
-
-    /// Whether the grid has no nodes (never: it has at least two intervals).
-    pub fn is_empty(&self) -> bool {
-        false
     }
 
     /// Nodes per window.
@@ -540,7 +533,7 @@ impl GridRows {
         let first = grid.window(x_lo, &mut w);
         let len = (grid.window(x_hi, &mut w) + grid.width() - first).div_ceil(8) * 8;
         assert!(
-            first + len <= grid.len(),
+            first + len <= grid.padded_len(),
             "a band ends within the grid's slack"
         );
         self.bands.push(Band {
@@ -665,7 +658,7 @@ mod tests {
             (400, 400.0),
         ] {
             let (a0, a1) = (0.37, 1.9);
-            let g = SineGrid::new(l, [(a0, modes), (a1, modes / 2)], 0);
+            let g = SineGrid::new(l, [(a0, modes), (a1, modes / 2)]);
             let mut w = vec![0.0; g.width()];
             let mut row = vec![0.0; modes];
             for x in points(l, 97) {
@@ -692,13 +685,13 @@ mod tests {
         let mut worst = 0.0f64;
         for &(m0, m1, l) in &[(200usize, 200usize, 100.0), (200, 0, 100.0), (13, 40, 12.0)] {
             let (a0, a1) = (0.37, 2.1);
-            let mut g = SineGrid::new(l, [(a0, m0), (a1, m1)], 0);
+            let mut g = SineGrid::new(l, [(a0, m0), (a1, m1)]);
             let mut xs = points(l, 154);
             xs.sort_by(f64::total_cmp);
             let pts = GridRows::points(&g, &xs, 8);
             let c0: Vec<f64> = (0..m0).map(|k| 1e8 * ((k * 7 + 3) as f64).sin()).collect();
             let c1: Vec<f64> = (0..m1).map(|k| ((k * 5 + 2) as f64).cos()).collect();
-            let (mut g0, mut g1) = (vec![0.0; g.len()], vec![0.0; g.len()]);
+            let (mut g0, mut g1) = (vec![0.0; g.padded_len()], vec![0.0; g.padded_len()]);
             g.node_values([&c0, &c1], [&mut g0, &mut g1]);
             let (mut z0, mut z1) = (vec![0.0; xs.len()], vec![0.0; xs.len()]);
             pts.mul_add(&g0, &mut z0);
@@ -716,7 +709,7 @@ mod tests {
                 .map(|i| 1e8 * ((i * 3 + 1) as f64).cos())
                 .collect();
             let f1: Vec<f64> = (0..xs.len()).map(|i| ((i * 11 + 4) as f64).sin()).collect();
-            let (mut acc0, mut acc1) = (vec![0.0; g.len()], vec![0.0; g.len()]);
+            let (mut acc0, mut acc1) = (vec![0.0; g.padded_len()], vec![0.0; g.padded_len()]);
             pts.mul_t_add(&f0, &mut acc0);
             pts.mul_t_add(&f1, &mut acc1);
             let (mut y0, mut y1) = (vec![1.0; m0], vec![-1.0; m1]);
@@ -740,7 +733,7 @@ mod tests {
     /// A band sweep equals its rows' dot products and transposed sums computed plainly.
     #[test]
     fn band_sweep_matches_plain_sums() {
-        let g = SineGrid::new(20.0, [(1.0, 30), (1.0, 30)], 0);
+        let g = SineGrid::new(20.0, [(1.0, 30), (1.0, 30)]);
         let mut bands = GridRows::default();
         let mut w = vec![0.0; g.width()];
         for (b0, (lo, hi)) in [(0usize, (0.0, 6.45)), (7, (6.45, 12.9)), (14, (12.9, 20.0))] {
@@ -751,11 +744,13 @@ mod tests {
                 bands.add_point(&g, b, x, &coeffs, &mut w);
             }
         }
-        let gv: Vec<f64> = (0..g.len()).map(|m| (m as f64 * 0.3).cos()).collect();
+        let gv: Vec<f64> = (0..g.padded_len())
+            .map(|m| (m as f64 * 0.3).cos())
+            .collect();
         let x_rows: Vec<f64> = (0..21).map(|r| (r as f64 * 0.7).sin()).collect();
-        let (mut y, mut acc) = (vec![0.5; 21], vec![0.25; g.len()]);
+        let (mut y, mut acc) = (vec![0.5; 21], vec![0.25; g.padded_len()]);
         bands.sweep(&gv, &mut y, &x_rows, &mut acc);
-        let (mut y_ref, mut acc_ref) = (vec![0.5; 21], vec![0.25; g.len()]);
+        let (mut y_ref, mut acc_ref) = (vec![0.5; 21], vec![0.25; g.padded_len()]);
         for (r, first, row) in bands.rows() {
             for (q, v) in row.iter().enumerate() {
                 y_ref[r] += v * gv[first + q];

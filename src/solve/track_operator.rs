@@ -28,7 +28,7 @@ use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
 use crate::kernels::{axpy, dot, row_block};
 
-use crate::model::track::TrackModel;
+use crate::model::track::{same_mortar_layout, TrackModel};
 use crate::params::{MortarModel, TrackOperator};
 
 /// A dense block stored row-major.
@@ -290,7 +290,6 @@ impl StructuredTrack {
         let grid = SineGrid::new(
             t.rail.length_m,
             [(t.rail.amplitude(), nr), (sup_amplitude, nsup)],
-            0,
         );
         let fastener_x: Vec<f64> = t.fasteners.iter().map(|f| f.x_m).collect();
         assert!(
@@ -354,14 +353,7 @@ impl StructuredTrack {
                 };
                 let ns = s.modes.count();
                 let same_layout = |c: usize| {
-                    let (a, b) = (&t.slabs[c].modes, &s.modes);
-                    a.length_m.to_bits() == b.length_m.to_bits()
-                        && a.count() == ns
-                        && t.mortar_points[c].len() == points.len()
-                        && t.mortar_points[c]
-                            .iter()
-                            .zip(points)
-                            .all(|(p, q)| p.offset_m.to_bits() == q.offset_m.to_bits())
+                    same_mortar_layout((&t.slabs[c].modes, &t.mortar_points[c]), (&s.modes, points))
                 };
                 if !cached.as_ref().is_some_and(|(c, _)| same_layout(*c)) {
                     let mut values = vec![0.0; ns * points.len()];
@@ -429,8 +421,8 @@ impl StructuredTrack {
             nr,
             rail_k_diag,
             rail_c_diag,
-            nodes: std::array::from_fn(|_| vec![0.0; grid.len()]),
-            node_forces: std::array::from_fn(|_| vec![0.0; grid.len()]),
+            nodes: std::array::from_fn(|_| vec![0.0; grid.padded_len()]),
+            node_forces: std::array::from_fn(|_| vec![0.0; grid.padded_len()]),
             grid,
             fasteners,
             fastener_force: vec![0.0; nf],
@@ -514,8 +506,10 @@ impl StructuredTrack {
         self.grid
             .node_values([&comb[..nr], &comb2[..nsup]], [g_rail, g_sup]);
         if alpha.is_none() {
-            let (a, b) = (g_sup_v, &mut self.node_forces[0]);
-            self.grid.node_values([&[], vf], [b, a]);
+            // The support velocity alone (series 1); series 0 is empty and its output lands in
+            // the rail's force accumulator, which is cleared before it is used.
+            let unused = &mut self.node_forces[0];
+            self.grid.node_values([&[], vf], [unused, g_sup_v]);
         }
         // Fastener forces F = k (z_r − z_s) + c (ż_r − ż_s): the rail's part from the grid, the
         // slabs' part and their blocks per slab, then the forces spread onto the rail's nodes.
