@@ -19,6 +19,19 @@ pub(crate) fn has_fma() -> bool {
     }
 }
 
+/// rustfft's plan of an inverse FFT of n points, from one planner per process: planning costs
+/// milliseconds (the sine grid's 256 points, the irregularity's 65 536), and every run of a
+/// campaign asks for the same lengths.
+pub fn inverse_fft(n: usize) -> std::sync::Arc<dyn rustfft::Fft<f64>> {
+    use std::sync::{Mutex, OnceLock};
+    static PLANNER: OnceLock<Mutex<rustfft::FftPlanner<f64>>> = OnceLock::new();
+    PLANNER
+        .get_or_init(|| Mutex::new(rustfft::FftPlanner::new()))
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .plan_fft_inverse(n)
+}
+
 /// Runs `f` compiled for AVX2 and FMA when the CPU has them, else as is: the elementwise loops
 /// inlined into `f` then run four lanes wide (pass `#[inline(always)] || body(…)` with an
 /// `#[inline(always)]` body: a closure that is not inlined keeps the portable code). The
@@ -212,9 +225,48 @@ unsafe fn lanes_dot_fma(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
 /// [`lanes_dot`] (the contact forces of four wheels onto the rail modes).
 #[inline]
 pub fn lanes_combine(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) {
-    for (yk, l) in y.iter_mut().zip(lanes) {
+    let mut k = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            k = unsafe { lanes_combine_avx(lanes, f, y) };
+        }
+    }
+    for (yk, l) in y[k..].iter_mut().zip(&lanes[k..]) {
         *yk += (l[0] * f[0] + l[1] * f[1]) + (l[2] * f[2] + l[3] * f[3]);
     }
+}
+
+/// Four modes at a time of [`lanes_combine`]: the products, then a horizontal-add transpose
+/// that sums them in the portable order (same bits). Returns the modes done.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lanes_combine_avx(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) -> usize {
+    use std::arch::x86_64::*;
+    let n = lanes.len().min(y.len());
+    // SAFETY: `f` holds four values.
+    let fv = unsafe { _mm256_loadu_pd(f.as_ptr()) };
+    let p = lanes.as_ptr().cast::<f64>();
+    let mut k = 0;
+    while k + 4 <= n {
+        // SAFETY: k + 3 < n ≤ both lengths; each lane group holds four values.
+        unsafe {
+            let prod = |r: usize| _mm256_mul_pd(_mm256_loadu_pd(p.add(4 * (k + r))), fv);
+            // (l₀f₀ + l₁f₁ of modes k, k+1, then l₂f₂ + l₃f₃ of both), likewise k+2, k+3.
+            let t0 = _mm256_hadd_pd(prod(0), prod(1));
+            let t1 = _mm256_hadd_pd(prod(2), prod(3));
+            let low = _mm256_permute2f128_pd::<0x20>(t0, t1);
+            let high = _mm256_permute2f128_pd::<0x31>(t0, t1);
+            let yp = y.as_mut_ptr().add(k);
+            _mm256_storeu_pd(
+                yp,
+                _mm256_add_pd(_mm256_loadu_pd(yp), _mm256_add_pd(low, high)),
+            );
+        }
+        k += 4;
+    }
+    k
 }
 
 /// First pass of two DST-I's of length n − 1 by one complex FFT of n points
@@ -366,14 +418,18 @@ unsafe fn dst_unfold_avx(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4])
 pub const SLAB_CHUNK: usize = 5;
 
 /// The per-slab products of four slabs at once, every value a 4-lane vector (one lane per
-/// slab; see `solve::slab_blocks`). With `S` (fasteners `p` × modes `m`), `K` and `C`
-/// (`m` × `m`), given column by column (`st[j][k] = S[k][j]`, `s[k][i] = S[k][i]`,
-/// `kt[j][i] = K[i][j]`, `ct` likewise) so that every pass runs down contiguous columns:
-/// `f += S comb`, then `out = Sᵀ f + K u + C v`. `m` and `p` are multiples of
-/// [`SLAB_CHUNK`].
+/// slab; see `solve::slab_blocks`), in two phases around the rail's part of the fastener
+/// forces. With `S` (fasteners `p` × modes `m`) and the mortar blocks `K`, `C` (`m` × `m`),
+/// given column by column (`st[j][k] = S[k][j]`, `s[k][i] = S[k][i]`, `kt[j][i] = K[i][j]`,
+/// `ct` likewise) so that every pass runs down contiguous columns:
+/// - `SHARE`: `f = S comb` (the slabs' share of the fastener forces);
+/// - `REACT`: `out = Sᵀ f + K u + C v`, the `C` term only where `ct` is given (proportional
+///   mortar damping is folded into `u` by the caller).
+///
+/// `m` and `p` are multiples of [`SLAB_CHUNK`].
 #[allow(clippy::too_many_arguments)] // the blocks and vectors of one product chain
 #[inline]
-pub fn slab_lanes(
+pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
     m: usize,
     p: usize,
     blocks: [&[[f64; 4]]; 4],
@@ -388,20 +444,28 @@ pub fn slab_lanes(
         m % SLAB_CHUNK == 0 && p % SLAB_CHUNK == 0,
         "blocks not padded"
     );
-    assert!(
-        st.len() >= p * m && s.len() >= p * m,
-        "fastener block too short"
-    );
-    assert!(
-        kt.len() >= m * m && ct.len() >= m * m,
-        "slab block too short"
-    );
-    assert!(comb.len() >= m && u.len() >= m && v.len() >= m && out.len() >= m && f.len() >= p);
+    assert!(f.len() >= p, "fastener lanes too short");
+    if SHARE {
+        assert!(
+            st.len() >= p * m && comb.len() >= m,
+            "share inputs too short"
+        );
+    }
+    if REACT {
+        assert!(
+            s.len() >= p * m && kt.len() >= m * m && u.len() >= m && out.len() >= m,
+            "reaction inputs too short"
+        );
+        assert!(
+            ct.is_empty() || (ct.len() >= m * m && v.len() >= m),
+            "damping block too short"
+        );
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if has_fma() {
             // SAFETY: the CPU supports AVX2 and FMA; the lengths were checked above.
-            return unsafe { slab_lanes_fma(m, p, blocks, comb, u, v, f, out) };
+            return unsafe { slab_lanes_fma::<SHARE, REACT>(m, p, blocks, comb, u, v, f, out) };
         }
     }
     const R: usize = SLAB_CHUNK;
@@ -410,36 +474,46 @@ pub fn slab_lanes(
             acc[l] += a[l] * b[l];
         }
     };
-    for k0 in (0..p).step_by(R) {
-        let mut acc: [[f64; 4]; R] = std::array::from_fn(|t| f[k0 + t]);
-        for j in 0..m {
-            for (t, a) in acc.iter_mut().enumerate() {
-                madd(&st[j * p + k0 + t], &comb[j], a);
+    if SHARE {
+        for k0 in (0..p).step_by(R) {
+            let mut acc = [[0.0; 4]; R];
+            for j in 0..m {
+                for (t, a) in acc.iter_mut().enumerate() {
+                    madd(&st[j * p + k0 + t], &comb[j], a);
+                }
             }
+            f[k0..k0 + R].copy_from_slice(&acc);
         }
-        f[k0..k0 + R].copy_from_slice(&acc);
     }
-    for i0 in (0..m).step_by(R) {
-        let mut acc = [[0.0; 4]; R];
-        for kk in 0..p {
-            for (t, a) in acc.iter_mut().enumerate() {
-                madd(&s[kk * m + i0 + t], &f[kk], a);
+    if REACT {
+        for i0 in (0..m).step_by(R) {
+            let mut acc = [[0.0; 4]; R];
+            for kk in 0..p {
+                for (t, a) in acc.iter_mut().enumerate() {
+                    madd(&s[kk * m + i0 + t], &f[kk], a);
+                }
             }
-        }
-        for j in 0..m {
-            for (t, a) in acc.iter_mut().enumerate() {
-                madd(&kt[j * m + i0 + t], &u[j], a);
-                madd(&ct[j * m + i0 + t], &v[j], a);
+            for j in 0..m {
+                for (t, a) in acc.iter_mut().enumerate() {
+                    madd(&kt[j * m + i0 + t], &u[j], a);
+                }
             }
+            if !ct.is_empty() {
+                for j in 0..m {
+                    for (t, a) in acc.iter_mut().enumerate() {
+                        madd(&ct[j * m + i0 + t], &v[j], a);
+                    }
+                }
+            }
+            out[i0..i0 + R].copy_from_slice(&acc);
         }
-        out[i0..i0 + R].copy_from_slice(&acc);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn slab_lanes_fma(
+unsafe fn slab_lanes_fma<const SHARE: bool, const REACT: bool>(
     m: usize,
     p: usize,
     blocks: [&[[f64; 4]]; 4],
@@ -455,35 +529,46 @@ unsafe fn slab_lanes_fma(
     // SAFETY (every load and store): indices stay below the lengths the caller checked;
     // each element holds four values.
     let ld = |x: &[[f64; 4]], i: usize| unsafe { _mm256_loadu_pd(x.as_ptr().add(i).cast()) };
-    for k0 in (0..p).step_by(R) {
-        let mut acc: [__m256d; R] = std::array::from_fn(|t| ld(f, k0 + t));
-        for j in 0..m {
-            let c = ld(comb, j);
-            for (t, a) in acc.iter_mut().enumerate() {
-                *a = _mm256_fmadd_pd(ld(st, j * p + k0 + t), c, *a);
+    if SHARE {
+        for k0 in (0..p).step_by(R) {
+            let mut acc = [_mm256_setzero_pd(); R];
+            for j in 0..m {
+                let c = ld(comb, j);
+                for (t, a) in acc.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_pd(ld(st, j * p + k0 + t), c, *a);
+                }
             }
-        }
-        for (t, a) in acc.iter().enumerate() {
-            unsafe { _mm256_storeu_pd(f.as_mut_ptr().add(k0 + t).cast(), *a) };
+            for (t, a) in acc.iter().enumerate() {
+                unsafe { _mm256_storeu_pd(f.as_mut_ptr().add(k0 + t).cast(), *a) };
+            }
         }
     }
-    for i0 in (0..m).step_by(R) {
-        let mut acc = [_mm256_setzero_pd(); R];
-        for kk in 0..p {
-            let x = ld(f, kk);
-            for (t, a) in acc.iter_mut().enumerate() {
-                *a = _mm256_fmadd_pd(ld(s, kk * m + i0 + t), x, *a);
+    if REACT {
+        for i0 in (0..m).step_by(R) {
+            let mut acc = [_mm256_setzero_pd(); R];
+            for kk in 0..p {
+                let x = ld(f, kk);
+                for (t, a) in acc.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_pd(ld(s, kk * m + i0 + t), x, *a);
+                }
             }
-        }
-        for j in 0..m {
-            let (x, y) = (ld(u, j), ld(v, j));
-            for (t, a) in acc.iter_mut().enumerate() {
-                *a = _mm256_fmadd_pd(ld(kt, j * m + i0 + t), x, *a);
-                *a = _mm256_fmadd_pd(ld(ct, j * m + i0 + t), y, *a);
+            for j in 0..m {
+                let x = ld(u, j);
+                for (t, a) in acc.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_pd(ld(kt, j * m + i0 + t), x, *a);
+                }
             }
-        }
-        for (t, a) in acc.iter().enumerate() {
-            unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(i0 + t).cast(), *a) };
+            if !ct.is_empty() {
+                for j in 0..m {
+                    let y = ld(v, j);
+                    for (t, a) in acc.iter_mut().enumerate() {
+                        *a = _mm256_fmadd_pd(ld(ct, j * m + i0 + t), y, *a);
+                    }
+                }
+            }
+            for (t, a) in acc.iter().enumerate() {
+                unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(i0 + t).cast(), *a) };
+            }
         }
     }
 }
@@ -725,6 +810,14 @@ mod tests {
             for k in 0..n {
                 let want = y0[k] + (0..4).map(|w| lanes[k][w] * f[w]).sum::<f64>();
                 assert!((y[k] - want).abs() < 1e-13, "lanes_combine n {n} mode {k}");
+                // The vector path sums in the documented order: the same bits as plain code.
+                let l = lanes[k];
+                let same = y0[k] + ((l[0] * f[0] + l[1] * f[1]) + (l[2] * f[2] + l[3] * f[3]));
+                assert_eq!(
+                    y[k].to_bits(),
+                    same.to_bits(),
+                    "lanes_combine n {n} mode {k}"
+                );
             }
         }
         // DST passes: the dispatched kernels (AVX2 here) against the plain definition, with
@@ -770,26 +863,42 @@ mod tests {
         // `s[k][i]` is the same matrix as `st[j][k]` read by rows.
         let s: Vec<[f64; 4]> = (0..p * m).map(|e| st[(e % m) * p + e / m]).collect();
         let (comb, u, v) = (mk(m, 300.0), mk(m, 400.0), mk(m, 500.0));
-        let f0 = mk(p, 600.0);
-        let (mut f, mut out) = (f0.clone(), vec![[0.0; 4]; m]);
-        slab_lanes(m, p, [&st, &s, &k, &c], &comb, &u, &v, &mut f, &mut out);
+        // The two phases apart (the rail's part of f comes in between), and the reaction with
+        // and without the damping block.
+        let f_rail = mk(p, 600.0);
+        let (mut f, mut out) = (vec![[9.0; 4]; p], vec![[0.0; 4]; m]);
+        slab_lanes::<true, false>(m, p, [&st, &[], &[], &[]], &comb, &[], &[], &mut f, &mut []);
         for l in 0..4 {
             for kk in 0..p {
-                let want = f0[kk][l] + (0..m).map(|j| st[j * p + kk][l] * comb[j][l]).sum::<f64>();
+                let want = (0..m).map(|j| st[j * p + kk][l] * comb[j][l]).sum::<f64>();
                 assert!(
                     (f[kk][l] - want).abs() < 1e-13,
                     "slab_lanes f {kk} lane {l}"
                 );
+                f[kk][l] += f_rail[kk][l];
             }
-            for i in 0..m {
-                let want = (0..p).map(|kk| st[i * p + kk][l] * f[kk][l]).sum::<f64>()
-                    + (0..m)
-                        .map(|j| k[j * m + i][l] * u[j][l] + c[j * m + i][l] * v[j][l])
-                        .sum::<f64>();
-                assert!(
-                    (out[i][l] - want).abs() < 1e-13,
-                    "slab_lanes out {i} lane {l}"
-                );
+        }
+        for damped in [true, false] {
+            let ct: &[[f64; 4]] = if damped { &c } else { &[] };
+            slab_lanes::<false, true>(m, p, [&[], &s, &k, ct], &[], &u, &v, &mut f, &mut out);
+            for l in 0..4 {
+                for i in 0..m {
+                    let want = (0..p).map(|kk| st[i * p + kk][l] * f[kk][l]).sum::<f64>()
+                        + (0..m)
+                            .map(|j| {
+                                k[j * m + i][l] * u[j][l]
+                                    + if damped {
+                                        c[j * m + i][l] * v[j][l]
+                                    } else {
+                                        0.0
+                                    }
+                            })
+                            .sum::<f64>();
+                    assert!(
+                        (out[i][l] - want).abs() < 1e-13,
+                        "slab_lanes out {i} lane {l} damped {damped}"
+                    );
+                }
             }
         }
     }

@@ -59,35 +59,24 @@ impl SineModes {
         (k.floor() as usize).max(1)
     }
 
-    /// Writes `Y_k(x)` for k = 1..out.len() into `out`, by a rotation recurrence (error grows
-    /// like k·ε, uniformly in x). Zero outside [0, l].
+    /// Writes `Y_k(x)` for k = 1..out.len() into `out`, by rotation recurrences (error grows
+    /// like k·ε, uniformly in x; see [`sines`]). Zero outside [0, l].
     pub fn eval_into(&self, x: f64, out: &mut [f64]) {
         if !(0.0..=self.length_m).contains(&x) {
             out.iter_mut().for_each(|y| *y = 0.0);
             return;
         }
         let a = self.amplitude();
-        let theta = PI * x / self.length_m;
-        let (s1, c1) = theta.sin_cos();
-        let (mut s, mut c) = (s1, c1);
-        for (k, y) in out.iter_mut().enumerate() {
-            if k > 0 && k % REANCHOR == 0 {
-                // Re-anchor the recurrence so rounding never accumulates over many modes.
-                let (sk, ck) = ((k + 1) as f64 * theta).sin_cos();
-                s = sk;
-                c = ck;
-            }
-            *y = a * s;
-            let s_next = s * c1 + c * s1;
-            c = c * c1 - s * s1;
-            s = s_next;
-        }
+        sines([PI * x / self.length_m], [a], out.len(), |k, s| {
+            out[k] = s[0]
+        });
     }
 
     /// `out[k][w] = Y_{k+1}(xs[w])` for four positions at once (a position outside [0, l],
     /// or NaN, gives zeros): the arithmetic of [`eval_into`](Self::eval_into), so the same
-    /// bits, with the four rotation recurrences side by side in vector lanes instead of
-    /// waiting on each other. The mode-major layout is what the wheel–rail contact reads.
+    /// bits, with the four positions side by side in vector lanes. The mode-major layout is
+    /// what the wheel–rail contact reads. Inlined so that it takes the caller's vector width.
+    #[inline(always)]
     pub fn eval_lanes(&self, xs: [f64; 4], out: &mut [[f64; 4]]) {
         let inside = xs.map(|x| (0.0..=self.length_m).contains(&x));
         let a = self.amplitude();
@@ -99,20 +88,7 @@ impl SineModes {
             }
         });
         let amp: [f64; 4] = std::array::from_fn(|j| if inside[j] { a } else { 0.0 });
-        let first: [(f64, f64); 4] = std::array::from_fn(|j| theta[j].sin_cos());
-        let (s1, c1) = (first.map(|f| f.0), first.map(|f| f.1));
-        let (mut s, mut c) = (s1, c1);
-        for (k, y) in out.iter_mut().enumerate() {
-            if k > 0 && k % REANCHOR == 0 {
-                for j in 0..4 {
-                    (s[j], c[j]) = ((k + 1) as f64 * theta[j]).sin_cos();
-                }
-            }
-            *y = std::array::from_fn(|j| amp[j] * s[j]);
-            let s_next: [f64; 4] = std::array::from_fn(|j| s[j] * c1[j] + c[j] * s1[j]);
-            c = std::array::from_fn(|j| c[j] * c1[j] - s[j] * s1[j]);
-            s = s_next;
-        }
+        sines(theta, amp, out.len(), |k, s| out[k] = s);
     }
 
     /// All `count` mode values at x.
@@ -120,5 +96,59 @@ impl SineModes {
         let mut out = vec![0.0; self.count];
         self.eval_into(x, &mut out);
         out
+    }
+}
+
+/// Calls `put(k, a sin((k+1)θ))` for k = 0..count, every lane its own amplitude a and angle θ
+/// (L positions side by side in vector lanes).
+///
+/// Four rotation recurrences, each stepping by 4θ, give the modes k ≡ r (mod 4): a single
+/// recurrence waits on its own latency at every mode (~1 µs for the rail's 200 modes under four
+/// wheels), four independent ones overlap. Rounding grows like k·ε (one step by 4θ per four
+/// modes, the rotation by 4θ itself from double angles to a few ε), and every chain is
+/// re-anchored on `sin_cos` every [`REANCHOR`] modes. Multiplies and adds only, in the same
+/// order in every lane, so a position gives the same bits whatever its lane.
+#[inline(always)]
+fn sines<const L: usize>(
+    theta: [f64; L],
+    amp: [f64; L],
+    count: usize,
+    mut put: impl FnMut(usize, [f64; L]),
+) {
+    type Rot<const L: usize> = ([f64; L], [f64; L]);
+    let rot = |(s, c): Rot<L>, (sr, cr): Rot<L>| -> Rot<L> {
+        (
+            std::array::from_fn(|j| s[j] * cr[j] + c[j] * sr[j]),
+            std::array::from_fn(|j| c[j] * cr[j] - s[j] * sr[j]),
+        )
+    };
+    let first: [(f64, f64); L] = std::array::from_fn(|j| theta[j].sin_cos());
+    let r1: Rot<L> = (first.map(|f| f.0), first.map(|f| f.1));
+    let r2 = rot(r1, r1);
+    let r3 = rot(r2, r1);
+    let r4 = rot(r2, r2);
+    let scaled = |(s, c): Rot<L>| -> Rot<L> {
+        (
+            std::array::from_fn(|j| amp[j] * s[j]),
+            std::array::from_fn(|j| amp[j] * c[j]),
+        )
+    };
+    let mut chains = [r1, r2, r3, r4].map(scaled);
+    let mut k0 = 0;
+    while k0 < count {
+        if k0 > 0 && k0 % REANCHOR == 0 {
+            for (r, chain) in chains.iter_mut().enumerate() {
+                let at: [(f64, f64); L] =
+                    std::array::from_fn(|j| ((k0 + r + 1) as f64 * theta[j]).sin_cos());
+                *chain = scaled((at.map(|f| f.0), at.map(|f| f.1)));
+            }
+        }
+        for (r, chain) in chains.iter_mut().enumerate() {
+            if k0 + r < count {
+                put(k0 + r, chain.0);
+            }
+            *chain = rot(*chain, r4);
+        }
+        k0 += 4;
     }
 }

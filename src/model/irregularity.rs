@@ -12,7 +12,6 @@ use std::path::Path;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rustfft::num_complex::Complex;
-use rustfft::FftPlanner;
 
 use crate::error::{Error, Result};
 
@@ -147,7 +146,7 @@ impl SpectralSample {
         for &(k, a, p) in &self.components {
             buf[k % n] += Complex::from_polar(a, p);
         }
-        FftPlanner::new().plan_fft_inverse(n).process(&mut buf);
+        crate::kernels::inverse_fft(n).process(&mut buf);
         Profile::Grid {
             dx: self.dx_m,
             values: buf.iter().map(|c| c.re).collect(),

@@ -299,6 +299,31 @@ impl TrackModel {
         self.mass.len()
     }
 
+    /// The diagonal of the slab coordinates' stiffness (N/m) and damping (N s/m) apart from
+    /// the mortar springs: each mode's bending `m ω²`, plus the traditional model's uniform
+    /// mortar `k L`, `c L` (diagonal under free–free modes). Slab by slab, mode by mode, in
+    /// coordinate order.
+    pub fn slab_diagonal(&self) -> (Vec<f64>, Vec<f64>) {
+        let (mut k, mut c) = (Vec::new(), Vec::new());
+        let traditional = self.mortar_model == MortarModel::Traditional;
+        for s in &self.slabs {
+            let len = s.modes.length_m;
+            for j in 0..s.modes.count() {
+                let (kt, ct) = if traditional {
+                    (
+                        self.traditional_mortar.0 * len,
+                        self.traditional_mortar.1 * len,
+                    )
+                } else {
+                    (0.0, 0.0)
+                };
+                k.push(s.modes.mass_kg * s.modes.omega2(j) + kt);
+                c.push(ct);
+            }
+        }
+        (k, c)
+    }
+
     /// Index of the slab that contains x (the right-hand slab at a joint).
     pub fn slab_at(&self, x: f64) -> usize {
         self.slabs

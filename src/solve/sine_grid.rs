@@ -29,10 +29,10 @@
 //! sums once, when it is built ([`SineGrid::represented_row`]).
 
 use std::f64::consts::PI;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::Arc;
 
 use rustfft::num_complex::Complex;
-use rustfft::{Fft, FftPlanner};
+use rustfft::Fft;
 
 use crate::kernels::{dst_fold, dst_unfold, row_block};
 use crate::model::mortar::gauss_legendre;
@@ -107,17 +107,6 @@ fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
     unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr().cast(), x.len()) }
 }
 
-/// rustfft's plan of an inverse FFT of n points, from one planner per process: planning costs
-/// about 2 ms, and every run of a campaign asks for the same length.
-fn planned_inverse_fft(n: usize) -> Arc<dyn Fft<f64>> {
-    static PLANNER: OnceLock<Mutex<FftPlanner<f64>>> = OnceLock::new();
-    PLANNER
-        .get_or_init(|| Mutex::new(FftPlanner::new()))
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
-        .plan_fft_inverse(n)
-}
-
 /// Two DST-I's of length n − 1 at once, by one complex FFT of n points (n even).
 struct Dst {
     n: usize,
@@ -147,7 +136,7 @@ impl Clone for Dst {
 impl Dst {
     fn new(n: usize) -> Self {
         assert!(n >= 2 && n % 2 == 0, "an even transform length");
-        let fft = planned_inverse_fft(n);
+        let fft = crate::kernels::inverse_fft(n);
         Dst {
             n,
             sines: (0..=n / 2)
@@ -291,25 +280,27 @@ impl SineGrid {
     ) -> Self {
         let h_m = length_m / n as f64;
         let half_m = 0.5 * width as f64 * h_m;
+        // ψ̂(k) = ∫ ψ(x) cos(kx) dx over |x| ≤ wh/2, with z = sin θ: the window's part of each
+        // quadrature node once, then one cosine per node and wavenumber. Both series share
+        // the length, so their wavenumbers coincide; ψ̂ is computed once for the longer.
         let (nodes, weights) = gauss_legendre(TRANSFORM_NODES);
-        // ψ̂(k) = ∫ ψ(x) cos(kx) dx over |x| ≤ wh/2, with z = sin θ.
-        let psi_hat = |k: f64| {
-            let s: f64 = nodes
-                .iter()
-                .zip(&weights)
-                .map(|(t, w)| {
-                    let th = 0.5 * PI * t;
-                    let (s, c) = th.sin_cos();
-                    w * (beta * (c - 1.0)).exp() * (k * half_m * s).cos() * c
-                })
-                .sum();
-            s * 0.5 * PI * half_m
-        };
-        let scale = series.map(|(a, count)| {
-            (1..=count)
-                .map(|j| a * h_m / psi_hat(j as f64 * PI / length_m))
-                .collect()
-        });
+        let quadrature: Vec<(f64, f64)> = nodes
+            .iter()
+            .zip(&weights)
+            .map(|(t, w)| {
+                let (s, c) = (0.5 * PI * t).sin_cos();
+                (
+                    half_m * s,
+                    w * (beta * (c - 1.0)).exp() * c * 0.5 * PI * half_m,
+                )
+            })
+            .collect();
+        let psi_hat = |k: f64| -> f64 { quadrature.iter().map(|(x, w)| w * (k * x).cos()).sum() };
+        let longest = series[0].1.max(series[1].1);
+        let hats: Vec<f64> = (1..=longest)
+            .map(|j| psi_hat(j as f64 * PI / length_m))
+            .collect();
+        let scale = series.map(|(a, count)| hats[..count].iter().map(|p| a * h_m / p).collect());
         let pad = width / 2 + 1;
         let two_n = 2 * n as i64;
         let mirror = (0..pad)
@@ -566,6 +557,36 @@ impl GridRows {
         }
     }
 
+    /// Calls `f(row, coefficients)` with the mode coefficients of series `s` that each row
+    /// stands for: what [`SineGrid::represented_row`] defines, by the FFT of
+    /// [`SineGrid::project_add`] (one per row, instead of modes × nodes table lookups), so the
+    /// check of a map covers the path the run takes.
+    pub fn each_represented(
+        &self,
+        grid: &mut SineGrid,
+        s: usize,
+        mut f: impl FnMut(usize, &[f64]),
+    ) {
+        let len = grid.padded_len();
+        let (mut acc, zeros) = (vec![0.0; len], vec![0.0; len]);
+        let mut coeffs = vec![0.0; grid.scale[s].len()];
+        let mut none: [f64; 0] = [];
+        for (r, first, w) in self.rows() {
+            acc[first..first + w.len()].copy_from_slice(w);
+            coeffs.iter_mut().for_each(|c| *c = 0.0);
+            let (input, out) = if s == 0 {
+                ([&acc[..], &zeros[..]], [&mut coeffs[..], &mut none[..]])
+            } else {
+                ([&zeros[..], &acc[..]], [&mut none[..], &mut coeffs[..]])
+            };
+            grid.project_add(input, out);
+            f(r, &coeffs);
+            acc[first..first + w.len()]
+                .iter_mut()
+                .for_each(|a| *a = 0.0);
+        }
+    }
+
     /// Every row as (row index, padded first node, weights).
     pub fn rows(&self) -> impl Iterator<Item = (usize, usize, &[f64])> + '_ {
         self.bands.iter().flat_map(|b| {
@@ -585,6 +606,29 @@ impl GridRows {
     #[inline(always)]
     pub fn mul_add(&self, g: &[f64], y_rows: &mut [f64]) {
         self.pass::<true, false>(g, y_rows, &[], &mut []);
+    }
+
+    /// Band by band: `f[row] += Σ_m W[row, m] g[m]` (the points' values from the nodes, onto
+    /// what `f` holds), then `acc[m] += Σ_row W[row, m] f[row]` with the completed values (the
+    /// points' forces onto the nodes). What [`mul_add`](Self::mul_add) then
+    /// [`mul_t_add`](Self::mul_t_add) give when each point's force is its value plus a term
+    /// known beforehand, but every band's weights come from memory once: the second pass finds
+    /// them in the L1 cache.
+    #[inline(always)]
+    pub fn gather_scatter(&self, g: &[f64], f: &mut [f64], acc: &mut [f64]) {
+        for b in &self.bands {
+            let span = b.first..b.first + b.len;
+            let row = |r: usize| &b.data[r * b.len..(r + 1) * b.len];
+            row_block::<true, false>(
+                b.rows,
+                row,
+                &g[span.clone()],
+                &[],
+                &mut [],
+                &mut f[b.row0..],
+            );
+            row_block::<false, true>(b.rows, row, &[], &f[b.row0..], &mut acc[span], &mut []);
+        }
     }
 
     /// `acc[m] += Σ_row W[row, m] x_rows[row]` (the points' forces onto the nodes).

@@ -1,8 +1,10 @@
 //! The small per-slab blocks of the track operator, four slabs at a time in vector lanes.
 //!
 //! Every slab has its own few modes (10 by default) and its own fasteners (10 on a 6.45 m
-//! slab), so each step does, per slab, three products of about 10 × 10: the slab's share of the
-//! fastener forces, their reaction on the slab, and the slab's bending and mortar block.
+//! slab), so each step does, per slab, three or four products of about 10 × 10: the slab's
+//! share of the fastener forces, their reaction on the slab, and the slab's mortar block
+//! (stiffness, and damping where it is not proportional; the caller keeps the slab's diagonal:
+//! bending, traditional mortar).
 //! Done slab by slab, such short products are bound by loop overhead and latency (about 5 µs a
 //! step for 16 slabs). Here four slabs share one pass: entry (i, j) of slabs s..s+4 is one
 //! 4-lane value, so every multiply-add serves four slabs and the products run at the vector
@@ -23,8 +25,8 @@ struct Group {
     modes: usize,
     fasteners: usize,
     /// `−S` (slab mode values at the fasteners, negated) by columns, `[j][k]`; `−S` by rows,
-    /// `[k][i]`; the slab–slab stiffness (bending and mortar, no fasteners) and damping by
-    /// columns, `[j][i]`.
+    /// `[k][i]`; the mortar's stiffness and damping blocks by columns, `[j][i]` (the damping
+    /// empty where it is proportional).
     blocks: [Vec<[f64; 4]>; 4],
 }
 
@@ -39,10 +41,11 @@ pub struct SlabBlock {
     pub fasteners: std::ops::Range<usize>,
     /// Minus the slab's mode values at each of its fasteners (fastener × mode, row-major).
     pub minus_at_fasteners: Vec<f64>,
-    /// Slab–slab stiffness (N/m) and damping (N s/m) blocks, modes × modes, row-major.
+    /// The mortar's stiffness (N/m) block on the slab, modes × modes, row-major.
     pub stiffness: Vec<f64>,
-    /// See `stiffness`.
-    pub damping: Vec<f64>,
+    /// The mortar's damping (N s/m) block likewise; `None` where it is proportional to the
+    /// stiffness (the caller folds it into the displacement).
+    pub damping: Option<Vec<f64>>,
 }
 
 /// The per-slab blocks of every slab of the track.
@@ -97,9 +100,12 @@ impl SlabBlocks {
                 by_columns(modes, modes, &square, &|b, i, j| {
                     b.stiffness[i * modes_of(b) + j]
                 }),
-                by_columns(modes, modes, &square, &|b, i, j| {
-                    b.damping[i * modes_of(b) + j]
-                }),
+                match chunk[0].damping {
+                    None => Vec::new(),
+                    Some(_) => by_columns(modes, modes, &square, &|b, i, j| {
+                        b.damping.as_ref().map_or(0.0, |d| d[i * modes_of(b) + j])
+                    }),
+                },
             ];
             longest = longest.max(4 * modes + fasteners);
             groups.push(Group {
@@ -115,47 +121,66 @@ impl SlabBlocks {
         }
     }
 
-    /// For every slab s, with `comb = k_f u + c_f u̇` (fastener stiffness and damping times the
-    /// track's displacement and velocity):
-    /// - completes the fastener forces `f[fasteners of s] += −S_s comb_s` (the caller has put
-    ///   the rail's part there);
-    /// - adds the reaction and the slab block: `out_s += (−S_s)ᵀ f_s + K_s u_s + C_s u̇_s`.
+    /// The slabs' share of the fastener forces: `f[fasteners of s] = −S_s comb_s` for every
+    /// slab s, with `comb = k_f u + c_f u̇` (fastener stiffness and damping times the track's
+    /// displacement and velocity). The caller then adds the rail's part.
     #[inline]
-    pub fn apply(&mut self, comb: &[f64], u: &[f64], v: &[f64], f: &mut [f64], out: &mut [f64]) {
+    pub fn share(&mut self, comb: &[f64], f: &mut [f64]) {
         for g in &self.groups {
             let (m, p) = (g.modes, g.fasteners);
             let (cb, rest) = self.work.split_at_mut(m);
-            let (uu, rest) = rest.split_at_mut(m);
+            let ff = &mut rest[..p];
+            for (l, lane) in g.lanes.iter().enumerate() {
+                let (d0, ns) = lane.map_or((0, 0), |(d0, ns, _, _)| (d0, ns));
+                for (j, c) in cb.iter_mut().enumerate() {
+                    c[l] = if j < ns { comb[d0 + j] } else { 0.0 };
+                }
+            }
+            let [st, ..] = &g.blocks;
+            slab_lanes::<true, false>(m, p, [st, &[], &[], &[]], cb, &[], &[], ff, &mut []);
+            for lane in g.lanes.iter().enumerate() {
+                let (l, Some((_, _, f0, nf))) = lane else {
+                    continue;
+                };
+                for k in 0..*nf {
+                    f[f0 + k] = ff[k][l];
+                }
+            }
+        }
+    }
+
+    /// The fastener forces' reaction and the mortar block on every slab s:
+    /// `out_s += (−S_s)ᵀ f_s + K_s w_s (+ C_s u̇_s)`, with `w = u + α u̇` where the mortar damping
+    /// is proportional (`C = α K`; no damping block), else `w = u`.
+    #[inline]
+    pub fn react(&mut self, w: &[f64], v: &[f64], f: &[f64], out: &mut [f64]) {
+        for g in &self.groups {
+            let (m, p) = (g.modes, g.fasteners);
+            let (ww, rest) = self.work.split_at_mut(m);
             let (vv, rest) = rest.split_at_mut(m);
             let (ff, rest) = rest.split_at_mut(p);
             let oo = &mut rest[..m];
+            let damped = !g.blocks[3].is_empty();
             for (l, lane) in g.lanes.iter().enumerate() {
-                let Some((d0, ns, f0, nf)) = *lane else {
-                    for x in [&mut *cb, &mut *uu, &mut *vv, &mut *ff] {
-                        x.iter_mut().for_each(|x| x[l] = 0.0);
-                    }
-                    continue;
-                };
+                let (d0, ns, f0, nf) = lane.unwrap_or((0, 0, 0, 0));
                 for j in 0..m {
                     let inside = j < ns;
-                    cb[j][l] = if inside { comb[d0 + j] } else { 0.0 };
-                    uu[j][l] = if inside { u[d0 + j] } else { 0.0 };
-                    vv[j][l] = if inside { v[d0 + j] } else { 0.0 };
+                    ww[j][l] = if inside { w[d0 + j] } else { 0.0 };
+                    if damped {
+                        vv[j][l] = if inside { v[d0 + j] } else { 0.0 };
+                    }
                 }
-                for k in 0..p {
-                    ff[k][l] = if k < nf { f[f0 + k] } else { 0.0 };
+                for (k, x) in ff.iter_mut().enumerate() {
+                    x[l] = if k < nf { f[f0 + k] } else { 0.0 };
                 }
             }
-            let [st, sr, kt, ct] = &g.blocks;
-            slab_lanes(m, p, [st, sr, kt, ct], cb, uu, vv, ff, oo);
-            for (l, lane) in g.lanes.iter().enumerate() {
-                let Some((d0, ns, f0, nf)) = *lane else {
+            let [_, sr, kt, ct] = &g.blocks;
+            slab_lanes::<false, true>(m, p, [&[], sr, kt, ct], &[], ww, vv, ff, oo);
+            for lane in g.lanes.iter().enumerate() {
+                let (l, Some((d0, ns, _, _))) = lane else {
                     continue;
                 };
-                for k in 0..nf {
-                    f[f0 + k] = ff[k][l];
-                }
-                for i in 0..ns {
+                for i in 0..*ns {
                     out[d0 + i] += oo[i][l];
                 }
             }

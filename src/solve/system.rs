@@ -1,6 +1,7 @@
 //! One coupled run: resolve settings (modes, Δt, Δl), assemble, solve the static start, check
 //! stability, integrate with Zhai's method, observe channels and reduce them to metrics.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -248,12 +249,44 @@ fn build_profile(p: &RunParams) -> Result<Profile> {
 /// wheelset so that the contact coupling is symmetric.
 struct Linearised<'a> {
     vehicle: Option<&'a VehicleModel>,
-    /// The track's K and C with their zero blocks marked, for the products.
-    track_kc: [super::stability::ProfiledMatrix<'a>; 2],
+    track: TrackProducts<'a>,
     /// (wheel dof, rail mode values at the wheel, contact stiffness N/m).
     contacts: Vec<(usize, Vec<f64>, f64)>,
     mass: Vec<f64>,
     weight: f64,
+}
+
+/// How the stability analysis multiplies by the track's K and C.
+enum TrackProducts<'a> {
+    /// The assembled matrices with their zero blocks marked.
+    Matrices([super::stability::ProfiledMatrix<'a>; 2]),
+    /// The structured operator the run integrates with (`K x` as `K x + C 0`, `C x` as
+    /// `K 0 + C x`), with its work space: several times cheaper than the dense products,
+    /// and it is the operator whose stability matters.
+    Operator(RefCell<(&'a mut TrackForces, Vec<f64>, Vec<f64>)>),
+}
+
+impl TrackProducts<'_> {
+    /// `y += w K x` (`damping`: `y += w C x`).
+    fn mul_add(&self, damping: bool, w: f64, x: &[f64], y: &mut [f64]) {
+        match self {
+            TrackProducts::Matrices(m) => m[usize::from(damping)].mul_add(w, x, y),
+            TrackProducts::Operator(cell) => {
+                let (op, zeros, work) = &mut *cell.borrow_mut();
+                let n = x.len();
+                let (out, scratch) = work.split_at_mut(n);
+                let (u, v) = if damping {
+                    (&zeros[..], x)
+                } else {
+                    (x, &zeros[..])
+                };
+                op.apply(u, v, out, scratch);
+                for (yi, o) in y.iter_mut().zip(out.iter()) {
+                    *yi += w * o;
+                }
+            }
+        }
+    }
 }
 
 impl<'a> Linearised<'a> {
@@ -261,6 +294,7 @@ impl<'a> Linearised<'a> {
         vehicle: Option<&'a VehicleModel>,
         hertz: &Hertz,
         track: &'a TrackModel,
+        forces: &'a mut TrackForces,
         wheel_x: &[f64],
         st: &StaticState,
     ) -> Self {
@@ -283,12 +317,19 @@ impl<'a> Linearised<'a> {
                 })
                 .collect(),
         };
-        Linearised {
-            vehicle,
-            track_kc: [
+        let nt = track.dof();
+        let track_products = match forces {
+            TrackForces::Structured(_) => {
+                TrackProducts::Operator(RefCell::new((forces, vec![0.0; nt], vec![0.0; 3 * nt])))
+            }
+            _ => TrackProducts::Matrices([
                 super::stability::ProfiledMatrix::new(&track.stiffness),
                 super::stability::ProfiledMatrix::new(&track.damping),
-            ],
+            ]),
+        };
+        Linearised {
+            vehicle,
+            track: track_products,
             contacts,
             mass,
             weight,
@@ -299,22 +340,16 @@ impl<'a> Linearised<'a> {
         self.vehicle.map_or(0, |v| v.dof())
     }
 
-    fn mul(
-        &self,
-        mv: Option<&DMatrix<f64>>,
-        mt: &super::stability::ProfiledMatrix,
-        contact: bool,
-        x: &[f64],
-        y: &mut [f64],
-    ) {
+    fn mul(&self, mv: Option<&DMatrix<f64>>, damping: bool, x: &[f64], y: &mut [f64]) {
         let nv = self.nv();
         y[nv..].fill(0.0);
-        mt.mul_add(self.weight, &x[nv..], &mut y[nv..]);
+        self.track
+            .mul_add(damping, self.weight, &x[nv..], &mut y[nv..]);
         if let Some(mv) = mv {
             let xv = DVector::from_column_slice(&x[..nv]);
             y[..nv].copy_from_slice((mv * xv).as_slice());
         }
-        if contact {
+        if !damping {
             for (dof, shape, kh) in &self.contacts {
                 let rel = x[*dof] - shape.iter().zip(&x[nv..]).map(|(a, b)| a * b).sum::<f64>();
                 let f = self.weight * kh * rel;
@@ -335,27 +370,16 @@ impl LinearOperator for Linearised<'_> {
         &self.mass
     }
     fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
-        self.mul(
-            self.vehicle.map(|v| &v.stiffness),
-            &self.track_kc[0],
-            true,
-            x,
-            y,
-        )
+        self.mul(self.vehicle.map(|v| &v.stiffness), false, x, y)
     }
     fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
-        self.mul(
-            self.vehicle.map(|v| &v.damping),
-            &self.track_kc[1],
-            false,
-            x,
-            y,
-        )
+        self.mul(self.vehicle.map(|v| &v.damping), true, x, y)
     }
 }
 
 struct Assembly {
     track: TrackModel,
+    forces: TrackForces,
     static_state: StaticState,
     stability: StabilityLimit,
 }
@@ -370,11 +394,21 @@ fn assemble(
     forces: &[f64],
 ) -> Result<Assembly> {
     let track = TrackModel::assemble(&p.track, modes, unit_length)?;
+    let mut track_forces = TrackForces::new(p.run.track_operator, &track);
     let static_state = static_equilibrium(vehicle, hertz, &track, wheel_x, forces)?;
-    let lin = Linearised::new(vehicle, hertz, &track, wheel_x, &static_state);
+    let lin = Linearised::new(
+        vehicle,
+        hertz,
+        &track,
+        &mut track_forces,
+        wheel_x,
+        &static_state,
+    );
     let stability = stability_limit(&lin, &Zhai::default());
+    drop(lin);
     Ok(Assembly {
         track,
+        forces: track_forces,
         static_state,
         stability,
     })
@@ -464,7 +498,6 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
             format!("the run would take {n_steps} steps; shorten it or raise the time step"),
         ));
     }
-    let forces = TrackForces::new(p.run.track_operator, &asm.track);
     Ok(Prepared {
         params: p.clone(),
         speed_m_s: speed,
@@ -481,7 +514,7 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
         front_start_m: front_start,
         observation_points: p.observation_points(),
         static_state: asm.static_state,
-        forces,
+        forces: asm.forces,
     })
 }
 

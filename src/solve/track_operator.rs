@@ -29,7 +29,7 @@ use super::slab_blocks::{SlabBlock, SlabBlocks};
 use crate::kernels::{axpy, dot, row_block};
 
 use crate::model::track::{same_mortar_layout, TrackModel};
-use crate::params::{MortarModel, TrackOperator};
+use crate::params::TrackOperator;
 
 /// A dense block stored row-major.
 #[derive(Debug, Clone)]
@@ -177,11 +177,15 @@ pub struct StructuredTrack {
     nr: usize,
     rail_k_diag: Vec<f64>,
     rail_c_diag: Vec<f64>,
+    /// The slab coordinates' diagonal apart from the mortar springs (bending, traditional
+    /// mortar): stiffness and damping.
+    slab_k_diag: Vec<f64>,
+    slab_c_diag: Vec<f64>,
     /// The grid of the rail's (series 0) and the support's (series 1) sine modes.
     grid: SineGrid,
     /// The fasteners' windows on the grid, one row per fastener.
     fasteners: GridRows,
-    /// Rail displacement combination `k z + c ż` at each fastener, then the fastener force.
+    /// The slabs' share of each fastener force, then the whole force.
     fastener_force: Vec<f64>,
     /// Node values of the rail's and the support's inputs, and of the support velocity where
     /// the mortar damping is not proportional.
@@ -234,23 +238,28 @@ fn proportional_ratio(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
 
 /// Largest difference, relative to the amplitude, between the rail mode values each fastener's
 /// window stands for and the exact `a sin(jπx/l)`.
-fn fastener_error(grid: &SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
-    let (nr, a) = (t.rail.count, t.rail.amplitude());
-    let (mut row, mut exact) = (vec![0.0; nr], vec![0.0; nr]);
+fn fastener_error(grid: &mut SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
+    let a = t.rail.amplitude();
+    let mut exact = vec![0.0; t.rail.count];
     let mut worst = 0.0f64;
-    for (i, first, w) in fasteners.rows() {
-        grid.represented_row(0, first, w, &mut row);
+    fasteners.each_represented(grid, 0, |i, row| {
         t.rail.eval_into(t.fasteners[i].x_m, &mut exact);
         for (p, q) in row.iter().zip(&exact) {
             worst = worst.max((p - q).abs() / a);
         }
-    }
+    });
     worst
 }
 
 /// Largest difference, relative to the largest entry, between the slab–support block the grid
 /// rows stand for and the assembled one in `m` (rows nr.., columns sd..).
-fn coupling_error(grid: &SineGrid, rows: &GridRows, m: &DMatrix<f64>, nr: usize, sd: usize) -> f64 {
+fn coupling_error(
+    grid: &mut SineGrid,
+    rows: &GridRows,
+    m: &DMatrix<f64>,
+    nr: usize,
+    sd: usize,
+) -> f64 {
     let nsup = m.nrows() - sd;
     let scale = (nr..sd)
         .flat_map(|i| (sd..sd + nsup).map(move |j| (i, j)))
@@ -258,14 +267,12 @@ fn coupling_error(grid: &SineGrid, rows: &GridRows, m: &DMatrix<f64>, nr: usize,
     if scale == 0.0 {
         return 0.0;
     }
-    let mut row = vec![0.0; nsup];
     let mut worst = 0.0f64;
-    for (r, first, w) in rows.rows() {
-        grid.represented_row(1, first, w, &mut row);
+    rows.each_represented(grid, 1, |r, row| {
         for (j, v) in row.iter().enumerate() {
             worst = worst.max((v - m[(nr + r, sd + j)]).abs() / scale);
         }
-    }
+    });
     worst
 }
 
@@ -287,7 +294,7 @@ impl StructuredTrack {
             );
             s.amplitude()
         });
-        let grid = SineGrid::new(
+        let mut grid = SineGrid::new(
             t.rail.length_m,
             [(t.rail.amplitude(), nr), (sup_amplitude, nsup)],
         );
@@ -298,6 +305,12 @@ impl StructuredTrack {
         );
         // Eight fasteners to a band: their windows span about 32 nodes together.
         let fasteners = GridRows::points(&grid, &fastener_x, 8);
+        let all_points = t.mortar_points.iter().flatten();
+        let mortar_alpha =
+            proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
+        // The slabs' diagonal (bending, traditional mortar) stays with the diagonal terms; the
+        // per-slab blocks keep the mortar springs' part.
+        let (slab_k_diag, slab_c_diag) = t.slab_diagonal();
         let slabs: Vec<SlabBlock> = t
             .slabs
             .iter()
@@ -316,9 +329,13 @@ impl StructuredTrack {
                     s.modes.eval_into(t.fasteners[i].x_m - s.start_m, &mut w);
                     minus_at_fasteners.extend(w.iter().map(|v| -v));
                 }
-                let block = |m: &DMatrix<f64>| {
+                let mortar_block = |m: &DMatrix<f64>, diag: &[f64]| {
                     (0..ns * ns)
-                        .map(|e| m[(d0 + e / ns, d0 + e % ns)])
+                        .map(|e| {
+                            let (i, j) = (e / ns, e % ns);
+                            let d = if i == j { diag[d0 + i - nr] } else { 0.0 };
+                            m[(d0 + i, d0 + j)] - d
+                        })
                         .collect()
                 };
                 SlabBlock {
@@ -326,15 +343,14 @@ impl StructuredTrack {
                     modes: ns,
                     fasteners,
                     minus_at_fasteners,
-                    stiffness: block(k0),
-                    damping: block(c0),
+                    stiffness: mortar_block(k0, &slab_k_diag),
+                    damping: mortar_alpha
+                        .is_none()
+                        .then(|| mortar_block(c0, &slab_c_diag)),
                 }
             })
             .collect();
         let slabs = SlabBlocks::new(&slabs);
-        let all_points = t.mortar_points.iter().flatten();
-        let mortar_alpha =
-            proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
         // Slab–support coupling on the grid: row (slab coordinate) i of slab s gets
         // −Σ_p k_p φ_i(ξ_p) ψ(x_p − x_m) over the slab's mortar points p (K = Σ k b bᵀ with
         // b = slab modes minus support modes).
@@ -381,12 +397,12 @@ impl StructuredTrack {
             None => Some(mortar_rows(&|p| p.damping_n_s_per_m)),
         };
         let grid_error = (
-            fastener_error(&grid, &fasteners, t),
+            fastener_error(&mut grid, &fasteners, t),
             [Some(&mortar_k), mortar_c.as_ref()]
                 .into_iter()
                 .flatten()
                 .zip([k0, c0])
-                .map(|(rows, m)| coupling_error(&grid, rows, m, nr, sd))
+                .map(|(rows, m)| coupling_error(&mut grid, rows, m, nr, sd))
                 .fold(0.0, f64::max),
         );
         // The operator is held to 1e-9 of the forces; the grid's maps measure ~1e-11 for any
@@ -421,6 +437,8 @@ impl StructuredTrack {
             nr,
             rail_k_diag,
             rail_c_diag,
+            slab_k_diag,
+            slab_c_diag,
             nodes: std::array::from_fn(|_| vec![0.0; grid.padded_len()]),
             node_forces: std::array::from_fn(|_| vec![0.0; grid.padded_len()]),
             grid,
@@ -477,14 +495,21 @@ impl StructuredTrack {
     fn apply_body(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (n, nr, sd, nsup) = (self.n, self.nr, self.support_dof0, self.nsup);
         let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
-        // Diagonal terms of rail and support (bending, subgrade).
+        // Diagonal terms of rail, slabs and support (bending, traditional mortar, subgrade).
         let diag = |k: &[f64], c: &[f64], u: &[f64], v: &[f64], out: &mut [f64]| {
             for (o, ((k, c), (u, v))) in out.iter_mut().zip(k.iter().zip(c).zip(u.iter().zip(v))) {
                 *o = k * u + c * v;
             }
         };
         diag(&self.rail_k_diag, &self.rail_c_diag, u, v, &mut out[..nr]);
-        out[nr..sd].iter_mut().for_each(|x| *x = 0.0);
+        let (us, vs) = (&u[nr..sd], &v[nr..sd]);
+        diag(
+            &self.slab_k_diag,
+            &self.slab_c_diag,
+            us,
+            vs,
+            &mut out[nr..sd],
+        );
         let (uf, vf) = (&u[sd..], &v[sd..]);
         diag(&self.sup_k_diag, &self.sup_c_diag, uf, vf, &mut out[sd..]);
         // Fastener combination k z + c ż of rail and slabs; the support's mortar input
@@ -494,14 +519,15 @@ impl StructuredTrack {
             *c = kf * u + cf * v;
         }
         let alpha = self.mortar_alpha;
-        match alpha {
+        let mortar_input = |u: &[f64], v: &[f64], x: &mut [f64]| match alpha {
             Some(a) => {
-                for (c, (u, v)) in comb2[..nsup].iter_mut().zip(uf.iter().zip(vf)) {
-                    *c = u + a * v;
+                for (x, (u, v)) in x.iter_mut().zip(u.iter().zip(v)) {
+                    *x = u + a * v;
                 }
             }
-            None => comb2[..nsup].copy_from_slice(uf),
-        }
+            None => x.copy_from_slice(u),
+        };
+        mortar_input(uf, vf, &mut comb2[..nsup]);
         let [g_rail, g_sup, g_sup_v] = &mut self.nodes;
         self.grid
             .node_values([&comb[..nr], &comb2[..nsup]], [g_rail, g_sup]);
@@ -511,30 +537,22 @@ impl StructuredTrack {
             let unused = &mut self.node_forces[0];
             self.grid.node_values([&[], vf], [unused, g_sup_v]);
         }
-        // Fastener forces F = k (z_r − z_s) + c (ż_r − ż_s): the rail's part from the grid, the
-        // slabs' part and their blocks per slab, then the forces spread onto the rail's nodes.
+        // Fastener forces F = k (z_r − z_s) + c (ż_r − ż_s): the slabs' part per slab, then
+        // band by band the rail's part from the grid and the forces spread onto the rail's
+        // nodes, then their reaction on the slabs.
         let f = &mut self.fastener_force;
-        f.iter_mut().for_each(|x| *x = 0.0);
-        self.fasteners.mul_add(g_rail, f);
-        self.slabs.apply(comb, u, v, f, out);
+        self.slabs.share(comb, f);
         let [acc_rail, acc_sup] = &mut self.node_forces;
         acc_rail.iter_mut().for_each(|x| *x = 0.0);
         acc_sup.iter_mut().for_each(|x| *x = 0.0);
-        self.fasteners.mul_t_add(f, acc_rail);
+        self.fasteners.gather_scatter(g_rail, f, acc_rail);
+        // The slabs' mortar input replaces their fastener combination (used above).
+        mortar_input(us, vs, &mut comb[nr..sd]);
+        self.slabs.react(comb, v, f, out);
         // Slab–support coupling: each slab's rows read the support's nodes under the slab and
-        // spread the slab's mortar input onto them, one pass for both directions. `comb` is
-        // free again for the slabs' input.
+        // spread the slab's mortar input onto them, one pass for both directions.
         if nsup > 0 {
-            let (us, vs) = (&u[nr..sd], &v[nr..sd]);
-            let (os, xs) = (&mut out[nr..sd], &mut comb[..sd - nr]);
-            match alpha {
-                Some(a) => {
-                    for (x, (ui, vi)) in xs.iter_mut().zip(us.iter().zip(vs)) {
-                        *x = ui + a * vi;
-                    }
-                }
-                None => xs.copy_from_slice(us),
-            }
+            let (os, xs) = (&mut out[nr..sd], &comb[nr..sd]);
             self.mortar_k.sweep(g_sup, os, xs, acc_sup);
             if let Some(c) = &self.mortar_c {
                 c.sweep(&self.nodes[2], os, vs, acc_sup);
@@ -592,14 +610,11 @@ impl DirectTrack {
             sl.modes.eval_into(x - sl.start_m, &mut w);
             (sl.dof0, w)
         };
-        for (si, s) in t.slabs.iter().enumerate() {
-            for j in 0..s.modes.count() {
-                diag_k[s.dof0 + j] = s.modes.mass_kg * s.modes.omega2(j);
-                if t.mortar_model == MortarModel::Traditional {
-                    diag_k[s.dof0 + j] += t.traditional_mortar.0 * s.modes.length_m;
-                    diag_c[s.dof0 + j] += t.traditional_mortar.1 * s.modes.length_m;
-                }
-            }
+        let nr = t.rail.count;
+        let (slab_k, slab_c) = t.slab_diagonal();
+        diag_k[nr..nr + slab_k.len()].copy_from_slice(&slab_k);
+        diag_c[nr..nr + slab_c.len()].copy_from_slice(&slab_c);
+        for (si, _) in t.slabs.iter().enumerate() {
             for p in &t.mortar_points[si] {
                 springs.push(Spring {
                     upper: slab_values(si, p.x_m),
