@@ -79,8 +79,11 @@ pub struct OperatorTiming {
 pub struct BenchReport {
     /// Steps of the paper baseline.
     pub steps: usize,
-    /// Preparation time of the baseline (assembly, static start, stability), s.
+    /// Preparation time of the baseline (assembly, static start, stability), s: the first in
+    /// the process (it also makes the FFT plans).
     pub prepare_s: f64,
+    /// The same, best of the repeats after the first (what a campaign's later runs pay), s.
+    pub prepare_repeat_s: f64,
     /// Paper baseline timings.
     pub timings: Vec<Timing>,
     /// The track operator alone, per evaluation, on the baseline track.
@@ -105,6 +108,27 @@ fn timed_run(p: &RunParams, repeats: usize) -> Result<(RunOutput, f64, f64, usiz
     let t = Instant::now();
     let prep = prepare(p)?;
     let prepare_s = t.elapsed().as_secs_f64();
+    let (out, best, steps, dof) = time_prepared(&prep, repeats)?;
+    Ok((out, best, prepare_s, steps, dof))
+}
+
+/// Best of `repeats` preparations after a first one: the FFT plans, made once per process,
+/// then exist, as for every run of a campaign but its first.
+fn repeated_prepare_s(p: &RunParams, repeats: usize) -> Result<f64> {
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        let prep = prepare(p)?;
+        best = best.min(t.elapsed().as_secs_f64());
+        drop(prep);
+    }
+    Ok(best)
+}
+
+fn time_prepared(
+    prep: &crate::solve::Prepared,
+    repeats: usize,
+) -> Result<(RunOutput, f64, usize, usize)> {
     let mut best = f64::INFINITY;
     let mut out = None;
     for _ in 0..repeats.max(1) {
@@ -113,13 +137,7 @@ fn timed_run(p: &RunParams, repeats: usize) -> Result<(RunOutput, f64, f64, usiz
         out = Some(o);
     }
     let dof = prep.track.dof() + prep.vehicle.as_ref().map_or(0, |v| v.dof());
-    Ok((
-        out.expect("at least one run"),
-        best,
-        prepare_s,
-        prep.n_steps,
-        dof,
-    ))
+    Ok((out.expect("at least one run"), best, prep.n_steps, dof))
 }
 
 /// Peak resident set size of this process (MiB), from /proc/self/status.
@@ -227,6 +245,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     progress("paper baseline, structured track operator");
     let (s_out, s_time, prepare_s, steps, _) = timed_run(&base, opts.repeats)?;
     let peak_rss_mib = peak_rss_mib();
+    let prepare_repeat_s = repeated_prepare_s(&base, opts.repeats)?;
     let mut timings = vec![Timing {
         label: "structured (default)".into(),
         seconds: s_time,
@@ -259,6 +278,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         return Ok(BenchReport {
             steps,
             prepare_s,
+            prepare_repeat_s,
             timings,
             operator,
             support_mortar_rank,
@@ -338,6 +358,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     Ok(BenchReport {
         steps,
         prepare_s,
+        prepare_repeat_s,
         timings,
         operator,
         support_mortar_rank,

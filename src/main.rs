@@ -679,9 +679,17 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
         r.steps
     );
     println!(
-        "preparation (assembly, static start, stability limit): {:.3} s",
-        r.prepare_s
+        "preparation (assembly, static start, stability limit): {:.3} s first in the process, \
+         {:.3} s repeated (a campaign's later runs, FFT plans made)",
+        r.prepare_s, r.prepare_repeat_s
     );
+    if let Some(t) = r.timings.first() {
+        println!(
+            "whole run, structured (preparation + integration): {:.3} s first, {:.3} s repeated",
+            r.prepare_s + t.seconds,
+            r.prepare_repeat_s + t.seconds
+        );
+    }
     println!(
         "{:<50} {:>10} {:>10} {:>12} {:>14}",
         "track operator", "run s", "us/step", "x structured", "max rel diff"

@@ -428,8 +428,9 @@ fn add_mortar(
         // Hankel in the cosine sums of the mortar forces.
         let h = 0.5 * sup.amplitude().powi(2);
         let (ck, cc) = &sums;
-        for i in 0..nsup {
-            for j in 0..nsup {
+        // Column by column (the matrices are column-major).
+        for j in 0..nsup {
+            for i in 0..nsup {
                 let (dm, sm) = (i.abs_diff(j), i + j + 2);
                 k[(support_dof0 + i, support_dof0 + j)] += h * (ck[dm] - ck[sm]);
                 c[(support_dof0 + i, support_dof0 + j)] += h * (cc[dm] - cc[sm]);

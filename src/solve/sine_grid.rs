@@ -107,6 +107,43 @@ fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
     unsafe { std::slice::from_raw_parts_mut(x.as_mut_ptr().cast(), x.len()) }
 }
 
+/// `e^x` for `−700 ≤ x ≤ 0` (the window's exponent lies in [−β, 0], β < 100), to within a few
+/// units in the last place, in plain arithmetic that vectorises: `x = k ln 2 + r` with
+/// |r| ≤ ln 2 / 2, the Taylor polynomial of `e^r` to degree 13 (truncation `r¹⁴/14! < 5e-18`),
+/// and `2^k` built from its exponent bits. k is read from the bits of `x log₂e + 1.5·2⁵²`
+/// (whose low mantissa bits hold round(x log₂e)), so no float-to-integer conversion is needed.
+#[inline(always)]
+fn exp_nonpositive(x: f64) -> f64 {
+    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²
+                                                  // ln 2 split so that k · LN2_HI is exact for |k| < 2¹¹ (fdlibm's constants).
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    let shifted = x * std::f64::consts::LOG2_E + SHIFTER;
+    let k = shifted - SHIFTER;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    // 1/j! for j = 13 down to 0, by Horner.
+    let mut p = 1.0 / 6_227_020_800.0;
+    for d in [
+        479_001_600.0,
+        39_916_800.0,
+        3_628_800.0,
+        362_880.0,
+        40_320.0,
+        5_040.0,
+        720.0,
+        120.0,
+        24.0,
+        6.0,
+        2.0,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + 1.0 / d;
+    }
+    let k_bits = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
+    p * f64::from_bits(k_bits.wrapping_add(1023) << 52)
+}
+
 /// Two DST-I's of length n − 1 at once, by one complex FFT of n points (n even).
 struct Dst {
     n: usize,
@@ -350,19 +387,26 @@ impl SineGrid {
 
     /// The window at `x_m` (clamped to [0, l]): writes `ψ(x − x_m)` for the [`width`](Self::width)
     /// nodes it covers into `weights` and returns the padded index of the first.
+    ///
+    /// A track's build evaluates some 250 000 window values (every mortar spring's), so the
+    /// nodes are done side by side in vector lanes, with [`exp_nonpositive`] in place of the
+    /// library's scalar `exp`.
     pub fn window(&self, x_m: f64, weights: &mut [f64]) -> usize {
         let t = (x_m / self.h_m).clamp(0.0, self.n as f64);
         let half = (self.width / 2) as f64;
         let first = t.floor() as i64 - (self.width / 2) as i64 + 1;
-        for (q, w) in weights[..self.width].iter_mut().enumerate() {
-            let z = (t - (first + q as i64) as f64) / half;
-            let r = 1.0 - z * z;
-            *w = if r > 0.0 {
-                (self.beta * (r.sqrt() - 1.0)).exp()
-            } else {
-                0.0
-            };
-        }
+        let (beta, offset) = (self.beta, t - first as f64);
+        crate::kernels::wide(
+            #[inline(always)]
+            || {
+                for (q, w) in weights[..self.width].iter_mut().enumerate() {
+                    let z = (offset - q as f64) / half;
+                    let r = 1.0 - z * z;
+                    let e = exp_nonpositive(beta * (r.max(0.0).sqrt() - 1.0));
+                    *w = if r > 0.0 { e } else { 0.0 };
+                }
+            },
+        );
         (first + self.pad as i64) as usize
     }
 
@@ -684,6 +728,24 @@ mod tests {
             .map(|i| l * ((i as f64 * 0.618_033_988_75).fract()))
             .chain([0.0, l, 1e-9 * l, l * (1.0 - 1e-9)])
             .collect()
+    }
+
+    /// The vectorisable exponential against the library's over the window's range and beyond:
+    /// within 4 units in the last place (Horner's rounding, a few ulp; the truncation is 5e-18
+    /// relative), including integer k boundaries and 0.
+    #[test]
+    fn exponential_matches_library() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -120.0 * i as f64 / 200_000.0;
+            for x in [x, x - 0.5 * std::f64::consts::LN_2] {
+                let (got, want) = (exp_nonpositive(x), x.exp());
+                worst = worst.max((got - want).abs() / (want * f64::EPSILON));
+            }
+        }
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        eprintln!("largest exp error: {worst:.2} ulp");
+        assert!(worst <= 4.0, "exp error {worst} ulp");
     }
 
     /// Each point's window stands for the point's exact mode values `a sin(jπx/l)`, for mode
