@@ -115,9 +115,10 @@ fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
 #[inline(always)]
 fn exp_nonpositive(x: f64) -> f64 {
     const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²
-                                                  // ln 2 split so that k · LN2_HI is exact for |k| < 2¹¹ (fdlibm's constants).
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+                                                  // ln 2 split so that k · LN2_HI is exact for |k| < 2¹¹ (fdlibm's constants: bits
+                                                  // 0x3fe62e42fee00000, with 21 trailing zero bits, and the remainder 0x3dea39ef35793c76).
+    const LN2_HI: f64 = 0.6931471803691238;
+    const LN2_LO: f64 = 1.9082149292705877e-10;
     let shifted = x * std::f64::consts::LOG2_E + SHIFTER;
     let k = shifted - SHIFTER;
     let r = (x - k * LN2_HI) - k * LN2_LO;
