@@ -132,16 +132,34 @@ fn assembly_equals_spring_by_spring_formula() {
             }
         }
         let want = reference(&tm, &t);
-        let got = [
-            &tm.stiffness,
-            &tm.damping,
-            &tm.stiffness_without_fasteners,
-            &tm.damping_without_fasteners,
-        ];
-        for ((g, w), what) in got.iter().zip(&want).zip(["K", "C", "K₀", "C₀"]) {
+        for ((g, w), what) in [&tm.stiffness, &tm.damping]
+            .iter()
+            .zip(&want)
+            .zip(["K", "C"])
+        {
             let d = scaled_difference(g, w);
             eprintln!("{model:?} on {base:?}: {what} scaled difference {d:.2e}");
             assert!(d < 1e-12, "{model:?} on {base:?}: {what} differs by {d:e}");
+        }
+        // Each slab's own mortar blocks: the reference's fastener-free K₀ and C₀ on the slab's
+        // coordinates, less the slab's bending diagonal (C₀ has none).
+        for (si, s) in tm.slabs.iter().enumerate() {
+            let ns = s.modes.count();
+            for (e, (w, what)) in [(&want[2], "K"), (&want[3], "C")].into_iter().enumerate() {
+                let block = DMatrix::from_fn(ns, ns, |i, j| {
+                    let bending = if e == 0 && i == j {
+                        s.modes.mass_kg * s.modes.omega2(i)
+                    } else {
+                        0.0
+                    };
+                    w[(s.dof0 + i, s.dof0 + j)] - bending
+                });
+                let d = scaled_difference(&tm.slab_mortar[si][e], &block);
+                assert!(
+                    d < 1e-12,
+                    "{model:?} on {base:?}: slab {si} mortar {what} differs by {d:e}"
+                );
+            }
         }
     }
 }

@@ -114,10 +114,11 @@ pub struct TrackModel {
     pub stiffness: DMatrix<f64>,
     /// Damping matrix.
     pub damping: DMatrix<f64>,
-    /// Stiffness matrix without the fastener layer (bending, mortar, subgrade).
-    pub stiffness_without_fasteners: DMatrix<f64>,
-    /// Damping matrix without the fastener layer.
-    pub damping_without_fasteners: DMatrix<f64>,
+    /// The mortar springs' stiffness (N/m) and damping (N s/m) blocks on each slab's own
+    /// modes, modes × modes: what the mortar adds to the slab's diagonal block of `stiffness`
+    /// and `damping` (zero for `traditional`, whose uniform mortar is diagonal, see
+    /// [`slab_diagonal`](Self::slab_diagonal)). The structured operator keeps them per slab.
+    pub slab_mortar: Vec<[DMatrix<f64>; 2]>,
 }
 
 /// Lays out the slabs of the track (SPEC §5): full slabs from x = 0 and a last slab cut to fit
@@ -229,7 +230,7 @@ impl TrackModel {
                 }
             })
             .collect();
-        add_mortar(
+        let slab_mortar = add_mortar(
             &mut k,
             &mut c,
             &slabs,
@@ -237,11 +238,6 @@ impl TrackModel {
             support.as_ref(),
             support_dof0,
         );
-        // Everything but the fasteners, kept for the structured operator that evaluates the
-        // fastener layer in physical space.
-        let stiffness_without_fasteners = k.clone();
-        let damping_without_fasteners = c.clone();
-
         // Fasteners: rail minus slab at each fastener.
         let d = track.fastener.spacing_m;
         let fasteners: Vec<FastenerSite> = (0..)
@@ -289,8 +285,7 @@ impl TrackModel {
             mass,
             stiffness: k,
             damping: c,
-            stiffness_without_fasteners,
-            damping_without_fasteners,
+            slab_mortar,
         })
     }
 
@@ -381,6 +376,7 @@ pub fn same_mortar_layout(
 /// intact ones) share their blocks. A support mode `a sin(jπ(s₀+ξ)/l)` under a slab starting at
 /// s₀ follows from `cos(jπξ/l)` and `sin(jπξ/l)` at the offsets ξ by angle addition, so each
 /// distinct (layout, weights) costs one set of products and each slab only a rotation.
+/// Returns each slab's own mortar blocks (stiffness, damping), as added to K and C.
 fn add_mortar(
     k: &mut DMatrix<f64>,
     c: &mut DMatrix<f64>,
@@ -388,7 +384,14 @@ fn add_mortar(
     points: &[Vec<MortarPoint>],
     support: Option<&SineModes>,
     support_dof0: usize,
-) {
+) -> Vec<[DMatrix<f64>; 2]> {
+    let mut own: Vec<[DMatrix<f64>; 2]> = slabs
+        .iter()
+        .map(|s| {
+            let ns = s.modes.count();
+            [DMatrix::zeros(ns, ns), DMatrix::zeros(ns, ns)]
+        })
+        .collect();
     let nsup = support.map_or(0, |m| m.count);
     // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
     let mut sums = (vec![0.0; 2 * nsup + 1], vec![0.0; 2 * nsup + 1]);
@@ -418,6 +421,7 @@ fn add_mortar(
             for &i in &layout_members {
                 if !done[i] && same_weights(lead, i) {
                     blocks.add_to(k, c, &slabs[i], support, support_dof0, &mut sums);
+                    own[i] = blocks.slab.clone();
                     done[i] = true;
                 }
             }
@@ -437,6 +441,7 @@ fn add_mortar(
             }
         }
     }
+    own
 }
 
 /// Calls `f(j, cos jθ, sin jθ)` for j = 0..jmax at four angles at once: rotation recurrences

@@ -279,11 +279,13 @@ fn coupling_error(
 impl StructuredTrack {
     /// Builds the structured evaluation of an assembled track.
     pub fn new(t: &TrackModel) -> Self {
-        let k0 = &t.stiffness_without_fasteners;
-        let c0 = &t.damping_without_fasteners;
+        // The fasteners do not reach the support, so K and C give the slab–support and support
+        // blocks as they are; the rail's own terms are its bending, and each slab's come from
+        // its diagonal and its mortar blocks.
+        let (k0, c0) = (&t.stiffness, &t.damping);
         let nr = t.rail.count;
-        let rail_k_diag = (0..nr).map(|i| k0[(i, i)]).collect();
-        let rail_c_diag = (0..nr).map(|i| c0[(i, i)]).collect();
+        let rail_k_diag = (0..nr).map(|i| t.rail.bending_omega2(i + 1)).collect();
+        let rail_c_diag = vec![0.0; nr];
         let nf = t.fasteners.len();
         let nsup = t.support.as_ref().map_or(0, |s| s.count);
         let sd = t.support_dof0;
@@ -329,24 +331,16 @@ impl StructuredTrack {
                     s.modes.eval_into(t.fasteners[i].x_m - s.start_m, &mut w);
                     minus_at_fasteners.extend(w.iter().map(|v| -v));
                 }
-                let mortar_block = |m: &DMatrix<f64>, diag: &[f64]| {
-                    (0..ns * ns)
-                        .map(|e| {
-                            let (i, j) = (e / ns, e % ns);
-                            let d = if i == j { diag[d0 + i - nr] } else { 0.0 };
-                            m[(d0 + i, d0 + j)] - d
-                        })
-                        .collect()
-                };
+                let row_major =
+                    |m: &DMatrix<f64>| (0..ns * ns).map(|e| m[(e / ns, e % ns)]).collect();
+                let [mortar_k, mortar_c] = &t.slab_mortar[si];
                 SlabBlock {
                     dof0: d0,
                     modes: ns,
                     fasteners,
                     minus_at_fasteners,
-                    stiffness: mortar_block(k0, &slab_k_diag),
-                    damping: mortar_alpha
-                        .is_none()
-                        .then(|| mortar_block(c0, &slab_c_diag)),
+                    stiffness: row_major(mortar_k),
+                    damping: mortar_alpha.is_none().then(|| row_major(mortar_c)),
                 }
             })
             .collect();
