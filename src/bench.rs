@@ -274,21 +274,22 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
 
     progress("track operator alone");
     let (operator, support_mortar_rank, grid) = operator_timings(&base, opts.skip_direct)?;
+    let mut report = BenchReport {
+        steps,
+        prepare_s,
+        prepare_repeat_s,
+        timings,
+        operator,
+        support_mortar_rank,
+        grid,
+        throughput: (f64::NAN, f64::NAN, f64::NAN),
+        peak_rss_mib,
+        length_scaling: Vec::new(),
+        mode_scaling: Vec::new(),
+        length_exponent: f64::NAN,
+    };
     if opts.baseline_only {
-        return Ok(BenchReport {
-            steps,
-            prepare_s,
-            prepare_repeat_s,
-            timings,
-            operator,
-            support_mortar_rank,
-            grid,
-            throughput: (f64::NAN, f64::NAN, f64::NAN),
-            peak_rss_mib,
-            length_scaling: Vec::new(),
-            mode_scaling: Vec::new(),
-            length_exponent: f64::NAN,
-        });
+        return Ok(report);
     }
 
     progress("campaign throughput, 1 and 2 threads");
@@ -355,18 +356,9 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
             prepare_s: prep_s,
         });
     }
-    Ok(BenchReport {
-        steps,
-        prepare_s,
-        prepare_repeat_s,
-        timings,
-        operator,
-        support_mortar_rank,
-        grid,
-        throughput: (rates[0], rates[1], rates[1] / rates[0]),
-        peak_rss_mib,
-        length_scaling,
-        mode_scaling,
-        length_exponent,
-    })
+    report.throughput = (rates[0], rates[1], rates[1] / rates[0]);
+    report.length_scaling = length_scaling;
+    report.mode_scaling = mode_scaling;
+    report.length_exponent = length_exponent;
+    Ok(report)
 }

@@ -469,41 +469,35 @@ pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
         }
     }
     const R: usize = SLAB_CHUNK;
-    let madd = |a: &[f64; 4], b: &[f64; 4], acc: &mut [f64; 4]| {
-        for l in 0..4 {
-            acc[l] += a[l] * b[l];
+    // `acc[t] += Σ_j block[j · stride + base + t] x[j]` over j < count, lane by lane.
+    let pass = |acc: &mut [[f64; 4]; R],
+                block: &[[f64; 4]],
+                (stride, base): (usize, usize),
+                x: &[[f64; 4]],
+                count: usize| {
+        for (j, xj) in x.iter().enumerate().take(count) {
+            for (t, a) in acc.iter_mut().enumerate() {
+                let b = &block[j * stride + base + t];
+                for l in 0..4 {
+                    a[l] += b[l] * xj[l];
+                }
+            }
         }
     };
     if SHARE {
         for k0 in (0..p).step_by(R) {
             let mut acc = [[0.0; 4]; R];
-            for j in 0..m {
-                for (t, a) in acc.iter_mut().enumerate() {
-                    madd(&st[j * p + k0 + t], &comb[j], a);
-                }
-            }
+            pass(&mut acc, st, (p, k0), comb, m);
             f[k0..k0 + R].copy_from_slice(&acc);
         }
     }
     if REACT {
         for i0 in (0..m).step_by(R) {
             let mut acc = [[0.0; 4]; R];
-            for kk in 0..p {
-                for (t, a) in acc.iter_mut().enumerate() {
-                    madd(&s[kk * m + i0 + t], &f[kk], a);
-                }
-            }
-            for j in 0..m {
-                for (t, a) in acc.iter_mut().enumerate() {
-                    madd(&kt[j * m + i0 + t], &u[j], a);
-                }
-            }
+            pass(&mut acc, s, (m, i0), f, p);
+            pass(&mut acc, kt, (m, i0), u, m);
             if !ct.is_empty() {
-                for j in 0..m {
-                    for (t, a) in acc.iter_mut().enumerate() {
-                        madd(&ct[j * m + i0 + t], &v[j], a);
-                    }
-                }
+                pass(&mut acc, ct, (m, i0), v, m);
             }
             out[i0..i0 + R].copy_from_slice(&acc);
         }
@@ -529,46 +523,40 @@ unsafe fn slab_lanes_fma<const SHARE: bool, const REACT: bool>(
     // SAFETY (every load and store): indices stay below the lengths the caller checked;
     // each element holds four values.
     let ld = |x: &[[f64; 4]], i: usize| unsafe { _mm256_loadu_pd(x.as_ptr().add(i).cast()) };
+    // `acc[t] += Σ_j block[j · stride + base + t] x[j]` over j < count.
+    let pass = |acc: &mut [__m256d; R],
+                block: &[[f64; 4]],
+                (stride, base): (usize, usize),
+                x: &[[f64; 4]],
+                count: usize| {
+        for j in 0..count {
+            let xj = ld(x, j);
+            for (t, a) in acc.iter_mut().enumerate() {
+                *a = _mm256_fmadd_pd(ld(block, j * stride + base + t), xj, *a);
+            }
+        }
+    };
+    let store = |acc: &[__m256d; R], to: &mut [[f64; 4]], at: usize| {
+        for (t, a) in acc.iter().enumerate() {
+            unsafe { _mm256_storeu_pd(to.as_mut_ptr().add(at + t).cast(), *a) };
+        }
+    };
     if SHARE {
         for k0 in (0..p).step_by(R) {
             let mut acc = [_mm256_setzero_pd(); R];
-            for j in 0..m {
-                let c = ld(comb, j);
-                for (t, a) in acc.iter_mut().enumerate() {
-                    *a = _mm256_fmadd_pd(ld(st, j * p + k0 + t), c, *a);
-                }
-            }
-            for (t, a) in acc.iter().enumerate() {
-                unsafe { _mm256_storeu_pd(f.as_mut_ptr().add(k0 + t).cast(), *a) };
-            }
+            pass(&mut acc, st, (p, k0), comb, m);
+            store(&acc, f, k0);
         }
     }
     if REACT {
         for i0 in (0..m).step_by(R) {
             let mut acc = [_mm256_setzero_pd(); R];
-            for kk in 0..p {
-                let x = ld(f, kk);
-                for (t, a) in acc.iter_mut().enumerate() {
-                    *a = _mm256_fmadd_pd(ld(s, kk * m + i0 + t), x, *a);
-                }
-            }
-            for j in 0..m {
-                let x = ld(u, j);
-                for (t, a) in acc.iter_mut().enumerate() {
-                    *a = _mm256_fmadd_pd(ld(kt, j * m + i0 + t), x, *a);
-                }
-            }
+            pass(&mut acc, s, (m, i0), f, p);
+            pass(&mut acc, kt, (m, i0), u, m);
             if !ct.is_empty() {
-                for j in 0..m {
-                    let y = ld(v, j);
-                    for (t, a) in acc.iter_mut().enumerate() {
-                        *a = _mm256_fmadd_pd(ld(ct, j * m + i0 + t), y, *a);
-                    }
-                }
+                pass(&mut acc, ct, (m, i0), v, m);
             }
-            for (t, a) in acc.iter().enumerate() {
-                unsafe { _mm256_storeu_pd(out.as_mut_ptr().add(i0 + t).cast(), *a) };
-            }
+            store(&acc, out, i0);
         }
     }
 }

@@ -1,5 +1,6 @@
-//! Stability limit of the explicit scheme on the assembled, linearised vehicle–track system
-//! (SPEC §9): the highest natural frequencies by Lanczos iteration, each with its modal damping
+//! Stability limit of the explicit scheme on the linearised vehicle–track system (SPEC §9),
+//! given by its products with K and C (the track's structured operator, or its assembled
+//! matrices): the highest natural frequencies by Lanczos iteration, each with its modal damping
 //! (Rayleigh quotient of C on the Ritz vector), and the scalar Zhai limit of each.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};

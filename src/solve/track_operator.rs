@@ -5,7 +5,7 @@
 //!     FFT gives both beams' values at the grid nodes, each fastener reads the rail from the
 //!     few nodes of its window, each slab's modes read the support from the nodes under the
 //!     slab ([`GridRows`]), and the forces go back the same way (the transpose: one more FFT);
-//!   - each slab's fastener and slab–slab blocks, four slabs per vector pass
+//!   - each slab's fastener and mortar blocks, four slabs per vector pass
 //!     ([`SlabBlocks`]);
 //!   - the mortar's part of the support block as a multiple of the identity plus a low-rank
 //!     correction ([`ShiftedLowRank`]; rank 0 for intact uniform mortar);
