@@ -489,30 +489,55 @@ impl StructuredTrack {
     fn apply_body(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
         let (n, nr, sd, nsup) = (self.n, self.nr, self.support_dof0, self.nsup);
         let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
-        // Diagonal terms of rail, slabs and support (bending, traditional mortar, subgrade).
-        let diag = |k: &[f64], c: &[f64], u: &[f64], v: &[f64], out: &mut [f64]| {
-            for (o, ((k, c), (u, v))) in out.iter_mut().zip(k.iter().zip(c).zip(u.iter().zip(v))) {
+        // Diagonal terms of rail, slabs and support (bending, traditional mortar, subgrade),
+        // and in the same pass each layer's input to the grid: the fastener combination
+        // k z + c ż of rail and slabs, the support's mortar input (u + α u̇ where the mortar
+        // damping is proportional, else u, with u̇ on its own).
+        let diag = |k: &[f64],
+                    c: &[f64],
+                    (u, v): (&[f64], &[f64]),
+                    out: &mut [f64],
+                    (a, b): (f64, f64),
+                    input: &mut [f64]| {
+            for (((o, x), (k, c)), (u, v)) in out
+                .iter_mut()
+                .zip(input.iter_mut())
+                .zip(k.iter().zip(c))
+                .zip(u.iter().zip(v))
+            {
                 *o = k * u + c * v;
+                *x = a * u + b * v;
             }
         };
-        diag(&self.rail_k_diag, &self.rail_c_diag, u, v, &mut out[..nr]);
+        let fastener = (self.kf, self.cf);
         let (us, vs) = (&u[nr..sd], &v[nr..sd]);
+        let (uf, vf) = (&u[sd..], &v[sd..]);
+        diag(
+            &self.rail_k_diag,
+            &self.rail_c_diag,
+            (u, v),
+            &mut out[..nr],
+            fastener,
+            &mut comb[..nr],
+        );
         diag(
             &self.slab_k_diag,
             &self.slab_c_diag,
-            us,
-            vs,
+            (us, vs),
             &mut out[nr..sd],
+            fastener,
+            &mut comb[nr..sd],
         );
-        let (uf, vf) = (&u[sd..], &v[sd..]);
-        diag(&self.sup_k_diag, &self.sup_c_diag, uf, vf, &mut out[sd..]);
-        // Fastener combination k z + c ż of rail and slabs; the support's mortar input
-        // (u + α u̇ where the mortar damping is proportional, else u, with u̇ on its own).
-        let (kf, cf) = (self.kf, self.cf);
-        for (c, (u, v)) in comb[..sd].iter_mut().zip(u.iter().zip(v)) {
-            *c = kf * u + cf * v;
-        }
         let alpha = self.mortar_alpha;
+        let support_input = (1.0, alpha.unwrap_or(0.0));
+        diag(
+            &self.sup_k_diag,
+            &self.sup_c_diag,
+            (uf, vf),
+            &mut out[sd..],
+            support_input,
+            &mut comb2[..nsup],
+        );
         let mortar_input = |u: &[f64], v: &[f64], x: &mut [f64]| match alpha {
             Some(a) => {
                 for (x, (u, v)) in x.iter_mut().zip(u.iter().zip(v)) {
@@ -521,7 +546,6 @@ impl StructuredTrack {
             }
             None => x.copy_from_slice(u),
         };
-        mortar_input(uf, vf, &mut comb2[..nsup]);
         let [g_rail, g_sup, g_sup_v] = &mut self.nodes;
         self.grid
             .node_values([&comb[..nr], &comb2[..nsup]], [g_rail, g_sup]);
