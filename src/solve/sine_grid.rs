@@ -26,7 +26,8 @@
 //! p ≠ 0 are at most about `e^{−π w √(1 − 1/σ)}` of the result, with the oversampling
 //! `σ = n / modes`; the width is chosen for [`ALIAS_TARGET`]. The grid only represents the
 //! exact point–mode sums to that accuracy, so every use checks its own map against the exact
-//! sums once, when it is built ([`SineGrid::represented_row`]).
+//! sums once, when it is built ([`GridRows::each_represented`]; the plain definition is
+//! [`SineGrid::represented_row`], which the tests hold the windows to).
 
 use std::f64::consts::PI;
 use std::sync::Arc;
@@ -866,6 +867,29 @@ mod tests {
         }
         for (a, b) in y.iter().zip(&y_ref).chain(acc.iter().zip(&acc_ref)) {
             assert!((a - b).abs() <= 1e-13 * (1.0 + b.abs()));
+        }
+        // Gather then scatter band by band: each row's value is added to what it held, and the
+        // completed value (not the one before) is what the row spreads onto the nodes.
+        let (mut f, mut acc) = (x_rows.clone(), vec![0.25; g.padded_len()]);
+        bands.gather_scatter(&gv, &mut f, &mut acc);
+        let (mut f_ref, mut acc_ref) = (x_rows.clone(), vec![0.25; g.padded_len()]);
+        for (r, first, row) in bands.rows() {
+            f_ref[r] += row
+                .iter()
+                .enumerate()
+                .map(|(q, v)| v * gv[first + q])
+                .sum::<f64>();
+        }
+        for (r, first, row) in bands.rows() {
+            for (q, v) in row.iter().enumerate() {
+                acc_ref[first + q] += v * f_ref[r];
+            }
+        }
+        for (a, b) in f.iter().zip(&f_ref).chain(acc.iter().zip(&acc_ref)) {
+            assert!(
+                (a - b).abs() <= 1e-13 * (1.0 + b.abs()),
+                "gather_scatter {a} vs {b}"
+            );
         }
     }
 

@@ -344,6 +344,13 @@ impl StructuredTrack {
                 }
             })
             .collect();
+        // `SlabBlocks::share` writes every fastener's force afresh each step, so every fastener
+        // must belong to one slab's range.
+        assert_eq!(
+            slabs.iter().map(|b| b.fasteners.len()).sum::<usize>(),
+            nf,
+            "the track model ties every fastener to one slab"
+        );
         let slabs = SlabBlocks::new(&slabs);
         // Slab–support coupling on the grid: row (slab coordinate) i of slab s gets
         // −Σ_p k_p φ_i(ξ_p) ψ(x_p − x_m) over the slab's mortar points p (K = Σ k b bᵀ with
@@ -632,8 +639,8 @@ impl DirectTrack {
         let (slab_k, slab_c) = t.slab_diagonal();
         diag_k[nr..nr + slab_k.len()].copy_from_slice(&slab_k);
         diag_c[nr..nr + slab_c.len()].copy_from_slice(&slab_c);
-        for (si, _) in t.slabs.iter().enumerate() {
-            for p in &t.mortar_points[si] {
+        for (si, points) in t.mortar_points.iter().enumerate() {
+            for p in points {
                 springs.push(Spring {
                     upper: slab_values(si, p.x_m),
                     lower: t
