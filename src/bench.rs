@@ -16,7 +16,7 @@ use serde::Serialize;
 use crate::error::Result;
 use crate::params::{Auto, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
-use crate::solve::{prepare, RunOutput};
+use crate::solve::{prepare, prepare_reusing, RunOutput};
 use crate::validate::{bundled, PAPER_IMPROVED};
 
 /// Options of the benchmark.
@@ -92,8 +92,12 @@ pub struct BenchReport {
     pub support_mortar_rank: (usize, usize),
     /// The structured path's sine grid on the baseline track.
     pub grid: GridReport,
-    /// Runs per second with 1 and 2 threads, and their ratio.
+    /// Runs per second with 1 and 2 threads, and their ratio: a seed sweep, every run
+    /// prepared afresh.
     pub throughput: (f64, f64, f64),
+    /// The same sweep as a campaign runs it, each worker reusing its preparation for the next
+    /// seed ([`crate::solve::prepare_reusing`]).
+    pub throughput_reused: (f64, f64, f64),
     /// Peak resident memory after one baseline run (MiB), if the OS reports it.
     pub peak_rss_mib: Option<f64>,
     /// Cost growth with track length.
@@ -133,7 +137,7 @@ fn time_prepared(
     let mut out = None;
     for _ in 0..repeats.max(1) {
         let o = prep.run()?;
-        best = best.min(o.info.wall_time_s);
+        best = best.min(o.info.integration_time_s);
         out = Some(o);
     }
     let dof = prep.track.dof() + prep.vehicle.as_ref().map_or(0, |v| v.dof());
@@ -283,6 +287,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         support_mortar_rank,
         grid,
         throughput: (f64::NAN, f64::NAN, f64::NAN),
+        throughput_reused: (f64::NAN, f64::NAN, f64::NAN),
         peak_rss_mib,
         length_scaling: Vec::new(),
         mode_scaling: Vec::new(),
@@ -301,19 +306,31 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         })
         .collect();
     let mut rates = Vec::new();
-    for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("thread pool");
-        let t = Instant::now();
-        pool.install(|| {
-            campaign
-                .par_iter()
-                .map(|p| prepare(p)?.run().map(|_| ()))
-                .collect::<Result<Vec<()>>>()
-        })?;
-        rates.push(campaign.len() as f64 / t.elapsed().as_secs_f64());
+    for reuse in [false, true] {
+        for threads in [1usize, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("thread pool");
+            let t = Instant::now();
+            pool.install(|| {
+                campaign
+                    .par_iter()
+                    .map_init(
+                        || None,
+                        |slot, p| {
+                            let prepared = if reuse {
+                                prepare_reusing(slot, p)?
+                            } else {
+                                slot.insert(prepare(p)?)
+                            };
+                            prepared.run().map(|_| ())
+                        },
+                    )
+                    .collect::<Result<Vec<()>>>()
+            })?;
+            rates.push(campaign.len() as f64 / t.elapsed().as_secs_f64());
+        }
     }
 
     progress("cost against track length");
@@ -357,6 +374,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         });
     }
     report.throughput = (rates[0], rates[1], rates[1] / rates[0]);
+    report.throughput_reused = (rates[2], rates[3], rates[3] / rates[2]);
     report.length_scaling = length_scaling;
     report.mode_scaling = mode_scaling;
     report.length_exponent = length_exponent;

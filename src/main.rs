@@ -563,9 +563,11 @@ fn simulate(run: PathBuf, out: PathBuf) -> Result<()> {
     });
     store::write_json_atomic(&out.join("metrics.json"), &metrics)?;
     eprintln!(
-        "wrote {}/histories.parquet and metrics.json in {:.2} s",
+        "wrote {}/histories.parquet and metrics.json: {:.3} s of preparation, {:.3} s of \
+         integration",
         out.display(),
-        output.info.wall_time_s
+        output.info.preparation_time_s,
+        output.info.integration_time_s
     );
     Ok(())
 }
@@ -600,11 +602,12 @@ fn print_validation(report: &validate::Report) {
             r.variant, r.channel, r.intact_peak, r.defect_peak, r.ratio, paper
         );
     }
-    let total: f64 = report.wall_times_s.iter().map(|(_, t)| t).sum();
+    let sum = |f: fn(&validate::RunTimes) -> f64| report.run_times_s.iter().map(move |(_, t)| f(t));
     println!(
-        "\n{} runs, {:.1} s of integration in total",
-        report.wall_times_s.len(),
-        total
+        "\n{} runs: {:.1} s of preparation and {:.1} s of integration in total",
+        report.run_times_s.len(),
+        sum(|t| t.preparation).sum::<f64>(),
+        sum(|t| t.integration).sum::<f64>()
     );
 }
 
@@ -630,7 +633,7 @@ fn print_convergence(rows: &[validate::ConvergenceRow]) {
         for (_, v) in &r.peaks {
             print!(" {:>12.4e}", v);
         }
-        println!(" {:>8.1}", r.wall_time_s);
+        println!(" {:>8.1}", r.times_s.preparation + r.times_s.integration);
     }
 }
 
@@ -725,7 +728,13 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
         return write_bench_json(&r, json);
     }
     println!(
-        "campaign throughput: {r1:.3} runs/s with -j 1, {r2:.3} runs/s with -j 2: x{ratio:.2}"
+        "campaign throughput, every run prepared: {r1:.3} runs/s with -j 1, {r2:.3} runs/s with \
+         -j 2: x{ratio:.2}"
+    );
+    let (q1, q2, qratio) = r.throughput_reused;
+    println!(
+        "seed sweep as a campaign runs it (preparation reused): {q1:.3} runs/s with -j 1, \
+         {q2:.3} runs/s with -j 2: x{qratio:.2}"
     );
     match r.peak_rss_mib {
         Some(m) => println!("peak resident memory after one baseline run: {m:.1} MiB"),

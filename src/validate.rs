@@ -65,8 +65,8 @@ pub struct Report {
     pub table3: Vec<Table3Set>,
     /// Deterioration ratios for every variant.
     pub ratios: Vec<RatioRow>,
-    /// Wall time of each run (s), by case label.
-    pub wall_times_s: Vec<(String, f64)>,
+    /// Wall times of each run (s), by case label: preparation and integration.
+    pub run_times_s: Vec<(String, RunTimes)>,
 }
 
 /// Parses a bundled run file (they are part of the engine and always valid).
@@ -240,15 +240,15 @@ pub fn run() -> Result<Report> {
             });
         }
     }
-    let wall_times_s = jobs
+    let run_times_s = jobs
         .iter()
         .zip(&outputs)
-        .map(|((l, _), o)| (l.clone(), o.info.wall_time_s))
+        .map(|((l, _), o)| (l.clone(), RunTimes::of(&o.info)))
         .collect();
     Ok(Report {
         table3,
         ratios,
-        wall_times_s,
+        run_times_s,
     })
 }
 
@@ -265,8 +265,26 @@ pub struct ConvergenceRow {
     pub dt_limit_s: f64,
     /// Peak |x| of the main channels, by metric name.
     pub peaks: Vec<(String, f64)>,
-    /// Integration wall time (s).
-    pub wall_time_s: f64,
+    /// Wall times of the run (s).
+    pub times_s: RunTimes,
+}
+
+/// Wall times of one run (s).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct RunTimes {
+    /// Assembly, track operator, static state and stability limit.
+    pub preparation: f64,
+    /// Time steps, recording and metrics.
+    pub integration: f64,
+}
+
+impl RunTimes {
+    fn of(info: &crate::solve::RunInfo) -> Self {
+        RunTimes {
+            preparation: info.preparation_time_s,
+            integration: info.integration_time_s,
+        }
+    }
 }
 
 /// Channels reported by the convergence study.
@@ -325,7 +343,7 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
                         )
                     })
                     .collect(),
-                wall_time_s: out.info.wall_time_s,
+                times_s: RunTimes::of(&out.info),
             })
         })
         .collect()

@@ -6,8 +6,8 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{Auto, IrregularitySource, Track};
 use slabtrack::solve::integrator::Zhai;
-use slabtrack::solve::prepare;
 use slabtrack::solve::stability::{omega_max_dense, stability_limit};
+use slabtrack::solve::{prepare, prepare_reusing, RunOutput};
 use slabtrack::{Error, RunParams};
 
 #[test]
@@ -225,4 +225,62 @@ fn undamped_track_limit_is_two_over_omega_max() {
         prepare(&p).is_ok(),
         "Δt = 1e-4 s (ω_max Δt = 0.73) must be accepted"
     );
+}
+
+/// Every metric and history sample of two runs, bit for bit.
+fn assert_same_bits(a: &RunOutput, b: &RunOutput, what: &str) {
+    assert_eq!(a.metrics.len(), b.metrics.len(), "{what}: metric count");
+    for ((ka, va), (kb, vb)) in a.metrics.iter().zip(&b.metrics) {
+        assert_eq!(ka, kb, "{what}");
+        assert_eq!(va.to_bits(), vb.to_bits(), "{what}: {ka} {va} vs {vb}");
+    }
+    for (ca, cb) in a.histories.channels.iter().zip(&b.histories.channels) {
+        assert!(
+            ca.values
+                .iter()
+                .zip(&cb.values)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{what}: channel {}",
+            ca.name
+        );
+    }
+}
+
+/// A preparation reused for another irregularity (seed or spectrum) gives the same bits as a
+/// fresh one: nothing it keeps depends on the irregularity. The reuse is real (the same
+/// assembled matrices), and a change of anything else (here the speed, which moves Δt and the
+/// mortar unit v·Δt) prepares afresh.
+#[test]
+fn reused_preparation_equals_fresh_one() {
+    let mut p1 = small_params();
+    p1.run.dt_s = Auto::Auto;
+    p1.irregularity.source = IrregularitySource::GermanLow;
+    p1.irregularity.seed = 1;
+    let mut p2 = p1.clone();
+    p2.irregularity.seed = 2;
+    let mut p3 = p1.clone();
+    p3.irregularity.source = IrregularitySource::GermanHigh;
+    p3.irregularity.seed = 7;
+    let mut p4 = p3.clone();
+    p4.run.speed_kmh = 250.0;
+
+    let mut slot = None;
+    let first = prepare_reusing(&mut slot, &p1).expect("prepare");
+    let matrices = first.track.stiffness.as_ptr();
+    assert_same_bits(
+        &first.run().unwrap(),
+        &prepare(&p1).unwrap().run().unwrap(),
+        "seed 1",
+    );
+    for (p, what) in [(&p2, "seed 2"), (&p3, "german_high")] {
+        let reused = prepare_reusing(&mut slot, p).expect("reuse");
+        assert_eq!(reused.track.stiffness.as_ptr(), matrices, "{what}: reused");
+        assert_eq!(&reused.params, p);
+        let fresh = prepare(p).unwrap();
+        assert_same_bits(&reused.run().unwrap(), &fresh.run().unwrap(), what);
+    }
+    let other = prepare_reusing(&mut slot, &p4).expect("prepare");
+    let fresh = prepare(&p4).unwrap();
+    assert_eq!(other.dt_s, fresh.dt_s);
+    assert_same_bits(&other.run().unwrap(), &fresh.run().unwrap(), "250 km/h");
 }

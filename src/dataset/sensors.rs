@@ -134,7 +134,15 @@ fn too_short(field: &str, value: f64, n: usize, speed: f64, dt: f64) -> Error {
 /// Runs one planned point and cuts, labels and describes its windows.
 pub fn extract(spec: &DatasetSpec, run: &PlannedRun) -> Result<Extracted> {
     let p: &RunParams = &run.params;
-    let prepared = solve::prepare(p)?;
+    crate::study::execute::with_prepared(p, |prepared| extract_from(spec, run, prepared))
+}
+
+fn extract_from(
+    spec: &DatasetSpec,
+    run: &PlannedRun,
+    prepared: &solve::Prepared,
+) -> Result<Extracted> {
+    let p: &RunParams = &run.params;
     let output = prepared.run_observing(Observe {
         every_body: spec.onboard.is_some(),
     })?;

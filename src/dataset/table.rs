@@ -186,10 +186,11 @@ fn metadata(
         "dataset".into(),
         serde_json::to_string(&ds.spec).expect("dataset section serialises"),
     );
-    // The run info without its wall time, so that the file is reproducible to the bit.
+    // The run info without its wall times, so that the file is reproducible to the bit.
     let mut info = serde_json::to_value(&ex.output.info).expect("run info serialises");
     if let Some(o) = info.as_object_mut() {
-        o.remove("wall_time_s");
+        o.remove("preparation_time_s");
+        o.remove("integration_time_s");
     }
     meta.insert("run_info".into(), info.to_string());
     meta.insert("sample_interval_s".into(), format!("{:e}", ex.dt_s));

@@ -9,4 +9,7 @@ pub mod stability;
 pub mod system;
 pub mod track_operator;
 
-pub use system::{prepare, Channel, Histories, Observe, Prepared, RunInfo, RunOutput};
+pub use system::{
+    preparation_key, prepare, prepare_reusing, Channel, Histories, Observe, Prepared, RunInfo,
+    RunOutput,
+};

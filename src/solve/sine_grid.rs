@@ -89,8 +89,12 @@ fn unit_scale(x: &[f64]) -> f64 {
         .iter()
         .chain(&lanes)
         .fold(0.0f64, |a, v| if v.abs() > a { v.abs() } else { a });
-    if m > 0.0 && m.is_finite() {
-        2f64.powi(-(m.log2().floor() as i32))
+    // 2^−⌊log₂ m⌋ from the exponent bits: for a normal m with biased exponent b, ⌊log₂ m⌋ is
+    // b − 1023 and the power's biased exponent is 2046 − b. Zero, subnormal and non-finite
+    // maxima (b = 0 or 2047) and the largest binade (whose power would be subnormal) keep 1.
+    let b = (m.to_bits() >> 52) & 0x7ff;
+    if (1..=2045).contains(&b) {
+        f64::from_bits((2046 - b) << 52)
     } else {
         1.0
     }
@@ -113,35 +117,43 @@ fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
 /// |r| ≤ ln 2 / 2, the Taylor polynomial of `e^r` to degree 13 (truncation `r¹⁴/14! < 5e-18`),
 /// and `2^k` built from its exponent bits. k is read from the bits of `x log₂e + 1.5·2⁵²`
 /// (whose low mantissa bits hold round(x log₂e)), so no float-to-integer conversion is needed.
+/// The polynomial is evaluated by Estrin's scheme (pairs, then powers r², r⁴, r⁸): four
+/// dependent levels instead of Horner's thirteen, so that the window's weights, whose cost is
+/// this chain's latency, are computed several times faster.
 #[inline(always)]
 fn exp_nonpositive(x: f64) -> f64 {
-    const SHIFTER: f64 = 6_755_399_441_055_744.0; // 1.5 · 2⁵²
-                                                  // ln 2 split so that k · LN2_HI is exact for |k| < 2¹¹ (fdlibm's constants: bits
-                                                  // 0x3fe62e42fee00000, with 21 trailing zero bits, and the remainder 0x3dea39ef35793c76).
+    // 1.5 · 2⁵².
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    // ln 2 split so that k · LN2_HI is exact for |k| < 2¹¹ (fdlibm's constants: bits
+    // 0x3fe62e42fee00000, with 21 trailing zero bits, and the remainder 0x3dea39ef35793c76).
     const LN2_HI: f64 = 0.6931471803691238;
     const LN2_LO: f64 = 1.9082149292705877e-10;
+    // 1/j!, j = 0..=13.
+    const C: [f64; 14] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
     let shifted = x * std::f64::consts::LOG2_E + SHIFTER;
     let k = shifted - SHIFTER;
     let r = (x - k * LN2_HI) - k * LN2_LO;
-    // 1/j! for j = 13 down to 0, by Horner.
-    let mut p = 1.0 / 6_227_020_800.0;
-    for d in [
-        479_001_600.0,
-        39_916_800.0,
-        3_628_800.0,
-        362_880.0,
-        40_320.0,
-        5_040.0,
-        720.0,
-        120.0,
-        24.0,
-        6.0,
-        2.0,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + 1.0 / d;
-    }
+    let q: [f64; 7] = std::array::from_fn(|i| C[2 * i] + C[2 * i + 1] * r);
+    let r2 = r * r;
+    let (s0, s1, s2) = (q[0] + q[1] * r2, q[2] + q[3] * r2, q[4] + q[5] * r2);
+    let r4 = r2 * r2;
+    let (t0, t1) = (s0 + s1 * r4, s2 + q[6] * r4);
+    let p = t0 + t1 * (r4 * r4);
     let k_bits = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
     p * f64::from_bits(k_bits.wrapping_add(1023) << 52)
 }
@@ -394,21 +406,24 @@ impl SineGrid {
     /// nodes are done side by side in vector lanes, with [`exp_nonpositive`] in place of the
     /// library's scalar `exp`.
     pub fn window(&self, x_m: f64, weights: &mut [f64]) -> usize {
+        crate::kernels::wide(
+            #[inline(always)]
+            || self.window_body(x_m, weights),
+        )
+    }
+
+    #[inline(always)]
+    fn window_body(&self, x_m: f64, weights: &mut [f64]) -> usize {
         let t = (x_m / self.h_m).clamp(0.0, self.n as f64);
         let half = (self.width / 2) as f64;
         let first = t.floor() as i64 - (self.width / 2) as i64 + 1;
         let (beta, offset) = (self.beta, t - first as f64);
-        crate::kernels::wide(
-            #[inline(always)]
-            || {
-                for (q, w) in weights[..self.width].iter_mut().enumerate() {
-                    let z = (offset - q as f64) / half;
-                    let r = 1.0 - z * z;
-                    let e = exp_nonpositive(beta * (r.max(0.0).sqrt() - 1.0));
-                    *w = if r > 0.0 { e } else { 0.0 };
-                }
-            },
-        );
+        for (q, w) in weights[..self.width].iter_mut().enumerate() {
+            let z = (offset - q as f64) / half;
+            let r = 1.0 - z * z;
+            let e = exp_nonpositive(beta * (r.max(0.0).sqrt() - 1.0));
+            *w = if r > 0.0 { e } else { 0.0 };
+        }
         (first + self.pad as i64) as usize
     }
 
@@ -424,7 +439,8 @@ impl SineGrid {
     #[inline(always)]
     fn node_values_body(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
         let (n, pad) = (self.n, self.pad);
-        let e = c.map(unit_scale);
+        // Called one by one, not by `map`, so that the scans are inlined into the vector build.
+        let e = [unit_scale(c[0]), unit_scale(c[1])];
         // The coefficients, scaled, at 1..=modes of `modal_in`; the rest stay zero.
         for (s, x) in self.modal_in.iter_mut().enumerate() {
             let count = self.scale[s].len();
@@ -463,7 +479,7 @@ impl SineGrid {
     #[inline(always)]
     fn project_add_body(&mut self, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
         let (n, pad) = (self.n, self.pad);
-        let e = acc.map(unit_scale);
+        let e = [unit_scale(acc[0]), unit_scale(acc[1])];
         for (s, x) in self.nodal_in.iter_mut().enumerate() {
             for (v, a) in x.iter_mut().zip(&acc[s][pad..pad + n]) {
                 *v = a * e[s];
@@ -542,16 +558,14 @@ impl GridRows {
     /// consecutive points to a band. The points must be in increasing order.
     pub fn points(grid: &SineGrid, xs_m: &[f64], per_band: usize) -> Self {
         let mut out = GridRows::default();
-        let mut w = vec![0.0; grid.width()];
         for (c, chunk) in xs_m.chunks(per_band.max(1)).enumerate() {
             let (lo, hi) = (chunk[0], chunk[chunk.len() - 1]);
             let b = out.add_band(grid, c * per_band, chunk.len(), lo, hi);
-            let mut unit = vec![0.0; chunk.len()];
-            for (r, &x) in chunk.iter().enumerate() {
+            out.add_points(grid, b, chunk.len(), |r, unit| {
                 unit.iter_mut().for_each(|u| *u = 0.0);
                 unit[r] = 1.0;
-                out.add_point(grid, b, x, &unit, &mut w);
-            }
+                chunk[r]
+            });
         }
         out
     }
@@ -583,24 +597,33 @@ impl GridRows {
         self.bands.len() - 1
     }
 
-    /// Adds `coeffs[r] ψ(x − x_m)` to row r of band `b` (a point of the band at `x_m`).
-    pub fn add_point(
+    /// Adds `count` points to band `b`: `point(p, coeffs)` fills the row coefficients of
+    /// point p and returns its position x (m); row r then gets `coeffs[r] ψ(x − x_m)`. One pass
+    /// in vector lanes (windows and products), for the thousands of mortar points of a run.
+    pub fn add_points(
         &mut self,
         grid: &SineGrid,
         b: usize,
-        x_m: f64,
-        coeffs: &[f64],
-        w: &mut [f64],
+        count: usize,
+        mut point: impl FnMut(usize, &mut [f64]) -> f64,
     ) {
-        let first = grid.window(x_m, w);
         let band = &mut self.bands[b];
-        let (off, width) = (first - band.first, grid.width());
-        let wq = &w[..width];
-        for (row, c) in band.data.chunks_exact_mut(band.len).zip(coeffs) {
-            for (x, wv) in row[off..off + width].iter_mut().zip(wq) {
-                *x += c * wv;
-            }
-        }
+        let width = grid.width();
+        let (mut coeffs, mut w) = (vec![0.0; band.rows], vec![0.0; width]);
+        crate::kernels::wide(
+            #[inline(always)]
+            || {
+                for p in 0..count {
+                    let x_m = point(p, &mut coeffs);
+                    let off = grid.window_body(x_m, &mut w) - band.first;
+                    for (row, c) in band.data.chunks_exact_mut(band.len).zip(&coeffs) {
+                        for (x, wv) in row[off..off + width].iter_mut().zip(&w) {
+                            *x += c * wv;
+                        }
+                    }
+                }
+            },
+        )
     }
 
     /// Calls `f(row, coefficients)` with the mode coefficients of series `s` that each row
@@ -732,8 +755,27 @@ mod tests {
             .collect()
     }
 
+    /// The power-of-two scale brings the largest |x| to [1, 2) exactly as 2^−⌊log₂ m⌋ does,
+    /// across binades, at powers of two and just below them, and keeps 1 where no power fits
+    /// (zeros, subnormal and non-finite maxima, the largest binade).
+    #[test]
+    fn unit_scale_brings_largest_to_unit_binade() {
+        for e in -1000..1000 {
+            for mant in [1.0, 1.0 + f64::EPSILON, 1.5, 2.0 - f64::EPSILON] {
+                let m = mant * 2f64.powi(e);
+                let x = [0.25 * m, -m, 0.5 * m, 0.0, m * 0.75, -0.1 * m];
+                let s = unit_scale(&x);
+                assert_eq!(s, 2f64.powi(-e), "m = {m:e}");
+                assert!((1.0..2.0).contains(&(m * s)));
+            }
+        }
+        for x in [0.0, 1e-310, f64::INFINITY, f64::MAX] {
+            assert_eq!(unit_scale(&[x, 0.0, 0.0, 0.0, 0.0]), 1.0, "x = {x:e}");
+        }
+    }
+
     /// The vectorisable exponential against the library's over the window's range and beyond:
-    /// within 4 units in the last place (Horner's rounding, a few ulp; the truncation is 5e-18
+    /// within 4 units in the last place (Estrin's rounding, about 2 ulp; the truncation is 5e-18
     /// relative), including integer k boundaries and 0.
     #[test]
     fn exponential_matches_library() {
@@ -843,14 +885,14 @@ mod tests {
     fn band_sweep_matches_plain_sums() {
         let g = SineGrid::new(20.0, [(1.0, 30), (1.0, 30)]);
         let mut bands = GridRows::default();
-        let mut w = vec![0.0; g.width()];
         for (b0, (lo, hi)) in [(0usize, (0.0, 6.45)), (7, (6.45, 12.9)), (14, (12.9, 20.0))] {
             let b = bands.add_band(&g, b0, 7, lo, hi);
-            for p in 0..40 {
-                let x = lo + (hi - lo) * (p as f64 + 0.5) / 40.0;
-                let coeffs: Vec<f64> = (0..7).map(|r| ((r * 3 + p) as f64).sin()).collect();
-                bands.add_point(&g, b, x, &coeffs, &mut w);
-            }
+            bands.add_points(&g, b, 40, |p, coeffs| {
+                for (r, c) in coeffs.iter_mut().enumerate() {
+                    *c = ((r * 3 + p) as f64).sin();
+                }
+                lo + (hi - lo) * (p as f64 + 0.5) / 40.0
+            });
         }
         let gv: Vec<f64> = (0..g.padded_len())
             .map(|m| (m as f64 * 0.3).cos())

@@ -61,6 +61,8 @@ pub struct Prepared {
     /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator`; each
     /// run works on its own copy (its buffers change every step).
     pub forces: TrackForces,
+    /// Wall time of [`prepare`] (s): assembly, track operator, static state, stability limit.
+    pub preparation_time_s: f64,
 }
 
 /// A recorded time history.
@@ -146,8 +148,11 @@ pub struct RunInfo {
     pub dof: usize,
     /// Steps in which some wheel had lost contact, summed over wheels.
     pub contact_loss_steps: usize,
-    /// Wall time of the integration (s).
-    pub wall_time_s: f64,
+    /// Wall time of the preparation (s): assembly, track operator, static state and stability
+    /// limit (the last Δt iteration's and those before it, for `dt_s: "auto"`).
+    pub preparation_time_s: f64,
+    /// Wall time of the integration (s): the steps, recording and metrics.
+    pub integration_time_s: f64,
 }
 
 /// Output of a run.
@@ -417,6 +422,7 @@ fn assemble(
 /// Validates the parameters, resolves modes, Δt and Δl, assembles the model, solves the static
 /// start and refuses a time step above the stability limit.
 pub fn prepare(params: &RunParams) -> Result<Prepared> {
+    let clock = Instant::now();
     params.validate()?;
     let p = params;
     let speed = p.run.speed_m_s();
@@ -515,7 +521,47 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
         observation_points: p.observation_points(),
         static_state: asm.static_state,
         forces: asm.forces,
+        preparation_time_s: clock.elapsed().as_secs_f64(),
     })
+}
+
+/// The parameters a preparation depends on: `params` with the irregularity section set to its
+/// default. The track, the static state and the stability limit do not depend on the
+/// irregularity (the static state is solved on the smooth rail, and the run fades the
+/// irregularity in from zero), so runs with equal keys share one preparation apart from the
+/// profile: see [`prepare_reusing`].
+pub fn preparation_key(params: &RunParams) -> RunParams {
+    RunParams {
+        irregularity: Default::default(),
+        ..params.clone()
+    }
+}
+
+/// [`prepare`], reusing the preparation in `slot` when its parameters differ from `params` only
+/// in the irregularity (same [`preparation_key`]): then only the parameters are checked and the
+/// profile is built anew, in place, and the run gives the same bits as after a fresh
+/// [`prepare`]. Otherwise `slot` gets a fresh preparation (or `None` if it is refused). A
+/// campaign's worker keeps its last preparation here: a sweep over irregularity seeds then
+/// assembles its track once.
+pub fn prepare_reusing<'a>(
+    slot: &'a mut Option<Prepared>,
+    params: &RunParams,
+) -> Result<&'a Prepared> {
+    let reusable = slot
+        .as_ref()
+        .is_some_and(|last| preparation_key(&last.params) == preparation_key(params));
+    if !reusable {
+        *slot = None;
+        return Ok(slot.insert(prepare(params)?));
+    }
+    let clock = Instant::now();
+    params.validate()?;
+    let profile = build_profile(params)?;
+    let last = slot.as_mut().expect("checked above");
+    last.params = params.clone();
+    last.profile = profile;
+    last.preparation_time_s = clock.elapsed().as_secs_f64();
+    Ok(last)
 }
 
 fn row_scaled(m: &DMatrix<f64>, mass: &DVector<f64>) -> DMatrix<f64> {
@@ -808,7 +854,8 @@ impl Prepared {
             unit_length_m: self.unit_length_m,
             dof: nv + nt,
             contact_loss_steps,
-            wall_time_s: clock.elapsed().as_secs_f64(),
+            preparation_time_s: self.preparation_time_s,
+            integration_time_s: clock.elapsed().as_secs_f64(),
         };
         Ok(RunOutput {
             metrics,

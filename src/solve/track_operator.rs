@@ -360,7 +360,6 @@ impl StructuredTrack {
             if nsup == 0 {
                 return rows;
             }
-            let mut w = vec![0.0; grid.width()];
             // Slab mode values at the points, kept while consecutive slabs share the layout
             // (slab length, mode count, point offsets: every full slab), as in the assembly.
             let mut cached: Option<(usize, Vec<f64>)> = None;
@@ -381,14 +380,14 @@ impl StructuredTrack {
                 }
                 let values = &cached.as_ref().expect("filled above").1;
                 let band = rows.add_band(&grid, s.dof0 - nr, ns, lo.x_m, hi.x_m);
-                let mut phi = vec![0.0; ns];
-                for (p, v) in points.iter().zip(values.chunks(ns)) {
+                rows.add_points(&grid, band, points.len(), |i, phi| {
+                    let (p, v) = (&points[i], &values[i * ns..(i + 1) * ns]);
                     let kp = weight(p);
                     for (f, x) in phi.iter_mut().zip(v) {
                         *f = -kp * x;
                     }
-                    rows.add_point(&grid, band, p.x_m, &phi, &mut w);
-                }
+                    p.x_m
+                });
             }
             rows
         };

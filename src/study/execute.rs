@@ -5,6 +5,7 @@
 //! runs too, unless `retry_failed`). Killing the process at any moment loses at most the rows not
 //! yet flushed; rerunning the same command completes the campaign (or the shard).
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -107,11 +108,25 @@ fn histories_path(dir: &Path, run_id: &str) -> PathBuf {
         .join("data.parquet")
 }
 
+thread_local! {
+    /// The worker thread's last preparation, for [`with_prepared`].
+    static LAST_PREPARED: RefCell<Option<solve::Prepared>> = const { RefCell::new(None) };
+}
+
+/// Calls `f` with the preparation of `params`: the worker's last one when only the
+/// irregularity differs ([`solve::prepare_reusing`]; [`run_pool`] runs such points one after
+/// another), a fresh one otherwise.
+pub(crate) fn with_prepared<R>(
+    params: &crate::params::RunParams,
+    f: impl FnOnce(&solve::Prepared) -> Result<R>,
+) -> Result<R> {
+    LAST_PREPARED.with_borrow_mut(|slot| f(solve::prepare_reusing(slot, params)?))
+}
+
 /// Runs one point; never fails: a refused or diverging run becomes a `failed` row.
 fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
     run_guarded(run, || {
-        let prepared = solve::prepare(&run.params)?;
-        let output = prepared.run()?;
+        let output = with_prepared(&run.params, |prepared| prepared.run())?;
         if let Some(path) = histories {
             if let Some(parent) = path.parent() {
                 std::fs::create_dir_all(parent).map_err(io_err(parent))?;
@@ -201,6 +216,21 @@ pub(crate) fn run_pool(
     if todo.is_empty() {
         return Ok(0);
     }
+    // Points that share a preparation (they differ only in the irregularity) one after
+    // another, so that a worker reuses it; otherwise in plan order. Rows are stored by plan
+    // index, so the order changes no result.
+    let mut group_of: BTreeMap<String, usize> = BTreeMap::new();
+    let mut order: Vec<(usize, &PlannedRun)> = todo
+        .iter()
+        .map(|run| {
+            let key = serde_json::to_string(&solve::preparation_key(&run.params))
+                .expect("parameters serialise");
+            let next = group_of.len();
+            (*group_of.entry(key).or_insert(next), *run)
+        })
+        .collect();
+    order.sort_by_key(|(group, _)| *group);
+    let todo: Vec<&PlannedRun> = order.into_iter().map(|(_, run)| run).collect();
     let cancelled = || drive.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
     let jobs = drive
         .jobs
@@ -221,7 +251,7 @@ pub(crate) fn run_pool(
         let (stop, work) = (&stop, &work);
         scope.spawn(move || {
             pool.install(|| {
-                todo.par_iter().for_each_with(tx, |tx, run| {
+                todo.par_iter().for_each_with(tx, |tx, &run| {
                     if stop.load(Ordering::Relaxed) || cancelled() {
                         return;
                     }
