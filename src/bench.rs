@@ -16,7 +16,8 @@ use serde::Serialize;
 use crate::error::Result;
 use crate::params::{Auto, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
-use crate::solve::{prepare, prepare_reusing, RunOutput};
+use crate::solve::{prepare, RunOutput};
+use crate::study::execute::with_prepared;
 use crate::validate::{bundled, PAPER_IMPROVED};
 
 /// Options of the benchmark.
@@ -95,8 +96,8 @@ pub struct BenchReport {
     /// Runs per second with 1 and 2 threads, and their ratio: a seed sweep, every run
     /// prepared afresh.
     pub throughput: (f64, f64, f64),
-    /// The same sweep as a campaign runs it, each worker reusing its preparation for the next
-    /// seed ([`crate::solve::prepare_reusing`]).
+    /// The same sweep as a campaign runs it, each worker thread reusing its preparation for
+    /// the next seed ([`crate::solve::prepare_reusing`]).
     pub throughput_reused: (f64, f64, f64),
     /// Peak resident memory after one baseline run (MiB), if the OS reports it.
     pub peak_rss_mib: Option<f64>,
@@ -316,17 +317,13 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
             pool.install(|| {
                 campaign
                     .par_iter()
-                    .map_init(
-                        || None,
-                        |slot, p| {
-                            let prepared = if reuse {
-                                prepare_reusing(slot, p)?
-                            } else {
-                                slot.insert(prepare(p)?)
-                            };
-                            prepared.run().map(|_| ())
-                        },
-                    )
+                    .map(|p| {
+                        if reuse {
+                            with_prepared(p, |prepared| prepared.run().map(|_| ()))
+                        } else {
+                            prepare(p)?.run().map(|_| ())
+                        }
+                    })
                     .collect::<Result<Vec<()>>>()
             })?;
             rates.push(campaign.len() as f64 / t.elapsed().as_secs_f64());
