@@ -230,6 +230,12 @@ fn undamped_track_limit_is_two_over_omega_max() {
 /// Every metric and history sample of two runs, bit for bit.
 fn assert_same_bits(a: &RunOutput, b: &RunOutput, what: &str) {
     assert_eq!(a.metrics.len(), b.metrics.len(), "{what}: metric count");
+    assert_eq!(
+        a.histories.channels.len(),
+        b.histories.channels.len(),
+        "{what}"
+    );
+    assert_eq!(a.histories.time_s, b.histories.time_s, "{what}: time");
     for ((ka, va), (kb, vb)) in a.metrics.iter().zip(&b.metrics) {
         assert_eq!(ka, kb, "{what}");
         assert_eq!(va.to_bits(), vb.to_bits(), "{what}: {ka} {va} vs {vb}");
@@ -248,8 +254,8 @@ fn assert_same_bits(a: &RunOutput, b: &RunOutput, what: &str) {
 
 /// A preparation reused for another irregularity (seed or spectrum) gives the same bits as a
 /// fresh one: nothing it keeps depends on the irregularity. The reuse is real (the same
-/// assembled matrices), and a change of anything else (here the speed, which moves Δt and the
-/// mortar unit v·Δt) prepares afresh.
+/// assembled matrices), and a change of anything else (here the speed, which sets the step
+/// count and the wheels' course) prepares afresh.
 #[test]
 fn reused_preparation_equals_fresh_one() {
     let mut p1 = small_params();
@@ -281,6 +287,11 @@ fn reused_preparation_equals_fresh_one() {
     }
     let other = prepare_reusing(&mut slot, &p4).expect("prepare");
     let fresh = prepare(&p4).unwrap();
-    assert_eq!(other.dt_s, fresh.dt_s);
+    assert_eq!(other.n_steps, fresh.n_steps);
+    assert_ne!(
+        other.n_steps,
+        prepare(&p3).unwrap().n_steps,
+        "the speed sets the steps"
+    );
     assert_same_bits(&other.run().unwrap(), &fresh.run().unwrap(), "250 km/h");
 }

@@ -149,7 +149,8 @@ pub struct RunInfo {
     /// Steps in which some wheel had lost contact, summed over wheels.
     pub contact_loss_steps: usize,
     /// Wall time of the preparation (s): assembly, track operator, static state and stability
-    /// limit (the last Δt iteration's and those before it, for `dt_s: "auto"`).
+    /// limit (every Δt iteration's, for `dt_s: "auto"`). For a run that reused its worker's
+    /// preparation ([`prepare_reusing`]), the check of its parameters and its profile only.
     pub preparation_time_s: f64,
     /// Wall time of the integration (s): the steps, recording and metrics.
     pub integration_time_s: f64,
@@ -527,9 +528,9 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
 
 /// The parameters a preparation depends on: `params` with the irregularity section set to its
 /// default. The track, the static state and the stability limit do not depend on the
-/// irregularity (the static state is solved on the smooth rail, and the run fades the
-/// irregularity in from zero), so runs with equal keys share one preparation apart from the
-/// profile: see [`prepare_reusing`].
+/// irregularity (the static state is solved on the smooth rail; the profile is read only while
+/// the run integrates), so runs with equal keys share one preparation apart from the profile:
+/// see [`prepare_reusing`].
 pub fn preparation_key(params: &RunParams) -> RunParams {
     RunParams {
         irregularity: Default::default(),

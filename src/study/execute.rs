@@ -7,6 +7,7 @@
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
+use std::hash::{Hash, Hasher};
 use std::io::IsTerminal;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -115,12 +116,17 @@ thread_local! {
 
 /// Calls `f` with the preparation of `params`: the worker's last one when only the
 /// irregularity differs ([`solve::prepare_reusing`]; [`run_pool`] runs such points one after
-/// another), a fresh one otherwise.
+/// another), a fresh one otherwise. The preparation is taken out of the thread's slot while `f`
+/// runs, so a nested call (or rayon work stolen onto this thread) prepares afresh instead of
+/// finding the slot borrowed; a panic in `f` only loses the slot's content.
 pub(crate) fn with_prepared<R>(
     params: &crate::params::RunParams,
     f: impl FnOnce(&solve::Prepared) -> Result<R>,
 ) -> Result<R> {
-    LAST_PREPARED.with_borrow_mut(|slot| f(solve::prepare_reusing(slot, params)?))
+    let mut slot = LAST_PREPARED.take();
+    let result = solve::prepare_reusing(&mut slot, params).and_then(f);
+    LAST_PREPARED.set(slot);
+    result
 }
 
 /// Runs one point; never fails: a refused or diverging run becomes a `failed` row.
@@ -219,12 +225,17 @@ pub(crate) fn run_pool(
     // Points that share a preparation (they differ only in the irregularity) one after
     // another, so that a worker reuses it; otherwise in plan order. Rows are stored by plan
     // index, so the order changes no result.
-    let mut group_of: BTreeMap<String, usize> = BTreeMap::new();
+    // Keys are hashed (a collision only places two groups together: `prepare_reusing` compares
+    // the parameters themselves).
+    let mut group_of: BTreeMap<u64, usize> = BTreeMap::new();
     let mut order: Vec<(usize, &PlannedRun)> = todo
         .iter()
         .map(|run| {
-            let key = serde_json::to_string(&solve::preparation_key(&run.params))
-                .expect("parameters serialise");
+            let mut hasher = std::hash::DefaultHasher::new();
+            serde_json::to_string(&solve::preparation_key(&run.params))
+                .expect("parameters serialise")
+                .hash(&mut hasher);
+            let key = hasher.finish();
             let next = group_of.len();
             (*group_of.entry(key).or_insert(next), *run)
         })
