@@ -428,20 +428,61 @@ fn add_mortar(
         }
     }
     if let Some(sup) = support {
-        // W_m W_n = (a²/2) [cos((m−n)θ) − cos((m+n)θ)]: the support block is Toeplitz minus
-        // Hankel in the cosine sums of the mortar forces.
         let h = 0.5 * sup.amplitude().powi(2);
-        let (ck, cc) = &sums;
+        add_sine_gram([(k, h), (c, h)], support_dof0, nsup, [&sums.0, &sums.1]);
+    }
+    own
+}
+
+/// Adds the Gram `w Σ_p g_p W_i(x_p) W_j(x_p)` of sine modes `W_i = a sin((i+1)πx/l)`, i, j < n,
+/// at `target[(at + i, at + j)]` for each (target, w) from the cosine sums `c[m] = Σ_p g_p
+/// cos(mπx_p/l)`, m = 0..=2n: since `W_i W_j = (a²/2) [cos((i−j)θ) − cos((i+j+2)θ)]`, the Gram
+/// is Toeplitz minus Hankel in them, and `w` carries `a²/2` and the spring constant. O(n²)
+/// instead of the O(n² points) product.
+fn add_sine_gram<const T: usize>(
+    targets: [(&mut DMatrix<f64>, f64); T],
+    at: usize,
+    n: usize,
+    sums: [&[f64]; T],
+) {
+    for ((target, w), c) in targets.into_iter().zip(sums) {
         // Column by column (the matrices are column-major).
-        for j in 0..nsup {
-            for i in 0..nsup {
-                let (dm, sm) = (i.abs_diff(j), i + j + 2);
-                k[(support_dof0 + i, support_dof0 + j)] += h * (ck[dm] - ck[sm]);
-                c[(support_dof0 + i, support_dof0 + j)] += h * (cc[dm] - cc[sm]);
+        for j in 0..n {
+            for i in 0..n {
+                target[(at + i, at + j)] += w * (c[i.abs_diff(j)] - c[i + j + 2]);
             }
         }
     }
-    own
+}
+
+/// Cosine and sine sums `Σ_p g_p cos(jθ_p)`, `Σ_p g_p sin(jθ_p)`, j = 0..jmax, for each of the
+/// W weights `g = weight(p)`: four points at a time in the lanes of [`rotations4`] (a short last
+/// group padded with weightless points), in a fixed order.
+fn trig_sums<const W: usize>(
+    theta: &[f64],
+    weight: impl Fn(usize) -> [f64; W],
+    jmax: usize,
+) -> [(Vec<f64>, Vec<f64>); W] {
+    let mut sums: [(Vec<f64>, Vec<f64>); W] =
+        std::array::from_fn(|_| (vec![0.0; jmax], vec![0.0; jmax]));
+    for (g, chunk) in theta.chunks(4).enumerate() {
+        let lanes: [f64; 4] = std::array::from_fn(|q| chunk.get(q).copied().unwrap_or(0.0));
+        let w: [[f64; W]; 4] = std::array::from_fn(|q| {
+            if q < chunk.len() {
+                weight(4 * g + q)
+            } else {
+                [0.0; W]
+            }
+        });
+        rotations4(lanes, jmax, |j, cj, sj| {
+            for (v, (cs, sn)) in sums.iter_mut().enumerate() {
+                let wq: [f64; 4] = std::array::from_fn(|q| w[q][v]);
+                cs[j] += (wq[0] * cj[0] + wq[1] * cj[1]) + (wq[2] * cj[2] + wq[3] * cj[3]);
+                sn[j] += (wq[0] * sj[0] + wq[1] * sj[1]) + (wq[2] * sj[2] + wq[3] * sj[3]);
+            }
+        });
+    }
+    sums
 }
 
 /// Calls `f(j, cos jθ, sin jθ)` for j = 0..jmax at four angles at once: rotation recurrences
@@ -544,26 +585,11 @@ impl MortarLayout {
         // Cosine and sine sums of the point forces, four points at a time (a short last group
         // padded with weightless points), in a fixed order.
         let jmax = self.support_trig.nrows() + 1; // j = 0..=2 NMSS
-        let mut sums = [
-            (vec![0.0; jmax], vec![0.0; jmax]),
-            (vec![0.0; jmax], vec![0.0; jmax]),
-        ];
-        if !self.theta.is_empty() {
-            for (chunk, pts) in self.theta.chunks(4).zip(points.chunks(4)) {
-                let lanes: [f64; 4] = std::array::from_fn(|q| chunk.get(q).copied().unwrap_or(0.0));
-                let kq: [f64; 4] =
-                    std::array::from_fn(|q| pts.get(q).map_or(0.0, |p| p.stiffness_n_per_m));
-                let cq: [f64; 4] =
-                    std::array::from_fn(|q| pts.get(q).map_or(0.0, |p| p.damping_n_s_per_m));
-                let [(kc, ks), (cc, cs)] = &mut sums;
-                rotations4(lanes, jmax, |j, cj, sj| {
-                    kc[j] += (kq[0] * cj[0] + kq[1] * cj[1]) + (kq[2] * cj[2] + kq[3] * cj[3]);
-                    ks[j] += (kq[0] * sj[0] + kq[1] * sj[1]) + (kq[2] * sj[2] + kq[3] * sj[3]);
-                    cc[j] += (cq[0] * cj[0] + cq[1] * cj[1]) + (cq[2] * cj[2] + cq[3] * cj[3]);
-                    cs[j] += (cq[0] * sj[0] + cq[1] * sj[1]) + (cq[2] * sj[2] + cq[3] * sj[3]);
-                });
-            }
-        }
+        let sums = trig_sums(
+            &self.theta,
+            |p| [points[p].stiffness_n_per_m, points[p].damping_n_s_per_m],
+            jmax,
+        );
         MortarBlocks {
             slab: [slab_k, slab_c],
             cross: [cross_k, cross_c],
@@ -640,10 +666,19 @@ fn add_fasteners(
     for (f, site) in fasteners.iter().enumerate() {
         rail.eval_into(site.x_m, &mut rail_at.as_mut_slice()[f * nr..(f + 1) * nr]);
     }
-    let gram = &rail_at * rail_at.transpose();
-    for (target, w) in [(&mut *k, kf), (&mut *c, cf)] {
-        add_scaled(target, (0, 0), w, &gram);
-    }
+    // The rail–rail Gram Σ_f r_f r_fᵀ from the fasteners' cosine sums.
+    let theta: Vec<f64> = fasteners
+        .iter()
+        .map(|f| std::f64::consts::PI * f.x_m / rail.length_m)
+        .collect();
+    let [(cos_sums, _)] = trig_sums(&theta, |_| [1.0], 2 * nr + 1);
+    let h = 0.5 * rail.amplitude().powi(2);
+    add_sine_gram(
+        [(&mut *k, h * kf), (&mut *c, h * cf)],
+        0,
+        nr,
+        [&cos_sums, &cos_sums],
+    );
     for (si, s) in slabs.iter().enumerate() {
         let on: Vec<usize> = (0..fasteners.len())
             .filter(|&f| fasteners[f].slab == si)
