@@ -191,7 +191,7 @@ fn operator_timings(
     let mut rank = (0, 0);
     let mut grid = GridReport::default();
     for (op, label) in ops {
-        let mut f = TrackForces::new(op, t);
+        let mut f = TrackForces::new(op, t)?;
         if let TrackForces::Structured(s) = &f {
             let (k, _, n) = s.support_mortar_rank();
             rank = (k, n);

@@ -103,7 +103,7 @@ fn support_mortar_block_is_identity_plus_low_rank() {
             p.track.defects.clear();
         }
         let prep = prepare(&p).expect("prepared");
-        match TrackForces::new(TrackOperator::Structured, &prep.track) {
+        match TrackForces::new(TrackOperator::Structured, &prep.track).expect("structured") {
             TrackForces::Structured(s) => s.support_mortar_rank(),
             _ => unreachable!("asked for the structured operator"),
         }

@@ -400,7 +400,7 @@ fn assemble(
     forces: &[f64],
 ) -> Result<Assembly> {
     let track = TrackModel::assemble(&p.track, modes, unit_length)?;
-    let mut track_forces = TrackForces::new(p.run.track_operator, &track);
+    let mut track_forces = TrackForces::new(p.run.track_operator, &track)?;
     let static_state = static_equilibrium(vehicle, hertz, &track, wheel_x, forces)?;
     let lin = Linearised::new(
         vehicle,

@@ -28,6 +28,7 @@ use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
 use crate::kernels::{axpy, dot, row_block};
 
+use crate::error::{Error, Result};
 use crate::model::track::{same_mortar_layout, TrackModel};
 use crate::params::TrackOperator;
 
@@ -277,8 +278,9 @@ fn coupling_error(
 }
 
 impl StructuredTrack {
-    /// Builds the structured evaluation of an assembled track.
-    pub fn new(t: &TrackModel) -> Self {
+    /// Builds the structured evaluation of an assembled track; refuses a track whose point sums
+    /// its sine grid does not reproduce to 1e-10 (see [`grid_error`](Self::grid_error)).
+    pub fn new(t: &TrackModel) -> Result<Self> {
         // The fasteners do not reach the support, so K and C give the slab–support and support
         // blocks as they are; the rail's own terms are its bending, and each slab's come from
         // its diagonal and its mortar blocks.
@@ -407,11 +409,19 @@ impl StructuredTrack {
         );
         // The operator is held to 1e-9 of the forces; the grid's maps measure ~1e-11 for any
         // mode count (the window is chosen for the oversampling, tested from 1 to 400 modes),
-        // so this only fails on a programming error.
-        assert!(
-            grid_error.0 <= 1e-10 && grid_error.1 <= 1e-10,
-            "the sine grid reproduces the point sums (measured {grid_error:?})"
-        );
+        // so this is not expected to fail; if it does, the exact paths still work.
+        let worst = grid_error.0.max(grid_error.1);
+        if worst.is_nan() || worst > 1e-10 {
+            return Err(Error::invalid(
+                "run.track_operator",
+                "structured",
+                format!(
+                    "the structured operator's sine grid reproduces this track's point sums only \
+                     to {worst:.1e} (1e-10 is required): run it with \"dense\" (or \"direct\"), \
+                     and please report the track"
+                ),
+            ));
+        }
         // Support block: bending and subgrade on the diagonal, the mortar as identity plus a
         // low-rank correction.
         let (mut sup_k_diag, mut sup_c_diag) = (vec![0.0; nsup], vec![0.0; nsup]);
@@ -432,7 +442,7 @@ impl StructuredTrack {
             Some(_) => None,
             None => Some(mortar_part(c0, &sup_c_diag)),
         };
-        StructuredTrack {
+        Ok(StructuredTrack {
             n: t.dof(),
             nr,
             rail_k_diag,
@@ -457,7 +467,7 @@ impl StructuredTrack {
             mortar_k,
             mortar_c,
             sup_c_mortar,
-        }
+        })
     }
 
     /// Largest measured difference of the grid's maps from the exact point sums: fasteners
@@ -706,13 +716,16 @@ pub enum TrackForces {
 }
 
 impl TrackForces {
-    /// Prepares the evaluation of `kind` for a track.
-    pub fn new(kind: TrackOperator, t: &TrackModel) -> Self {
-        match kind {
-            TrackOperator::Structured => TrackForces::Structured(Box::new(StructuredTrack::new(t))),
+    /// Prepares the evaluation of `kind` for a track (see [`StructuredTrack::new`] for when the
+    /// structured one is refused).
+    pub fn new(kind: TrackOperator, t: &TrackModel) -> Result<Self> {
+        Ok(match kind {
+            TrackOperator::Structured => {
+                TrackForces::Structured(Box::new(StructuredTrack::new(t)?))
+            }
             TrackOperator::Dense => TrackForces::Dense(t.stiffness.clone(), t.damping.clone()),
             TrackOperator::Direct => TrackForces::Direct(DirectTrack::new(t)),
-        }
+        })
     }
 
     /// `out = K u + C v`; `scratch` holds at least `2 n` values.
