@@ -118,8 +118,8 @@ fn pairs_mut(x: &mut [Complex<f64>]) -> &mut [[f64; 2]] {
 /// and `2^k` built from its exponent bits. k is read from the bits of `x log₂e + 1.5·2⁵²`
 /// (whose low mantissa bits hold round(x log₂e)), so no float-to-integer conversion is needed.
 /// The polynomial is evaluated by Estrin's scheme (pairs, then powers r², r⁴, r⁸): four
-/// dependent levels instead of Horner's thirteen, so that the window's weights, whose cost is
-/// this chain's latency, are computed several times faster.
+/// dependent levels instead of Horner's thirteen. The window weights' cost is the latency of
+/// this chain and of the square root's; the shorter chain takes about a quarter off it.
 #[inline(always)]
 fn exp_nonpositive(x: f64) -> f64 {
     // 1.5 · 2⁵².
@@ -439,7 +439,8 @@ impl SineGrid {
     #[inline(always)]
     fn node_values_body(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
         let (n, pad) = (self.n, self.pad);
-        // Called one by one, not by `map`, so that the scans are inlined into the vector build.
+        // Called one by one, not by `map` (which is not inlined), so that the scans run in the
+        // vector build.
         let e = [unit_scale(c[0]), unit_scale(c[1])];
         // The coefficients, scaled, at 1..=modes of `modal_in`; the rest stay zero.
         for (s, x) in self.modal_in.iter_mut().enumerate() {
@@ -456,7 +457,7 @@ impl SineGrid {
         self.dst.pair(
             [x0, x1],
             [&mut g0[pad..pad + n], &mut g1[pad..pad + n]],
-            e.map(|x| 1.0 / x),
+            [1.0 / e[0], 1.0 / e[1]],
         );
         for g in [g0, g1] {
             g[pad + n] = 0.0;
@@ -493,7 +494,7 @@ impl SineGrid {
         }
         let [x0, x1] = &self.nodal_in;
         let [o0, o1] = &mut self.modal_out;
-        self.dst.pair([x0, x1], [o0, o1], e.map(|x| 1.0 / x));
+        self.dst.pair([x0, x1], [o0, o1], [1.0 / e[0], 1.0 / e[1]]);
         for (s, y) in y.into_iter().enumerate() {
             for (yj, (sj, x)) in y
                 .iter_mut()
