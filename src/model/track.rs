@@ -582,8 +582,7 @@ impl MortarLayout {
         } else {
             product(&|p| p.damping_n_s_per_m)
         };
-        // Cosine and sine sums of the point forces, four points at a time (a short last group
-        // padded with weightless points), in a fixed order.
+        // Cosine and sine sums of the point forces, for the support block and the rotation.
         let jmax = self.support_trig.nrows() + 1; // j = 0..=2 NMSS
         let sums = trig_sums(
             &self.theta,

@@ -61,7 +61,8 @@ pub struct Prepared {
     /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator`; each
     /// run works on its own copy (its buffers change every step).
     pub forces: TrackForces,
-    /// Wall time of [`prepare`] (s): assembly, track operator, static state, stability limit.
+    /// Wall time of the preparation that gave this state (s), as [`RunInfo`] reports it: the
+    /// whole [`prepare`], or for a reused one ([`prepare_reusing`]) its check and profile.
     pub preparation_time_s: f64,
 }
 
