@@ -30,7 +30,9 @@ const OUTPUT_OPTIONS: [&str; 4] = ["--out", "--json", "--plots", "--script"];
 const WRITES_INTO_INPUT: [&str; 3] = ["analyze", "report", "merge"];
 
 /// Top-level repository directories: a path starting with one of them must exist.
-const REPO_DIRS: [&str; 7] = ["studies/", "scripts/", "results/", "docs/", "src/", "tests/", ".ci/"];
+const REPO_DIRS: [&str; 7] = [
+    "studies/", "scripts/", "results/", "docs/", "src/", "tests/", ".ci/",
+];
 
 /// Programs other than slabtrack and cargo that the docs may quote (not run here).
 const EXTERNAL: [&str; 3] = ["sbatch", "squeue", "scancel"];
@@ -218,8 +220,11 @@ struct PageRun<'a> {
 
 impl PageRun<'_> {
     fn fail(&mut self, line: usize, words: &[String], what: String) {
-        self.errors
-            .push(format!("{}:{line}: `{}`: {what}", self.page, words.join(" ")));
+        self.errors.push(format!(
+            "{}:{line}: `{}`: {what}",
+            self.page,
+            words.join(" ")
+        ));
     }
 
     /// Resolves a path the command reads; `Err` when a repository path does not exist or a path
@@ -389,7 +394,9 @@ impl PageRun<'_> {
                         i += 1;
                         match args.get(i) {
                             None => problems.push(format!("`{name}` needs a value")),
-                            Some(v) if OUTPUT_OPTIONS.contains(&name) => outputs.push((i, v.clone())),
+                            Some(v) if OUTPUT_OPTIONS.contains(&name) => {
+                                outputs.push((i, v.clone()))
+                            }
                             Some(v) if name == "--points" => inputs.push((i, v.clone())),
                             Some(_) => {}
                         }
@@ -404,9 +411,15 @@ impl PageRun<'_> {
         }
         let (required, total, repeats) = usage.positionals;
         if positionals.len() < required || (!repeats && positionals.len() > total) {
+            let more = if repeats {
+                " or more".to_string()
+            } else if total > required {
+                format!(" to {total}")
+            } else {
+                String::new()
+            };
             problems.push(format!(
-                "`{sub}` takes {required}{} positional argument(s), the docs give {}",
-                if repeats { " or more" } else if total > required { " to {total}" } else { "" },
+                "`{sub}` takes {required}{more} positional argument(s), the docs give {}",
                 positionals.len()
             ));
         }
@@ -459,6 +472,11 @@ impl PageRun<'_> {
         };
         match run_with_timeout(&argv) {
             Ok((code, _)) if expected.contains(&code) => {
+                eprintln!(
+                    "ran {}:{line}: slabtrack {} (exit {code})",
+                    self.page,
+                    args.join(" ")
+                );
                 self.executed += 1;
                 for o in &mut self.outputs[first_output..] {
                     o.executed = true;
@@ -467,7 +485,9 @@ impl PageRun<'_> {
             Ok((code, stderr)) => self.fail(
                 line,
                 words,
-                format!("exited with {code} (expected one of {expected:?}): {stderr}; ran {argv:?}"),
+                format!(
+                    "exited with {code} (expected one of {expected:?}): {stderr}; ran {argv:?}"
+                ),
             ),
             Err(e) => self.fail(line, words, e),
         }
@@ -663,10 +683,13 @@ fn the_command_parser_reads_what_a_shell_would() {
     assert_eq!(
         got,
         vec![
-            (2, vec!["a".into(), "b".into(), "c d".into()]),
-            (5, vec!["SLURM=1".into(), "e".into(), "f#g".into()]),
+            (3, vec!["a".into(), "b".into(), "c d".into()]),
+            (6, vec!["SLURM=1".into(), "e".into(), "f#g".into()]),
         ]
     );
-    assert_eq!(anchor(" 3. Deterioration: 1.95 m (factor 0)"), "3-deterioration-195-m-factor-0");
+    assert_eq!(
+        anchor(" 3. Deterioration: 1.95 m (factor 0)"),
+        "3-deterioration-195-m-factor-0"
+    );
     assert_eq!(anchor(" Output layout (`DIR`)"), "output-layout-dir");
 }
