@@ -693,3 +693,85 @@ fn the_command_parser_reads_what_a_shell_would() {
     );
     assert_eq!(anchor(" Output layout (`DIR`)"), "output-layout-dir");
 }
+
+/// The numbers of a page's `## N. Title` sections.
+fn numbered_sections(text: &str) -> Vec<u32> {
+    text.lines()
+        .filter_map(|l| l.strip_prefix("## "))
+        .filter_map(|h| h.split_once(". "))
+        .filter_map(|(n, _)| n.parse().ok())
+        .collect()
+}
+
+/// Every `docs/PAGE.md §N` (or `§N–M`) reference in `text` as (page, N) pairs.
+fn section_references(text: &str) -> Vec<(String, u32)> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("docs/") {
+        rest = &rest[i + "docs/".len()..];
+        let Some(end) = rest.find(".md") else { break };
+        let page = &rest[..end];
+        if page.is_empty() || page.contains(char::is_whitespace) {
+            continue;
+        }
+        let after = &rest[end + ".md".len()..];
+        let Some(refs) = after.strip_prefix(" §") else {
+            continue;
+        };
+        // `§5`, `§5–7`, `§5-7`.
+        for part in refs
+            .split(|c: char| !(c.is_ascii_digit() || c == '–' || c == '-'))
+            .next()
+            .unwrap_or("")
+            .split(['–', '-'])
+        {
+            if let Ok(n) = part.parse() {
+                out.push((format!("docs/{page}.md"), n));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn section_references_in_the_code_point_at_numbered_sections() {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                out.push(p);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(&repo().join("src"), &mut files);
+    walk(&repo().join("tests"), &mut files);
+    let mut errors = Vec::new();
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        for (page, n) in section_references(&text) {
+            let target = std::fs::read_to_string(repo().join(&page)).unwrap_or_default();
+            if !numbered_sections(&target).contains(&n) {
+                let rel = f.strip_prefix(repo()).unwrap().display().to_string();
+                errors.push(format!("{rel}: {page} §{n} is not a numbered section"));
+            }
+        }
+    }
+    assert!(errors.is_empty(), "{}", errors.join("\n"));
+    // The parser itself, on the forms the code uses.
+    let sample = "(docs/model.md §5–7) and docs/validation.md §4's, docs/model.md';";
+    assert_eq!(
+        section_references(sample),
+        vec![
+            ("docs/model.md".to_string(), 5),
+            ("docs/model.md".to_string(), 7),
+            ("docs/validation.md".to_string(), 4)
+        ]
+    );
+    assert_eq!(
+        numbered_sections(&std::fs::read_to_string(repo().join("docs/model.md")).unwrap()),
+        (1..=13).collect::<Vec<_>>()
+    );
+}
