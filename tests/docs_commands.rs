@@ -34,8 +34,16 @@ const REPO_DIRS: [&str; 7] = [
     "studies/", "scripts/", "results/", "docs/", "src/", "tests/", ".ci/",
 ];
 
-/// Programs other than slabtrack and cargo that the docs may quote (not run here).
-const EXTERNAL: [&str; 3] = ["sbatch", "squeue", "scancel"];
+/// Programs other than slabtrack, cargo and scripts that the docs may quote: not run here, only
+/// the repository paths they name are checked. Anything else is refused, so that a misspelt
+/// `slabtrack` cannot pass unnoticed.
+const EXTERNAL: [&str; 20] = [
+    "sbatch", "squeue", "scancel", "sinfo", "srun", "pip", "pip3", "uv", "maturin", "pytest", "cd",
+    "export", "mkdir", "ls", "cat", "rm", "cp", "source", "sudo", "apt-get",
+];
+
+/// Cargo subcommands the docs may quote besides `run --release -- …`.
+const CARGO_COMMANDS: [&str; 7] = ["build", "test", "doc", "clippy", "fmt", "bench", "tree"];
 
 /// Longest any executed command may take (the slowest, a full-size `simulate`, takes < 1 s).
 const COMMAND_TIMEOUT: Duration = Duration::from_secs(120);
@@ -299,7 +307,7 @@ impl PageRun<'_> {
             p if p == "slabtrack" || p.ends_with("/slabtrack") => {
                 self.check_slabtrack(line, &words, &rest[1..])
             }
-            "python3" | "bash" => self.check_script(line, &words, &rest[1..]),
+            "python3" | "python" | "bash" | "sh" => self.check_script(line, &words, &rest[1..]),
             p if EXTERNAL.contains(&p) => self.check_inputs(line, &words, &rest[1..]),
             other => self.fail(
                 line,
@@ -319,25 +327,30 @@ impl PageRun<'_> {
                 let sub: Vec<String> = sub.iter().map(|s| s.to_string()).collect();
                 self.check_slabtrack(line, words, &sub)
             }
-            ["build", "--release"] | ["test", "--release"] => {}
-            ["test", "--release", "--test", name] => {
-                if !repo().join("tests").join(format!("{name}.rs")).exists() {
-                    self.fail(line, words, format!("there is no tests/{name}.rs"));
+            [sub, rest @ ..] if CARGO_COMMANDS.contains(sub) => {
+                let tests = rest.windows(2).filter(|w| w[0] == "--test").map(|w| w[1]);
+                for name in tests {
+                    if !repo().join("tests").join(format!("{name}.rs")).exists() {
+                        self.fail(line, words, format!("there is no tests/{name}.rs"));
+                    }
                 }
             }
-            ["doc", "--open"] | ["doc"] => {}
             _ => self.fail(
                 line,
                 words,
-                "a cargo command the docs should not quote; use `cargo run --release -- CMD …`, \
-                 `cargo build --release` or `cargo test --release [--test NAME]`"
-                    .into(),
+                format!(
+                    "a cargo command the docs should not quote; use `cargo run --release -- CMD …` \
+                     or one of cargo {}",
+                    CARGO_COMMANDS.join(", ")
+                ),
             ),
         }
     }
 
     fn check_script(&mut self, line: usize, words: &[String], args: &[String]) {
         match args.first() {
+            // `python3 -m pytest …`, `python3 -c …`: a module or inline code, nothing to find.
+            Some(flag) if flag.starts_with('-') => {}
             Some(script) if repo().join(script).is_file() => {
                 self.check_inputs(line, words, &args[1..])
             }
