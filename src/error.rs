@@ -25,19 +25,25 @@ pub enum Error {
         /// Why it is refused and what would be accepted.
         reason: String,
     },
-    /// The requested time step is above the explicit scheme's stability limit.
+    /// The requested time step is above the integration scheme's stability limit.
     #[error(
-        "`run.dt_s` = {dt_s:e} s is above the stability limit of Zhai's explicit scheme for this \
-         model (omega_max = {omega_max:.1} rad/s): the largest stable time step is {dt_max_s:e} s; \
-         set `run.dt_s` to at most that, or to \"auto\""
+        "`run.dt_s` = {dt_s:e} s is above the stability limit of {scheme} for this model \
+         (omega_max = {omega_max:.1} rad/s, with the wheel–rail contacts linearised at \
+         {load_margin} times the static wheel load): the largest stable time step is \
+         {dt_max_s:e} s; set `run.dt_s` to at most that, or to \"auto\""
     )]
     UnstableTimeStep {
         /// Requested step (s).
         dt_s: f64,
         /// Largest stable step (s).
         dt_max_s: f64,
-        /// Highest natural angular frequency of the assembled system (rad/s).
+        /// Highest natural angular frequency of the part the scheme treats explicitly (rad/s).
         omega_max: f64,
+        /// The scheme.
+        scheme: &'static str,
+        /// Wheel load, as a multiple of the static one, at which the contact stiffness is
+        /// taken (it grows with the load).
+        load_margin: f64,
     },
     /// The run lost numerical stability or produced non-finite values.
     #[error("simulation diverged at t = {time_s:.5} s: {reason}")]

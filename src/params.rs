@@ -412,6 +412,27 @@ pub enum TrackOperator {
     Direct,
 }
 
+/// The time-integration scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrator {
+    /// Zhai's explicit two-step method (the paper's): its step is capped by the system's
+    /// highest frequency, which the rail's bending modes raise as NM².
+    #[default]
+    Zhai,
+    /// Each coordinate's own bending, subgrade and slab stiffness and damping propagated in
+    /// closed form over the step, the couplings (fasteners, mortar, vehicle, contacts)
+    /// explicit: the step is capped by the couplings alone.
+    Split,
+}
+
+impl Integrator {
+    /// Whether this is the default scheme.
+    pub fn is_default(&self) -> bool {
+        *self == Integrator::default()
+    }
+}
+
 /// Run control: speed, time step, positions, recording window and observation points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -441,6 +462,10 @@ pub struct RunControl {
     pub gravity_m_s2: f64,
     /// Evaluation of the track forces. Default `structured`.
     pub track_operator: TrackOperator,
+    /// Time-integration scheme. Default `zhai`. Left out of the written parameters when it is
+    /// the default, so that run records made before the choice existed keep their form.
+    #[serde(skip_serializing_if = "Integrator::is_default")]
+    pub integrator: Integrator,
 }
 
 impl Default for RunControl {
@@ -457,6 +482,7 @@ impl Default for RunControl {
             observe_at_m: None,
             gravity_m_s2: 9.81,
             track_operator: TrackOperator::Structured,
+            integrator: Integrator::Zhai,
         }
     }
 }

@@ -319,6 +319,31 @@ impl TrackModel {
         (k, c)
     }
 
+    /// Each coordinate's own stiffness (N/m) and damping (N s/m), the part of K and C that
+    /// acts mode by mode: the rail's bending `EI (kπ/l)⁴ / m` (undamped; modal mass 1), the
+    /// slabs' [`slab_diagonal`](Self::slab_diagonal), the support layer's bending plus subgrade
+    /// `(EI_f (mπ/l)⁴ + k_sg)/m_f` and subgrade damping `c_sg/m_f` (modal mass 1). Everything
+    /// else in K and C couples coordinates (fasteners, mortar springs).
+    pub fn modal_diagonal(&self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.dof();
+        let (mut k, mut c) = (vec![0.0; n], vec![0.0; n]);
+        for (j, d) in k.iter_mut().enumerate().take(self.rail.count) {
+            *d = self.rail.bending_omega2(j + 1);
+        }
+        let nr = self.rail.count;
+        let (slab_k, slab_c) = self.slab_diagonal();
+        k[nr..nr + slab_k.len()].copy_from_slice(&slab_k);
+        c[nr..nr + slab_c.len()].copy_from_slice(&slab_c);
+        if let Some(sup) = &self.support {
+            for m in 0..sup.count {
+                k[self.support_dof0 + m] =
+                    sup.bending_omega2(m + 1) + self.subgrade.0 / sup.mass_per_m;
+                c[self.support_dof0 + m] = self.subgrade.1 / sup.mass_per_m;
+            }
+        }
+        (k, c)
+    }
+
     /// Index of the slab that contains x (the right-hand slab at a joint).
     pub fn slab_at(&self, x: f64) -> usize {
         self.slabs

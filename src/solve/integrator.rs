@@ -1,7 +1,54 @@
-//! Zhai's explicit two-step integration (SPEC §9):
-//! `X_{n+1} = X_n + V_n Δt + (½ + ψ) A_n Δt² − ψ A_{n−1} Δt²`,
-//! `V_{n+1} = V_n + (1 + φ) A_n Δt − φ A_{n−1} Δt`, with ψ = φ = 0 on the first step.
-//! The state is owned by the caller; this module only advances it.
+//! Time integration of `M ü + C u̇ + K u = f`: the state is owned by the caller; this module
+//! only advances it and gives each scheme's stability limit on a scalar test equation.
+//!
+//! Two schemes:
+//!
+//! * [`Zhai`]: the paper's explicit two-step method,
+//!   `X_{n+1} = X_n + V_n Δt + (½ + ψ) A_n Δt² − ψ A_{n−1} Δt²`,
+//!   `V_{n+1} = V_n + (1 + φ) A_n Δt − φ A_{n−1} Δt`, with ψ = φ = 0 on the first step. Its step
+//!   is capped by the highest frequency of the whole system, which for the rail's bending
+//!   modes grows like NM².
+//! * [`Split`]: each coordinate's own (diagonal) stiffness ω² and damping c — the rail's and
+//!   the support layer's bending and subgrade, the slabs' bending — are propagated in closed
+//!   form over the step; everything else (fasteners, mortar, vehicle suspension, wheel–rail
+//!   contacts) acts as an explicit coupling acceleration `g`, held over the step for the
+//!   position and interpolated linearly for the velocity:
+//!
+//!   ```text
+//!   x_{n+1} = E11 x_n + E12 v_n + P g_n
+//!   v_{n+1} = E21 x_n + E22 v_n + Q0 g_n + Q1 g_{n+1}
+//!   ```
+//!
+//!   `E` is the propagator of `ẍ + c ẋ + ω² x = 0` over Δt and `[P, Q0 + Q1]` its response to a
+//!   unit acceleration held over the step, so the static response is exact for every Δt.
+//!   `Q0 = E22 P / E12` removes the `g_{n−1}` term from the two-step form
+//!   `x_{n+1} − tr E x_n + det E x_{n−1} = a g_n` (with it the coupled scheme's
+//!   `det` exceeds one and every coupled mode grows). `g_{n+1}` depends on the velocity through
+//!   the coupling damping; it is evaluated at the predicted velocity `v⁻ + Q1 g_n` (an O(Δt²)
+//!   error in the velocity, so the scheme stays second order). With ω = c = 0 (vehicle
+//!   coordinates) the step is velocity Verlet.
+//!
+//!   **Why not the exact propagator for every mode.** For an undamped mode with ξ = ωΔt and an
+//!   explicit coupling of stiffness κ (per unit mass), the two-step form is
+//!   `x_{n+1} − 2 c(ξ) x_n + x_{n−1} = −Δt² ψ(ξ) κ x_n`, stable iff `κ Δt² ≤ r(ξ) = 2 (1 + c)/ψ`
+//!   (for a symmetric coupling matrix K_c: `Δt² K_c ≤ diag r` in the matrix sense, by the
+//!   energy of the recurrence). The exact propagator has `c = cos ξ`, `ψ = sinc²(ξ/2)`, so
+//!   `r = ξ² cot²(ξ/2)`, which vanishes at ξ = π, 3π, …: the resonance instability of
+//!   impulse/Gautschi-type methods. Every scheme with the exact propagator, exact statics and
+//!   position coupling evaluated at `x_n` shares it, and the rail's modes (undamped on the
+//!   diagonal, ω_k ∝ k²) fall into those bands by the dozen at NM ≥ 400. Filtered (mollified)
+//!   variants cure the bands but change the static flexibility that the stiff modes
+//!   contribute, which is what refining NM is for. So the propagator is exact for
+//!   ξ ≤ [`Split::XI_EXACT`] = 1, where `r ≥ cot²(½) = 3.35`, and above it the trapezoidal
+//!   (Cayley) propagator, which also has exact statics and `r = 4` for every ξ (no resonance:
+//!   `c = (1 − ξ²/4)/(1 + ξ²/4)`, `ψ = 1/(1 + ξ²/4)`). Modes above ξ = 1 respond
+//!   quasi-statically to the track's loading; the trapezoid gives them the exact static
+//!   response and a frequency error in their free oscillation.
+//!
+//!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
+//!   ω_c (undamped); with damping, [`Split::stable_dt`] bisects the spectral radius of the
+//!   scheme on a scalar mode carrying a diagonal part at ξ ∈ {0, ½, 1} (exact) and ξ = 3
+//!   (trapezoid) besides the explicit (ω_c, c_c), and takes the worst of the four.
 
 /// Zhai's method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,14 +117,34 @@ impl Zhai {
             .fold(0.0, f64::max)
     }
 
-    /// Largest stable step (s) for `ẍ + c ẋ + ω² x = 0`: bisection on the spectral radius
-    /// (≤ 1 + 1e-12), relative accuracy 1e-10, searching upward from `max(ω, c) Δt = 0.25`.
+    /// Largest stable step (s) for `ẍ + c ẋ + ω² x = 0`: bisection on
+    /// [`spectral_radius`](Self::spectral_radius) (see [`largest_stable`]).
     pub fn stable_dt(&self, omega: f64, c: f64) -> f64 {
-        if omega <= 0.0 && c <= 0.0 {
+        largest_stable(omega.max(c), |h| self.spectral_radius(omega, c, h))
+    }
+}
+
+/// A scheme's largest stable step on the scalar test equation of its explicit part.
+pub trait StableStep {
+    /// Largest stable step (s) for a mode of natural frequency `omega` (rad/s) and damping
+    /// `c` (1/s), both treated explicitly.
+    fn stable_dt(&self, omega: f64, c: f64) -> f64;
+}
+
+impl StableStep for Zhai {
+    fn stable_dt(&self, omega: f64, c: f64) -> f64 {
+        Zhai::stable_dt(self, omega, c)
+    }
+}
+
+/// Largest step h with `radius(h) ≤ 1 + 1e-12`: bisection to relative accuracy 1e-10,
+/// searching upward from `rate h = 0.25` (`rate` in 1/s: the fastest rate of the test
+/// equation). Infinite for a zero rate.
+pub fn largest_stable(rate: f64, radius: impl Fn(f64) -> f64) -> f64 {
+        if rate <= 0.0 {
             return f64::INFINITY;
         }
-        let rate = omega.max(c);
-        let stable = |h: f64| self.spectral_radius(omega, c, h) <= 1.0 + 1e-12;
+        let stable = |h: f64| radius(h) <= 1.0 + 1e-12;
         let (mut lo, mut hi) = (0.25 / rate, 0.25 / rate);
         if !stable(lo) {
             lo = 0.0;
@@ -101,5 +168,172 @@ impl Zhai {
             }
         }
         lo
+}
+
+/// The split scheme's coefficients of one coordinate (see the module doc), for `dt`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModalStep {
+    /// Propagator `[[e11, e12], [e21, e22]]` of `ẍ + c ẋ + ω² x = 0` over Δt.
+    pub e: [[f64; 2]; 2],
+    /// Position response to a unit acceleration held over the step (s²).
+    pub p: f64,
+    /// Velocity weights of the coupling acceleration at the step's start and end (s).
+    pub q: [f64; 2],
+}
+
+impl ModalStep {
+    /// Coefficients for `ẍ + c ẋ + ω² x = g` (`omega2` = ω² in rad²/s², `c` in 1/s): the exact
+    /// propagator for ωΔt ≤ [`Split::XI_EXACT`], the trapezoidal one above. Built on the
+    /// dimensionless state `(x, Δt v, Δt² g)` so that every entry is of order one.
+    pub fn new(omega2: f64, c: f64, dt: f64) -> Self {
+        let (xi2, ch) = (omega2 * dt * dt, c * dt);
+        // Dimensionless propagator N of (x, Δt v) and its response column to Δt² g.
+        let (n, resp) = if xi2.sqrt() <= Split::XI_EXACT {
+            let gen = nalgebra::Matrix3::new(0.0, 1.0, 0.0, -xi2, -ch, 1.0, 0.0, 0.0, 0.0);
+            let ex = gen.exp();
+            (
+                [[ex[(0, 0)], ex[(0, 1)]], [ex[(1, 0)], ex[(1, 1)]]],
+                [ex[(0, 2)], ex[(1, 2)]],
+            )
+        } else {
+            // (I − L/2)⁻¹ (I + L/2) and (I − L/2)⁻¹ [0, 1] for L = [[0, 1], [−ξ², −ĉ]].
+            let det = 1.0 + 0.5 * ch + 0.25 * xi2;
+            let inv = [[1.0 + 0.5 * ch, 0.5], [-0.5 * xi2, 1.0]];
+            let b = [[1.0, 0.5], [-0.5 * xi2, 1.0 - 0.5 * ch]];
+            let m = |i: usize, j: usize| (inv[i][0] * b[0][j] + inv[i][1] * b[1][j]) / det;
+            ([[m(0, 0), m(0, 1)], [m(1, 0), m(1, 1)]], [0.5 / det, 1.0 / det])
+        };
+        let e = [[n[0][0], dt * n[0][1]], [n[1][0] / dt, n[1][1]]];
+        let p = dt * dt * resp[0];
+        let pv = dt * resp[1];
+        let q0 = e[1][1] * p / e[0][1];
+        ModalStep {
+            e,
+            p,
+            q: [q0, pv - q0],
+        }
+    }
+}
+
+/// The split scheme (module doc): per coordinate, the closed-form step of its diagonal
+/// stiffness and damping, with the coupling acceleration explicit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Split {
+    steps: Vec<ModalStep>,
+}
+
+impl Split {
+    /// ωΔt up to which a coordinate's propagator is exact (above: trapezoidal).
+    pub const XI_EXACT: f64 = 1.0;
+
+    /// The scheme for coordinates with diagonal `omega2` (ω², rad²/s²) and `damping`
+    /// (c, 1/s): stiffness and damping per unit mass.
+    pub fn new(omega2: &[f64], damping: &[f64], dt: f64) -> Self {
+        Split {
+            steps: omega2
+                .iter()
+                .zip(damping)
+                .map(|(&w2, &c)| ModalStep::new(w2, c, dt))
+                .collect(),
+        }
+    }
+
+    /// The coefficients of every coordinate.
+    pub fn steps(&self) -> &[ModalStep] {
+        &self.steps
+    }
+
+    /// One step, fused: with `g` the coupling acceleration at this step (the total
+    /// acceleration plus the diagonal part, `a + ω² x + c v̂`), completes this step's velocity
+    /// from the partial `v_part` (`v = v_part + Q1 g`; `first`: the initial velocity `v_hat`
+    /// is exact, nothing to complete), then advances `x` to the next step, leaves the next
+    /// partial velocity in `v_part` and the predicted velocity the next coupling is evaluated
+    /// at in `v_hat`.
+    #[inline]
+    pub fn step(
+        &self,
+        first: bool,
+        x: &mut [f64],
+        v_part: &mut [f64],
+        v_hat: &mut [f64],
+        a: &[f64],
+        omega2: &[f64],
+        damping: &[f64],
+    ) {
+        for i in 0..x.len() {
+            let s = &self.steps[i];
+            let g = a[i] + omega2[i] * x[i] + damping[i] * v_hat[i];
+            let v = if first {
+                v_hat[i]
+            } else {
+                v_part[i] + s.q[1] * g
+            };
+            let x0 = x[i];
+            x[i] = s.e[0][0] * x0 + s.e[0][1] * v + s.p * g;
+            v_part[i] = s.e[1][0] * x0 + s.e[1][1] * v + s.q[0] * g;
+            v_hat[i] = v_part[i] + s.q[1] * g;
+        }
+    }
+
+    /// Completes the velocity of the last step: `v = v_part + Q1 g` with `g` as in
+    /// [`step`](Self::step).
+    pub fn finish_velocity(
+        &self,
+        x: &[f64],
+        v_part: &[f64],
+        v_hat: &[f64],
+        a: &[f64],
+        omega2: &[f64],
+        damping: &[f64],
+    ) -> Vec<f64> {
+        (0..x.len())
+            .map(|i| {
+                let g = a[i] + omega2[i] * x[i] + damping[i] * v_hat[i];
+                v_part[i] + self.steps[i].q[1] * g
+            })
+            .collect()
+    }
+
+    /// Spectral radius of one step on a scalar mode with diagonal part `ẍ + c_d ẋ + ω_d² x`
+    /// (`xi_d` = ω_d Δt, `cd_dt` = c_d Δt) and the explicit coupling `g = −ω_c² x − c_c v̂`
+    /// (`wc_dt` = ω_c Δt, `cc_dt` = c_c Δt), on the dimensionless state `(x, Δt v, Δt² g)`.
+    pub fn spectral_radius(xi_d: f64, cd_dt: f64, wc_dt: f64, cc_dt: f64) -> f64 {
+        // Δt = 1 in the dimensionless variables.
+        let s = ModalStep::new(xi_d * xi_d, cd_dt, 1.0);
+        let map = |x: f64, v: f64, g: f64| {
+            let x1 = s.e[0][0] * x + s.e[0][1] * v + s.p * g;
+            let vp = s.e[1][0] * x + s.e[1][1] * v + s.q[0] * g;
+            let vh = vp + s.q[1] * g;
+            let g1 = -wc_dt * wc_dt * x1 - cc_dt * vh;
+            [x1, vp + s.q[1] * g1, g1]
+        };
+        let cols = [map(1.0, 0.0, 0.0), map(0.0, 1.0, 0.0), map(0.0, 0.0, 1.0)];
+        let m = nalgebra::Matrix3::from_fn(|i, j| cols[j][i]);
+        m.complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max)
+    }
+
+    /// The diagonal parts ξ = ω_d Δt the stability limit is checked at: exact propagator at
+    /// 0, ½ and 1 (its worst case, `r` falls with ξ), trapezoidal at 3.
+    pub const XI_CHECKED: [f64; 4] = [0.0, 0.5, 1.0, 3.0];
+}
+
+/// The split scheme's stability limit (it depends on no coefficient of a particular run).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SplitStability;
+
+impl StableStep for SplitStability {
+    /// Largest Δt with the split scheme stable for the explicit (ω_c = `omega`, c_c = `c`) on
+    /// every diagonal part in [`Split::XI_CHECKED`] (undamped diagonal); see
+    /// [`largest_stable`].
+    fn stable_dt(&self, omega: f64, c: f64) -> f64 {
+        largest_stable(omega.max(c), |h| {
+            Split::XI_CHECKED
+                .iter()
+                .map(|&xi| Split::spectral_radius(xi, 0.0, omega * h, c * h))
+                .fold(0.0, f64::max)
+        })
     }
 }

@@ -1,13 +1,15 @@
-//! Stability limit of the explicit scheme on the linearised vehicle–track system (SPEC §9),
-//! given by its products with K and C (the track's structured operator, or its assembled
-//! matrices): the highest natural frequencies by Lanczos iteration, each with its modal damping
-//! (Rayleigh quotient of C on the Ritz vector), and the scalar Zhai limit of each.
+//! Stability limit of a time-integration scheme on the linearised vehicle–track system, given
+//! by the products with the K and C that the scheme treats explicitly (the whole system for
+//! Zhai's method; for the split scheme, what is left after each coordinate's own diagonal
+//! stiffness and damping): the highest natural frequencies by Lanczos iteration, each with its
+//! modal damping (Rayleigh quotient of C on the Ritz vector), and the scheme's scalar limit of
+//! each ([`StableStep`]).
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::integrator::Zhai;
+use super::integrator::StableStep;
 use crate::kernels::{axpy, dot};
 
 /// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
@@ -82,15 +84,15 @@ impl<'a> ProfiledMatrix<'a> {
 /// Result of the stability analysis.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct StabilityLimit {
-    /// Highest natural angular frequency ω_max (rad/s).
+    /// Highest natural angular frequency ω_max (rad/s) of the explicitly treated part.
     pub omega_max: f64,
     /// Largest stable Δt (s) over the analysed modes, damping included.
     pub dt_max_s: f64,
 }
 
 /// Highest eigenpairs of `M^{-1/2} K M^{-1/2}` by Lanczos with full re-orthogonalisation, and the
-/// Zhai limit over the top Ritz pairs (those converged to 1e-8 relative), damping included.
-pub fn stability_limit(op: &dyn LinearOperator, zhai: &Zhai) -> StabilityLimit {
+/// scheme's limit over the top Ritz pairs (those converged to 1e-8 relative), damping included.
+pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> StabilityLimit {
     let n = op.dim();
     let inv_sqrt_m: Vec<f64> = op.mass().iter().map(|m| 1.0 / m.sqrt()).collect();
     let apply = |f: &dyn Fn(&[f64], &mut [f64]), x: &[f64], y: &mut [f64], tmp: &mut [f64]| {
@@ -168,7 +170,7 @@ pub fn stability_limit(op: &dyn LinearOperator, zhai: &Zhai) -> StabilityLimit {
             }
             apply(&damp, &y, &mut cy, &mut tmp);
             let c = dot(&y, &cy);
-            dt_max = dt_max.min(zhai.stable_dt(lam.sqrt(), c.max(0.0)));
+            dt_max = dt_max.min(scheme.stable_dt(lam.sqrt(), c.max(0.0)));
         }
         return StabilityLimit {
             omega_max: lam_max.sqrt(),

@@ -1,5 +1,6 @@
 //! One coupled run: resolve settings (modes, Δt, Δl), assemble, solve the static start, check
-//! stability, integrate with Zhai's method, observe channels and reduce them to metrics.
+//! stability, integrate (Zhai's method or the split scheme, see [`super::integrator`]), observe
+//! channels and reduce them to metrics.
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -10,7 +11,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use super::equilibrium::{static_equilibrium, StaticState};
-use super::integrator::Zhai;
+use super::integrator::{Split, SplitStability, StableStep, Zhai};
 use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::track_operator::TrackForces;
@@ -22,7 +23,7 @@ use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSampl
 use crate::model::slab::FreeFreeModes;
 use crate::model::track::{Layer, ModeCounts, Probe, TrackModel};
 use crate::model::vehicle::{VehicleModel, DOF_PER_CAR};
-use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
+use crate::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RunParams};
 
 /// A run ready to integrate: every setting resolved, the model assembled, the static state
 /// solved and the time step checked against the stability limit.
@@ -251,12 +252,22 @@ fn build_profile(p: &RunParams) -> Result<Profile> {
     Ok(profile)
 }
 
+/// The wheel load, as a multiple of the static one, at which the stability analysis takes the
+/// linearised Hertz stiffness `dP/dδ ∝ P^{1/3}`: the contact stiffens as the dynamic load
+/// grows, so the static load would overstate the stable step (a run at 2.15e-4 s against a
+/// limit of 2.16e-4 s computed at the static load diverged). Twice the static load covers
+/// dynamic factors up to 2 (the contact's frequency rises by 2^{1/6} = 1.12).
+pub const CONTACT_LOAD_MARGIN: f64 = 2.0;
+
 /// The coupled vehicle–track system linearised about the static state, in the symmetric form
 /// used for the stability analysis: the half track is weighted by the number of rails per
 /// wheelset so that the contact coupling is symmetric.
 struct Linearised<'a> {
     vehicle: Option<&'a VehicleModel>,
     track: TrackProducts<'a>,
+    /// The track's diagonal stiffness and damping ([`TrackModel::modal_diagonal`]) to leave
+    /// out: the split scheme propagates it in closed form, so only the rest limits its step.
+    exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
     /// (wheel dof, rail mode values at the wheel, contact stiffness N/m).
     contacts: Vec<(usize, Vec<f64>, f64)>,
     mass: Vec<f64>,
@@ -304,6 +315,7 @@ impl<'a> Linearised<'a> {
         forces: &'a mut TrackForces,
         wheel_x: &[f64],
         st: &StaticState,
+        exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
     ) -> Self {
         let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
         let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
@@ -319,7 +331,7 @@ impl<'a> Linearised<'a> {
                     (
                         w.dof,
                         track.rail.eval(x),
-                        hertz.stiffness(hertz.compression(p)),
+                        hertz.stiffness(hertz.compression(CONTACT_LOAD_MARGIN * p)),
                     )
                 })
                 .collect(),
@@ -337,6 +349,7 @@ impl<'a> Linearised<'a> {
         Linearised {
             vehicle,
             track: track_products,
+            exclude_diagonal,
             contacts,
             mass,
             weight,
@@ -352,6 +365,12 @@ impl<'a> Linearised<'a> {
         y[nv..].fill(0.0);
         self.track
             .mul_add(damping, self.weight, &x[nv..], &mut y[nv..]);
+        if let Some((k, c)) = self.exclude_diagonal {
+            let d = if damping { c } else { k };
+            for ((yi, xi), di) in y[nv..].iter_mut().zip(&x[nv..]).zip(d) {
+                *yi -= self.weight * di * xi;
+            }
+        }
         if let Some(mv) = mv {
             let xv = DVector::from_column_slice(&x[..nv]);
             y[..nv].copy_from_slice((mv * xv).as_slice());
@@ -403,6 +422,8 @@ fn assemble(
     let track = TrackModel::assemble(&p.track, modes, unit_length)?;
     let mut track_forces = TrackForces::new(p.run.track_operator, &track)?;
     let static_state = static_equilibrium(vehicle, hertz, &track, wheel_x, forces)?;
+    let split = p.run.integrator == Integrator::Split;
+    let diagonal = split.then(|| track.modal_diagonal());
     let lin = Linearised::new(
         vehicle,
         hertz,
@@ -410,8 +431,14 @@ fn assemble(
         &mut track_forces,
         wheel_x,
         &static_state,
+        diagonal.as_ref(),
     );
-    let stability = stability_limit(&lin, &Zhai::default());
+    let scheme: &dyn StableStep = if split {
+        &SplitStability
+    } else {
+        &Zhai::default()
+    };
+    let stability = stability_limit(&lin, scheme);
     drop(lin);
     Ok(Assembly {
         track,
@@ -470,6 +497,8 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
                     dt_s: dt,
                     dt_max_s: asm.stability.dt_max_s,
                     omega_max: asm.stability.omega_max,
+                    scheme: scheme_name(p.run.integrator),
+                    load_margin: CONTACT_LOAD_MARGIN,
                 });
             }
             (dt, asm)
@@ -493,6 +522,8 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
                     dt_s: dt,
                     dt_max_s: asm.stability.dt_max_s,
                     omega_max: asm.stability.omega_max,
+                    scheme: scheme_name(p.run.integrator),
+                    load_margin: CONTACT_LOAD_MARGIN,
                 });
             }
             (dt, asm)
@@ -525,6 +556,16 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
         forces: asm.forces,
         preparation_time_s: clock.elapsed().as_secs_f64(),
     })
+}
+
+/// How a refusal names the scheme whose stability limit was exceeded.
+fn scheme_name(i: Integrator) -> &'static str {
+    match i {
+        Integrator::Zhai => "Zhai's explicit scheme",
+        Integrator::Split => {
+            "the split scheme (its explicit part: fasteners, mortar, vehicle and contacts)"
+        }
+    }
 }
 
 /// The parameters a preparation depends on: `params` with the irregularity section set to its
@@ -618,6 +659,16 @@ impl Prepared {
         let mut scratch = vec![0.0; 2 * nt];
         let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));
         let (mut at, mut at_prev) = (DVector::zeros(nt), DVector::zeros(nt));
+        // The split scheme: each coordinate's diagonal (per unit mass) and its steps; `vt`
+        // and `vv` then hold the predicted velocities the forces are evaluated at, and
+        // `at_prev`, `av_prev` the partial velocities (see `Split::step`).
+        let split = (self.params.run.integrator == Integrator::Split).then(|| {
+            let (k, c) = track.modal_diagonal();
+            let w2: Vec<f64> = k.iter().zip(&inv_mass).map(|(k, im)| k * im).collect();
+            let cm: Vec<f64> = c.iter().zip(&inv_mass).map(|(c, im)| c * im).collect();
+            let steps = Split::new(&w2, &cm, dt);
+            (w2, cm, steps)
+        });
 
         let veh = self.vehicle.as_ref();
         let nv = veh.map_or(0, |v| v.dof());
@@ -635,6 +686,8 @@ impl Prepared {
         };
         let (mut xv, mut vv) = (self.static_state.vehicle.clone(), DVector::zeros(nv));
         let (mut av, mut av_prev) = (DVector::zeros(nv), DVector::zeros(nv));
+        let vehicle_zeros = vec![0.0; nv];
+        let vehicle_split = Split::new(&vehicle_zeros, &vehicle_zeros, dt);
         let wheel_dofs: Vec<usize> =
             veh.map_or(Vec::new(), |v| v.wheels.iter().map(|w| w.dof).collect());
         let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
@@ -802,6 +855,27 @@ impl Prepared {
                 break;
             }
             let first = n == 0;
+            if let Some((w2, cm, steps)) = &split {
+                steps.step(
+                    first,
+                    xt.as_mut_slice(),
+                    at_prev.as_mut_slice(),
+                    vt.as_mut_slice(),
+                    at.as_slice(),
+                    w2,
+                    cm,
+                );
+                vehicle_split.step(
+                    first,
+                    xv.as_mut_slice(),
+                    av_prev.as_mut_slice(),
+                    vv.as_mut_slice(),
+                    av.as_slice(),
+                    &vehicle_zeros,
+                    &vehicle_zeros,
+                );
+                continue;
+            }
             zhai.step(
                 dt,
                 first,

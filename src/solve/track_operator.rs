@@ -286,8 +286,9 @@ impl StructuredTrack {
         // its diagonal and its mortar blocks.
         let (k0, c0) = (&t.stiffness, &t.damping);
         let nr = t.rail.count;
-        let rail_k_diag = (0..nr).map(|i| t.rail.bending_omega2(i + 1)).collect();
-        let rail_c_diag = vec![0.0; nr];
+        let (diag_k, diag_c) = t.modal_diagonal();
+        let rail_k_diag = diag_k[..nr].to_vec();
+        let rail_c_diag = diag_c[..nr].to_vec();
         let nf = t.fasteners.len();
         let nsup = t.support.as_ref().map_or(0, |s| s.count);
         let sd = t.support_dof0;
@@ -314,7 +315,10 @@ impl StructuredTrack {
             proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
         // The slabs' diagonal (bending, traditional mortar) stays with the diagonal terms; the
         // per-slab blocks keep the mortar springs' part.
-        let (slab_k_diag, slab_c_diag) = t.slab_diagonal();
+        let (slab_k_diag, slab_c_diag) = (
+            diag_k[nr..t.support_dof0].to_vec(),
+            diag_c[nr..t.support_dof0].to_vec(),
+        );
         let slabs: Vec<SlabBlock> = t
             .slabs
             .iter()
@@ -424,13 +428,7 @@ impl StructuredTrack {
         }
         // Support block: bending and subgrade on the diagonal, the mortar as identity plus a
         // low-rank correction.
-        let (mut sup_k_diag, mut sup_c_diag) = (vec![0.0; nsup], vec![0.0; nsup]);
-        if let Some(sup) = &t.support {
-            for j in 0..nsup {
-                sup_k_diag[j] = sup.bending_omega2(j + 1) + t.subgrade.0 / sup.mass_per_m;
-                sup_c_diag[j] = t.subgrade.1 / sup.mass_per_m;
-            }
-        }
+        let (sup_k_diag, sup_c_diag) = (diag_k[sd..].to_vec(), diag_c[sd..].to_vec());
         let mortar_part = |m: &DMatrix<f64>, base: &[f64]| {
             let block = DMatrix::from_fn(nsup, nsup, |i, j| {
                 m[(sd + i, sd + j)] - if i == j { base[i] } else { 0.0 }
@@ -632,11 +630,7 @@ pub struct DirectTrack {
 impl DirectTrack {
     /// Builds the per-spring evaluation from the track's layout (not from its matrices).
     pub fn new(t: &TrackModel) -> Self {
-        let n = t.dof();
-        let (mut diag_k, mut diag_c) = (vec![0.0; n], vec![0.0; n]);
-        for (k, d) in diag_k.iter_mut().enumerate().take(t.rail.count) {
-            *d = t.rail.bending_omega2(k + 1);
-        }
+        let (diag_k, diag_c) = t.modal_diagonal();
         let mut springs = Vec::new();
         let slab_values = |s: usize, x: f64| {
             let sl = &t.slabs[s];
@@ -644,10 +638,6 @@ impl DirectTrack {
             sl.modes.eval_into(x - sl.start_m, &mut w);
             (sl.dof0, w)
         };
-        let nr = t.rail.count;
-        let (slab_k, slab_c) = t.slab_diagonal();
-        diag_k[nr..nr + slab_k.len()].copy_from_slice(&slab_k);
-        diag_c[nr..nr + slab_c.len()].copy_from_slice(&slab_c);
         for (si, points) in t.mortar_points.iter().enumerate() {
             for p in points {
                 springs.push(Spring {
@@ -659,13 +649,6 @@ impl DirectTrack {
                     k: p.stiffness_n_per_m,
                     c: p.damping_n_s_per_m,
                 });
-            }
-        }
-        if let Some(sup) = &t.support {
-            for m in 0..sup.count {
-                diag_k[t.support_dof0 + m] =
-                    sup.bending_omega2(m + 1) + t.subgrade.0 / sup.mass_per_m;
-                diag_c[t.support_dof0 + m] = t.subgrade.1 / sup.mass_per_m;
             }
         }
         for f in &t.fasteners {

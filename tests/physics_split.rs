@@ -1,0 +1,424 @@
+//! The split integrator (`run.integrator: "split"`) against independent answers: a single
+//! modal oscillator under constant and harmonic force (closed forms), the scalar stability
+//! limit (hand-derived), the limit the engine reports against the observed blow-up Δt, a
+//! moving force on the bare rail against Fryba's series at NM = 800 and Δt = 1e-4, and the
+//! coupled scheme's convergence order against Zhai's method at a very fine Δt.
+
+use std::f64::consts::PI;
+
+use slabtrack::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel};
+use slabtrack::solve::integrator::{Split, SplitStability, StableStep};
+use slabtrack::solve::prepare;
+use slabtrack::{Error, RunParams};
+
+/// Integrates `ẍ + c ẋ + ω² x = f(t)` from x = x0, ẋ = 0 with the split scheme (the whole
+/// stiffness and damping on the diagonal, `f` as the coupling) for `n` steps of `dt`; returns
+/// the positions and velocities at every step.
+fn split_oscillator(
+    omega: f64,
+    c: f64,
+    x0: f64,
+    f: impl Fn(f64) -> f64,
+    dt: f64,
+    n: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let (w2, cc) = ([omega * omega], [c]);
+    let s = Split::new(&w2, &cc, dt);
+    let (mut x, mut vp, mut vh) = ([x0], [0.0], [0.0]);
+    let (mut xs, mut vs) = (vec![x0], vec![0.0]);
+    let accel = |x: f64, v: f64, t: f64| f(t) - omega * omega * x - c * v;
+    for i in 0..n {
+        let a = [accel(x[0], vh[0], i as f64 * dt)];
+        s.step(i == 0, &mut x, &mut vp, &mut vh, &a, &w2, &cc);
+        let a1 = [accel(x[0], vh[0], (i + 1) as f64 * dt)];
+        let v = s.finish_velocity(&x, &vp, &vh, &a1, &w2, &cc)[0];
+        xs.push(x[0]);
+        vs.push(v);
+    }
+    (xs, vs)
+}
+
+/// Closed form of `ẍ + 2ζω ẋ + ω² x = F` (ζ < 1) from x0, ẋ = 0: x = F/ω² + e^{−ζωt}(A cos
+/// ω_d t + B sin ω_d t).
+fn constant_force_exact(omega: f64, zeta: f64, force: f64, x0: f64, t: f64) -> (f64, f64) {
+    let xs = force / (omega * omega);
+    let wd = omega * (1.0 - zeta * zeta).sqrt();
+    let (a, sw) = (x0 - xs, zeta * omega);
+    let b = sw * a / wd;
+    let e = (-sw * t).exp();
+    let (s, co) = (wd * t).sin_cos();
+    let x = xs + e * (a * co + b * s);
+    let v = e * (-sw * (a * co + b * s) + wd * (-a * s + b * co));
+    (x, v)
+}
+
+#[test]
+fn constant_force_is_exact_on_the_exact_branch_for_any_step() {
+    // ω = 2π·50 rad/s; ωΔt from 0.01 to 1 (the exact branch, `Split::XI_EXACT`), undamped
+    // and ζ = 0.05, 0.7: the coefficients are a 3×3 matrix exponential and the force enters
+    // only through its exact held-force response, so every step is exact up to rounding.
+    // Tolerance 1e-12 of the response scale over 2000 steps (each step adds a few ε).
+    let omega = 2.0 * PI * 50.0;
+    let (force, x0) = (3.0, 1e-3);
+    for zeta in [0.0, 0.05, 0.7] {
+        for wdt in [0.01, 0.3, 0.999] {
+            let dt = wdt / omega;
+            let n = 2000;
+            let (xs, vs) =
+                split_oscillator(omega, 2.0 * zeta * omega, x0, |_| force, dt, n);
+            let scale = force / (omega * omega) + x0;
+            let mut worst = 0.0f64;
+            for (i, (x, v)) in xs.iter().zip(&vs).enumerate() {
+                let (xe, ve) = constant_force_exact(omega, zeta, force, x0, i as f64 * dt);
+                worst = worst.max((x - xe).abs() / scale);
+                worst = worst.max((v - ve).abs() / (omega * scale));
+            }
+            eprintln!("ζ = {zeta}, ωΔt = {wdt}: worst relative error {worst:.2e}");
+            assert!(
+                worst < 1e-12,
+                "ζ = {zeta}, ωΔt = {wdt}: error {worst:e} against the closed form"
+            );
+        }
+    }
+}
+
+#[test]
+fn far_above_two_over_omega_statics_are_exact_and_the_response_bounded() {
+    // ωΔt = 5, 50, 500 (trapezoidal branch). Exact statics: started at x = F/ω² the mode stays
+    // there to rounding (1e-13). Started from rest, the undamped response is the trapezoid's
+    // x* (1 − cos(ω̃ t)) with tan(ω̃Δt/2) = ωΔt/2, so it stays in [0, 2x*] (to 1e-12), and the
+    // damped one (ζ = 0.5) settles on x* (to 1e-12 after 400 steps: its per-step decay is
+    // |1 − ĉ/2 …|/(1 + ĉ/2 + ξ²/4) < 0.9).
+    let omega = 2.0 * PI * 50.0;
+    let force = 3.0;
+    let xs_exact = force / (omega * omega);
+    for wdt in [5.0, 50.0, 500.0] {
+        let dt = wdt / omega;
+        let (xs, _) = split_oscillator(omega, 0.0, xs_exact, |_| force, dt, 400);
+        let drift = xs
+            .iter()
+            .fold(0.0f64, |m, x| m.max((x - xs_exact).abs() / xs_exact));
+        assert!(drift < 1e-13, "ωΔt = {wdt}: static state drifts {drift:e}");
+        let (xs, _) = split_oscillator(omega, 0.0, 0.0, |_| force, dt, 400);
+        // Hand solution of the trapezoid: x_n = x*(1 − cos(n θ)), θ = 2 atan(ωΔt/2).
+        let theta = 2.0 * (wdt / 2.0).atan();
+        let worst = xs.iter().enumerate().fold(0.0f64, |m, (i, x)| {
+            m.max((x - xs_exact * (1.0 - (i as f64 * theta).cos())).abs() / xs_exact)
+        });
+        assert!(
+            worst < 1e-10,
+            "ωΔt = {wdt}: trapezoidal response off its hand solution by {worst:e}"
+        );
+        let (xs, _) = split_oscillator(omega, omega, 0.0, |_| force, dt, 400);
+        let last = (xs[400] - xs_exact).abs() / xs_exact;
+        assert!(last < 1e-12, "ωΔt = {wdt}, ζ = 0.5: x_400 off x* by {last:e}");
+    }
+}
+
+#[test]
+fn harmonic_force_converges_at_second_order_and_stays_bounded() {
+    // ẍ + 2ζω ẋ + ω² x = F cos(Ω t), ω = 2π·50, Ω = 0.6 ω, from rest; closed form by the
+    // particular solution plus the homogeneous one matching x(0) = ẋ(0) = 0. The scheme
+    // samples the force at the steps (held for x, linear for v), so it is not exact for a
+    // harmonic force: its error is O(Δt²). Checked: order 2 ± 0.15 over ωΔt 0.2 → 0.05, and at
+    // ωΔt = 0.2 below 5e-3 of the amplitude; at ωΔt = 20 the response stays below 2× the
+    // amplitude bound F/|ω² − Ω²| + 2 x_static (no growth).
+    let omega = 2.0 * PI * 50.0;
+    let big = 0.6 * omega;
+    let force = 2.0;
+    for zeta in [0.0, 0.1] {
+        let c = 2.0 * zeta * omega;
+        // Particular solution X cos Ωt + Y sin Ωt.
+        let (re, im) = (omega * omega - big * big, c * big);
+        let den = re * re + im * im;
+        let (xp, yp) = (force * re / den, force * im / den);
+        let exact = |t: f64| {
+            // Homogeneous part with x(0) = −xp, ẋ(0) = −Ω yp.
+            let (x0, v0) = (-xp, -big * yp);
+            let sw = zeta * omega;
+            let wd = omega * (1.0 - zeta * zeta).sqrt();
+            let e = (-sw * t).exp();
+            let h = e * (x0 * (wd * t).cos() + (v0 + sw * x0) / wd * (wd * t).sin());
+            xp * (big * t).cos() + yp * (big * t).sin() + h
+        };
+        let t_end = 0.2;
+        let amp = (xp * xp + yp * yp).sqrt();
+        let errs: Vec<f64> = [0.2, 0.1, 0.05]
+            .iter()
+            .map(|wdt| {
+                let dt = wdt / omega;
+                let n = (t_end / dt).round() as usize;
+                let (xs, _) = split_oscillator(omega, c, 0.0, |t| force * (big * t).cos(), dt, n);
+                xs.iter()
+                    .enumerate()
+                    .fold(0.0f64, |m, (i, x)| m.max((x - exact(i as f64 * dt)).abs()))
+                    / amp
+            })
+            .collect();
+        eprintln!("ζ = {zeta}: errors {errs:.3e?}");
+        for i in 1..errs.len() {
+            let order = (errs[i - 1] / errs[i]).log2();
+            assert!(
+                (order - 2.0).abs() < 0.15,
+                "ζ = {zeta}: order {order:.3} between ωΔt levels {i}"
+            );
+        }
+        assert!(errs[0] < 5e-3, "ζ = {zeta}: error {:e} at ωΔt = 0.2", errs[0]);
+        let dt = 20.0 / omega;
+        let (xs, _) = split_oscillator(omega, c, 0.0, |t| force * (big * t).cos(), dt, 2000);
+        let bound = force / (omega * omega - big * big) + 2.0 * force / (omega * omega);
+        let peak = xs.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(
+            peak < 2.0 * bound,
+            "ζ = {zeta}, ωΔt = 20: |x| reaches {peak:e} against the bound {bound:e}"
+        );
+    }
+}
+
+#[test]
+fn scalar_stability_limit_matches_the_hand_derivation() {
+    // Undamped, with the coupling κ = ω_c² explicit: the two-step form
+    // x_{n+1} − 2c(ξ) x_n + x_{n−1} = −Δt² ψ(ξ) κ x_n is stable iff (ω_c Δt)² ≤ 2(1 + c)/ψ:
+    // ξ = 0 (Verlet): 4; exact propagator ξ cot(ξ/2) squared; trapezoid: 4. So the limit over
+    // the checked diagonal parts is ω_c Δt = 1·cot(½) = 1.830487… (ξ = 1), to the bisection's
+    // 1e-9.
+    for omega in [1.0, 1e3, 6.8e3, 5e4] {
+        let wdt = SplitStability.stable_dt(omega, 0.0) * omega;
+        let want = 1.0 / (0.5f64).tan();
+        assert!(
+            (wdt - want).abs() < 1e-8,
+            "ω = {omega}: ω_c Δt_max = {wdt}, expected cot(1/2) = {want}"
+        );
+    }
+    for (xi, want) in [
+        (0.0, 2.0),
+        (0.5, 0.5 / (0.25f64).tan()),
+        (1.0, 1.0 / (0.5f64).tan()),
+        (3.0, 2.0),
+        (30.0, 2.0),
+    ] {
+        // Just inside and just outside the hand limit.
+        let inside = Split::spectral_radius(xi, 0.0, want * (1.0 - 1e-6), 0.0);
+        let outside = Split::spectral_radius(xi, 0.0, want * (1.0 + 1e-3), 0.0);
+        assert!(
+            inside <= 1.0 + 1e-9 && outside > 1.0 + 1e-6,
+            "ξ = {xi}: radius {inside} inside, {outside} outside the limit ω_cΔt = {want}"
+        );
+    }
+    // The exact propagator's resonance at ξ = π (why the branch switches at ξ = 1): any
+    // coupling at all is unstable there.
+    let r = Split::spectral_radius(PI, 0.0, 0.05, 0.0);
+    assert!(r <= 1.0 + 1e-9, "ξ = π uses the trapezoid: radius {r}");
+}
+
+/// A short linear system: moving force on a 12 m track with fasteners, slabs, mortar and
+/// support (no vehicle, no contacts), the split integrator, 60 rail modes.
+fn small_linear(dt: Auto<f64>) -> RunParams {
+    let mut p = RunParams {
+        load: Load::MovingForce { force_n: 1e5 },
+        ..Default::default()
+    };
+    p.track.length_m = 12.9;
+    p.track.mortar.unit_length_m = Auto::Value(0.05);
+    p.irregularity.source = IrregularitySource::None;
+    p.run.integrator = Integrator::Split;
+    p.run.modes.rail = Auto::Value(60);
+    p.run.modes.slab = Auto::Value(4);
+    p.run.modes.support = Auto::Value(30);
+    p.run.speed_kmh = 100.0;
+    p.run.dt_s = dt;
+    p.run.start_rear_wheel_m = 2.0;
+    p.run.end_front_wheel_m = 10.0;
+    p.run.window_front_wheel_m = [2.0, 10.0];
+    p.run.observe_at_m = Some(vec![6.0]);
+    p
+}
+
+#[test]
+fn reported_limit_brackets_the_observed_blow_up() {
+    // The reported limit is the scalar bound on the explicit part's top Ritz pairs, taken at
+    // the worst diagonal part (ξ = 1); coupled modes whose coordinates have smaller or larger
+    // diagonal parts allow up to 2/1.83 = 1.09× more (and damping shifts both alike). So the
+    // observed blow-up must lie in [1, 1.15] × the reported limit. Observed by running the
+    // prepared system (fixed mortar unit, so nothing but Δt depends on the trial) at trial
+    // steps: a run is unstable if it diverges or its rail displacement peak exceeds 10× that
+    // of the run at 0.9× the limit; bisection to 0.5 %.
+    let mut pr = prepare(&small_linear(Auto::Auto)).expect("auto");
+    let limit = pr.stability.dt_max_s;
+    eprintln!(
+        "explicit-part ω_max = {:.1} rad/s, reported limit {limit:e} s (ω_max·Δt = {:.4})",
+        pr.stability.omega_max,
+        pr.stability.omega_max * limit
+    );
+    let duration = pr.n_steps as f64 * pr.dt_s;
+    let mut peak_at = |factor: f64| -> Option<f64> {
+        pr.dt_s = factor * limit;
+        pr.n_steps = (duration / pr.dt_s).ceil() as usize;
+        match pr.run() {
+            Ok(out) => Some(out.metrics["rail_disp_at_6m_peak"]).filter(|v| v.is_finite()),
+            Err(Error::Diverged { .. }) => None,
+            Err(e) => panic!("unexpected error {e}"),
+        }
+    };
+    let reference = peak_at(0.9).expect("0.9 × the limit must run");
+    let mut stable = |f: f64| peak_at(f).is_some_and(|v| v < 10.0 * reference);
+    assert!(stable(0.999), "just below the reported limit the run must stay bounded");
+    assert!(!stable(1.15), "1.15 × the reported limit must blow up");
+    let (mut lo, mut hi) = (0.999, 1.15);
+    while hi / lo > 1.005 {
+        let mid = (lo * hi).sqrt();
+        if stable(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    eprintln!("observed blow-up between {lo:.4} and {hi:.4} × the reported limit");
+}
+
+#[test]
+fn moving_force_on_bare_rail_matches_fryba_at_nm_800_and_dt_1e_4() {
+    // As tests/physics_moving_load.rs (20 m undamped rail, fasteners off, 30 m/s) but with
+    // NM = 800 and Δt = 1e-4: ω_800 Δt = 520, far beyond Zhai's limit (2/ω_800 = 3.8e-7 s).
+    // The rail modes are uncoupled here, so each follows its own held-force step: the 35
+    // lowest (ωΔt ≤ 1) exactly up to the O(Δt²) force sampling (Ω_k Δt = 4.7e-4 k), the rest
+    // with exact statics. The series has the same 800 modes. Tolerance 1e-3 of the peak.
+    const L: f64 = 20.0;
+    const NM: usize = 800;
+    let (force, speed, x_obs, x_end) = (1.0e3, 30.0, 10.0, 19.9);
+    let mut p = RunParams {
+        load: Load::MovingForce { force_n: force },
+        ..Default::default()
+    };
+    p.track.length_m = L;
+    p.track.fastener.stiffness_n_per_m = 0.0;
+    p.track.fastener.damping_n_s_per_m = 0.0;
+    p.track.mortar.model = MortarModel::Traditional;
+    p.track.support.base = Base::Rigid;
+    p.irregularity.source = IrregularitySource::None;
+    p.run.integrator = Integrator::Split;
+    p.run.modes.rail = Auto::Value(NM);
+    p.run.modes.slab = Auto::Value(2);
+    p.run.speed_kmh = speed * 3.6;
+    p.run.dt_s = Auto::Value(1e-4);
+    p.run.start_rear_wheel_m = 0.0;
+    p.run.end_front_wheel_m = x_end;
+    p.run.window_front_wheel_m = [0.0, x_end];
+    p.run.observe_at_m = Some(vec![x_obs]);
+    let pr = prepare(&p).expect("prepare");
+    let out = pr.run().expect("run");
+    let r = &p.track.rail;
+    let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
+    let a = (2.0 / (m * L)).sqrt();
+    let fryba = |t: f64| -> f64 {
+        (1..=NM)
+            .map(|k| {
+                let kk = k as f64 * PI / L;
+                let w = kk * kk * (ei / m).sqrt();
+                let om = kk * speed;
+                let q = force * a / (w * w - om * om) * ((om * t).sin() - om / w * (w * t).sin());
+                a * (kk * x_obs).sin() * q
+            })
+            .sum()
+    };
+    let h = &out.histories;
+    let ch = h.channel("rail_disp_at_10m").expect("channel");
+    let (mut err, mut peak) = (0.0f64, 0.0f64);
+    for (t, w) in h.time_s.iter().zip(&ch.values) {
+        let want = fryba(*t);
+        err = err.max((w - want).abs());
+        peak = peak.max(want.abs());
+    }
+    eprintln!("NM = {NM}, Δt = 1e-4: max |w − Fryba| / peak = {:.3e}", err / peak);
+    assert!(err / peak < 1e-3, "error {:e} of the peak", err / peak);
+}
+
+/// A short full vehicle–track run (as tests/physics_integrator.rs): 40 m of track, German low
+/// irregularity, NM 80, fixed mortar unit length (so Δl does not change with Δt).
+fn coupled(integrator: Integrator, dt: f64) -> RunParams {
+    let mut p = RunParams::default();
+    p.track.length_m = 40.0;
+    p.track.mortar.unit_length_m = Auto::Value(0.05);
+    p.irregularity.source = IrregularitySource::GermanLow;
+    p.run.integrator = integrator;
+    p.run.modes.rail = Auto::Value(80);
+    p.run.modes.slab = Auto::Value(6);
+    p.run.modes.support = Auto::Value(60);
+    p.run.dt_s = Auto::Value(dt);
+    p.run.start_rear_wheel_m = 5.0;
+    p.run.end_front_wheel_m = 35.0;
+    p.run.window_front_wheel_m = [27.0, 35.0];
+    p.run.observe_at_m = Some(vec![20.0]);
+    p
+}
+
+/// Largest |a − b| over the times of `a` (b sampled `stride` times finer), relative to the peak
+/// |b|, for channel `name`.
+fn history_error(
+    a: &slabtrack::solve::Histories,
+    b: &slabtrack::solve::Histories,
+    stride: usize,
+    name: &str,
+) -> f64 {
+    let (ca, cb) = (a.channel(name).unwrap(), b.channel(name).unwrap());
+    let peak = cb.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    ca.values
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i * stride < cb.values.len())
+        .fold(0.0f64, |m, (i, v)| m.max((v - cb.values[i * stride]).abs()))
+        / peak
+}
+
+#[test]
+fn coupled_scheme_converges_at_second_order_to_zhai_at_a_fine_step() {
+    // Reference: Zhai's method at Δt = 2.5e-6 s (ω_max Δt ≈ 0.05: its own O(Δt²) error is
+    // ~1e-3 of the split scheme's at 2.5e-5 if the constants are alike). The split scheme at
+    // Δt = 1e-4, 5e-5, 2.5e-5 s against it, whole histories compared at the coarse steps:
+    // displacements, contact force and vehicle accelerations must converge at order 2 ± 0.3
+    // per halving (second-order scheme; ±0.3 for the next-order term at the coarsest level)
+    // and agree to 2e-2 of their peak at 1e-4 s.
+    let zhai = prepare(&coupled(Integrator::Zhai, 2.5e-6)).expect("zhai");
+    eprintln!(
+        "Zhai reference: ω_max = {:.0} rad/s, limit {:e} s",
+        zhai.stability.omega_max, zhai.stability.dt_max_s
+    );
+    let reference = zhai.run().expect("zhai run").histories;
+    let dts = [1e-4, 5e-5, 2.5e-5];
+    let runs: Vec<_> = dts
+        .iter()
+        .map(|&dt| {
+            let pr = prepare(&coupled(Integrator::Split, dt)).expect("split");
+            eprintln!(
+                "split Δt = {dt:e}: explicit-part ω_max = {:.0} rad/s, limit {:e} s",
+                pr.stability.omega_max, pr.stability.dt_max_s
+            );
+            pr.run().expect("split run").histories
+        })
+        .collect();
+    let checked = [
+        "car_body_acc",
+        "bogie_acc",
+        "wheelset_acc",
+        "contact_force",
+        "rail_disp_at_20m",
+        "slab_disp_at_20m",
+        "support_disp_at_20m",
+    ];
+    let reported = ["rail_acc_at_20m", "slab_acc_at_20m"];
+    for name in checked.iter().chain(&reported) {
+        let errs: Vec<f64> = dts
+            .iter()
+            .zip(&runs)
+            .map(|(dt, h)| history_error(h, &reference, (dt / 2.5e-6).round() as usize, name))
+            .collect();
+        let orders: Vec<f64> = errs.windows(2).map(|e| (e[0] / e[1]).log2()).collect();
+        eprintln!("{name}: errors {errs:.3e?}, orders {orders:.2?}");
+        if checked.contains(name) {
+            assert!(errs[0] < 2e-2, "{name}: error {:e} at Δt = 1e-4", errs[0]);
+            for o in &orders {
+                assert!((o - 2.0).abs() < 0.3, "{name}: order {o:.2} (errors {errs:e?})");
+            }
+        }
+    }
+}
