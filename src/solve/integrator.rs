@@ -41,14 +41,27 @@
 //!   contribute, which is what refining NM is for. So the propagator is exact for
 //!   ξ ≤ [`Split::XI_EXACT`] = 1, where `r ≥ cot²(½) = 3.35`, and above it the trapezoidal
 //!   (Cayley) propagator, which also has exact statics and `r = 4` for every ξ (no resonance:
-//!   `c = (1 − ξ²/4)/(1 + ξ²/4)`, `ψ = 1/(1 + ξ²/4)`). Modes above ξ = 1 respond
-//!   quasi-statically to the track's loading; the trapezoid gives them the exact static
-//!   response and a frequency error in their free oscillation.
+//!   `c = (1 − ξ²/4)/(1 + ξ²/4)`, `ψ = 1/(1 + ξ²/4)`). The trapezoid gives the modes above
+//!   ξ = 1 the exact static response but a frequency error in their free oscillation
+//!   (ω̃ = (2/Δt) atan(ωΔt/2)): what those modes carry dynamically — the rail's and, through
+//!   the fasteners, the slab's acceleration peaks — needs ωΔt ≤ 1 to be right, as with any
+//!   scheme at a given Δt. A second reason to stop the exact propagator at ξ = 1: the
+//!   explicit coupling damping (fasteners, mortar), evaluated at the predicted velocity, is
+//!   anti-damping on an exact propagator wherever sin ξ < 0 (spectral radius
+//!   1 + 0.1 c_cΔt at ξ = 2π − 1, [`Split::spectral_radius`]), so the exact propagator
+//!   beyond ξ = 1 is stable against both only on ξ ∈ (2jπ, 2jπ + 1].
+//!
+//!   The wheel–rail contacts are not part of the explicit coupling: they are solved
+//!   implicitly each step ([`super::implicit_contact`]), because against the rail's point
+//!   mass, which shrinks as NM grows, they would otherwise limit the step.
 //!
 //!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
-//!   ω_c (undamped); with damping, [`Split::stable_dt`] bisects the spectral radius of the
+//!   ω_c (undamped); with damping, [`SplitStability`] bisects the spectral radius of the
 //!   scheme on a scalar mode carrying a diagonal part at ξ ∈ {0, ½, 1} (exact) and ξ = 3
-//!   (trapezoid) besides the explicit (ω_c, c_c), and takes the worst of the four.
+//!   (trapezoid) besides the explicit (ω_c, c_c), and takes the worst of the four. At high
+//!   NM the explicit damping sets it: the fasteners' damping on the rail's motion localised
+//!   at a fastener grows like NM (about 2/Δt at NM = 800 on the paper's track: limit
+//!   7.7e-5 s there, 1.67e-4 s at NM = 400).
 
 /// Zhai's method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,6 +1,7 @@
 //! Solving one run: stability, static start, time integration, observation and metrics.
 
 pub mod equilibrium;
+pub mod implicit_contact;
 pub mod integrator;
 pub mod metrics;
 pub mod sine_grid;

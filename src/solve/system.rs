@@ -11,6 +11,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use super::equilibrium::{static_equilibrium, StaticState};
+use super::implicit_contact::ImplicitContacts;
 use super::integrator::{Split, SplitStability, StableStep, Zhai};
 use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
@@ -320,7 +321,8 @@ impl<'a> Linearised<'a> {
         let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
         let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
         mass.extend(track.mass.iter().map(|m| weight * m));
-        let contacts = match vehicle {
+        // The split scheme solves the contacts implicitly: they do not limit its step.
+        let contacts = match vehicle.filter(|_| exclude_diagonal.is_none()) {
             None => Vec::new(),
             Some(v) => v
                 .wheels
@@ -563,7 +565,7 @@ fn scheme_name(i: Integrator) -> &'static str {
     match i {
         Integrator::Zhai => "Zhai's explicit scheme",
         Integrator::Split => {
-            "the split scheme (its explicit part: fasteners, mortar, vehicle and contacts)"
+            "the split scheme (its explicit part: fasteners, mortar, slabs and vehicle suspension)"
         }
     }
 }
@@ -672,6 +674,8 @@ impl Prepared {
 
         let veh = self.vehicle.as_ref();
         let nv = veh.map_or(0, |v| v.dof());
+        let vehicle_zeros = vec![0.0; nv];
+        let vehicle_split = Split::new(&vehicle_zeros, &vehicle_zeros, dt);
         let (kv, cv, gv) = match veh {
             Some(vm) => (
                 row_scaled(&vm.stiffness, &vm.mass),
@@ -686,11 +690,21 @@ impl Prepared {
         };
         let (mut xv, mut vv) = (self.static_state.vehicle.clone(), DVector::zeros(nv));
         let (mut av, mut av_prev) = (DVector::zeros(nv), DVector::zeros(nv));
-        let vehicle_zeros = vec![0.0; nv];
-        let vehicle_split = Split::new(&vehicle_zeros, &vehicle_zeros, dt);
         let wheel_dofs: Vec<usize> =
             veh.map_or(Vec::new(), |v| v.wheels.iter().map(|w| w.dof).collect());
         let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
+        // The split scheme's implicit contacts (see `implicit_contact`).
+        let mut implicit = match (&split, veh) {
+            (Some((_, _, steps)), Some(vm)) => {
+                let p_rail: Vec<f64> = steps.steps()[..nr].iter().map(|s| s.p).collect();
+                let wheels: Vec<(usize, f64, f64)> = wheel_dofs
+                    .iter()
+                    .map(|&d| (d, vehicle_split.steps()[d].p, vm.mass[d]))
+                    .collect();
+                Some(ImplicitContacts::new(&p_rail, &wheels, rails))
+            }
+            _ => None,
+        };
         let fixed_forces = self.static_state.contact_forces.clone();
         let nw = self.wheel_offsets_m.len();
         // Rail mode values under the wheels, four wheels per group side by side (mode-major).
@@ -699,6 +713,28 @@ impl Prepared {
         let mut rail_under = vec![[0.0; 4]; groups];
         let mut forces = vec![0.0; nw];
         let mut wheel_x = vec![0.0; nw];
+        let (mut next_shapes, mut delta_star) = (shapes.clone(), vec![0.0; nw]);
+        // Wheel positions and the fade-in factor at step n.
+        let wheels_at = |n: usize, wheel_x: &mut [f64]| {
+            let t = n as f64 * dt;
+            let front = self.front_start_m + v * t;
+            for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
+                *xw = front - off;
+            }
+            (t, front, fade_in(t, self.params.run.fade_in_s))
+        };
+        // A wheel's compression into the rail (m) from its displacement, the rail's under it,
+        // the fade-in factor and its position.
+        let compression =
+            |wheel: f64, rail: f64, fade: f64, x: f64| wheel - rail - fade * self.profile.at(x);
+        // Rail mode values under the wheels, four per group.
+        let rail_shapes = |wheel_x: &[f64], shapes: &mut [Vec<[f64; 4]>]| {
+            for (g, sh) in shapes.iter_mut().enumerate() {
+                let x4 =
+                    std::array::from_fn(|l| wheel_x.get(4 * g + l).copied().unwrap_or(f64::NAN));
+                track.rail.eval_lanes(x4, sh);
+            }
+        };
 
         // Observation.
         let steps = self.n_steps + 1;
@@ -758,17 +794,10 @@ impl Prepared {
         let mut contact_loss_steps = 0usize;
 
         for n in 0..steps {
-            let t = n as f64 * dt;
-            let front = self.front_start_m + v * t;
-            let fade = fade_in(t, self.params.run.fade_in_s);
-            for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
-                *xw = front - off;
-            }
-            for (g, (sh, zr)) in shapes.iter_mut().zip(&mut rail_under).enumerate() {
-                let x4 =
-                    std::array::from_fn(|l| wheel_x.get(4 * g + l).copied().unwrap_or(f64::NAN));
-                track.rail.eval_lanes(x4, sh);
-                if veh.is_some() {
+            let (t, front, fade) = wheels_at(n, &mut wheel_x);
+            rail_shapes(&wheel_x, &mut shapes);
+            if veh.is_some() {
+                for (sh, zr) in shapes.iter().zip(&mut rail_under) {
                     *zr = lanes_dot(sh, &xt.as_slice()[..nr]);
                 }
             }
@@ -784,7 +813,7 @@ impl Prepared {
                                 reason: format!("rail displacement under wheel {} is {zr:e} m: the integration is unstable or the parameters are unphysical", j + 1),
                             });
                         }
-                        let delta = xv[wheel_dofs[j]] - zr - fade * self.profile.at(x);
+                        let delta = compression(xv[wheel_dofs[j]], zr, fade, x);
                         let p = self.hertz.force(delta);
                         if p == 0.0 {
                             contact_loss_steps += 1;
@@ -874,6 +903,26 @@ impl Prepared {
                     &vehicle_zeros,
                     &vehicle_zeros,
                 );
+                if let Some(ic) = &mut implicit {
+                    // Trade the contact forces' share at t_n in the position update for the
+                    // average of those at t_n and t_{n+1}, solved for.
+                    let (xr, xvs) = (&mut xt.as_mut_slice()[..nr], xv.as_mut_slice());
+                    ic.shift(-1.0, &forces, &shapes, xr, xvs);
+                    let (t1, _, fade1) = wheels_at(n + 1, &mut wheel_x);
+                    rail_shapes(&wheel_x, &mut next_shapes);
+                    for (g, sh) in next_shapes.iter().enumerate() {
+                        let zr = lanes_dot(sh, xr);
+                        for l in 0..4 {
+                            let j = 4 * g + l;
+                            if j < nw {
+                                delta_star[j] =
+                                    compression(xvs[wheel_dofs[j]], zr[l], fade1, wheel_x[j]);
+                            }
+                        }
+                    }
+                    ic.solve(&self.hertz, &delta_star, &next_shapes, &mut forces, t1)?;
+                    ic.shift(1.0, &forces, &next_shapes, xr, xvs);
+                }
                 continue;
             }
             zhai.step(

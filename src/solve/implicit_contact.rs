@@ -1,0 +1,137 @@
+//! The wheel–rail contacts of the split scheme, solved implicitly each step.
+//!
+//! With the rail's bending propagated in closed form, what limits an explicit step is the Hertz
+//! contact against the rail's point mass under the wheel, which shrinks as NM grows (the
+//! contact's frequency rises like √NM), together with the fastener damping on that localised
+//! motion. So the split scheme takes the contact forces in its position update as the average
+//! of their values at the step's start and end (the trapezoidal, Newmark β = ¼ treatment):
+//! `x_{n+1} = x_{n+1}^explicit + ½ P (c(λ_{n+1}) − c(λ_n))`, where `c(λ)` is the contact's
+//! acceleration on the rail modes (`Σ_j λ_j Y_k(x_j)`) and on the wheels (`−r λ_j / m_j`, r rails
+//! per wheelset) and `P` each coordinate's held-force response. The wheels' compressions are
+//! then linear in the new forces, `δ(λ) = δ* − W λ` with the symmetric positive definite
+//! `W = Σ_k ½ P_k Y_k(x_i) Y_k(x_j) + diag(½ P r / m)`, and `λ = H(δ* − W λ)` (H the Hertz
+//! law) is solved by Newton's method: one small dense system per step (4 × 4 for one car).
+//! The velocity update keeps its weights `Q0 c(λ_n) + Q1 c(λ_{n+1})`. The step stays second
+//! order (the average is the trapezoidal rule) and the contacts drop out of the explicit part
+//! whose frequencies limit Δt.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{Error, Result};
+use crate::kernels::lanes_dot;
+use crate::model::contact::Hertz;
+
+/// What the implicit contact solve needs of the step: each rail mode's and each wheel's share
+/// of a contact force in the position update.
+#[derive(Debug, Clone)]
+pub struct ImplicitContacts {
+    /// ½ P_k of each rail mode (s², per unit modal mass).
+    half_p_rail: Vec<f64>,
+    /// Per wheel: its vehicle DOF and ½ P r / m of that DOF (s²/kg).
+    wheels: Vec<(usize, f64)>,
+    /// Work space: ½ P_k Y_k(x_j) for every wheel j.
+    weighted: Vec<Vec<f64>>,
+}
+
+impl ImplicitContacts {
+    /// For rail modes with held-force responses `p_rail` (s²) and wheels `(dof, P, mass)` on
+    /// `rails` rails per wheelset.
+    pub fn new(p_rail: &[f64], wheels: &[(usize, f64, f64)], rails: f64) -> Self {
+        ImplicitContacts {
+            half_p_rail: p_rail.iter().map(|p| 0.5 * p).collect(),
+            wheels: wheels
+                .iter()
+                .map(|&(d, p, m)| (d, 0.5 * p * rails / m))
+                .collect(),
+            weighted: vec![vec![0.0; p_rail.len()]; wheels.len()],
+        }
+    }
+
+    /// Adds `sign ½ P c(forces)` to the rail modes `x_rail` and the vehicle coordinates `xv`,
+    /// with the rail mode values under the wheels in `shapes` (four wheels per group,
+    /// mode-major, as the run keeps them).
+    pub fn shift(
+        &self,
+        sign: f64,
+        forces: &[f64],
+        shapes: &[Vec<[f64; 4]>],
+        x_rail: &mut [f64],
+        xv: &mut [f64],
+    ) {
+        for (g, sh) in shapes.iter().enumerate() {
+            let f: [f64; 4] =
+                std::array::from_fn(|l| sign * forces.get(4 * g + l).copied().unwrap_or(0.0));
+            for ((x, s), hp) in x_rail.iter_mut().zip(sh).zip(&self.half_p_rail) {
+                *x += hp * ((s[0] * f[0] + s[1] * f[1]) + (s[2] * f[2] + s[3] * f[3]));
+            }
+        }
+        for (&(d, w), f) in self.wheels.iter().zip(forces) {
+            xv[d] -= sign * w * f;
+        }
+    }
+
+    /// Solves `λ = H(δ* − W λ)` for the wheels' forces `lambda` (N; on entry the starting
+    /// guess, the last step's forces), given the compressions `delta_star` (m) without the new
+    /// forces' share and the mode values `shapes` under the wheels at the new positions.
+    /// Newton's method on `F(λ) = λ − H(δ* − W λ)`, Jacobian `I + diag H′ W`; converged when
+    /// every force changes by less than 1e-12 of the largest (or 1e-9 N). H is monotone and W
+    /// positive definite, so the solution is unique; a solve that does not converge in 50
+    /// iterations is reported as a divergence at `time_s`.
+    pub fn solve(
+        &mut self,
+        hertz: &Hertz,
+        delta_star: &[f64],
+        shapes: &[Vec<[f64; 4]>],
+        lambda: &mut [f64],
+        time_s: f64,
+    ) -> Result<()> {
+        let nw = lambda.len();
+        for (j, wj) in self.weighted.iter_mut().enumerate() {
+            let (g, l) = (j / 4, j % 4);
+            for ((w, s), hp) in wj.iter_mut().zip(&shapes[g]).zip(&self.half_p_rail) {
+                *w = hp * s[l];
+            }
+        }
+        let mut wmat = DMatrix::zeros(nw, nw);
+        for j in 0..nw {
+            for (g, sh) in shapes.iter().enumerate() {
+                let col = lanes_dot(sh, &self.weighted[j]);
+                for (l, c) in col.iter().enumerate() {
+                    if 4 * g + l < nw {
+                        wmat[(4 * g + l, j)] = *c;
+                    }
+                }
+            }
+            wmat[(j, j)] += self.wheels[j].1;
+        }
+        let mut delta = vec![0.0; nw];
+        for _ in 0..50 {
+            for i in 0..nw {
+                delta[i] = delta_star[i] - (0..nw).map(|j| wmat[(i, j)] * lambda[j]).sum::<f64>();
+            }
+            let resid = DVector::from_fn(nw, |i, _| lambda[i] - hertz.force(delta[i]));
+            let jac = DMatrix::from_fn(nw, nw, |i, j| {
+                f64::from(u8::from(i == j)) + hertz.stiffness(delta[i]) * wmat[(i, j)]
+            });
+            let step = jac.lu().solve(&resid).ok_or_else(|| Error::Diverged {
+                time_s,
+                reason: "the implicit wheel–rail contact system is singular".into(),
+            })?;
+            let scale = lambda.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let mut done = true;
+            for (l, s) in lambda.iter_mut().zip(step.iter()) {
+                *l -= s;
+                done &= s.abs() <= (1e-12 * scale).max(1e-9);
+            }
+            if done {
+                return Ok(());
+            }
+        }
+        Err(Error::Diverged {
+            time_s,
+            reason: "the implicit wheel–rail contact solve did not converge in 50 Newton \
+                     iterations: the integration is unstable or the parameters are unphysical"
+                .into(),
+        })
+    }
+}
