@@ -294,6 +294,60 @@ fn reported_limit_brackets_the_observed_blow_up() {
     eprintln!("observed blow-up between {lo:.4} and {hi:.4} × the reported limit");
 }
 
+/// Observed blow-up of a prepared run, as a multiple of its reported limit: bisection to
+/// 0.5 % between `lo` (must be stable) and `hi` (must blow up). A run is unstable if it
+/// diverges or `channel`'s peak exceeds 10× that of the run at 0.9× the limit.
+fn observed_blow_up(params: &RunParams, channel: &str, lo: f64, hi: f64) -> (f64, f64) {
+    let mut pr = prepare(params).expect("prepare");
+    let limit = pr.stability.dt_max_s;
+    eprintln!(
+        "explicit-part ω_max = {:.1} rad/s, reported limit {limit:e} s (ω_max·Δt = {:.4})",
+        pr.stability.omega_max,
+        pr.stability.omega_max * limit
+    );
+    let duration = pr.n_steps as f64 * pr.dt_s;
+    let mut peak_at = |factor: f64| -> Option<f64> {
+        pr.dt_s = factor * limit;
+        pr.n_steps = (duration / pr.dt_s).ceil() as usize;
+        match pr.run() {
+            Ok(out) => Some(out.metrics[channel]).filter(|v| v.is_finite()),
+            Err(Error::Diverged { .. }) => None,
+            Err(e) => panic!("unexpected error {e}"),
+        }
+    };
+    let reference = peak_at(0.9).expect("0.9 × the limit must run");
+    let mut stable = |f: f64| peak_at(f).is_some_and(|v| v < 10.0 * reference);
+    assert!(stable(lo), "{lo} × the reported limit must stay bounded");
+    assert!(!stable(hi), "{hi} × the reported limit must blow up");
+    let (mut lo, mut hi) = (lo, hi);
+    while hi / lo > 1.005 {
+        let mid = (lo * hi).sqrt();
+        if stable(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    eprintln!("observed blow-up between {lo:.4} and {hi:.4} × the reported limit");
+    (lo, hi)
+}
+
+#[test]
+fn reported_limit_holds_with_a_vehicle_on_implicit_contacts() {
+    // The vehicle's contacts are solved implicitly, but the limit keeps them, linearised at
+    // twice the static load, in the explicit part: left out, the reported limit was 1.11×
+    // the observed blow-up on this system (the contact-coupled modes are not covered by the
+    // scalar bound). With them it must be conservative: bounded at 0.999×; the observed
+    // blow-up is 1.38× (printed), asserted within [1, 1.5]× so that a limit grown far too
+    // conservative fails too.
+    let mut p = coupled(Integrator::Split, 1e-4);
+    p.irregularity.source = IrregularitySource::None;
+    p.run.modes.rail = Auto::Value(160);
+    p.run.dt_s = Auto::Auto;
+    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
+    assert!(lo >= 0.999 && hi <= 1.5, "blow-up in [{lo}, {hi}] × the limit");
+}
+
 #[test]
 fn moving_force_on_bare_rail_matches_fryba_at_nm_800_and_dt_1e_4() {
     // As tests/physics_moving_load.rs (20 m undamped rail, fasteners off, 30 m/s) but with

@@ -295,3 +295,34 @@ fn reused_preparation_equals_fresh_one() {
     );
     assert_same_bits(&other.run().unwrap(), &fresh.run().unwrap(), "250 km/h");
 }
+
+#[test]
+fn run_just_below_the_reported_limit_stays_bounded() {
+    // A run at 0.999× the reported limit must not diverge. On this small system (NM 20, so
+    // the rail's own top mode is low) the limit used to be 2.79e-4 s, set by the top twelve
+    // frequencies alone, and the run diverged at t = 0.009 s — during the fade-in, so not
+    // through the load: the limiting motion is the rail's, localised at a fastener and
+    // heavily damped by it, whose frequency is not among the highest. The limit now also
+    // checks the top Ritz pairs of the damping (1.83e-4 s here), and takes the Hertz contact
+    // at twice the static load (the contact stiffens with the dynamic load). A rough profile
+    // (German high) at 300 km/h loads the contact dynamically as well.
+    let mut p = small_params();
+    p.run.modes.rail = Auto::Value(20);
+    p.irregularity.source = IrregularitySource::GermanHigh;
+    p.run.dt_s = Auto::Auto;
+    let pr = prepare(&p).expect("prepare");
+    let limit = pr.stability.dt_max_s;
+    eprintln!(
+        "ω_max = {:.0} rad/s, limit {limit:e} s",
+        pr.stability.omega_max
+    );
+    p.run.dt_s = Auto::Value(0.999 * limit);
+    let out = prepare(&p).expect("0.999 × limit accepted").run();
+    match out {
+        Ok(o) => eprintln!(
+            "dynamic factor {:.3}, wheelset acc peak {:.2} m/s²",
+            o.metrics["contact_force_dynamic_factor"], o.metrics["wheelset_acc_peak"]
+        ),
+        Err(e) => panic!("run at 0.999 × the limit failed: {e}"),
+    }
+}

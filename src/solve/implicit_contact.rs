@@ -12,8 +12,12 @@
 //! `W = Σ_k ½ P_k Y_k(x_i) Y_k(x_j) + diag(½ P r / m)`, and `λ = H(δ* − W λ)` (H the Hertz
 //! law) is solved by Newton's method: one small dense system per step (4 × 4 for one car).
 //! The velocity update keeps its weights `Q0 c(λ_n) + Q1 c(λ_{n+1})`. The step stays second
-//! order (the average is the trapezoidal rule) and the contacts drop out of the explicit part
-//! whose frequencies limit Δt.
+//! order (the average is the trapezoidal rule). The stability limit still counts the contacts
+//! (linearised at [`super::system::CONTACT_LOAD_MARGIN`] times the static load) with the
+//! explicit part: without them it came out 1.11× the observed blow-up Δt of a vehicle run
+//! (the coupled modes of contact and rail are outside the scalar bound); with them it is
+//! 0.72× (tests/physics_split.rs). So on the paper's track the implicit contacts make the run
+//! stable at the steps the limit allows, rather than raising the limit.
 
 use nalgebra::{DMatrix, DVector};
 

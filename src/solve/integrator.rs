@@ -53,7 +53,7 @@
 //!
 //!   The wheel–rail contacts are not part of the explicit coupling: they are solved
 //!   implicitly each step ([`super::implicit_contact`]), because against the rail's point
-//!   mass, which shrinks as NM grows, they would otherwise limit the step.
+//!   mass, which shrinks as NM grows, they are the stiffest coupling.
 //!
 //!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
 //!   ω_c (undamped); with damping, [`SplitStability`] bisects the spectral radius of the

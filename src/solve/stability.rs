@@ -91,7 +91,10 @@ pub struct StabilityLimit {
 }
 
 /// Highest eigenpairs of `M^{-1/2} K M^{-1/2}` by Lanczos with full re-orthogonalisation, and the
-/// scheme's limit over the top Ritz pairs (those converged to 1e-8 relative), damping included.
+/// scheme's limit over the top Ritz pairs (those converged to 1e-8 relative), damping included;
+/// then the same over the top Ritz pairs of `M^{-1/2} C M^{-1/2}` with their stiffness: an
+/// explicit scheme can be limited by a heavily damped motion whose frequency is not among the
+/// highest (on the track: the rail's motion localised at a fastener, damped by it).
 pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> StabilityLimit {
     let n = op.dim();
     let inv_sqrt_m: Vec<f64> = op.mass().iter().map(|m| 1.0 / m.sqrt()).collect();
@@ -107,7 +110,34 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
     let stiff = |x: &[f64], y: &mut [f64]| op.stiffness_mul(x, y);
     let damp = |x: &[f64], y: &mut [f64]| op.damping_mul(x, y);
     let mut tmp = vec![0.0; n];
+    let mut other = vec![0.0; n];
+    let (lam_max, pairs) = top_ritz_pairs(n, |x, y| apply(&stiff, x, y, &mut tmp));
+    let mut dt_max = f64::INFINITY;
+    for (lam, y) in &pairs {
+        apply(&damp, y, &mut other, &mut tmp);
+        let c = dot(y, &other);
+        dt_max = dt_max.min(scheme.stable_dt(lam.sqrt(), c.max(0.0)));
+    }
+    let (_, pairs) = top_ritz_pairs(n, |x, y| apply(&damp, x, y, &mut tmp));
+    for (c, y) in &pairs {
+        apply(&stiff, y, &mut other, &mut tmp);
+        let k = dot(y, &other);
+        dt_max = dt_max.min(scheme.stable_dt(k.max(0.0).sqrt(), *c));
+    }
+    StabilityLimit {
+        omega_max: lam_max.sqrt(),
+        dt_max_s: dt_max,
+    }
+}
 
+/// The largest eigenvalue of the symmetric operator `apply` (n × n, positive semi-definite) and
+/// its top twelve Ritz pairs (eigenvalue ≥ 0, unit vector), those converged to 1e-6 of the
+/// largest: Lanczos with full re-orthogonalisation from a seeded random start, the basis
+/// doubled from 60 vectors until the top Ritz value's residual is 1e-8 of it.
+fn top_ritz_pairs(
+    n: usize,
+    mut apply: impl FnMut(&[f64], &mut [f64]),
+) -> (f64, Vec<(f64, Vec<f64>)>) {
     let mut rng = ChaCha8Rng::seed_from_u64(0x51ab);
     let mut q0: Vec<f64> = (0..n)
         .map(|_| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
@@ -121,7 +151,7 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
         let (mut alpha, mut beta) = (Vec::new(), Vec::new());
         let mut w = vec![0.0; n];
         for j in 0..m_max {
-            apply(&stiff, &basis[j], &mut w, &mut tmp);
+            apply(&basis[j], &mut w);
             let a = dot(&w, &basis[j]);
             alpha.push(a);
             for _ in 0..2 {
@@ -156,8 +186,7 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
             m_max = (2 * m_max).min(n);
             continue;
         }
-        let mut dt_max = f64::INFINITY;
-        let mut cy = vec![0.0; n];
+        let mut pairs = Vec::new();
         for &i in order.iter().take(12) {
             let lam = eig.eigenvalues[i].max(0.0);
             if residual(i) > 1e-6 * lam_max.max(1e-300) {
@@ -168,14 +197,9 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
             for (k, q) in basis.iter().enumerate().take(m) {
                 axpy(s[k], q, &mut y);
             }
-            apply(&damp, &y, &mut cy, &mut tmp);
-            let c = dot(&y, &cy);
-            dt_max = dt_max.min(scheme.stable_dt(lam.sqrt(), c.max(0.0)));
+            pairs.push((lam, y));
         }
-        return StabilityLimit {
-            omega_max: lam_max.sqrt(),
-            dt_max_s: dt_max,
-        };
+        return (lam_max, pairs);
     }
 }
 

@@ -321,8 +321,7 @@ impl<'a> Linearised<'a> {
         let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
         let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
         mass.extend(track.mass.iter().map(|m| weight * m));
-        // The split scheme solves the contacts implicitly: they do not limit its step.
-        let contacts = match vehicle.filter(|_| exclude_diagonal.is_none()) {
+        let contacts = match vehicle {
             None => Vec::new(),
             Some(v) => v
                 .wheels
@@ -565,7 +564,7 @@ fn scheme_name(i: Integrator) -> &'static str {
     match i {
         Integrator::Zhai => "Zhai's explicit scheme",
         Integrator::Split => {
-            "the split scheme (its explicit part: fasteners, mortar, slabs and vehicle suspension)"
+            "the split scheme (its couplings: fasteners, mortar, slabs, suspension, contacts)"
         }
     }
 }
