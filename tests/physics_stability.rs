@@ -7,6 +7,7 @@ use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{Auto, IrregularitySource, Track};
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::stability::{omega_max_dense, stability_limit};
+use slabtrack::solve::system::CONTACT_LOAD_MARGIN;
 use slabtrack::solve::{prepare, prepare_reusing, RunOutput};
 use slabtrack::{Error, RunParams};
 
@@ -74,7 +75,8 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     // Rebuild the linearised vehicle–track system from its physics: the vehicle (M_v, K_v), the
     // whole track = two identical half tracks (2 M_t, 2 K_t), and at each wheelset two Hertz
     // springs of tangent stiffness k_H = dP/dδ = 1.5 P^{1/3}/G between the wheelset and the rail
-    // under it. Dense eigenvalues of M^{-1/2} K M^{-1/2}; the engine's Lanczos must agree to 1e-8.
+    // under it, taken at P = CONTACT_LOAD_MARGIN (2) × the static load (the limit leaves room
+    // for the contact's stiffening under dynamic load). Dense eigenvalues of M^{-1/2} K M^{-1/2}; the engine's Lanczos must agree to 1e-8.
     let mut p = small_params();
     p.run.dt_s = Auto::Auto;
     let pr = prepare(&p).expect("prepare");
@@ -99,7 +101,7 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     let g = pr.hertz.g;
     for (w, pj) in veh.wheels.iter().zip(&pr.static_state.contact_forces) {
         let x = pr.front_start_m - w.offset_m;
-        let kh = 1.5 * pj.powf(1.0 / 3.0) / g;
+        let kh = 1.5 * (CONTACT_LOAD_MARGIN * pj).powf(1.0 / 3.0) / g;
         let mut b = DVector::zeros(n);
         b[w.dof] = 1.0;
         for (i, y) in tm.rail.eval(x).iter().enumerate() {
