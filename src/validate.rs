@@ -299,7 +299,8 @@ pub const CONVERGENCE_METRICS: [&str; 7] = [
 ];
 
 /// Mode-convergence study on the improved paper baseline: each of NM, NMS, NMSS doubled (and
-/// NM quadrupled) with the time step each model needs (`dt = "auto"` below the limit).
+/// NM quadrupled) with the time step each model needs (`dt = "auto"` below the limit), and the
+/// split integrator at NM 400 (Δt 1e-4) and NM 800 (Δt auto).
 pub fn convergence() -> Result<Vec<ConvergenceRow>> {
     let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
     let set = |nm: usize, nms: usize, nmss: usize, auto: bool| {
@@ -310,6 +311,11 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
         if auto {
             p.run.dt_s = Auto::Auto;
         }
+        p
+    };
+    // The split integrator (closed-form diagonal, explicit couplings, implicit contacts).
+    let split = |mut p: RunParams| {
+        p.run.integrator = crate::params::Integrator::Split;
         p
     };
     let cases = vec![
@@ -323,6 +329,14 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
         ("NMS x 2".to_string(), set(200, 20, 200, true)),
         ("NMSS x 2".to_string(), set(200, 10, 400, true)),
         ("all x 2".to_string(), set(400, 20, 400, true)),
+        (
+            "split: NM 400, dt 1e-4".to_string(),
+            split(set(400, 10, 200, false)),
+        ),
+        (
+            "split: NM 800, dt auto".to_string(),
+            split(set(800, 10, 200, true)),
+        ),
     ];
     cases
         .par_iter()

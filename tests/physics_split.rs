@@ -29,9 +29,9 @@ fn split_oscillator(
     let accel = |x: f64, v: f64, t: f64| f(t) - omega * omega * x - c * v;
     for i in 0..n {
         let a = [accel(x[0], vh[0], i as f64 * dt)];
-        s.step(i == 0, &mut x, &mut vp, &mut vh, &a, &w2, &cc);
+        s.step(i == 0, &mut x, &mut vp, &mut vh, &a);
         let a1 = [accel(x[0], vh[0], (i + 1) as f64 * dt)];
-        let v = s.finish_velocity(&x, &vp, &vh, &a1, &w2, &cc)[0];
+        let v = s.finish_velocity(&x, &vp, &vh, &a1)[0];
         xs.push(x[0]);
         vs.push(v);
     }
@@ -65,8 +65,7 @@ fn constant_force_is_exact_on_the_exact_branch_for_any_step() {
         for wdt in [0.01, 0.3, 0.999] {
             let dt = wdt / omega;
             let n = 2000;
-            let (xs, vs) =
-                split_oscillator(omega, 2.0 * zeta * omega, x0, |_| force, dt, n);
+            let (xs, vs) = split_oscillator(omega, 2.0 * zeta * omega, x0, |_| force, dt, n);
             let scale = force / (omega * omega) + x0;
             let mut worst = 0.0f64;
             for (i, (x, v)) in xs.iter().zip(&vs).enumerate() {
@@ -181,7 +180,11 @@ fn harmonic_force_converges_at_second_order_and_stays_bounded() {
                 "ζ = {zeta}: order {order:.3} between ωΔt levels {i}"
             );
         }
-        assert!(errs[0] < 5e-3, "ζ = {zeta}: error {:e} at ωΔt = 0.2", errs[0]);
+        assert!(
+            errs[0] < 5e-3,
+            "ζ = {zeta}: error {:e} at ωΔt = 0.2",
+            errs[0]
+        );
         let dt = 20.0 / omega;
         let (xs, _) = split_oscillator(omega, c, 0.0, |t| force * (big * t).cos(), dt, 2000);
         let bound = force / (omega * omega - big * big) + 2.0 * force / (omega * omega);
@@ -280,7 +283,10 @@ fn reported_limit_brackets_the_observed_blow_up() {
     };
     let reference = peak_at(0.9).expect("0.9 × the limit must run");
     let mut stable = |f: f64| peak_at(f).is_some_and(|v| v < 10.0 * reference);
-    assert!(stable(0.999), "just below the reported limit the run must stay bounded");
+    assert!(
+        stable(0.999),
+        "just below the reported limit the run must stay bounded"
+    );
     assert!(!stable(1.15), "1.15 × the reported limit must blow up");
     let (mut lo, mut hi) = (0.999f64, 1.15f64);
     while hi / lo > 1.005 {
@@ -345,7 +351,10 @@ fn reported_limit_holds_with_a_vehicle_on_implicit_contacts() {
     p.run.modes.rail = Auto::Value(160);
     p.run.dt_s = Auto::Auto;
     let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
-    assert!(lo >= 0.999 && hi <= 1.5, "blow-up in [{lo}, {hi}] × the limit");
+    assert!(
+        lo >= 0.999 && hi <= 1.5,
+        "blow-up in [{lo}, {hi}] × the limit"
+    );
 }
 
 #[test]
@@ -404,7 +413,10 @@ fn moving_force_on_bare_rail_matches_fryba_at_nm_800_and_dt_1e_4() {
         err = err.max((w - want).abs());
         peak = peak.max(want.abs());
     }
-    eprintln!("NM = {NM}, Δt = 1e-4: max |w − Fryba| / peak = {:.3e}", err / peak);
+    eprintln!(
+        "NM = {NM}, Δt = 1e-4: max |w − Fryba| / peak = {:.3e}",
+        err / peak
+    );
     assert!(err / peak < 1e-5, "error {:e} of the peak", err / peak);
 }
 

@@ -154,33 +154,33 @@ impl StableStep for Zhai {
 /// searching upward from `rate h = 0.25` (`rate` in 1/s: the fastest rate of the test
 /// equation). Infinite for a zero rate.
 pub fn largest_stable(rate: f64, radius: impl Fn(f64) -> f64) -> f64 {
-        if rate <= 0.0 {
-            return f64::INFINITY;
+    if rate <= 0.0 {
+        return f64::INFINITY;
+    }
+    let stable = |h: f64| radius(h) <= 1.0 + 1e-12;
+    let (mut lo, mut hi) = (0.25 / rate, 0.25 / rate);
+    if !stable(lo) {
+        lo = 0.0;
+    }
+    while lo > 0.0 && stable(hi) {
+        lo = hi;
+        hi *= 2.0;
+        if hi * rate > 1e3 {
+            return hi;
         }
-        let stable = |h: f64| radius(h) <= 1.0 + 1e-12;
-        let (mut lo, mut hi) = (0.25 / rate, 0.25 / rate);
-        if !stable(lo) {
-            lo = 0.0;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if stable(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
         }
-        while lo > 0.0 && stable(hi) {
-            lo = hi;
-            hi *= 2.0;
-            if hi * rate > 1e3 {
-                return hi;
-            }
+        if hi - lo <= 1e-10 * lo {
+            break;
         }
-        for _ in 0..200 {
-            let mid = 0.5 * (lo + hi);
-            if stable(mid) {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-            if hi - lo <= 1e-10 * lo {
-                break;
-            }
-        }
-        lo
+    }
+    lo
 }
 
 /// The split scheme's coefficients of one coordinate (see the module doc), for `dt`.
@@ -214,7 +214,10 @@ impl ModalStep {
             let inv = [[1.0 + 0.5 * ch, 0.5], [-0.5 * xi2, 1.0]];
             let b = [[1.0, 0.5], [-0.5 * xi2, 1.0 - 0.5 * ch]];
             let m = |i: usize, j: usize| (inv[i][0] * b[0][j] + inv[i][1] * b[1][j]) / det;
-            ([[m(0, 0), m(0, 1)], [m(1, 0), m(1, 1)]], [0.5 / det, 1.0 / det])
+            (
+                [[m(0, 0), m(0, 1)], [m(1, 0), m(1, 1)]],
+                [0.5 / det, 1.0 / det],
+            )
         };
         let e = [[n[0][0], dt * n[0][1]], [n[1][0] / dt, n[1][1]]];
         let p = dt * dt * resp[0];
@@ -233,6 +236,9 @@ impl ModalStep {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Split {
     steps: Vec<ModalStep>,
+    /// Each coordinate's diagonal stiffness ω² (rad²/s²) and damping c (1/s) per unit mass.
+    omega2: Vec<f64>,
+    damping: Vec<f64>,
 }
 
 impl Split {
@@ -248,6 +254,8 @@ impl Split {
                 .zip(damping)
                 .map(|(&w2, &c)| ModalStep::new(w2, c, dt))
                 .collect(),
+            omega2: omega2.to_vec(),
+            damping: damping.to_vec(),
         }
     }
 
@@ -270,12 +278,10 @@ impl Split {
         v_part: &mut [f64],
         v_hat: &mut [f64],
         a: &[f64],
-        omega2: &[f64],
-        damping: &[f64],
     ) {
         for i in 0..x.len() {
             let s = &self.steps[i];
-            let g = a[i] + omega2[i] * x[i] + damping[i] * v_hat[i];
+            let g = a[i] + self.omega2[i] * x[i] + self.damping[i] * v_hat[i];
             let v = if first {
                 v_hat[i]
             } else {
@@ -290,18 +296,10 @@ impl Split {
 
     /// Completes the velocity of the last step: `v = v_part + Q1 g` with `g` as in
     /// [`step`](Self::step).
-    pub fn finish_velocity(
-        &self,
-        x: &[f64],
-        v_part: &[f64],
-        v_hat: &[f64],
-        a: &[f64],
-        omega2: &[f64],
-        damping: &[f64],
-    ) -> Vec<f64> {
+    pub fn finish_velocity(&self, x: &[f64], v_part: &[f64], v_hat: &[f64], a: &[f64]) -> Vec<f64> {
         (0..x.len())
             .map(|i| {
-                let g = a[i] + omega2[i] * x[i] + damping[i] * v_hat[i];
+                let g = a[i] + self.omega2[i] * x[i] + self.damping[i] * v_hat[i];
                 v_part[i] + self.steps[i].q[1] * g
             })
             .collect()

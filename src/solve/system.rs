@@ -667,8 +667,7 @@ impl Prepared {
             let (k, c) = track.modal_diagonal();
             let w2: Vec<f64> = k.iter().zip(&inv_mass).map(|(k, im)| k * im).collect();
             let cm: Vec<f64> = c.iter().zip(&inv_mass).map(|(c, im)| c * im).collect();
-            let steps = Split::new(&w2, &cm, dt);
-            (w2, cm, steps)
+            Split::new(&w2, &cm, dt)
         });
 
         let veh = self.vehicle.as_ref();
@@ -694,7 +693,7 @@ impl Prepared {
         let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
         // The split scheme's implicit contacts (see `implicit_contact`).
         let mut implicit = match (&split, veh) {
-            (Some((_, _, steps)), Some(vm)) => {
+            (Some(steps), Some(vm)) => {
                 let p_rail: Vec<f64> = steps.steps()[..nr].iter().map(|s| s.p).collect();
                 let wheels: Vec<(usize, f64, f64)> = wheel_dofs
                     .iter()
@@ -883,15 +882,13 @@ impl Prepared {
                 break;
             }
             let first = n == 0;
-            if let Some((w2, cm, steps)) = &split {
+            if let Some(steps) = &split {
                 steps.step(
                     first,
                     xt.as_mut_slice(),
                     at_prev.as_mut_slice(),
                     vt.as_mut_slice(),
                     at.as_slice(),
-                    w2,
-                    cm,
                 );
                 vehicle_split.step(
                     first,
@@ -899,8 +896,6 @@ impl Prepared {
                     av_prev.as_mut_slice(),
                     vv.as_mut_slice(),
                     av.as_slice(),
-                    &vehicle_zeros,
-                    &vehicle_zeros,
                 );
                 if let Some(ic) = &mut implicit {
                     // Trade the contact forces' share at t_n in the position update for the
@@ -911,12 +906,9 @@ impl Prepared {
                     rail_shapes(&wheel_x, &mut next_shapes);
                     for (g, sh) in next_shapes.iter().enumerate() {
                         let zr = lanes_dot(sh, xr);
-                        for l in 0..4 {
+                        for (l, z) in zr.iter().enumerate().filter(|(l, _)| 4 * g + l < nw) {
                             let j = 4 * g + l;
-                            if j < nw {
-                                delta_star[j] =
-                                    compression(xvs[wheel_dofs[j]], zr[l], fade1, wheel_x[j]);
-                            }
+                            delta_star[j] = compression(xvs[wheel_dofs[j]], *z, fade1, wheel_x[j]);
                         }
                     }
                     ic.solve(&self.hertz, &delta_star, &next_shapes, &mut forces, t1)?;
