@@ -2,7 +2,8 @@
 //! exact solution, the undamped stability limit ωΔt = 2 (hand-derived characteristic polynomial),
 //! and Δt-halving convergence of a short full vehicle–track run.
 
-use slabtrack::params::{Auto, IrregularitySource};
+mod physics_support;
+
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::prepare;
 use slabtrack::RunParams;
@@ -139,22 +140,8 @@ fn stable_dt_of_undamped_high_frequency_mode() {
     }
 }
 
-/// A short full run: 40 m track, car from 5 m (trailing) to 35 m (leading), German low
-/// irregularity, modest mode counts, fixed mortar unit length (so Δl does not change with Δt).
 fn full_params(dt: f64) -> RunParams {
-    let mut p = RunParams::default();
-    p.track.length_m = 40.0;
-    p.track.mortar.unit_length_m = Auto::Value(0.05);
-    p.irregularity.source = IrregularitySource::GermanLow;
-    p.run.modes.rail = Auto::Value(80);
-    p.run.modes.slab = Auto::Value(6);
-    p.run.modes.support = Auto::Value(60);
-    p.run.dt_s = Auto::Value(dt);
-    p.run.start_rear_wheel_m = 5.0;
-    p.run.end_front_wheel_m = 35.0;
-    p.run.window_front_wheel_m = [27.0, 35.0];
-    p.run.observe_at_m = Some(vec![20.0]);
-    p
+    physics_support::short_coupled(dt)
 }
 
 #[test]

@@ -2,9 +2,8 @@
 //! closed-form modal solution: agreement with the same modes, second-order convergence in Δt,
 //! and the size of the modal truncation against a 2000-term series.
 
-use std::f64::consts::PI;
+mod physics_support;
 
-use slabtrack::params::{Auto, Base, IrregularitySource, Load, MortarModel};
 use slabtrack::solve::prepare;
 use slabtrack::RunParams;
 
@@ -16,44 +15,11 @@ const X_OBS: f64 = 10.0;
 const X_END: f64 = 19.9;
 
 fn params(dt: f64) -> RunParams {
-    let mut p = RunParams {
-        load: Load::MovingForce { force_n: FORCE },
-        ..Default::default()
-    };
-    p.track.length_m = L;
-    p.track.fastener.stiffness_n_per_m = 0.0;
-    p.track.fastener.damping_n_s_per_m = 0.0;
-    // The slab is disconnected from the rail once the fasteners are zero; keep it cheap.
-    p.track.mortar.model = MortarModel::Traditional;
-    p.track.support.base = Base::Rigid;
-    p.irregularity.source = IrregularitySource::None;
-    p.run.modes.rail = Auto::Value(NM);
-    p.run.modes.slab = Auto::Value(2);
-    p.run.speed_kmh = SPEED * 3.6;
-    p.run.dt_s = Auto::Value(dt);
-    p.run.start_rear_wheel_m = 0.0;
-    p.run.end_front_wheel_m = X_END;
-    p.run.window_front_wheel_m = [0.0, X_END];
-    p.run.observe_at_m = Some(vec![X_OBS]);
-    p
+    physics_support::bare_rail(L, NM, FORCE, SPEED, X_END, X_OBS, dt)
 }
 
-/// Fryba's series for the mass-normalised modes Y_k = A sin(kπx/l), A = sqrt(2/(m l)):
-/// q̈_k + ω_k² q_k = F A sin(Ω_k t), q(0) = q̇(0) = 0 ⇒
-/// q_k = F A/(ω_k² − Ω_k²) [sin Ω_k t − (Ω_k/ω_k) sin ω_k t], Ω_k = kπv/l, ω_k = (kπ/l)² sqrt(EI/m).
 fn fryba(p: &RunParams, modes: usize, x: f64, t: f64) -> f64 {
-    let r = &p.track.rail;
-    let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
-    let a = (2.0 / (m * L)).sqrt();
-    (1..=modes)
-        .map(|k| {
-            let kk = k as f64 * PI / L;
-            let w = kk * kk * (ei / m).sqrt();
-            let om = kk * SPEED;
-            let q = FORCE * a / (w * w - om * om) * ((om * t).sin() - om / w * (w * t).sin());
-            a * (kk * x).sin() * q
-        })
-        .sum()
+    physics_support::fryba(p, modes, FORCE, SPEED, x, t)
 }
 
 /// (max |engine − series| / max |series|, max |series|) over the run for step dt.

@@ -6,7 +6,9 @@
 
 use std::f64::consts::PI;
 
-use slabtrack::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel};
+mod physics_support;
+
+use slabtrack::params::{Auto, Integrator, IrregularitySource, Load};
 use slabtrack::solve::integrator::{Split, SplitStability, StableStep};
 use slabtrack::solve::prepare;
 use slabtrack::{Error, RunParams};
@@ -260,49 +262,19 @@ fn reported_limit_brackets_the_observed_blow_up() {
     // The reported limit is the scalar bound on the explicit part's top Ritz pairs, taken at
     // the worst diagonal part (ξ = 1); coupled modes whose coordinates have smaller or larger
     // diagonal parts allow up to 2/1.83 = 1.09× more (and damping shifts both alike). So the
-    // observed blow-up must lie in [1, 1.15] × the reported limit. Observed by running the
-    // prepared system (fixed mortar unit, so nothing but Δt depends on the trial) at trial
-    // steps: a run is unstable if it diverges or its rail displacement peak exceeds 10× that
-    // of the run at 0.9× the limit; bisection to 0.5 %.
-    let mut pr = prepare(&small_linear(Auto::Auto)).expect("auto");
-    let limit = pr.stability.dt_max_s;
-    eprintln!(
-        "explicit-part ω_max = {:.1} rad/s, reported limit {limit:e} s (ω_max·Δt = {:.4})",
-        pr.stability.omega_max,
-        pr.stability.omega_max * limit
+    // observed blow-up must lie in [1, 1.15] × the reported limit (measured 1.105–1.110).
+    observed_blow_up(
+        &small_linear(Auto::Auto),
+        "rail_disp_at_6m_peak",
+        0.999,
+        1.15,
     );
-    let duration = pr.n_steps as f64 * pr.dt_s;
-    let mut peak_at = |factor: f64| -> Option<f64> {
-        pr.dt_s = factor * limit;
-        pr.n_steps = (duration / pr.dt_s).ceil() as usize;
-        match pr.run() {
-            Ok(out) => Some(out.metrics["rail_disp_at_6m_peak"]).filter(|v| v.is_finite()),
-            Err(Error::Diverged { .. }) => None,
-            Err(e) => panic!("unexpected error {e}"),
-        }
-    };
-    let reference = peak_at(0.9).expect("0.9 × the limit must run");
-    let mut stable = |f: f64| peak_at(f).is_some_and(|v| v < 10.0 * reference);
-    assert!(
-        stable(0.999),
-        "just below the reported limit the run must stay bounded"
-    );
-    assert!(!stable(1.15), "1.15 × the reported limit must blow up");
-    let (mut lo, mut hi) = (0.999f64, 1.15f64);
-    while hi / lo > 1.005 {
-        let mid = (lo * hi).sqrt();
-        if stable(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    eprintln!("observed blow-up between {lo:.4} and {hi:.4} × the reported limit");
 }
 
 /// Observed blow-up of a prepared run, as a multiple of its reported limit: bisection to
-/// 0.5 % between `lo` (must be stable) and `hi` (must blow up). A run is unstable if it
-/// diverges or `channel`'s peak exceeds 10× that of the run at 0.9× the limit.
+/// 0.5 % between `lo` (must be stable) and `hi` (must blow up). The prepared system is run at
+/// trial steps (its mortar unit is fixed, so nothing but Δt depends on the trial); a run is
+/// unstable if it diverges or `channel`'s peak exceeds 10× that of the run at 0.9× the limit.
 fn observed_blow_up(params: &RunParams, channel: &str, lo: f64, hi: f64) -> (f64, f64) {
     let mut pr = prepare(params).expect("prepare");
     let limit = pr.stability.dt_max_s;
@@ -367,44 +339,13 @@ fn moving_force_on_bare_rail_matches_fryba_at_nm_800_and_dt_1e_4() {
     // the low modes, whose sampling error is ~(Ω_k Δt)² ≈ 2e-7 k²; the stiff modes' phase
     // error multiplies free-vibration terms of relative size (Ω_k/ω_k)/ω_k² ≪ 1e-6. Measured
     // 1.0e-7; tolerance 1e-5 of the peak.
-    const L: f64 = 20.0;
     const NM: usize = 800;
     let (force, speed, x_obs, x_end) = (1.0e3, 30.0, 10.0, 19.9);
-    let mut p = RunParams {
-        load: Load::MovingForce { force_n: force },
-        ..Default::default()
-    };
-    p.track.length_m = L;
-    p.track.fastener.stiffness_n_per_m = 0.0;
-    p.track.fastener.damping_n_s_per_m = 0.0;
-    p.track.mortar.model = MortarModel::Traditional;
-    p.track.support.base = Base::Rigid;
-    p.irregularity.source = IrregularitySource::None;
+    let mut p = physics_support::bare_rail(20.0, NM, force, speed, x_end, x_obs, 1e-4);
     p.run.integrator = Integrator::Split;
-    p.run.modes.rail = Auto::Value(NM);
-    p.run.modes.slab = Auto::Value(2);
-    p.run.speed_kmh = speed * 3.6;
-    p.run.dt_s = Auto::Value(1e-4);
-    p.run.start_rear_wheel_m = 0.0;
-    p.run.end_front_wheel_m = x_end;
-    p.run.window_front_wheel_m = [0.0, x_end];
-    p.run.observe_at_m = Some(vec![x_obs]);
     let pr = prepare(&p).expect("prepare");
     let out = pr.run().expect("run");
-    let r = &p.track.rail;
-    let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
-    let a = (2.0 / (m * L)).sqrt();
-    let fryba = |t: f64| -> f64 {
-        (1..=NM)
-            .map(|k| {
-                let kk = k as f64 * PI / L;
-                let w = kk * kk * (ei / m).sqrt();
-                let om = kk * speed;
-                let q = force * a / (w * w - om * om) * ((om * t).sin() - om / w * (w * t).sin());
-                a * (kk * x_obs).sin() * q
-            })
-            .sum()
-    };
+    let fryba = |t: f64| physics_support::fryba(&p, NM, force, speed, x_obs, t);
     let h = &out.histories;
     let ch = h.channel("rail_disp_at_10m").expect("channel");
     let (mut err, mut peak) = (0.0f64, 0.0f64);
@@ -420,22 +361,10 @@ fn moving_force_on_bare_rail_matches_fryba_at_nm_800_and_dt_1e_4() {
     assert!(err / peak < 1e-5, "error {:e} of the peak", err / peak);
 }
 
-/// A short full vehicle–track run (as tests/physics_integrator.rs): 40 m of track, German low
-/// irregularity, NM 80, fixed mortar unit length (so Δl does not change with Δt).
+/// The short full vehicle–track run of tests/physics_integrator.rs with `integrator`.
 fn coupled(integrator: Integrator, dt: f64) -> RunParams {
-    let mut p = RunParams::default();
-    p.track.length_m = 40.0;
-    p.track.mortar.unit_length_m = Auto::Value(0.05);
-    p.irregularity.source = IrregularitySource::GermanLow;
+    let mut p = physics_support::short_coupled(dt);
     p.run.integrator = integrator;
-    p.run.modes.rail = Auto::Value(80);
-    p.run.modes.slab = Auto::Value(6);
-    p.run.modes.support = Auto::Value(60);
-    p.run.dt_s = Auto::Value(dt);
-    p.run.start_rear_wheel_m = 5.0;
-    p.run.end_front_wheel_m = 35.0;
-    p.run.window_front_wheel_m = [27.0, 35.0];
-    p.run.observe_at_m = Some(vec![20.0]);
     p
 }
 
