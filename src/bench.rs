@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::Result;
-use crate::params::{Auto, RunParams, TrackOperator};
+use crate::params::{Auto, Integrator, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
 use crate::solve::{prepare, RunOutput};
 use crate::study::execute::with_prepared;
@@ -75,6 +75,21 @@ pub struct OperatorTiming {
     pub ratio_to_structured: f64,
 }
 
+/// One scheme and resolution on the paper baseline: its whole fresh run and its peaks.
+#[derive(Debug, Clone, Serialize)]
+pub struct SchemeRun {
+    /// Scheme, modes and Δt.
+    pub label: String,
+    /// Time step used (s).
+    pub dt_s: f64,
+    /// Preparation wall time (s).
+    pub prepare_s: f64,
+    /// Integration wall time (s).
+    pub integrate_s: f64,
+    /// Peak |x| (or std) of the convergence study's channels, by metric name.
+    pub peaks: Vec<(String, f64)>,
+}
+
 /// The benchmark report.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
@@ -107,6 +122,8 @@ pub struct BenchReport {
     pub mode_scaling: Vec<Scaling>,
     /// Fitted exponent of cost per step against track length.
     pub length_exponent: f64,
+    /// The paper's numerics against the split integrator at finer resolutions.
+    pub schemes: Vec<SchemeRun>,
 }
 
 fn timed_run(p: &RunParams, repeats: usize) -> Result<(RunOutput, f64, f64, usize, usize)> {
@@ -293,7 +310,51 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         length_scaling: Vec::new(),
         mode_scaling: Vec::new(),
         length_exponent: f64::NAN,
+        schemes: Vec::new(),
     };
+    progress("paper numerics against the split integrator");
+    for (label, integrator, nm, dt) in [
+        (
+            "zhai, NM 200, dt 1e-4 (paper)",
+            Integrator::Zhai,
+            200,
+            Auto::Value(1e-4),
+        ),
+        (
+            "split, NM 200, dt 1e-4",
+            Integrator::Split,
+            200,
+            Auto::Value(1e-4),
+        ),
+        (
+            "split, NM 400, dt 1e-4",
+            Integrator::Split,
+            400,
+            Auto::Value(1e-4),
+        ),
+        ("split, NM 800, dt auto", Integrator::Split, 800, Auto::Auto),
+    ] {
+        let mut p = base.clone();
+        p.run.integrator = integrator;
+        p.run.modes.rail = Auto::Value(nm);
+        p.run.dt_s = dt;
+        let (o, t, prep_s, _, _) = timed_run(&p, 1)?;
+        report.schemes.push(SchemeRun {
+            label: label.into(),
+            dt_s: o.info.dt_s,
+            prepare_s: prep_s,
+            integrate_s: t,
+            peaks: crate::validate::CONVERGENCE_METRICS
+                .iter()
+                .map(|m| {
+                    (
+                        m.to_string(),
+                        o.metrics.get(*m).copied().unwrap_or(f64::NAN),
+                    )
+                })
+                .collect(),
+        });
+    }
     if opts.baseline_only {
         return Ok(report);
     }

@@ -723,6 +723,25 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
          largest error against the exact point sums: fasteners {:.1e}, slab-support {:.1e}",
         g.intervals, g.window_nodes, g.fastener_error, g.coupling_error
     );
+    if let Some(paper) = r.schemes.first() {
+        println!("paper numerics against the split integrator (peaks relative to the paper row):");
+        for row in &r.schemes {
+            let rel: Vec<String> = row
+                .peaks
+                .iter()
+                .zip(&paper.peaks)
+                .map(|((name, v), (_, p))| format!("{} {:+.1}%", name, (v / p - 1.0) * 100.0))
+                .collect();
+            println!(
+                "  {:<32} dt {:.2e} s  prepare {:.3} s  integrate {:.3} s  {}",
+                row.label,
+                row.dt_s,
+                row.prepare_s,
+                row.integrate_s,
+                rel.join(", ")
+            );
+        }
+    }
     let (r1, r2, ratio) = r.throughput;
     if r1.is_nan() {
         return write_bench_json(&r, json);
