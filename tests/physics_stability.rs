@@ -7,6 +7,7 @@ use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{Auto, IrregularitySource, Track};
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::stability::{omega_max_dense, stability_limit};
+use slabtrack::solve::system::CONTACT_LOAD_MARGIN;
 use slabtrack::solve::{prepare, prepare_reusing, RunOutput};
 use slabtrack::{Error, RunParams};
 
@@ -74,7 +75,8 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     // Rebuild the linearised vehicle–track system from its physics: the vehicle (M_v, K_v), the
     // whole track = two identical half tracks (2 M_t, 2 K_t), and at each wheelset two Hertz
     // springs of tangent stiffness k_H = dP/dδ = 1.5 P^{1/3}/G between the wheelset and the rail
-    // under it. Dense eigenvalues of M^{-1/2} K M^{-1/2}; the engine's Lanczos must agree to 1e-8.
+    // under it, taken at P = CONTACT_LOAD_MARGIN (2) × the static load (the limit leaves room
+    // for the contact's stiffening under dynamic load). Dense eigenvalues of M^{-1/2} K M^{-1/2}; the engine's Lanczos must agree to 1e-8.
     let mut p = small_params();
     p.run.dt_s = Auto::Auto;
     let pr = prepare(&p).expect("prepare");
@@ -99,7 +101,7 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     let g = pr.hertz.g;
     for (w, pj) in veh.wheels.iter().zip(&pr.static_state.contact_forces) {
         let x = pr.front_start_m - w.offset_m;
-        let kh = 1.5 * pj.powf(1.0 / 3.0) / g;
+        let kh = 1.5 * (CONTACT_LOAD_MARGIN * pj).powf(1.0 / 3.0) / g;
         let mut b = DVector::zeros(n);
         b[w.dof] = 1.0;
         for (i, y) in tm.rail.eval(x).iter().enumerate() {
@@ -294,4 +296,35 @@ fn reused_preparation_equals_fresh_one() {
         "the speed sets the steps"
     );
     assert_same_bits(&other.run().unwrap(), &fresh.run().unwrap(), "250 km/h");
+}
+
+#[test]
+fn run_just_below_the_reported_limit_stays_bounded() {
+    // A run at 0.999× the reported limit must not diverge. On this small system (NM 20, so
+    // the rail's own top mode is low) the limit used to be 2.79e-4 s, set by the top twelve
+    // frequencies alone, and the run diverged at t = 0.009 s — during the fade-in, so not
+    // through the load: the limiting motion is the rail's, localised at a fastener and
+    // heavily damped by it, whose frequency is not among the highest. The limit now also
+    // checks the top Ritz pairs of the damping (1.83e-4 s here), and takes the Hertz contact
+    // at twice the static load (the contact stiffens with the dynamic load). A rough profile
+    // (German high) at 300 km/h loads the contact dynamically as well.
+    let mut p = small_params();
+    p.run.modes.rail = Auto::Value(20);
+    p.irregularity.source = IrregularitySource::GermanHigh;
+    p.run.dt_s = Auto::Auto;
+    let pr = prepare(&p).expect("prepare");
+    let limit = pr.stability.dt_max_s;
+    eprintln!(
+        "ω_max = {:.0} rad/s, limit {limit:e} s",
+        pr.stability.omega_max
+    );
+    p.run.dt_s = Auto::Value(0.999 * limit);
+    let out = prepare(&p).expect("0.999 × limit accepted").run();
+    match out {
+        Ok(o) => eprintln!(
+            "dynamic factor {:.3}, wheelset acc peak {:.2} m/s²",
+            o.metrics["contact_force_dynamic_factor"], o.metrics["wheelset_acc_peak"]
+        ),
+        Err(e) => panic!("run at 0.999 × the limit failed: {e}"),
+    }
 }
