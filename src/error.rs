@@ -93,9 +93,18 @@ impl Error {
     ) -> Self {
         Error::Invalid {
             path: path.into(),
-            value: value.to_string(),
+            value: short_number(value.to_string()),
             reason: reason.into(),
         }
+    }
+}
+
+/// A number written out in hundreds of digits (`1e308` as f64 `Display` prints it) in
+/// scientific notation instead; any other text unchanged.
+fn short_number(text: String) -> String {
+    match text.parse::<f64>() {
+        Ok(x) if text.len() > 16 => format!("{x:e}"),
+        _ => text,
     }
 }
 

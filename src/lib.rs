@@ -6,6 +6,7 @@
 //! observation ([`solve`]). Nothing here knows of studies or files beyond reading a run file.
 
 pub mod bench;
+pub mod budget;
 pub mod dataset;
 pub mod error;
 pub mod kernels;

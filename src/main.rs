@@ -9,8 +9,9 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+use slabtrack::study::slurm::shell_word;
 use slabtrack::{
-    dataset, plot, sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION,
+    budget, dataset, plot, sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION,
 };
 
 #[derive(Parser)]
@@ -52,6 +53,10 @@ enum Command {
         /// Output directory (created): histories.parquet and metrics.json.
         #[arg(long)]
         out: PathBuf,
+        /// Accept a run above the default budget of 2 GiB of memory and 1e12 operations (up
+        /// to 64 GiB and 1e14).
+        #[arg(long)]
+        allow_large: bool,
     },
     /// Reproduce the paper's comparisons (Table 3, deterioration ratios) and print them.
     Validate {
@@ -113,7 +118,9 @@ enum Command {
         /// Rows of the expanded table to print.
         #[arg(long, default_value_t = 10)]
         rows: usize,
-        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
+        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
     },
@@ -133,7 +140,9 @@ enum Command {
         /// Run failed runs again instead of counting them as finished.
         #[arg(long)]
         retry_failed: bool,
-        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
+        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
         /// Flush finished rows to DIR/parts after this many runs (or every 2 s).
@@ -180,7 +189,9 @@ enum Command {
         /// The tasks also write per-run time histories (run --histories).
         #[arg(long)]
         histories: bool,
-        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
+        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
         /// Run the study's base run at the points of this Parquet file (run --points).
@@ -214,7 +225,9 @@ enum Command {
         /// Run failed runs again instead of counting them as finished.
         #[arg(long)]
         retry_failed: bool,
-        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
+        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
         /// Flush finished runs to the ledger (DIR/parts) after this many runs (or every 2 s).
@@ -228,7 +241,9 @@ enum Command {
         /// Output Parquet file: one column per parameter, design_block/index/step, run_id.
         #[arg(long)]
         out: PathBuf,
-        /// Accept a study above its cap (`max_runs`, default 100 000 runs).
+        /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
+        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
     },
@@ -331,6 +346,14 @@ fn run_study(
     allow_large: bool,
 ) -> Result<u8> {
     let plan = load_plan(path, points, allow_large)?;
+    if opts.histories {
+        let bytes = plan.check_histories(allow_large)?;
+        eprintln!(
+            "{}: --histories writes about {} (before compression)",
+            path.display(),
+            budget::Bytes(bytes)
+        );
+    }
     let bar = study::progress_bar(plan.runs.len() as u64);
     let summary = study::execute(&plan, out, &opts, &bar)?;
     bar.finish_and_clear();
@@ -374,10 +397,21 @@ fn run_study(
         eprintln!(
             "`slabtrack status {0}` shows every shard; `slabtrack merge {0}` merges them when all \
              are complete",
-            out.display()
+            shell_word(&out.display().to_string())
         );
     }
-    Ok(report_failures(s.failed, &s.failures, &s.metrics_path))
+    let code = report_failures(s.failed, &s.failures, &s.metrics_path);
+    if s.histories_missing > 0 {
+        eprintln!(
+            "{} ok run(s) have no histories file: it could not be written (the `reason` column \
+             of {} says why); their metrics are kept. Free the space and rerun the same \
+             command to write them.",
+            s.histories_missing,
+            s.metrics_path.display()
+        );
+        return Ok(code.max(EXIT_RUNS_FAILED));
+    }
+    Ok(code)
 }
 
 /// Lists a campaign's first failed runs (plan index, run id, reason) and where all `failed` of
@@ -412,6 +446,9 @@ fn slurm_script(
     opts.study = absolute(path)?;
     opts.points = points.map(absolute).transpose()?;
     let plan = load_plan(&opts.study, opts.points.as_deref(), opts.allow_large)?;
+    if opts.histories {
+        plan.check_histories(opts.allow_large)?;
+    }
     let s = study::slurm::write_sbatch(&plan, out, &opts)?;
     let dir = s.dir.display();
     eprintln!(
@@ -428,10 +465,11 @@ fn slurm_script(
         opts.time,
         opts.mem
     );
-    println!("sbatch {}", s.path.display());
+    println!("sbatch {}", shell_word(&s.path.display().to_string()));
+    let word = shell_word(&dir.to_string());
     eprintln!(
-        "then: `slabtrack status {dir}` for progress (logs in {dir}/slurm/logs), `slabtrack \
-         merge {dir}` when complete"
+        "then: `slabtrack status {word}` for progress (logs in {dir}/slurm/logs), `slabtrack \
+         merge {word}` when complete"
     );
     Ok(())
 }
@@ -532,8 +570,12 @@ fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
     flag
 }
 
-fn simulate(run: PathBuf, out: PathBuf) -> Result<()> {
+fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
     let params = RunParams::from_json_file(&run)?;
+    params
+        .validate()
+        .and_then(|()| budget::check(&params, &budget::Budget::new(allow_large)))
+        .with_context(|| format!("{}: run refused", run.display()))?;
     let prepared =
         solve::prepare(&params).with_context(|| format!("{}: run refused", run.display()))?;
     eprintln!(
@@ -897,7 +939,11 @@ fn main() -> ExitCode {
                 seed,
             },
         ),
-        Command::Simulate { run, out } => simulate(run, out),
+        Command::Simulate {
+            run,
+            out,
+            allow_large,
+        } => simulate(run, out, allow_large),
         Command::Bench {
             repeats,
             skip_direct,

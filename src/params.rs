@@ -496,6 +496,14 @@ impl Default for RunParams {
     }
 }
 
+/// Highest accepted run speed (km/h): well above any rail vehicle, low enough that every
+/// derived length and time stays representable.
+pub const MAX_SPEED_KMH: f64 = 1000.0;
+
+/// Largest accepted magnitude of a physical parameter (SI units); the largest default is a
+/// Young's modulus of 2e11 Pa.
+pub const MAX_MAGNITUDE: f64 = 1e20;
+
 /// Names of the bundled presets.
 pub const PRESETS: [&str; 2] = ["paper", "crh2"];
 
@@ -651,6 +659,13 @@ impl RunParams {
                 ));
             }
         }
+        if r.speed_kmh > MAX_SPEED_KMH {
+            return Err(Error::invalid(
+                "run.speed_kmh",
+                r.speed_kmh,
+                format!("must be at most {MAX_SPEED_KMH} km/h (a rail vehicle's speed)"),
+            ));
+        }
         let non_negative: [(&str, f64); 9] = [
             (
                 "vehicle.primary_damping_n_s_per_m",
@@ -692,6 +707,18 @@ impl RunParams {
                     path,
                     value,
                     "must be a finite number, zero or above",
+                ));
+            }
+        }
+        for (path, value) in positive.iter().chain(&non_negative) {
+            if *value > MAX_MAGNITUDE {
+                return Err(Error::invalid(
+                    *path,
+                    value,
+                    format!(
+                        "is above {MAX_MAGNITUDE:e} (SI units): far outside physical values, the \
+                         assembled matrices would lose all precision in double arithmetic"
+                    ),
                 ));
             }
         }
@@ -864,6 +891,28 @@ impl RunParams {
                 ),
             ));
         }
+        if w1 - w0 < t.fastener.spacing_m {
+            return Err(Error::invalid(
+                "run.window_front_wheel_m",
+                format!("[{w0}, {w1}]"),
+                format!(
+                    "the metrics window is shorter than one fastener spacing ({} m); make it \
+                     at least that long",
+                    t.fastener.spacing_m
+                ),
+            ));
+        }
+        let duration_s = (r.end_front_wheel_m - front0) / r.speed_m_s();
+        if irr.source != IrregularitySource::None && r.fade_in_s > duration_s {
+            return Err(Error::invalid(
+                "run.fade_in_s",
+                r.fade_in_s,
+                format!(
+                    "longer than the whole run ({duration_s:.3} s): the irregularity would \
+                     never be fully applied; give at most that, 0.1 s is usual"
+                ),
+            ));
+        }
         if let Some(points) = &r.observe_at_m {
             for (i, &x) in points.iter().enumerate() {
                 if !(x.is_finite() && x > 0.0 && x < l) {
@@ -880,6 +929,8 @@ impl RunParams {
                 return Err(Error::invalid("load.force_n", force_n, "must be finite"));
             }
         }
+        // No run may reach an allocation that would abort the process.
+        crate::budget::check(self, &crate::budget::Budget::HARD)?;
         Ok(())
     }
 

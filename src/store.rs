@@ -39,44 +39,181 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
+/// Renames `tmp` to `path` and fsyncs the folder, so that the new name itself survives a power
+/// loss (the file's data were synced before).
 fn rename_into_place(tmp: &Path, path: &Path) -> Result<()> {
     std::fs::rename(tmp, path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
+    })?;
+    sync_dir(path.parent().unwrap_or(Path::new(".")))
+}
+
+/// Fsyncs a folder (its entries: names created, renamed or removed). A no-op where folders
+/// cannot be opened (not Unix).
+pub fn sync_dir(dir: &Path) -> Result<()> {
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    if cfg!(unix) {
+        File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(|source| Error::Io {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+    }
+    Ok(())
+}
+
+/// Creates the temporary file `tmp` of `path`; when `path`'s folder does not exist the error
+/// names that folder, not the temporary file.
+fn create_temp(tmp: &Path, path: &Path) -> Result<File> {
+    File::create(tmp).map_err(|source| {
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
+        match parent {
+            Some(dir) if source.kind() == std::io::ErrorKind::NotFound && !dir.is_dir() => {
+                Error::Io {
+                    path: dir.to_path_buf(),
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        "the folder does not exist; create it first or write elsewhere",
+                    ),
+                }
+            }
+            _ => Error::Io {
+                path: tmp.to_path_buf(),
+                source,
+            },
+        }
     })
 }
 
-/// Writes record batches to a Parquet file atomically (temporary file, fsync, rename).
+/// Whether a file name is one of the engine's temporary names (`NAME.tmp-<pid>` or
+/// `NAME.tmp-<host>-<pid>`).
+pub fn is_temporary(name: &std::ffi::OsStr) -> bool {
+    name.to_string_lossy()
+        .rsplit_once(".tmp-")
+        .is_some_and(|(_, tail)| {
+            tail.rsplit('-')
+                .next()
+                .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+        })
+}
+
+/// Removes the temporary files a killed process left in `dir` (and, with `recursive`, in every
+/// folder below it), so that readers of the folder (pyarrow, DuckDB) see only complete files.
+/// Call it only while holding the lock of everything below `dir`. Returns how many were removed.
+pub fn remove_temporaries(dir: &Path, recursive: bool) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let Ok(kind) = entry.file_type() else {
+            continue;
+        };
+        if kind.is_dir() && recursive {
+            removed += remove_temporaries(&entry.path(), true);
+        } else if !kind.is_dir()
+            && is_temporary(&entry.file_name())
+            && std::fs::remove_file(entry.path()).is_ok()
+        {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Reads a text file of at most `max_bytes` bytes; a larger file (or an endless device such as
+/// `/dev/zero`) is refused after reading `max_bytes + 1` bytes.
+pub fn read_text_capped(path: &Path, max_bytes: u64) -> Result<String> {
+    use std::io::Read;
+    let io = |source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut bytes = Vec::new();
+    File::open(path)
+        .map_err(io)?
+        .take(max_bytes + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(store_err(
+            path,
+            format!("larger than {max_bytes} bytes; give a smaller text file"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        store_err(
+            path,
+            format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ),
+        )
+    })
+}
+
+/// A short, escaped excerpt of a line of some file, safe to put into a message: at most
+/// [`EXCERPT_CHARS`] characters, control characters escaped, `…` when cut.
+pub fn excerpt(line: &str) -> String {
+    let mut out: String = line.chars().take(EXCERPT_CHARS).collect::<String>();
+    if line.chars().count() > EXCERPT_CHARS {
+        out.push('…');
+    }
+    format!("`{}`", out.escape_debug())
+}
+
+/// Characters of a line quoted by [`excerpt`].
+pub const EXCERPT_CHARS: usize = 24;
+
+/// Writes record batches to a Parquet file atomically (temporary file, fsync, rename, fsync of
+/// the folder). On any failure (a full disk) the temporary file is removed: nothing
+/// half-written stays behind.
 pub fn write_parquet_atomic(
     path: &Path,
     schema: Arc<Schema>,
     batches: &[RecordBatch],
 ) -> Result<()> {
     let tmp = temp_path(path);
-    let file = File::create(&tmp).map_err(|source| Error::Io {
-        path: tmp.clone(),
-        source,
-    })?;
-    let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties()))
-        .map_err(|e| store_err(path, e))?;
-    for b in batches {
-        writer.write(b).map_err(|e| store_err(path, e))?;
+    let file = create_temp(&tmp, path)?;
+    let written = (|| {
+        let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties()))
+            .map_err(|e| store_err(path, e))?;
+        for b in batches {
+            writer.write(b).map_err(|e| store_err(path, e))?;
+        }
+        let file = writer.into_inner().map_err(|e| store_err(path, e))?;
+        file.sync_all().map_err(|source| Error::Io {
+            path: tmp.clone(),
+            source,
+        })
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
     }
-    let file = writer.into_inner().map_err(|e| store_err(path, e))?;
-    file.sync_all().map_err(|source| Error::Io {
-        path: tmp.clone(),
-        source,
-    })?;
     rename_into_place(&tmp, path)
 }
 
 /// Writes a text file atomically.
 pub fn write_text_atomic(path: &Path, text: &str) -> Result<()> {
+    use std::io::Write;
     let tmp = temp_path(path);
-    std::fs::write(&tmp, text).map_err(|source| Error::Io {
-        path: tmp.clone(),
-        source,
-    })?;
+    let mut file = create_temp(&tmp, path)?;
+    file.write_all(text.as_bytes())
+        .and_then(|()| file.sync_all())
+        .map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
+            Error::Io {
+                path: tmp.clone(),
+                source,
+            }
+        })?;
     rename_into_place(&tmp, path)
 }
 

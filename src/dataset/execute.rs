@@ -297,6 +297,9 @@ pub fn execute(
     check_manifest(ds, dir)?;
     let mut ledger = Store::open_ledger(&ds.plan, dir, LEDGER_FILE)?;
     ledger.remove_temporaries();
+    for t in tables(ds) {
+        store::remove_temporaries(&dir.join(t), true);
+    }
     let pending: Vec<&PlannedRun> = ds
         .plan
         .runs

@@ -62,6 +62,11 @@ fn kaiser_beta(a_db: f64) -> f64 {
     }
 }
 
+/// Attenuation of each of the band-pass's two low-passes: 6 dB deeper, as their ripples add.
+fn band_pass_db_each(a_db: f64) -> f64 {
+    a_db + 20.0 * 2f64.log10()
+}
+
 /// Half length m of a Kaiser FIR (2m + 1 taps) reaching `a_db` dB with a transition band of
 /// `transition` cycles per sample: order `(A − 7.95) / (2.285 · 2π · transition)`.
 fn kaiser_half_len(a_db: f64, transition: f64) -> usize {
@@ -94,8 +99,7 @@ impl Fir {
     /// Low-pass at sample rate `rate_hz`: pass band to `pass_hz`, stop band from `stop_hz`,
     /// `a_db` dB.
     pub fn low_pass(pass_hz: f64, stop_hz: f64, a_db: f64, rate_hz: f64) -> Fir {
-        let tw = (stop_hz - pass_hz) / rate_hz;
-        let m = kaiser_half_len(a_db, tw);
+        let m = Fir::low_pass_half_len(pass_hz, stop_hz, a_db, rate_hz);
         let fc = 0.5 * (pass_hz + stop_hz) / rate_hz;
         Fir {
             taps: sinc_taps(fc, m, kaiser_beta(a_db)),
@@ -112,14 +116,24 @@ impl Fir {
         a_db: f64,
         rate_hz: f64,
     ) -> Fir {
-        let a_each = a_db + 20.0 * 2f64.log10();
-        let m = kaiser_half_len(a_each, transition_hz / rate_hz);
+        let a_each = band_pass_db_each(a_db);
+        let m = Fir::band_pass_half_len(transition_hz, a_db, rate_hz);
         let beta = kaiser_beta(a_each);
         let upper = sinc_taps((high_hz + 0.5 * transition_hz) / rate_hz, m, beta);
         let lower = sinc_taps((low_hz - 0.5 * transition_hz) / rate_hz, m, beta);
         Fir {
             taps: upper.iter().zip(&lower).map(|(u, l)| u - l).collect(),
         }
+    }
+
+    /// Half length of [`Fir::low_pass`] with these settings, without building it.
+    pub fn low_pass_half_len(pass_hz: f64, stop_hz: f64, a_db: f64, rate_hz: f64) -> usize {
+        kaiser_half_len(a_db, (stop_hz - pass_hz) / rate_hz)
+    }
+
+    /// Half length of [`Fir::band_pass`] with these settings, without building it.
+    pub fn band_pass_half_len(transition_hz: f64, a_db: f64, rate_hz: f64) -> usize {
+        kaiser_half_len(band_pass_db_each(a_db), transition_hz / rate_hz)
     }
 
     /// Half length m: the output at a sample uses the inputs within m samples of it.
@@ -228,16 +242,31 @@ pub struct Chain {
     pub band_pass: Option<Fir>,
 }
 
-impl Chain {
-    /// The chain for solver step `solver_dt_s`, output rate `rate_hz` (None: the solver's),
-    /// band-pass `(low, high, transition)` in Hz. Errors say which setting to change.
+/// A chain's settings checked, before its filters are built (which for a narrow transition
+/// band takes millions of taps): what the planner checks for every run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChainDesign {
+    /// Solver time step (s).
+    pub solver_dt_s: f64,
+    /// Output sample interval (s).
+    pub dt_s: f64,
+    /// Output rate when resampling (Hz).
+    resample_hz: Option<f64>,
+    /// Band-pass `(low, high, transition)` (Hz).
+    band_pass: Option<(f64, f64, f64)>,
+}
+
+impl ChainDesign {
+    /// Checks the chain for solver step `solver_dt_s`, output rate `rate_hz` (None: the
+    /// solver's), band-pass `(low, high, transition)` in Hz. Errors say which setting to
+    /// change.
     pub fn new(
         solver_dt_s: f64,
         rate_hz: Option<f64>,
         band_pass: Option<(f64, f64, f64)>,
-    ) -> Result<Chain, String> {
+    ) -> Result<ChainDesign, String> {
         let solver_rate = 1.0 / solver_dt_s;
-        let (dt_s, anti_alias) = match rate_hz {
+        let (dt_s, resample_hz) = match rate_hz {
             None => (solver_dt_s, None),
             Some(fs) if fs > solver_rate * (1.0 + 1e-9) => {
                 return Err(format!(
@@ -246,34 +275,64 @@ impl Chain {
                 ))
             }
             Some(fs) if fs >= solver_rate * (1.0 - 1e-9) => (solver_dt_s, None),
-            Some(fs) => (
-                1.0 / fs,
-                Some(Fir::low_pass(
-                    ANTI_ALIAS_PASS * 0.5 * fs,
-                    0.5 * fs,
-                    ANTI_ALIAS_DB,
-                    solver_rate,
-                )),
-            ),
+            Some(fs) => (1.0 / fs, Some(fs)),
         };
-        let band_pass = match band_pass {
-            None => None,
-            Some((lo, hi, tw)) => {
-                let nyquist = 0.5 / dt_s;
-                if hi + tw > nyquist {
-                    return Err(format!(
-                        "`dataset.measurement.band_pass`: high_hz + transition_hz = {} Hz is \
-                         above the Nyquist frequency {nyquist} Hz of the samples; lower it or \
-                         raise the sample rate",
-                        hi + tw
-                    ));
-                }
-                Some(Fir::band_pass(lo, hi, tw, BAND_PASS_DB, 1.0 / dt_s))
+        if let Some((_, hi, tw)) = band_pass {
+            let nyquist = 0.5 / dt_s;
+            if hi + tw > nyquist {
+                return Err(format!(
+                    "`dataset.measurement.band_pass`: high_hz + transition_hz = {} Hz is above \
+                     the Nyquist frequency {nyquist} Hz of the samples; lower it or raise the \
+                     sample rate",
+                    hi + tw
+                ));
             }
-        };
-        Ok(Chain {
+        }
+        Ok(ChainDesign {
             solver_dt_s,
             dt_s,
+            resample_hz,
+            band_pass,
+        })
+    }
+
+    fn anti_alias(&self) -> Option<(f64, f64)> {
+        self.resample_hz
+            .map(|fs| (ANTI_ALIAS_PASS * 0.5 * fs, 0.5 * fs))
+    }
+
+    /// [`Chain::margin_s`] of the chain this design builds, computed from the filters' half
+    /// lengths alone.
+    pub fn margin_s(&self) -> f64 {
+        let aa = self.anti_alias().map_or(0.0, |(pass, stop)| {
+            let m = Fir::low_pass_half_len(pass, stop, ANTI_ALIAS_DB, 1.0 / self.solver_dt_s);
+            (m as f64 + 2.0) * self.solver_dt_s
+        });
+        let bp = self.band_pass.map_or(0.0, |(_, _, tw)| {
+            Fir::band_pass_half_len(tw, BAND_PASS_DB, 1.0 / self.dt_s) as f64 * self.dt_s
+        });
+        aa + bp
+    }
+}
+
+impl Chain {
+    /// The chain for solver step `solver_dt_s`, output rate `rate_hz` (None: the solver's),
+    /// band-pass `(low, high, transition)` in Hz. Errors say which setting to change.
+    pub fn new(
+        solver_dt_s: f64,
+        rate_hz: Option<f64>,
+        band_pass: Option<(f64, f64, f64)>,
+    ) -> Result<Chain, String> {
+        let design = ChainDesign::new(solver_dt_s, rate_hz, band_pass)?;
+        let anti_alias = design
+            .anti_alias()
+            .map(|(pass, stop)| Fir::low_pass(pass, stop, ANTI_ALIAS_DB, 1.0 / solver_dt_s));
+        let band_pass = design
+            .band_pass
+            .map(|(lo, hi, tw)| Fir::band_pass(lo, hi, tw, BAND_PASS_DB, 1.0 / design.dt_s));
+        Ok(Chain {
+            solver_dt_s,
+            dt_s: design.dt_s,
             anti_alias,
             band_pass,
         })

@@ -682,7 +682,64 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
             format!("{t} must be ≥ 0 m"),
         ));
     }
+    for run in &plan.runs {
+        check_windows(file, spec, run)?;
+    }
     partitions(file, spec, plan)
+}
+
+/// Refuses, at plan time, a run whose measurement chain cannot be built (a sample rate above
+/// the solver's) or whose filters' settling margins leave no time for a single window: the
+/// record usable for windows starts after the fade-in and the margin, ends a margin before the
+/// end of the run (on board also within the metrics window), and must hold at least the
+/// shortest window (an on-board window's length, a wayside axle window's `2 margin`, at the
+/// run's speed). For `run.dt_s = "auto"` the step is the budget's estimate
+/// ([`crate::budget::Estimate::dt_s`]).
+fn check_windows(file: &str, spec: &DatasetSpec, run: &crate::study::PlannedRun) -> Result<()> {
+    let p = &run.params;
+    let e = crate::budget::Estimate::of(p);
+    let m = &spec.measurement;
+    let band = m.band_pass.map(|b| (b.low_hz, b.high_hz, b.transition()));
+    let at = format!("run {}", run.index);
+    let design = super::signal::ChainDesign::new(e.dt_s, m.sample_rate_hz, band)
+        .map_err(|reason| refuse(file, format!("{at}: dataset.measurement"), reason))?;
+    let v = p.run.speed_m_s();
+    let front0 = p.run.start_rear_wheel_m + p.wheel_span_m();
+    let duration = e.steps * e.dt_s;
+    let margin = design.margin_s();
+    let start = p.run.fade_in_s.max(margin);
+    let end = duration - margin;
+    let no_room = |what: &str, needed: f64, lo: f64, hi: f64| {
+        refuse(
+            file,
+            format!("{at}: dataset.{what}"),
+            format!(
+                "no window fits: the record usable for windows runs from {lo:.3} s to {hi:.3} s \
+                 (the filters need {margin:.3} s at each end, the fade-in {:.3} s), shorter than \
+                 one window ({needed:.3} s); widen the band-pass transition \
+                 (dataset.measurement.band_pass.transition_hz), lengthen the run \
+                 (run.end_front_wheel_m) or shorten the windows",
+                p.run.fade_in_s
+            ),
+        )
+    };
+    if let Some(o) = &spec.onboard {
+        let [w0, w1] = p.run.window_front_wheel_m;
+        let lo = start.max((w0 - front0) / v);
+        let hi = end.min((w1 - front0) / v);
+        let needed = o.windows.length_m.unwrap_or(p.track.slab.length_m) / v;
+        if hi - lo < needed {
+            return Err(no_room("onboard", needed, lo, hi));
+        }
+    }
+    if let Some(w) = &spec.wayside {
+        let margin_m = w.windows.margin_m.unwrap_or(0.5 * p.vehicle.wheelbase_m);
+        let needed = 2.0 * margin_m / v;
+        if end - start < needed {
+            return Err(no_room("wayside", needed, start, end));
+        }
+    }
+    Ok(())
 }
 
 fn partitions(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, String)>> {

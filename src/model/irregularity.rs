@@ -15,6 +15,11 @@ use rustfft::num_complex::Complex;
 
 use crate::error::{Error, Result};
 
+/// Largest irregularity CSV accepted (bytes): 256 MiB, about ten million `x_m,z_m` rows (a
+/// 10 km profile at 1 mm); anything larger, or an endless device, is refused before it fills
+/// the memory.
+pub const MAX_CSV_BYTES: u64 = 256 << 20;
+
 /// A German vertical irregularity spectrum `S(Ω) = A_v Ω_c² / ((Ω² + Ω_r²)(Ω² + Ω_c²))`
 /// (one-sided, m²/(rad/m)).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -157,11 +162,10 @@ impl SpectralSample {
 impl Profile {
     /// Reads a CSV profile of `x_m,z_m` rows (a non-numeric first line is a header; `#` starts a
     /// comment). x must increase strictly.
+    /// Refusals quote at most a short escaped excerpt of the offending line, since the file
+    /// may be anything the user pointed at, and files above [`MAX_CSV_BYTES`] are refused.
     pub fn from_csv(path: &Path) -> Result<Profile> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::store::read_text_capped(path, MAX_CSV_BYTES)?;
         let bad = |line: usize, reason: String| Error::Parse {
             file: path.display().to_string(),
             path: format!("line {line}"),
@@ -195,7 +199,10 @@ impl Profile {
                 _ => {
                     return Err(bad(
                         i + 1,
-                        format!("expected two numbers `x_m,z_m`, got `{raw}`"),
+                        format!(
+                            "expected two numbers `x_m,z_m`, got {}",
+                            crate::store::excerpt(raw)
+                        ),
                     ))
                 }
             }

@@ -84,6 +84,10 @@ fn mean(x: impl Iterator<Item = f64>) -> f64 {
     s / n as f64
 }
 
+/// Most bootstrap resamples accepted: every resample keeps one value per statistic, so the
+/// intervals of a few dozen statistics stay within some hundred megabytes.
+pub const MAX_RESAMPLES: usize = 1_000_000;
+
 /// Central `confidence` percentile interval of `values` (linear interpolation).
 fn percentile_interval(mut values: Vec<f64>, confidence: f64) -> (f64, f64) {
     values.sort_by(f64::total_cmp);
@@ -328,6 +332,16 @@ pub fn analyze(
             "confidence",
             boot.confidence,
             "the confidence level must be between 0 and 1 (e.g. 0.95)",
+        ));
+    }
+    if boot.resamples > MAX_RESAMPLES {
+        return Err(Error::invalid(
+            "--bootstrap",
+            boot.resamples,
+            format!(
+                "at most {MAX_RESAMPLES} resamples (10 000 already give percentile intervals \
+                 to about 1 %); give fewer"
+            ),
         ));
     }
     let d = design.parameters.len();

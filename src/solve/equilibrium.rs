@@ -38,8 +38,10 @@ pub fn static_equilibrium(
         Error::invalid(
             "track",
             "(assembled)",
-            "the track has no static support (its stiffness matrix is singular): give the \
-             fasteners or the mortar a stiffness above zero",
+            "the track's stiffness matrix is not positive definite in double precision: \
+             either nothing supports the track (give the fasteners or the mortar a stiffness \
+             above zero) or the stiffnesses span too many orders of magnitude (a stiffness \
+             such as 1e300 N/m; keep every stiffness within a few orders of the defaults)",
         )
     })?;
     let nr = track.rail.count;

@@ -81,6 +81,9 @@ pub struct Summary {
     pub unchanged: bool,
     /// The first failed rows: (plan index, run id, reason).
     pub failures: Vec<(u64, String, String)>,
+    /// With [`RunOptions::histories`]: ok runs of the scope whose histories file is missing
+    /// (it could not be written; rerun to write it).
+    pub histories_missing: usize,
     /// True when [`RunOptions::cancel`] stopped the campaign before every run finished: the
     /// finished rows are in the scope's `parts/`, `metrics.parquet` is not (re)written; rerun
     /// to resume.
@@ -109,6 +112,32 @@ fn histories_path(dir: &Path, run_id: &str) -> PathBuf {
         .join("data.parquet")
 }
 
+/// Removes the temporary files a killed process left in the histories folders of this scope's
+/// runs (`DIR/histories/run_id=<id>/`), so that a Hive reader of `DIR/histories` sees only
+/// complete files; other shards' folders are left alone (they may be writing now).
+fn remove_history_temporaries(plan: &Plan, dir: &Path, store: &Store) {
+    let root = dir.join("histories");
+    let Ok(entries) = std::fs::read_dir(&root) else {
+        return;
+    };
+    let mine: std::collections::BTreeSet<&str> = plan
+        .runs
+        .iter()
+        .filter(|r| store.owns(r.index))
+        .map(|r| r.run_id.as_str())
+        .collect();
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let owned = name
+            .to_string_lossy()
+            .strip_prefix("run_id=")
+            .is_some_and(|id| mine.contains(id));
+        if owned {
+            store::remove_temporaries(&entry.path(), false);
+        }
+    }
+}
+
 thread_local! {
     /// The worker thread's last preparation, for [`with_prepared`].
     static LAST_PREPARED: RefCell<Option<solve::Prepared>> = const { RefCell::new(None) };
@@ -129,26 +158,43 @@ pub(crate) fn with_prepared<R>(
     result
 }
 
-/// Runs one point; never fails: a refused or diverging run becomes a `failed` row.
+/// Runs one point; never fails: a refused or diverging run becomes a `failed` row. When only
+/// its histories cannot be written (a full disk), the row stays `ok` with its metrics and a
+/// `reason` saying so; the next `run` of the campaign runs the point again to write them.
 fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
-    run_guarded(run, || {
+    let mut unwritten: Option<Error> = None;
+    let (mut row, units) = run_guarded(run, || {
         let output = with_prepared(&run.params, |prepared| prepared.run())?;
         if let Some(path) = histories {
-            if let Some(parent) = path.parent() {
-                std::fs::create_dir_all(parent).map_err(io_err(parent))?;
-            }
-            let info = serde_json::to_value(&output.info).expect("run info serialises");
-            let meta = BTreeMap::from([
-                ("engine_version".to_string(), ENGINE_VERSION.to_string()),
-                ("run_id".to_string(), run.run_id.clone()),
-                ("params".to_string(), run.params_json.clone()),
-                ("run_info".to_string(), info.to_string()),
-            ]);
-            store::write_histories(path, &output.histories, meta)?;
+            unwritten = write_run_histories(path, run, &output).err();
         }
         let units = table::metric_units(&output.metrics, &output.histories);
         Ok((output.metrics, units))
-    })
+    });
+    if let Some(e) = unwritten.filter(|_| row.status == Status::Ok) {
+        row.reason = Some(format!(
+            "{HISTORIES_NOT_WRITTEN}: {e}; the metrics are kept, rerun the same command to \
+             write them"
+        ));
+    }
+    (row, units)
+}
+
+/// The start of the `reason` of an ok row whose histories could not be written.
+pub const HISTORIES_NOT_WRITTEN: &str = "histories not written";
+
+fn write_run_histories(path: &Path, run: &PlannedRun, output: &solve::RunOutput) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(io_err(parent))?;
+    }
+    let info = serde_json::to_value(&output.info).expect("run info serialises");
+    let meta = BTreeMap::from([
+        ("engine_version".to_string(), ENGINE_VERSION.to_string()),
+        ("run_id".to_string(), run.run_id.clone()),
+        ("params".to_string(), run.params_json.clone()),
+        ("run_info".to_string(), info.to_string()),
+    ]);
+    store::write_histories(path, &output.histories, meta)
 }
 
 /// The row of one planned run: `work` computes its metrics (and writes whatever files the
@@ -330,6 +376,7 @@ pub fn execute(
     let mut lock = claim(plan, dir, opts.shard)?;
     let mut store = Store::open(plan, dir, opts.shard)?;
     store.remove_temporaries();
+    remove_history_temporaries(plan, dir, &store);
 
     let needs_run = |run: &PlannedRun| match store.rows.get(&run.index) {
         None => true,
@@ -377,6 +424,19 @@ pub fn execute(
         store.compact()?;
     }
     let failures = store.failures();
+    let histories_missing = if opts.histories {
+        mine.iter()
+            .filter(|r| {
+                store
+                    .rows
+                    .get(&r.index)
+                    .is_some_and(|row| row.status == Status::Ok)
+                    && !histories_path(dir, &r.run_id).exists()
+            })
+            .count()
+    } else {
+        0
+    };
     let mut metrics_path = store.compacted_path();
     if !metrics_path.exists() && unchanged {
         metrics_path = dir.join("metrics.parquet");
@@ -391,6 +451,7 @@ pub fn execute(
         metrics_path,
         unchanged,
         failures: failures.into_iter().take(5).collect(),
+        histories_missing,
         interrupted,
     })
 }

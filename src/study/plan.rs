@@ -14,6 +14,7 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use super::spec::{AxisSpec, DerivedSpec, RangeSpec, Study};
+use crate::budget::{Budget, Bytes, Estimate, Shown};
 use crate::error::{Error, Result};
 use crate::params::RunParams;
 use crate::sampling::{DesignInfo, DesignLabel};
@@ -24,6 +25,21 @@ pub const DEFAULT_MAX_RUNS: u64 = 100_000;
 
 /// No plan is ever larger than this, even with `--allow-large` (memory of the resolved list).
 pub const HARD_MAX_RUNS: u64 = 10_000_000;
+
+/// Largest total of `--histories` output accepted without `--allow-large` (bytes): 20 GiB,
+/// about 20 000 runs of the paper's baseline.
+pub const HISTORIES_BUDGET_BYTES: f64 = 20.0 * (1u64 << 30) as f64;
+
+/// What a plan will take ([`Plan::resources`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Resources {
+    /// Memory of the largest run (bytes).
+    pub max_run_bytes: f64,
+    /// Work of the largest run (operations).
+    pub max_run_work: f64,
+    /// Total size of the time histories of every distinct run (bytes, before compression).
+    pub histories_bytes: f64,
+}
 
 /// Options of the planner.
 #[derive(Debug, Clone, Copy, Default)]
@@ -443,6 +459,8 @@ fn typed_values(
     };
     let first_kind = kind_name(first);
     let mut out = Vec::with_capacity(raw.len());
+    // Distinct values are checked in O(n log n): a million values plan in well under a second.
+    let mut seen: BTreeSet<ValueKey> = BTreeSet::new();
     for v in raw {
         let typed = match (kind, &v) {
             (AxisKind::Str, Value::String(s)) => AxisValue::Str(s.clone()),
@@ -472,12 +490,31 @@ fn typed_values(
                 ))
             }
         };
-        if out.contains(&typed) {
+        if !seen.insert(ValueKey::of(&typed)) {
             return Err(r.value(path, &typed, "listed twice; every value must be distinct"));
         }
         out.push(typed);
     }
     Ok((kind, out))
+}
+
+/// An axis value as a totally ordered key, equal exactly when the values are `==` (a float by
+/// its bits, with −0 read as 0).
+#[derive(PartialEq, Eq, PartialOrd, Ord)]
+enum ValueKey {
+    Float(u64),
+    UInt(u64),
+    Str(String),
+}
+
+impl ValueKey {
+    fn of(v: &AxisValue) -> Self {
+        match v {
+            AxisValue::Float(x) => ValueKey::Float((x + 0.0).to_bits()),
+            AxisValue::UInt(n) => ValueKey::UInt(*n),
+            AxisValue::Str(s) => ValueKey::Str(s.clone()),
+        }
+    }
 }
 
 fn expand_axis(r: &Refuse, spec: &AxisSpec, base: &Value) -> Result<Axis> {
@@ -640,6 +677,7 @@ impl Plan {
             ));
         }
 
+        let budget = Budget::new(opts.allow_large);
         let mut runs: Vec<PlannedRun> = Vec::with_capacity(total as usize);
         let mut ids: BTreeMap<String, u64> = BTreeMap::new();
         let mut digits = vec![0usize; groups.len()];
@@ -656,7 +694,7 @@ impl Plan {
                     varied[i] = axes[i].values[d].clone();
                 }
             }
-            let run = resolve_point(&r, &base_json, &axes, &derived, index, varied)?;
+            let run = resolve_point(&r, &base_json, &axes, &derived, index, varied, &budget)?;
             if let Some(other) = ids.insert(run.run_id.clone(), index) {
                 return Err(r.at(
                     format!("runs {other} and {index}"),
@@ -731,13 +769,14 @@ impl Plan {
                 ),
             ));
         }
+        let budget = Budget::new(opts.allow_large);
         let runs = (0..total)
             .map(|index| {
                 let varied = axes
                     .iter()
                     .map(|a| a.values[index as usize].clone())
                     .collect();
-                resolve_point(&r, &base_json, &axes, &derived, index, varied)
+                resolve_point(&r, &base_json, &axes, &derived, index, varied, &budget)
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Plan {
@@ -758,6 +797,43 @@ impl Plan {
     pub fn repeated_points(&self) -> usize {
         let ids: BTreeSet<&str> = self.runs.iter().map(|r| r.run_id.as_str()).collect();
         self.runs.len() - ids.len()
+    }
+
+    /// The resource estimates of the plan: the largest run's memory and work, and the total
+    /// size of the histories `--histories` writes (distinct runs only).
+    pub fn resources(&self) -> Resources {
+        let mut out = Resources::default();
+        let mut seen = BTreeSet::new();
+        for run in &self.runs {
+            if !seen.insert(run.run_id.as_str()) {
+                continue;
+            }
+            let e = Estimate::of(&run.params);
+            out.max_run_bytes = out.max_run_bytes.max(e.bytes);
+            out.max_run_work = out.max_run_work.max(e.work);
+            out.histories_bytes += e.histories_bytes;
+        }
+        out
+    }
+
+    /// Refuses to write histories above [`HISTORIES_BUDGET_BYTES`] unless `allow_large`;
+    /// returns the expected size (bytes, before compression).
+    pub fn check_histories(&self, allow_large: bool) -> Result<f64> {
+        let bytes = self.resources().histories_bytes;
+        if bytes > HISTORIES_BUDGET_BYTES && !allow_large {
+            return Err(Error::Parse {
+                file: self.file.clone(),
+                path: "--histories".into(),
+                reason: format!(
+                    "the {} runs would write about {} of time histories, above the budget of \
+                     {}; run without --histories, reduce the study, or pass --allow-large",
+                    self.runs.len(),
+                    Bytes(bytes),
+                    Bytes(HISTORIES_BUDGET_BYTES)
+                ),
+            });
+        }
+        Ok(bytes)
     }
 
     /// Number of values of each factor of the product (zip groups count once).
@@ -800,6 +876,14 @@ impl Plan {
                 shape.join(" × ")
             },
             ENGINE_VERSION
+        );
+        let res = self.resources();
+        out += &format!(
+            "  largest run: about {} of memory and {} operations; --histories would write \
+             about {}\n",
+            Bytes(res.max_run_bytes),
+            Shown(res.max_run_work),
+            Bytes(res.histories_bytes)
         );
         if self.points_file.is_some() || self.design.is_some() {
             out += &super::sampled::describe_design(self);
@@ -878,8 +962,9 @@ fn describe(axes: &[Axis], varied: &[AxisValue]) -> String {
         .join(", ")
 }
 
-/// Resolves and validates one point; a refusal names the axis whose value is refused (or, when
-/// the refused field is not an axis, every varied value of the point).
+/// Resolves and validates one point and checks it against the run budget; a refusal names the
+/// axis whose value is refused (or, when the refused field is not an axis, every varied value
+/// of the point).
 fn resolve_point(
     r: &Refuse,
     base_json: &Value,
@@ -887,6 +972,7 @@ fn resolve_point(
     derived: &[(DerivedSpec, usize)],
     index: u64,
     varied: Vec<AxisValue>,
+    budget: &Budget,
 ) -> Result<PlannedRun> {
     let mut value = base_json.clone();
     for (a, v) in axes.iter().zip(&varied) {
@@ -930,7 +1016,10 @@ fn resolve_point(
         Error::Parse { path, reason, .. } => refuse(&path, format!("`{path}`"), reason),
         other => other,
     })?;
-    params.validate().map_err(|e| match e {
+    let checked = params
+        .validate()
+        .and_then(|()| crate::budget::check(&params, budget).map(drop));
+    checked.map_err(|e| match e {
         Error::Invalid {
             path,
             value,

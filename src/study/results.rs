@@ -70,13 +70,28 @@ fn lock_path(dir: &Path, shard: Option<Shard>) -> PathBuf {
 /// pid and host; a holder on this host is alive while its pid is, one on another host while
 /// it refreshes the file within [`LOCK_LEASE`]. Also the lock of a dataset directory
 /// ([`crate::dataset`]).
-pub(crate) struct Lock {
+///
+/// Taken atomically, also on NFS: the holder's record is written to a file of a unique name,
+/// hard-linked to the lock's name (which fails when the lock exists), and the link count of the
+/// unique file decides (2 = this process won, whatever the reply to the link said). The lock's
+/// name is never opened or written through, so a symbolic link planted there cannot redirect a
+/// write; it is refused. The holder keeps its file open and refreshes the lease through that
+/// handle.
+pub struct Lock {
     path: PathBuf,
+    file: std::fs::File,
     refreshed: std::time::Instant,
 }
 
-/// Who holds a lock, if a live process does: `pid <pid> on <host>`.
+/// Who holds a lock, if a live process does: `pid <pid> on <host>`. A holder on another host
+/// is live while the lock's modification time is less than [`LOCK_LEASE`] old; a time up to
+/// [`LOCK_LEASE`] in the future (the holder's clock ahead of ours) counts as fresh, a time
+/// further ahead as stale, so that a skewed clock cannot block the directory forever.
 pub fn lock_holder(path: &Path) -> Option<String> {
+    let meta = std::fs::symlink_metadata(path).ok()?;
+    if !meta.is_file() {
+        return None;
+    }
     let text = std::fs::read_to_string(path).ok()?;
     let mut words = text.split_whitespace();
     let pid = words.next().unwrap_or_default().to_string();
@@ -85,56 +100,160 @@ pub fn lock_holder(path: &Path) -> Option<String> {
     let alive = match &host {
         None => pid != std::process::id().to_string() && process_alive(&pid),
         Some(h) if *h == here => pid != std::process::id().to_string() && process_alive(&pid),
-        Some(_) => std::fs::metadata(path)
-            .and_then(|m| m.modified())
-            .ok()
-            .and_then(|t| SystemTime::now().duration_since(t).ok())
-            .map_or(true, |age| age < LOCK_LEASE),
+        Some(_) => meta.modified().ok().is_some_and(lease_fresh),
     };
     alive.then(|| format!("pid {pid} on {}", host.unwrap_or(here)))
 }
 
+/// Whether a lease last refreshed at `refreshed` (by the holder's clock) is still live.
+fn lease_fresh(refreshed: SystemTime) -> bool {
+    match SystemTime::now().duration_since(refreshed) {
+        Ok(age) => age < LOCK_LEASE,
+        Err(ahead) => ahead.duration() <= LOCK_LEASE,
+    }
+}
+
 impl Lock {
     /// Takes `DIR/.lock` of a directory written by one process at a time (a whole-plan run, a
-    /// merge, a dataset).
-    pub(crate) fn take_dir(dir: &Path) -> Result<Lock> {
+    /// merge, a dataset); released when dropped.
+    pub fn take_dir(dir: &Path) -> Result<Lock> {
         Lock::take(lock_path(dir, None))
     }
 
     fn take(path: PathBuf) -> Result<Lock> {
-        if let Some(holder) = lock_holder(&path) {
-            return Err(Error::Store {
-                reason: format!(
-                    "another slabtrack process ({holder}) is writing here; wait for it, or \
-                     delete this lock file if that process is gone (a lock from another machine \
-                     also expires {} s after its last refresh)",
-                    LOCK_LEASE.as_secs()
-                ),
-                path,
-            });
-        }
-        let text = format!("{} {}\n", std::process::id(), store::host_name());
-        std::fs::write(&path, text).map_err(io_err(&path))?;
-        Ok(Lock {
+        use std::io::Write;
+        use std::os::unix::fs::MetadataExt;
+        static NONCE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let held = |holder: &str, path: PathBuf| Error::Store {
+            reason: format!(
+                "another slabtrack process ({holder}) is writing here; wait for it, or delete \
+                 this lock file if that process is gone (a lock from another machine also \
+                 expires {} s after its last refresh)",
+                LOCK_LEASE.as_secs()
+            ),
             path,
-            refreshed: std::time::Instant::now(),
+        };
+        let record = format!("{} {}\n", std::process::id(), store::host_name());
+        for _ in 0..8 {
+            let n = NONCE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let unique = path.with_file_name(format!(
+                ".lock-{}-{}-{n}",
+                store::host_name(),
+                std::process::id()
+            ));
+            let mut file = std::fs::File::options()
+                .read(true)
+                .write(true)
+                .create_new(true)
+                .open(&unique)
+                .map_err(io_err(&unique))?;
+            let written = file
+                .write_all(record.as_bytes())
+                .and_then(|()| file.sync_all());
+            if let Err(source) = written {
+                let _ = std::fs::remove_file(&unique);
+                return Err(Error::Io {
+                    path: unique,
+                    source,
+                });
+            }
+            let linked = std::fs::hard_link(&unique, &path);
+            let mut won = file.metadata().is_ok_and(|m| m.nlink() == 2);
+            if !won {
+                if let Err(e) = &linked {
+                    // A file system without hard links: an exclusive create instead.
+                    if e.kind() != std::io::ErrorKind::AlreadyExists
+                        && std::fs::symlink_metadata(&path).is_err()
+                    {
+                        if let Ok(mut own) = std::fs::File::options()
+                            .write(true)
+                            .create_new(true)
+                            .open(&path)
+                        {
+                            let _ = own.write_all(record.as_bytes());
+                            let _ = std::fs::remove_file(&unique);
+                            return Ok(Lock {
+                                path,
+                                file: own,
+                                refreshed: std::time::Instant::now(),
+                            });
+                        }
+                    }
+                }
+            }
+            let _ = std::fs::remove_file(&unique);
+            if won {
+                won = std::fs::symlink_metadata(&path)
+                    .is_ok_and(|m| file.metadata().is_ok_and(|f| f.ino() == m.ino()));
+            }
+            if won {
+                let _ = store::sync_dir(path.parent().unwrap_or(Path::new(".")));
+                return Ok(Lock {
+                    path,
+                    file,
+                    refreshed: std::time::Instant::now(),
+                });
+            }
+            match std::fs::symlink_metadata(&path) {
+                Err(_) => continue, // released in the meantime: try again
+                Ok(m) if !m.is_file() => {
+                    return Err(Error::Store {
+                        path,
+                        reason: "is not a regular file (a symbolic link or a folder); slabtrack \
+                                 never writes through it: remove it and start again"
+                            .into(),
+                    })
+                }
+                Ok(_) => {}
+            }
+            if let Some(holder) = lock_holder(&path) {
+                return Err(held(&holder, path));
+            }
+            // A stale lock: move it aside under a unique name (one process succeeds), check
+            // that what was moved is still stale, and try again.
+            let aside = path.with_file_name(format!(
+                ".lock-stale-{}-{}-{n}",
+                store::host_name(),
+                std::process::id()
+            ));
+            if std::fs::rename(&path, &aside).is_ok() {
+                if let Some(holder) = lock_holder(&aside) {
+                    // Another process took the lock between our look and the move: give it
+                    // back.
+                    let _ = std::fs::hard_link(&aside, &path);
+                    let _ = std::fs::remove_file(&aside);
+                    return Err(held(&holder, path));
+                }
+                let _ = std::fs::remove_file(&aside);
+            }
+        }
+        Err(Error::Store {
+            reason: "the lock changed hands repeatedly while slabtrack tried to take it; \
+                     another process is starting here: wait for it and try again"
+                .into(),
+            path,
         })
     }
 
-    /// Refreshes the lock's modification time if [`LOCK_REFRESH`] has passed.
+    /// Refreshes the lock's modification time if [`LOCK_REFRESH`] has passed (through the
+    /// holder's open file, never through the lock's name).
     pub(crate) fn refresh(&mut self) {
         if self.refreshed.elapsed() >= LOCK_REFRESH {
-            if let Ok(f) = std::fs::File::options().append(true).open(&self.path) {
-                let _ = f.set_modified(SystemTime::now());
-            }
+            let _ = self.file.set_modified(SystemTime::now());
             self.refreshed = std::time::Instant::now();
         }
     }
 }
 
 impl Drop for Lock {
+    /// Removes the lock if its name still refers to this holder's file.
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
+        use std::os::unix::fs::MetadataExt;
+        let mine = self.file.metadata().map(|m| m.ino()).ok();
+        let there = std::fs::symlink_metadata(&self.path).map(|m| m.ino()).ok();
+        if mine.is_some() && mine == there {
+            let _ = std::fs::remove_file(&self.path);
+        }
     }
 }
 
@@ -322,7 +441,7 @@ pub(super) fn claim(plan: &Plan, dir: &Path, shard: Option<Shard>) -> Result<Loc
                         reason: format!(
                             "shard {s} is running ({holder}); wait until every shard has \
                              finished (`slabtrack status {}`)",
-                            dir.display()
+                            super::slurm::shell_word(&dir.display().to_string())
                         ),
                     });
                 }
@@ -359,7 +478,7 @@ pub(super) fn prepare_split(dir: &Path, count: usize) -> Result<()> {
                 "holds shards of a split into {n}; this is a split into {count}. Finish that \
                  split (shards K/{n}) and `slabtrack merge {}` first, or use another --out \
                  directory",
-                dir.display()
+                super::slurm::shell_word(&dir.display().to_string())
             ),
         }),
         _ => Ok(()),
@@ -578,12 +697,16 @@ impl<'a> Store<'a> {
             .collect()
     }
 
-    /// Removes temporary files left in this scope's parts by a killed process (call with the
-    /// scope's lock held: never counted, they are garbage).
+    /// Removes temporary files a killed process left in this scope's parts and beside its
+    /// compacted file (a compaction cut short by a full disk); call with the scope's lock held:
+    /// they are never counted, they are garbage.
     pub(crate) fn remove_temporaries(&self) {
-        if let Ok(entries) = std::fs::read_dir(self.own.join("parts")) {
+        store::remove_temporaries(&self.own.join("parts"), false);
+        if let Ok(entries) = std::fs::read_dir(&self.own) {
+            let prefix = format!("{}.tmp-", self.compacted);
             for entry in entries.flatten() {
-                if entry.file_name().to_string_lossy().contains(".tmp-") {
+                let name = entry.file_name();
+                if name.to_string_lossy().starts_with(&prefix) && store::is_temporary(&name) {
                     let _ = std::fs::remove_file(entry.path());
                 }
             }

@@ -530,6 +530,13 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
             unit: unit_of_path(name),
         });
     }
+    if axes.first().is_some_and(|a| a.values.is_empty()) {
+        return Err(r.at(
+            "(rows)",
+            "the file has no points (zero rows); write at least one row, e.g. with `slabtrack \
+             sample`",
+        ));
+    }
     let present: Vec<&str> = DESIGN_COLUMNS
         .iter()
         .copied()

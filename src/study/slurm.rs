@@ -111,6 +111,37 @@ fn sh_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
 }
 
+/// `text` as one word a POSIX shell reads back unchanged: as it is when it holds only
+/// characters no shell treats specially, else single-quoted. For the commands printed for the
+/// user to paste.
+pub fn shell_word(s: &str) -> String {
+    let safe = !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./:=@%+,".contains(c));
+    if safe {
+        s.to_string()
+    } else {
+        sh_quote(s)
+    }
+}
+
+/// Refuses text that goes into a script with a control character (a line break would start a
+/// new command line, or end the `#SBATCH` block).
+fn check_printable(what: &str, text: &str) -> Result<()> {
+    match text.chars().find(|c| c.is_control()) {
+        None => Ok(()),
+        Some(c) => Err(refuse(
+            what,
+            &text.escape_debug().to_string(),
+            &format!(
+                "contains the control character {:?}; names and paths written into an sbatch \
+                 script must not (rename it)",
+                c
+            ),
+        )),
+    }
+}
+
 fn plain(s: &str) -> String {
     s.chars()
         .map(|c| {
@@ -123,8 +154,10 @@ fn plain(s: &str) -> String {
         .collect()
 }
 
-/// The text of the array script for `plan` into the (absolute) results directory `dir`.
-pub fn sbatch_script(plan: &Plan, dir: &Path, o: &SbatchOptions) -> Result<String> {
+/// The text of the array script for `plan` into the (absolute) results directory `dir`, to be
+/// written to `script` (named in its comments). Every name and path in it is checked for
+/// control characters and shell-quoted where it is substituted.
+pub fn sbatch_script(plan: &Plan, dir: &Path, script: &Path, o: &SbatchOptions) -> Result<String> {
     check_time(&o.time)?;
     check_mem(&o.mem)?;
     if let Some(p) = &o.partition {
@@ -138,21 +171,25 @@ pub fn sbatch_script(plan: &Plan, dir: &Path, o: &SbatchOptions) -> Result<Strin
     }
     let split = Split::new(plan, o.shards)?;
     let text = |p: &Path| p.display().to_string();
-    for p in [dir, &o.program, &o.study]
-        .into_iter()
-        .chain(o.points.as_deref())
+    check_printable("name", &plan.study.name)?;
+    for (what, p) in [
+        ("--out", dir),
+        ("program", &o.program),
+        ("study", &o.study),
+        ("--script", script),
+    ]
+    .into_iter()
+    .chain(o.points.as_deref().map(|p| ("--points", p)))
     {
-        if text(p).contains(['\n', '\r']) {
-            return Err(refuse("path", &text(p), "a path with a line break"));
-        }
+        check_printable(what, &text(p))?;
     }
     let logs = dir.join("slurm").join("logs");
-    if text(&logs).contains(char::is_whitespace) {
+    if text(&logs).contains(|c: char| c.is_whitespace() || "'\"\\".contains(c)) {
         return Err(refuse(
             "--out",
             &text(dir),
-            "sbatch cannot write its logs under a path with spaces; choose a directory \
-             without spaces",
+            "sbatch cannot write its logs under a path with spaces or quotes; choose a \
+             directory without them",
         ));
     }
     let n = o.shards;
@@ -164,19 +201,21 @@ pub fn sbatch_script(plan: &Plan, dir: &Path, o: &SbatchOptions) -> Result<Strin
         format!("{min} to {max}")
     };
     s += &format!(
-        "# Written by `slabtrack slurm` (engine {ENGINE_VERSION}): study '{}', {} runs in {n} \
+        "# Written by `slabtrack slurm` (engine {ENGINE_VERSION}): study {}, {} runs in {n} \
          shards of {each} runs.\n",
-        plan.study.name,
+        sh_quote(&plan.study.name),
         plan.runs.len()
     );
+    let script_word = shell_word(&text(script));
+    let dir_word = shell_word(&text(dir));
     s += &format!(
-        "# Submit: sbatch {0}\n# Progress: slabtrack status {1}\n# Merge when complete: \
-         slabtrack merge {1}\n",
-        "THIS_FILE",
-        dir.display()
+        "# Submit: sbatch {script_word}\n# Progress: slabtrack status {dir_word}\n# Merge when \
+         complete: slabtrack merge {dir_word}\n"
     );
-    s += "# Rerun some shards: sbatch --array=1,4 THIS_FILE (arguments after the file go to \
-          `slabtrack run`, e.g. --retry-failed)\n";
+    s += &format!(
+        "# Rerun some shards: sbatch --array=1,4 {script_word} (arguments after the file go to \
+         `slabtrack run`, e.g. --retry-failed)\n"
+    );
     s += &format!(
         "#SBATCH --job-name={}\n",
         plain(&format!("slabtrack-{}", plan.study.name))
@@ -238,7 +277,13 @@ fn shard_sizes(split: &Split) -> (usize, usize) {
 pub fn write_sbatch(plan: &Plan, dir: &Path, o: &SbatchOptions) -> Result<Sbatch> {
     let split = Split::new(plan, o.shards)?;
     let dir = std::path::absolute(dir).map_err(io_err(dir))?;
-    let mut text = sbatch_script(plan, &dir, o)?;
+    let path = match &o.script {
+        Some(p) => p.clone(),
+        None => dir
+            .join("slurm")
+            .join(format!("{}.sbatch", plain(&plan.study.name))),
+    };
+    let text = sbatch_script(plan, &dir, &path, o)?;
     std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
     let logs = dir.join("slurm").join("logs");
     check_manifest(plan, &dir)?;
@@ -248,13 +293,6 @@ pub fn write_sbatch(plan: &Plan, dir: &Path, o: &SbatchOptions) -> Result<Sbatch
         std::fs::create_dir_all(&d).map_err(io_err(&d))?;
     }
     std::fs::create_dir_all(&logs).map_err(io_err(&logs))?;
-    let path = match &o.script {
-        Some(p) => p.clone(),
-        None => dir
-            .join("slurm")
-            .join(format!("{}.sbatch", plain(&plan.study.name))),
-    };
-    text = text.replace("THIS_FILE", &path.display().to_string());
     store::write_text_atomic(&path, &text)?;
     Ok(Sbatch {
         path,

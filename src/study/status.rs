@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use super::plan::Plan;
 use super::results::{self, claim, lock_holder, read_plan, Store};
 use super::shard::Shard;
+use super::slurm::shell_word;
 use super::table::Status;
 use crate::error::{Error, Result};
 
@@ -82,11 +83,11 @@ impl CampaignStatus {
     fn run_command(&self, shard: Option<Shard>, extra: &str) -> String {
         let mut cmd = format!(
             "slabtrack run {} --out {}",
-            self.study_file,
-            self.dir.display()
+            shell_word(&self.study_file),
+            shell_word(&self.dir.display().to_string())
         );
         if let Some(p) = &self.points_file {
-            cmd += &format!(" --points {p}");
+            cmd += &format!(" --points {}", shell_word(p));
         }
         if let Some(s) = shard {
             cmd += &format!(" --shard {s}");
@@ -109,7 +110,7 @@ impl CampaignStatus {
                 *out += &format!(
                     "  sbatch --array={} {}{extra}\n",
                     array_list(shards),
-                    script.display()
+                    shell_word(&script.display().to_string())
                 );
                 *out += "  or on any machine sharing the directory:\n";
             }
@@ -142,7 +143,7 @@ impl CampaignStatus {
             out += &format!(
                 "every run has a row; merge them into {}:\n  slabtrack merge {}\n",
                 self.dir.join("metrics.parquet").display(),
-                self.dir.display()
+                shell_word(&self.dir.display().to_string())
             );
         }
         if self.failed > 0 {

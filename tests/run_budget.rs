@@ -1,0 +1,267 @@
+//! The resource estimate of a run counts exactly the coordinates, mortar points, fasteners,
+//! steps and channels the engine assembles and records, and a run over its budget is refused
+//! when its parameters are validated — by `plan`, `simulate`, `run` and `dataset`, before any
+//! allocation could abort the process — with a message naming the field and the flag.
+
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::{json, Value};
+use slabtrack::budget::{Budget, Estimate};
+use slabtrack::params::{Auto, Load, MortarModel};
+use slabtrack::solve::{prepare, Observe};
+use slabtrack::study::{Plan, PlanOptions, Study};
+use slabtrack::{Error, RunParams};
+
+const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
+
+/// A small run (30 m track, few modes) the cases vary.
+fn small() -> RunParams {
+    let mut p = RunParams::preset("paper").unwrap();
+    p.track.length_m = 30.0;
+    p.irregularity.source = slabtrack::params::IrregularitySource::None;
+    p.run.end_front_wheel_m = 26.0;
+    p.run.window_front_wheel_m = [24.0, 26.0];
+    p.run.start_rear_wheel_m = 4.0;
+    p.run.modes.rail = Auto::Value(30);
+    p.run.modes.slab = Auto::Value(4);
+    p.run.modes.support = Auto::Value(20);
+    p
+}
+
+#[test]
+fn estimate_counts_what_the_engine_assembles_and_records() {
+    let mut cases: Vec<(&str, RunParams)> = vec![("small", small())];
+    let mut cut = small();
+    cut.track.length_m = 31.7; // a last slab cut to 5.9 m, with fewer modes
+    cut.run.observe_at_m = Some(vec![10.0, 15.0, 20.0]);
+    cases.push(("cut slab, 3 points", cut));
+    let mut auto = small();
+    auto.run.modes.rail = Auto::Auto;
+    auto.run.modes.slab = Auto::Auto;
+    auto.run.modes.support = Auto::Auto;
+    auto.run.modes.auto_cutoff_hz = 1500.0;
+    cases.push(("auto modes", auto));
+    let mut unit = small();
+    unit.track.mortar.unit_length_m = Auto::Value(0.07);
+    unit.run.speed_kmh = 200.0;
+    cases.push(("fixed unit length", unit));
+    let mut rigid = small();
+    rigid.track.mortar.model = MortarModel::Traditional;
+    cases.push(("traditional", rigid));
+    let mut force = small();
+    force.load = Load::MovingForce { force_n: 1e5 };
+    cases.push(("moving force", force));
+    let mut cars = small();
+    cars.track.length_m = 80.0;
+    cars.vehicle.cars = 2;
+    cars.run.end_front_wheel_m = 75.0;
+    cars.run.window_front_wheel_m = [60.0, 75.0];
+    cases.push(("two cars", cars));
+    for (what, p) in cases {
+        p.validate().unwrap();
+        let e = Estimate::of(&p);
+        let prepared = prepare(&p).unwrap();
+        let track = &prepared.track;
+        assert_eq!(e.track_dof, track.dof() as f64, "{what}: track coordinates");
+        let vehicle = prepared.vehicle.as_ref().map_or(0, |v| v.dof());
+        assert_eq!(e.vehicle_dof, vehicle as f64, "{what}: vehicle coordinates");
+        let points: usize = track.mortar_points.iter().map(Vec::len).sum();
+        assert_eq!(e.mortar_points, points as f64, "{what}: mortar points");
+        assert_eq!(
+            e.fasteners,
+            track.fasteners.len() as f64,
+            "{what}: fasteners"
+        );
+        assert_eq!(e.steps, prepared.n_steps as f64, "{what}: steps");
+        let out = prepared.run_observing(Observe::default()).unwrap();
+        let h = &out.histories;
+        assert_eq!(e.channels, h.channels.len() as f64, "{what}: channels");
+        assert_eq!(
+            e.histories_bytes,
+            (8 * h.time_s.len() * (h.channels.len() + 2)) as f64,
+            "{what}: recorded bytes"
+        );
+    }
+}
+
+#[test]
+fn auto_time_step_estimate_is_an_upper_bound_of_the_engines_choice() {
+    // The system's highest frequency is at least that of the highest rail mode (a Rayleigh
+    // quotient), so dt_safety·2/ω_rail bounds the step the engine picks.
+    for speed in [150.0, 300.0] {
+        let mut p = small();
+        p.run.dt_s = Auto::Auto;
+        p.run.speed_kmh = speed;
+        let e = Estimate::of(&p);
+        let prepared = prepare(&p).unwrap();
+        assert!(
+            prepared.dt_s <= e.dt_s,
+            "{speed} km/h: engine {} s, estimate {} s",
+            prepared.dt_s,
+            e.dt_s
+        );
+        assert!(e.steps <= prepared.n_steps as f64);
+    }
+}
+
+#[test]
+fn paper_baseline_fits_the_default_budget_with_room() {
+    let p = RunParams::preset("paper").unwrap();
+    let e = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap();
+    // 100× headroom on both, so that ordinary studies never meet the budget.
+    assert!(e.bytes * 100.0 < Budget::DEFAULT.bytes, "{e:?}");
+    assert!(e.work * 100.0 < Budget::DEFAULT.work, "{e:?}");
+}
+
+/// The error of validating `p` (which must fail).
+fn refused(p: &RunParams) -> (String, String) {
+    match p.validate() {
+        Err(Error::Invalid { path, reason, .. }) => (path, reason),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+}
+
+#[test]
+fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
+    let paper = || RunParams::preset("paper").unwrap();
+    let mut cases: Vec<(&str, RunParams, &str)> = Vec::new();
+    let mut p = paper();
+    p.run.dt_s = Auto::Value(1e-30); // used to panic: capacity overflow in the mortar
+    cases.push(("dt 1e-30", p, "run.dt_s"));
+    let mut p = paper();
+    p.track.length_m = 1e6; // used to abort: terabytes of dense matrices
+    cases.push(("track 1e6 m", p, "track.length_m"));
+    let mut p = paper();
+    p.run.modes.rail = Auto::Auto;
+    p.run.modes.auto_cutoff_hz = 1e12;
+    cases.push(("auto cutoff 1e12 Hz", p, "run.modes"));
+    let mut p = paper();
+    p.track.mortar.unit_length_m = Auto::Value(1e-12);
+    cases.push(("unit length 1e-12 m", p, "track.mortar.unit_length_m"));
+    let mut p = paper();
+    p.track.mortar.unit_length_m = Auto::Value(1e-7);
+    cases.push(("unit length 1e-7 m", p, "track.mortar.unit_length_m"));
+    let mut p = paper();
+    p.run.dt_s = Auto::Value(1e-9);
+    cases.push(("dt 1e-9 s", p, "run.dt_s"));
+    for (what, p, field) in cases {
+        let (path, reason) = refused(&p);
+        assert_eq!(path, field, "{what}: {reason}");
+        assert!(reason.contains("no run may exceed it"), "{what}: {reason}");
+        assert!(reason.len() < 400, "{what}: a short message: {reason}");
+    }
+    // Below the hard limit but above the default: refused at plan time unless --allow-large.
+    let mut p = small();
+    p.run.observe_at_m = Some((1..=20_000).map(|i| i as f64 * 1e-3 + 5.0).collect());
+    p.validate().unwrap();
+    let err = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap_err();
+    let Error::Invalid { path, reason, .. } = err else {
+        panic!("{err:?}")
+    };
+    assert_eq!(path, "run.observe_at_m");
+    assert!(reason.contains("--allow-large"), "{reason}");
+    slabtrack::budget::check(&p, &Budget::HARD).unwrap();
+}
+
+fn study_file(dir: &Path, study: &Value) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("study.json");
+    std::fs::write(&path, study.to_string()).unwrap();
+    path
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("budget-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn a_study_point_over_budget_is_refused_at_plan_time_not_by_aborting_the_campaign() {
+    // One point of unit length 1e-12 m used to abort the process on every resume, so the
+    // campaign could never finish (0 of 100 rows).
+    let dir = scratch("axis");
+    let study = json!({
+        "name": "budget",
+        "base": { "track": { "length_m": 30 }, "irregularity": { "source": "none" },
+                  "run": { "end_front_wheel_m": 26, "window_front_wheel_m": [22, 26],
+                           "modes": { "rail": 30, "slab": 4, "support": 20 } } },
+        "axes": [{ "path": "track.mortar.unit_length_m", "values": [0.1, 1e-12] }]
+    });
+    let path = study_file(&dir, &study);
+    let s = Study::from_file(&path).unwrap();
+    let err = Plan::new(s, "study.json", PlanOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("axis 'track.mortar.unit_length_m' value 1e-12"),
+        "{err}"
+    );
+    for cmd in ["plan", "run"] {
+        let mut c = Command::new(BIN);
+        c.arg(cmd).arg(&path);
+        if cmd == "run" {
+            c.arg("--out").arg(dir.join("out"));
+        }
+        let o = c.output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{cmd}: {stderr}");
+        assert!(stderr.contains("track.mortar.unit_length_m"), "{stderr}");
+        assert!(stderr.contains("memory"), "{stderr}");
+    }
+    assert!(!dir.join("out").exists(), "refused before writing anything");
+}
+
+#[test]
+fn simulate_refuses_above_the_default_budget_and_names_the_flag() {
+    let dir = scratch("simulate");
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = dir.join("run.json");
+    let mut points: Vec<f64> = (1..=20_000).map(|i| i as f64 * 1e-3 + 5.0).collect();
+    points.sort_by(f64::total_cmp);
+    let text = json!({
+        "track": { "length_m": 30 }, "irregularity": { "source": "none" },
+        "run": { "end_front_wheel_m": 26, "window_front_wheel_m": [22, 26],
+                 "modes": { "rail": 30, "slab": 4, "support": 20 }, "observe_at_m": points }
+    });
+    std::fs::write(&run, text.to_string()).unwrap();
+    let o = Command::new(BIN)
+        .arg("simulate")
+        .arg(&run)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("run.json: run refused"), "{stderr}");
+    assert!(stderr.contains("run.observe_at_m"), "{stderr}");
+    assert!(stderr.contains("--allow-large"), "{stderr}");
+    assert!(!dir.join("out").exists());
+}
+
+#[test]
+fn plan_prints_the_largest_run_and_the_histories_size() {
+    let dir = scratch("summary");
+    let study = json!({
+        "name": "summary",
+        "base": { "track": { "length_m": 30 }, "irregularity": { "source": "none" },
+                  "run": { "end_front_wheel_m": 26, "window_front_wheel_m": [22, 26],
+                           "modes": { "rail": 30, "slab": 4, "support": 20 } } },
+        "axes": [{ "path": "run.speed_kmh", "values": [200, 300] }]
+    });
+    let path = study_file(&dir, &study);
+    let plan = Plan::from_file(&path, PlanOptions::default()).unwrap();
+    let res = plan.resources();
+    let sum: f64 = plan
+        .runs
+        .iter()
+        .map(|r| Estimate::of(&r.params).histories_bytes)
+        .sum();
+    assert_eq!(res.histories_bytes, sum);
+    let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("largest run: about"), "{stdout}");
+    assert!(stdout.contains("--histories would write about"), "{stdout}");
+}
