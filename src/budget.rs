@@ -11,7 +11,8 @@
 //! matrices and their working copies (`n²` each for `n` generalised coordinates), the mortar
 //! points with their slab mode values, and the recorded histories (`steps + 1` samples of every
 //! channel plus time and position). Its work is the static solve (`n³/3`) plus, per step, one
-//! pass over the coordinates, mortar points and fasteners.
+//! pass over the coordinates, the mortar points (times the slab modes), the fasteners and the
+//! observation points (times the modes they read).
 
 use std::f64::consts::PI;
 use std::fmt;
@@ -213,7 +214,9 @@ impl Estimate {
             + 8.0 * mortar_points * (4.0 + nms)
             + 16.0 * fasteners
             + histories_bytes;
-        let work = n * n * n / 3.0 + steps * (n + mortar_points * nms + fasteners + channels);
+        // Each observation point reads the rail, slab and support mode values twice a step.
+        let probes = 2.0 * points * (nm + nms + nmss);
+        let work = n * n * n / 3.0 + steps * (n + mortar_points * nms + fasteners + probes);
         Estimate {
             track_dof,
             vehicle_dof,

@@ -239,3 +239,142 @@ fn cli_simulate_refuses_bad_run_files_with_exit_code_2() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+#[test]
+fn absurd_values_are_refused_with_short_messages() {
+    let cases = [
+        // Used to pass `plan` and fail every run with a 300-digit message.
+        (
+            "speed 1e308",
+            r#"{"run": {"speed_kmh": 1e308}}"#,
+            "run.speed_kmh",
+            "at most 1000",
+        ),
+        // A 10 µm metrics window was accepted.
+        (
+            "10 µm window",
+            r#"{"run": {"window_front_wheel_m": [24.0, 24.00001]}}"#,
+            "run.window_front_wheel_m",
+            "shorter than one fastener spacing",
+        ),
+        // A fade-in of 1e9 s never applies the irregularity.
+        (
+            "fade-in 1e9 s",
+            r#"{"irregularity": {"source": "german_low"}, "run": {"fade_in_s": 1e9}}"#,
+            "run.fade_in_s",
+            "longer than the whole run",
+        ),
+        // Used to reach the assembly and be reported as "give … a stiffness above zero".
+        (
+            "fastener 1e300 N/m",
+            r#"{"track": {"fastener": {"stiffness_n_per_m": 1e300}}}"#,
+            "track.fastener.stiffness_n_per_m",
+            "far outside physical values",
+        ),
+    ];
+    for (what, patch, path, why) in cases {
+        let e = refuse(&small_with(patch));
+        let msg = e.to_string();
+        assert!(msg.contains(path) && msg.contains(why), "{what}: {msg}");
+        assert!(msg.len() < 300, "{what}: {} characters: {msg}", msg.len());
+        assert!(
+            !msg.contains("000000000000"),
+            "{what}: a number in full: {msg}"
+        );
+    }
+}
+
+#[test]
+fn irregularity_csv_errors_quote_a_short_escaped_excerpt_and_endless_files_are_refused() {
+    let dir = temp_dir("csv");
+    let secret = format!("root:x:0:0:{}:/root:/bin/bash\u{1b}[2J", "s".repeat(200));
+    let file = dir.join("profile.csv");
+    std::fs::write(&file, format!("x_m,z_m\n0,0\n{secret}\n")).unwrap();
+    let run = |path: &std::path::Path| {
+        let text = small_with(&format!(
+            r#"{{"irregularity": {{"source": "csv", "csv_path": {:?}}}, "run": {{"fade_in_s": 0.01}}}}"#,
+            path.display().to_string()
+        ));
+        refuse(&text).to_string()
+    };
+    let msg = run(&file);
+    assert!(
+        msg.contains("line 3") && msg.contains("`root:x:0:0:"),
+        "{msg}"
+    );
+    assert!(
+        !msg.contains("/bin/bash"),
+        "the whole line was quoted: {msg}"
+    );
+    assert!(
+        !msg.contains('\u{1b}'),
+        "a control character was echoed: {msg}"
+    );
+    assert!(msg.len() < 200, "{msg}");
+    // /dev/zero used to be read until the memory was gone.
+    let msg = run(std::path::Path::new("/dev/zero"));
+    assert!(
+        msg.contains("/dev/zero") && msg.contains("larger than"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn writing_into_a_missing_folder_names_the_folder_not_the_temporary_file() {
+    let dir = temp_dir("missing-folder");
+    let study = dir.join("sobol.json");
+    std::fs::write(
+        &study,
+        r#"{"name": "s", "base": {"irregularity": {"source": "none"}},
+            "sampling": {"method": "sobol", "samples": 4},
+            "parameters": [{"path": "run.speed_kmh", "distribution": "uniform",
+                            "low": 200, "high": 300}]}"#,
+    )
+    .unwrap();
+    let missing = dir.join("no-such-folder");
+    let out = Command::new(env!("CARGO_BIN_EXE_slabtrack"))
+        .arg("sample")
+        .arg(&study)
+        .arg("--out")
+        .arg(missing.join("points.parquet"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}: the folder does not exist", missing.display())),
+        "{stderr}"
+    );
+    assert!(!stderr.contains(".tmp-"), "{stderr}");
+    // An empty points file is refused instead of giving an empty table with exit 0.
+    let points = dir.join("points.parquet");
+    let ok = Command::new(env!("CARGO_BIN_EXE_slabtrack"))
+        .arg("sample")
+        .arg(&study)
+        .arg("--out")
+        .arg(&points)
+        .output()
+        .unwrap();
+    assert!(ok.status.success());
+    let batches = slabtrack::store::read_parquet(&points).unwrap();
+    let empty = batches[0].slice(0, 0);
+    let empty_file = dir.join("empty.parquet");
+    slabtrack::store::write_parquet_atomic(&empty_file, empty.schema(), &[empty]).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_slabtrack"))
+        .arg("run")
+        .arg(&study)
+        .arg("--points")
+        .arg(&empty_file)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("empty.parquet") && stderr.contains("no points"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

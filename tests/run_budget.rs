@@ -152,8 +152,8 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
         assert!(reason.len() < 400, "{what}: a short message: {reason}");
     }
     // Below the hard limit but above the default: refused at plan time unless --allow-large.
-    let mut p = small();
-    p.run.observe_at_m = Some((1..=20_000).map(|i| i as f64 * 1e-3 + 5.0).collect());
+    let mut p = RunParams::preset("paper").unwrap();
+    p.run.observe_at_m = Some(many_points());
     p.validate().unwrap();
     let err = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap_err();
     let Error::Invalid { path, reason, .. } = err else {
@@ -162,6 +162,11 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
     assert_eq!(path, "run.observe_at_m");
     assert!(reason.contains("--allow-large"), "{reason}");
     slabtrack::budget::check(&p, &Budget::HARD).unwrap();
+}
+
+/// 200 000 observation points inside the paper's 100 m track: about 57 GB of histories.
+fn many_points() -> Vec<f64> {
+    (1..=200_000).map(|i| i as f64 * 4e-4 + 5.0).collect()
 }
 
 fn study_file(dir: &Path, study: &Value) -> std::path::PathBuf {
@@ -218,13 +223,8 @@ fn simulate_refuses_above_the_default_budget_and_names_the_flag() {
     let dir = scratch("simulate");
     std::fs::create_dir_all(&dir).unwrap();
     let run = dir.join("run.json");
-    let mut points: Vec<f64> = (1..=20_000).map(|i| i as f64 * 1e-3 + 5.0).collect();
-    points.sort_by(f64::total_cmp);
-    let text = json!({
-        "track": { "length_m": 30 }, "irregularity": { "source": "none" },
-        "run": { "end_front_wheel_m": 26, "window_front_wheel_m": [22, 26],
-                 "modes": { "rail": 30, "slab": 4, "support": 20 }, "observe_at_m": points }
-    });
+    // Under a 4 GB memory limit this run used to abort the process.
+    let text = json!({ "run": { "observe_at_m": many_points() } });
     std::fs::write(&run, text.to_string()).unwrap();
     let o = Command::new(BIN)
         .arg("simulate")

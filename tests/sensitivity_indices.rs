@@ -246,3 +246,21 @@ fn incomplete_groups_are_dropped_and_reported_never_silently() {
         (5, 1, 1)
     );
 }
+
+#[test]
+fn a_huge_bootstrap_is_refused_before_allocating() {
+    // `analyze --bootstrap 1000000000000` used to abort on a failed allocation.
+    let d = design(Method::Saltelli, 16, &[(0.0, 1.0); 2]);
+    let obs = observe(&d, |x| x[0] + x[1], |_| false);
+    let boot = Bootstrap {
+        resamples: 1_000_000_000_000,
+        ..Bootstrap::default()
+    };
+    let e = analyze(&d, &obs, "lin", &boot, "m.parquet")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("--bootstrap") && e.contains("at most 1000000"),
+        "{e}"
+    );
+}
