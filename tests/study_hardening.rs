@@ -272,14 +272,14 @@ fn resume_removes_the_temporaries_a_killed_process_left() {
 
 #[test]
 fn a_failed_parquet_write_leaves_no_temporary_behind() {
-    use arrow::array::{Float64Array, RecordBatch};
+    use arrow::array::{RecordBatch, StringArray};
     use arrow::datatypes::{DataType, Field, Schema};
     use std::sync::Arc;
     let dir = scratch("failed-write");
     let path = dir.join("metrics.parquet");
     let schema = Arc::new(Schema::new(vec![Field::new("a", DataType::Float64, false)]));
-    let other = Arc::new(Schema::new(vec![Field::new("b", DataType::Float64, false)]));
-    let batch = RecordBatch::try_new(other, vec![Arc::new(Float64Array::from(vec![1.0]))]).unwrap();
+    let other = Arc::new(Schema::new(vec![Field::new("a", DataType::Utf8, false)]));
+    let batch = RecordBatch::try_new(other, vec![Arc::new(StringArray::from(vec!["x"]))]).unwrap();
     // A batch that does not match the schema fails inside the writer, as a full disk would.
     assert!(slabtrack::store::write_parquet_atomic(&path, schema, &[batch]).is_err());
     assert!(!path.exists());
