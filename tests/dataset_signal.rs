@@ -8,7 +8,9 @@ use std::f64::consts::PI;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use slabtrack::dataset::features::{Extractor, Features};
-use slabtrack::dataset::signal::{gaussian, noise_seed, Chain, ANTI_ALIAS_DB, BAND_PASS_DB};
+use slabtrack::dataset::signal::{
+    gaussian, noise_seed, Chain, ChainDesign, ANTI_ALIAS_DB, BAND_PASS_DB,
+};
 use slabtrack::dataset::spec::Taper;
 
 fn sine(amp: f64, f_hz: f64, dt: f64, n: usize) -> Vec<f64> {
@@ -276,5 +278,38 @@ fn sensor_noise_has_the_stated_rms_and_comes_from_the_seed() {
         noise_seed(2, "0123456789abcdef", "wheelset2_acc"),
     ] {
         assert_ne!(gaussian(seed, 8), gaussian(other, 8));
+    }
+}
+
+#[test]
+fn the_planners_margin_equals_the_built_chains_without_building_it() {
+    // The planner refuses settings that leave no window from the design's margin; it must be
+    // the margin of the filters the run then builds.
+    let cases = [
+        (1e-4, None, None),
+        (1e-4, Some(2000.0), None),
+        (1e-4, Some(2000.0), Some((40.0, 700.0, 20.0))),
+        (5e-5, None, Some((10.0, 3000.0, 5.0))),
+        (2e-4, Some(1000.0), Some((5.0, 300.0, 1.0))),
+    ];
+    for (dt, rate, band) in cases {
+        let design = ChainDesign::new(dt, rate, band).unwrap();
+        let chain = Chain::new(dt, rate, band).unwrap();
+        assert_eq!(design.dt_s, chain.dt_s);
+        assert_eq!(
+            design.margin_s().to_bits(),
+            chain.margin_s().to_bits(),
+            "dt {dt}, rate {rate:?}, band {band:?}"
+        );
+    }
+    // The refusals are the same too.
+    for (dt, rate, band) in [
+        (1e-3, Some(2000.0), None),
+        (1e-4, Some(2000.0), Some((40.0, 990.0, 20.0))),
+    ] {
+        assert_eq!(
+            ChainDesign::new(dt, rate, band).unwrap_err(),
+            Chain::new(dt, rate, band).unwrap_err()
+        );
     }
 }

@@ -347,7 +347,7 @@ fn failed_runs_are_recorded_with_their_reason_and_the_campaign_goes_on() {
     let mut s = study(&[250.0], 1);
     s["axes"] = json!([
         { "path": "run.speed_kmh", "values": [250, 350] },
-        { "path": "run.dt_s", "values": [1e-4, 5e-3] }
+        { "path": "run.dt_s", "values": [1e-4, 4e-4] }
     ]);
     let path = write_study(&dir, "ds.json", &s);
     let out = dir.join("out");
@@ -373,7 +373,7 @@ fn failed_runs_are_recorded_with_their_reason_and_the_campaign_goes_on() {
     let reason = strings(&cols, "reason");
     let ds = plan(&path);
     for (i, run) in ds.plan.runs.iter().enumerate() {
-        let failed = i % 2 == 1; // dt = 5e-3
+        let failed = i % 2 == 1; // dt = 4e-4: above the stability limit, not above 1/2000 Hz
         assert_eq!(
             status[i].as_deref(),
             Some(if failed { "failed" } else { "ok" })
@@ -581,4 +581,63 @@ fn bad_dataset_sections_are_refused_naming_the_file_and_the_field() {
         "{err}"
     );
     assert!(!dir.join("out").exists());
+}
+
+#[test]
+fn settings_that_leave_no_window_are_refused_at_plan_time() {
+    let refuse = |edit: &dyn Fn(&mut Value)| {
+        let mut s = study(&[250.0], 1);
+        edit(&mut s);
+        DatasetPlan::from_json_str(&s.to_string(), "studies/bad.json", PlanOptions::default())
+            .unwrap_err()
+            .to_string()
+    };
+    // transition 1 Hz: the band-pass needs about 1.8 s of record at either end of a 0.8 s run;
+    // it used to yield 0 windows and exit 0 (0.001 Hz took 374 s per run).
+    for tw in [1.0, 0.001] {
+        let err =
+            refuse(&|s| s["dataset"]["measurement"]["band_pass"]["transition_hz"] = json!(tw));
+        assert!(
+            err.contains("run 0: dataset.onboard") && err.contains("no window fits"),
+            "{err}"
+        );
+        assert!(err.contains("transition_hz"), "{err}");
+    }
+    let err = refuse(&|s| {
+        s["dataset"].as_object_mut().unwrap().remove("onboard");
+        s["dataset"]["measurement"]["noise_rms"] = json!({ "slab_acc": 0.05 });
+        s["dataset"]["measurement"]["band_pass"]["transition_hz"] = json!(1.0)
+    });
+    assert!(
+        err.contains("run 0: dataset.wayside") && err.contains("no window fits"),
+        "{err}"
+    );
+    // A sample rate above the solver's (1/dt) is refused at plan time, not in every run.
+    let err = refuse(&|s| {
+        s["axes"] = json!([{ "path": "run.dt_s", "values": [1e-4, 1e-3] }]);
+    });
+    assert!(
+        err.contains("run 1: dataset.measurement") && err.contains("above the solver's rate"),
+        "{err}"
+    );
+}
+
+#[test]
+fn resume_removes_temporaries_left_in_the_hive_folders() {
+    let dir = scratch("dataset-stale-tmp");
+    let path = write_study(&dir, "ds.json", &study(&[250.0], 1));
+    let out = dir.join("out");
+    build(&path, &out, 1);
+    let before = table_files(&out);
+    // What SIGKILL leaves: zero-byte temporaries beside the tables and the ledger.
+    let file = before.keys().next().unwrap().clone();
+    let folder = out.join(file.parent().unwrap());
+    std::fs::write(folder.join("run-x.parquet.tmp-4194301"), b"").unwrap();
+    std::fs::write(out.join("wayside").join("run-y.parquet.tmp-4194302"), b"").unwrap();
+    std::fs::write(out.join("runs.parquet.tmp-4194303"), b"").unwrap();
+    let s = build(&path, &out, 1);
+    assert_eq!((s.total, s.ok), (1, 1));
+    // Only the complete tables are left, unchanged.
+    assert_eq!(table_files(&out), before);
+    assert!(!out.join("runs.parquet.tmp-4194303").exists());
 }
