@@ -9,7 +9,7 @@
 //!
 //! The estimate counts what the engine allocates: the track's dense stiffness and damping
 //! matrices and their working copies (`n²` each for `n` generalised coordinates), the mortar
-//! points with their slab mode values, and the recorded histories (`steps + 1` samples of every
+//! points with their slab mode values, a sampled irregularity's grid, and the recorded histories (`steps + 1` samples of every
 //! channel plus time and position). Its work is the static solve (`n³/3`) plus, per step, one
 //! pass over the coordinates, the mortar points (times the slab modes), the fasteners and the
 //! observation points (times the modes they read).
@@ -19,9 +19,10 @@ use std::fmt;
 
 use crate::error::{Error, Result};
 use crate::model::beam::SineModes;
+use crate::model::irregularity::SpectralSample;
 use crate::model::slab::FreeFreeModes;
 use crate::model::vehicle::DOF_PER_CAR;
-use crate::params::{Auto, Base, Load, MortarModel, RunParams};
+use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
 
 /// Dense `n × n` matrices of the track alive at once while a run is prepared (stiffness,
 /// damping, their mass-scaled copies, the static solve's factor and a spare).
@@ -93,6 +94,8 @@ pub struct Estimate {
     pub bytes: f64,
     /// Work (operations).
     pub work: f64,
+    /// Grid points of a sampled irregularity profile (0 for none or a CSV profile).
+    pub profile_points: f64,
 }
 
 /// Number of modes of the auto truncation of a slab (the engine probes the first 60).
@@ -209,10 +212,21 @@ impl Estimate {
         let vehicle_channels = if vehicle_dof > 0.0 { 4.0 } else { 0.0 };
         let channels = vehicle_channels + per_point * points;
         let histories_bytes = (steps + 1.0) * (channels + 2.0) * 8.0;
+        // A sampled irregularity: one inverse FFT of complex values on its grid, kept as reals.
+        let irr = &p.irregularity;
+        let profile_points = match irr.source {
+            IrregularitySource::GermanLow | IrregularitySource::GermanHigh => {
+                let (period, dx) =
+                    SpectralSample::grid(irr.min_wavelength_m, irr.max_wavelength_m, t.length_m);
+                period / dx
+            }
+            IrregularitySource::None | IrregularitySource::Csv => 0.0,
+        };
         let n = track_dof + vehicle_dof;
         let bytes = 8.0 * DENSE_COPIES * n * n
             + 8.0 * mortar_points * (4.0 + nms)
             + 16.0 * fasteners
+            + 24.0 * profile_points
             + histories_bytes;
         // Each observation point reads the rail, slab and support mode values twice a step.
         let probes = 2.0 * points * (nm + nms + nmss);
@@ -229,6 +243,7 @@ impl Estimate {
             histories_bytes,
             bytes,
             work,
+            profile_points,
         }
     }
 
@@ -241,8 +256,15 @@ impl Estimate {
         let n = self.track_dof + self.vehicle_dof;
         let dense = 8.0 * DENSE_COPIES * n * n;
         let mortar = 8.0 * self.mortar_points * (4.0 + self.slab_modes);
+        let profile = 24.0 * self.profile_points;
         let (path, value, advice): (&str, String, &str) =
-            if self.histories_bytes >= dense && self.histories_bytes >= mortar {
+            if profile > dense.max(mortar).max(self.histories_bytes) {
+                (
+                    "irregularity.min_wavelength_m",
+                    format!("{}", Shown(p.irregularity.min_wavelength_m)),
+                    "sample a narrower wavelength band (its grid has period/spacing points)",
+                )
+            } else if self.histories_bytes >= dense && self.histories_bytes >= mortar {
                 if self.channels > 50.0 {
                     (
                         "run.observe_at_m",

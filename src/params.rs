@@ -533,10 +533,7 @@ impl RunParams {
     /// Reads a run file: a JSON object with an optional `"preset"` (default `paper`) whose other
     /// members override the preset's fields (objects merge recursively, anything else replaces).
     pub fn from_json_file(path: &Path) -> Result<RunParams> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::store::read_text_capped(path, crate::store::MAX_INPUT_FILE_BYTES)?;
         Self::from_json_str(&text, &path.display().to_string())
     }
 
@@ -903,13 +900,15 @@ impl RunParams {
             ));
         }
         let duration_s = (r.end_front_wheel_m - front0) / r.speed_m_s();
-        if irr.source != IrregularitySource::None && r.fade_in_s > duration_s {
+        // The default fade-in is always accepted; a longer one must fit in the run.
+        let fade_max_s = duration_s.max(RunControl::default().fade_in_s);
+        if irr.source != IrregularitySource::None && r.fade_in_s > fade_max_s {
             return Err(Error::invalid(
                 "run.fade_in_s",
                 r.fade_in_s,
                 format!(
                     "longer than the whole run ({duration_s:.3} s): the irregularity would \
-                     never be fully applied; give at most that, 0.1 s is usual"
+                     never be fully applied; give at most {fade_max_s:.3} s"
                 ),
             ));
         }

@@ -127,6 +127,11 @@ pub fn remove_temporaries(dir: &Path, recursive: bool) -> usize {
     removed
 }
 
+/// Largest run or study file accepted (bytes): 64 MiB, far above any hand-written file (a
+/// study listing a million axis values takes some 10 MB), so that a wrong path such as
+/// `/dev/zero` is refused instead of read until the memory is gone.
+pub const MAX_INPUT_FILE_BYTES: u64 = 64 << 20;
+
 /// Reads a text file of at most `max_bytes` bytes; a larger file (or an endless device such as
 /// `/dev/zero`) is refused after reading `max_bytes + 1` bytes.
 pub fn read_text_capped(path: &Path, max_bytes: u64) -> Result<String> {

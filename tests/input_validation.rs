@@ -317,6 +317,24 @@ fn irregularity_csv_errors_quote_a_short_escaped_excerpt_and_endless_files_are_r
         msg.contains("/dev/zero") && msg.contains("larger than"),
         "{msg}"
     );
+    // The same for a run file, and through the CLI for a study file.
+    let msg = RunParams::from_json_file(std::path::Path::new("/dev/zero"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("/dev/zero") && msg.contains("larger than"),
+        "{msg}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_slabtrack"))
+        .args(["plan", "/dev/zero"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("/dev/zero") && stderr.contains("larger than"),
+        "{stderr}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -265,3 +265,27 @@ fn plan_prints_the_largest_run_and_the_histories_size() {
     assert!(stdout.contains("largest run: about"), "{stdout}");
     assert!(stdout.contains("--histories would write about"), "{stdout}");
 }
+
+#[test]
+fn a_sampled_irregularity_counts_its_grid_and_an_absurd_band_is_refused() {
+    use slabtrack::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
+    let p = RunParams::preset("paper").unwrap();
+    let irr = &p.irregularity;
+    let profile = SpectralSample::german(
+        &GermanSpectrum::LOW,
+        irr.seed,
+        irr.min_wavelength_m,
+        irr.max_wavelength_m,
+        p.track.length_m,
+    )
+    .to_profile();
+    let Profile::Grid { values, .. } = profile else {
+        panic!("a grid")
+    };
+    assert_eq!(Estimate::of(&p).profile_points, values.len() as f64);
+    // A shortest wavelength of 1 nm asked for a grid of 10^14 points (an aborting allocation).
+    let mut p = p;
+    p.irregularity.min_wavelength_m = 1e-9;
+    let (path, reason) = refused(&p);
+    assert_eq!(path, "irregularity.min_wavelength_m", "{reason}");
+}

@@ -331,10 +331,7 @@ fn refuse(file: &str, path: impl Into<String>, reason: impl Into<String>) -> Err
 impl DatasetPlan {
     /// Reads a study file with a `dataset` section and plans it.
     pub fn from_file(path: &Path, opts: PlanOptions) -> Result<DatasetPlan> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::store::read_text_capped(path, crate::store::MAX_INPUT_FILE_BYTES)?;
         DatasetPlan::from_json_str(&text, &path.display().to_string(), opts)
     }
 
@@ -424,7 +421,7 @@ impl DatasetPlan {
 
 /// Whether `path` is a JSON object with a `dataset` member (false if it cannot be read).
 pub fn has_dataset_section(path: &Path) -> bool {
-    std::fs::read_to_string(path)
+    crate::store::read_text_capped(path, crate::store::MAX_INPUT_FILE_BYTES)
         .ok()
         .and_then(|t| serde_json::from_str::<Value>(&t).ok())
         .is_some_and(|v| v.get("dataset").is_some())

@@ -106,10 +106,7 @@ impl SpectralSample {
         lambda_max: f64,
         track_length: f64,
     ) -> Self {
-        let period = (1024f64)
-            .max((4.0 * lambda_max).log2().ceil().exp2())
-            .max((track_length * 1.01).log2().ceil().exp2());
-        let dx = (1.0 / 64f64).min((lambda_min / 64.0).log2().floor().exp2());
+        let (period, dx) = Self::grid(lambda_min, lambda_max, track_length);
         let d_omega = 2.0 * PI / period;
         let (w_lo, w_hi) = (2.0 * PI / lambda_max, 2.0 * PI / lambda_min);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -128,6 +125,18 @@ impl SpectralSample {
             dx_m: dx,
             components,
         }
+    }
+
+    /// Period and grid spacing (m) of the profile of [`SpectralSample::german`]: the period a
+    /// power of two of at least 1024 m, four longest wavelengths and 1.01 track lengths; the
+    /// spacing a power of two of at most 1/64 m and 1/64 of the shortest wavelength. The grid
+    /// holds `period / dx` points.
+    pub fn grid(lambda_min: f64, lambda_max: f64, track_length: f64) -> (f64, f64) {
+        let period = (1024f64)
+            .max((4.0 * lambda_max).log2().ceil().exp2())
+            .max((track_length * 1.01).log2().ceil().exp2());
+        let dx = (1.0 / 64f64).min((lambda_min / 64.0).log2().floor().exp2());
+        (period, dx)
     }
 
     /// The exact sum at x (m) — slow; for checks and plots.

@@ -362,6 +362,9 @@ mod tests {
         let tm = TrackModel::assemble(&t, counts, 0.05).expect("assemble");
         let err = static_equilibrium(None, &Hertz::for_wheel_radius(0.43), &tm, &[5.0], &[5e4])
             .expect_err("singular stiffness");
-        assert!(err.to_string().contains("no static support"), "{err}");
+        assert!(
+            err.to_string().contains("nothing supports the track"),
+            "{err}"
+        );
     }
 }

@@ -158,10 +158,7 @@ pub struct RangeSpec {
 impl Study {
     /// Reads and parses a study file; errors name the file and the field path.
     pub fn from_file(path: &Path) -> Result<Study> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::store::read_text_capped(path, crate::store::MAX_INPUT_FILE_BYTES)?;
         Study::from_json_str(&text, &path.display().to_string())
     }
 
