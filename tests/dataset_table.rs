@@ -54,6 +54,15 @@ fn study(speeds: &[f64], seeds: u64) -> Value {
     })
 }
 
+/// The planner's refusal of the test study (as `studies/bad.json`) after `edit`.
+fn refused_with(edit: &dyn Fn(&mut Value)) -> String {
+    let mut s = study(&[250.0], 1);
+    edit(&mut s);
+    DatasetPlan::from_json_str(&s.to_string(), "studies/bad.json", PlanOptions::default())
+        .unwrap_err()
+        .to_string()
+}
+
 fn plan(path: &Path) -> DatasetPlan {
     DatasetPlan::from_file(path, PlanOptions::default()).unwrap()
 }
@@ -498,13 +507,7 @@ fn a_dataset_directory_is_written_by_one_process_at_a_time() {
 
 #[test]
 fn bad_dataset_sections_are_refused_naming_the_file_and_the_field() {
-    let refuse = |edit: &dyn Fn(&mut Value)| {
-        let mut s = study(&[250.0], 1);
-        edit(&mut s);
-        DatasetPlan::from_json_str(&s.to_string(), "studies/bad.json", PlanOptions::default())
-            .unwrap_err()
-            .to_string()
-    };
+    let refuse = refused_with;
     let cases: Vec<(Edit, &str, &str)> = vec![
         (
             Box::new(|s| {
@@ -585,13 +588,7 @@ fn bad_dataset_sections_are_refused_naming_the_file_and_the_field() {
 
 #[test]
 fn settings_that_leave_no_window_are_refused_at_plan_time() {
-    let refuse = |edit: &dyn Fn(&mut Value)| {
-        let mut s = study(&[250.0], 1);
-        edit(&mut s);
-        DatasetPlan::from_json_str(&s.to_string(), "studies/bad.json", PlanOptions::default())
-            .unwrap_err()
-            .to_string()
-    };
+    let refuse = refused_with;
     // transition 1 Hz: the band-pass needs about 1.8 s of record at either end of a 0.8 s run;
     // it used to yield 0 windows and exit 0 (0.001 Hz took 374 s per run).
     for tw in [1.0, 0.001] {

@@ -289,3 +289,40 @@ fn a_sampled_irregularity_counts_its_grid_and_an_absurd_band_is_refused() {
     let (path, reason) = refused(&p);
     assert_eq!(path, "irregularity.min_wavelength_m", "{reason}");
 }
+
+#[test]
+fn histories_beyond_their_budget_are_refused_unless_asked() {
+    // `--histories` costs about 0.7 MB per paper run: 40 000 seeds would write some 27 GiB.
+    let dir = scratch("histories");
+    let study = json!({
+        "name": "many",
+        "base": { "preset": "paper" },
+        "axes": [{ "path": "irregularity.seed", "range": { "from": 1, "to": 40000, "step": 1 } }]
+    });
+    let path = study_file(&dir, &study);
+    let plan = Plan::from_file(&path, PlanOptions::default()).unwrap();
+    let one = Estimate::of(&plan.runs[0].params).histories_bytes;
+    assert_eq!(plan.resources().histories_bytes, 40000.0 * one);
+    let err = plan.check_histories(false).unwrap_err().to_string();
+    assert!(
+        err.contains("--histories") && err.contains("--allow-large"),
+        "{err}"
+    );
+    assert_eq!(plan.check_histories(true).unwrap(), 40000.0 * one);
+    for cmd in ["run", "slurm"] {
+        let mut c = Command::new(BIN);
+        c.arg(cmd)
+            .arg(&path)
+            .arg("--out")
+            .arg(dir.join("out"))
+            .arg("--histories");
+        if cmd == "slurm" {
+            c.args(["--shards", "4"]);
+        }
+        let o = c.output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{cmd}: {stderr}");
+        assert!(stderr.contains("GiB of time histories"), "{cmd}: {stderr}");
+    }
+    assert!(!dir.join("out").exists(), "refused before writing anything");
+}

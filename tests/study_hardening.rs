@@ -53,6 +53,32 @@ fn output(c: &mut Command) -> (Option<i32>, String, String) {
     )
 }
 
+/// `slabtrack run STUDY --out OUT --histories`: (exit code, stdout, stderr).
+fn run_with_histories(study: &Path, out: &Path) -> (Option<i32>, String, String) {
+    output(
+        cli()
+            .arg("run")
+            .arg(study)
+            .arg("--out")
+            .arg(out)
+            .arg("--histories"),
+    )
+}
+
+/// `slabtrack slurm STUDY --out OUT --shards 2 [--script SCRIPT]`: (exit code, stdout, stderr).
+fn slurm(study: &Path, out: &Path, script: Option<&Path>) -> (Option<i32>, String, String) {
+    let mut c = cli();
+    c.arg("slurm")
+        .arg(study)
+        .arg("--out")
+        .arg(out)
+        .args(["--shards", "2"]);
+    if let Some(s) = script {
+        c.arg("--script").arg(s);
+    }
+    output(&mut c)
+}
+
 /// Every file below `dir` whose name holds `.tmp-`.
 fn temporaries(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
@@ -226,16 +252,7 @@ fn resume_removes_the_temporaries_a_killed_process_left() {
     let dir = scratch("stale-tmp");
     let path = write_study(&dir, "s.json", &tiny_study("stale"));
     let out = dir.join("out");
-    let run = || {
-        output(
-            cli()
-                .arg("run")
-                .arg(&path)
-                .arg("--out")
-                .arg(&out)
-                .arg("--histories"),
-        )
-    };
+    let run = || run_with_histories(&path, &out);
     let (code, _, err) = run();
     assert_eq!(code, Some(0), "{err}");
     let before = column_values(&out.join("metrics.parquet"));
@@ -295,16 +312,7 @@ fn when_only_histories_cannot_be_written_the_metrics_are_kept_and_a_rerun_writes
     // A file where the histories folder should be: every histories write fails (as on a full
     // disk), whatever the user's privileges.
     std::fs::write(out.join("histories"), b"in the way").unwrap();
-    let run = || {
-        output(
-            cli()
-                .arg("run")
-                .arg(&path)
-                .arg("--out")
-                .arg(&out)
-                .arg("--histories"),
-        )
-    };
+    let run = || run_with_histories(&path, &out);
     let (code, _, err) = run();
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("4 ok, 0 failed"), "{err}");
@@ -364,14 +372,7 @@ fn sbatch_scripts_refuse_control_characters_and_run_no_injected_text() {
     let mut study = tiny_study("x");
     study["name"] = json!("ok\ntouch INJECTED");
     let path = write_study(&dir, "name.json", &study);
-    let (code, _, err) = output(
-        cli()
-            .arg("slurm")
-            .arg(&path)
-            .arg("--out")
-            .arg(&out)
-            .args(["--shards", "2"]),
-    );
+    let (code, _, err) = slurm(&path, &out, None);
     assert_eq!(code, Some(2), "{err}");
     assert!(
         err.contains("name") && err.contains("control character"),
@@ -380,16 +381,7 @@ fn sbatch_scripts_refuse_control_characters_and_run_no_injected_text() {
     // A --script path with a line break did the same through the comments.
     let path = write_study(&dir, "s.json", &tiny_study("inject"));
     let script = dir.join("a\ntouch INJECTED\n.sbatch");
-    let (code, _, err) = output(
-        cli()
-            .arg("slurm")
-            .arg(&path)
-            .arg("--out")
-            .arg(&out)
-            .args(["--shards", "2"])
-            .arg("--script")
-            .arg(&script),
-    );
+    let (code, _, err) = slurm(&path, &out, Some(&script));
     assert_eq!(code, Some(2), "{err}");
     assert!(
         err.contains("--script") && err.contains("control character"),
@@ -397,16 +389,7 @@ fn sbatch_scripts_refuse_control_characters_and_run_no_injected_text() {
     );
     // A --script path holding the old placeholder and a quote broke out of the quoting.
     let script = dir.join("THIS_FILE'; touch INJECTED; '.sbatch");
-    let (code, stdout, err) = output(
-        cli()
-            .arg("slurm")
-            .arg(&path)
-            .arg("--out")
-            .arg(&out)
-            .args(["--shards", "2"])
-            .arg("--script")
-            .arg(&script),
-    );
+    let (code, stdout, err) = slurm(&path, &out, Some(&script));
     assert_eq!(code, Some(0), "{err}");
     let text = std::fs::read_to_string(&script).unwrap();
     let check = Command::new("bash")
