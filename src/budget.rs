@@ -9,8 +9,9 @@
 //!
 //! The estimate counts what the engine allocates: the track's dense stiffness and damping
 //! matrices and their working copies (`n²` each for `n` generalised coordinates), the mortar
-//! points with their slab mode values, a sampled irregularity's grid, and the recorded histories (`steps + 1` samples of every
-//! channel plus time and position). Its work is the static solve (`n³/3`) plus, per step, one
+//! points with the slab and support mode values of a slab's points, a sampled irregularity's
+//! grid, and the recorded histories (`steps + 1` samples of every channel plus time and
+//! position). Its work is the static solve (`n³/3`) plus, per step, one
 //! pass over the coordinates, the mortar points (times the slab modes), the fasteners and the
 //! observation points (times the modes they read).
 
@@ -21,6 +22,7 @@ use crate::error::{Error, Result};
 use crate::model::beam::SineModes;
 use crate::model::irregularity::SpectralSample;
 use crate::model::slab::FreeFreeModes;
+use crate::model::track::mortar_bytes;
 use crate::model::vehicle::DOF_PER_CAR;
 use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
 
@@ -75,8 +77,11 @@ pub struct Estimate {
     pub vehicle_dof: f64,
     /// Mortar points (discrete springs or quadrature points; 0 for the traditional model).
     pub mortar_points: f64,
-    /// Modes of a full slab (each mortar point keeps one value per slab mode).
+    /// Modes of a full slab.
     pub slab_modes: f64,
+    /// Memory of the mortar points and their mode values (bytes; see
+    /// [`crate::model::track::mortar_bytes`]).
+    pub mortar_bytes: f64,
     /// Fasteners.
     pub fasteners: f64,
     /// Time step (s): the given one, or for `"auto"` `dt_safety × 2/ω` of the highest rail
@@ -177,15 +182,17 @@ impl Estimate {
                 r.dt_safety * 2.0 / omega
             }
         };
-        let mortar_points = match t.mortar.model {
-            MortarModel::Traditional => 0.0,
+        let (mortar_points, points_per_slab) = match t.mortar.model {
+            MortarModel::Traditional => (0.0, 0.0),
             MortarModel::Discrete => {
                 let dl = match t.mortar.unit_length_m {
                     Auto::Value(dl) => dl,
                     Auto::Auto => speed * dt_s,
                 };
                 let units = |len: f64| (len / dl).round().max(1.0);
-                full * units(t.slab.length_m) + if cut { units(rest) } else { 0.0 }
+                let per_slab = units(t.slab.length_m);
+                let total = full * per_slab + if cut { units(rest) } else { 0.0 };
+                (total, per_slab)
             }
             MortarModel::Continuous => {
                 // Panels no longer than 3/k_max (k_max: the highest slab and support
@@ -193,9 +200,10 @@ impl Estimate {
                 let beta = (nms + 0.5) * PI / t.slab.length_m;
                 let k_max = beta + support_beam.wavenumber(nmss as usize);
                 let panel = (3.0 / k_max.max(1e-9)).min(0.5);
+                let per_slab = (t.slab.length_m / panel).ceil() + 2.0 * t.defects.len() as f64;
                 let panels =
                     slabs * (t.slab.length_m / panel).ceil() + 2.0 * t.defects.len() as f64;
-                GAUSS_POINTS * panels
+                (GAUSS_POINTS * panels, GAUSS_POINTS * per_slab)
             }
         };
         // Fasteners at d/2 + i d below the track length.
@@ -222,9 +230,11 @@ impl Estimate {
             }
             IrregularitySource::None | IrregularitySource::Csv => 0.0,
         };
+        let mortar_memory =
+            mortar_bytes(mortar_points, points_per_slab, nms as usize, nmss as usize);
         let n = track_dof + vehicle_dof;
         let bytes = 8.0 * DENSE_COPIES * n * n
-            + 8.0 * mortar_points * (4.0 + nms)
+            + mortar_memory
             + 16.0 * fasteners
             + 24.0 * profile_points
             + histories_bytes;
@@ -236,6 +246,7 @@ impl Estimate {
             vehicle_dof,
             mortar_points,
             slab_modes: nms,
+            mortar_bytes: mortar_memory,
             fasteners,
             dt_s,
             steps,
@@ -255,7 +266,7 @@ impl Estimate {
         }
         let n = self.track_dof + self.vehicle_dof;
         let dense = 8.0 * DENSE_COPIES * n * n;
-        let mortar = 8.0 * self.mortar_points * (4.0 + self.slab_modes);
+        let mortar = self.mortar_bytes;
         let profile = 24.0 * self.profile_points;
         let (path, value, advice): (&str, String, &str) =
             if profile > dense.max(mortar).max(self.histories_bytes) {

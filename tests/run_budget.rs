@@ -326,3 +326,17 @@ fn histories_beyond_their_budget_are_refused_unless_asked() {
     }
     assert!(!dir.join("out").exists(), "refused before writing anything");
 }
+
+#[test]
+fn an_automatic_mortar_unit_below_what_any_run_may_hold_fails_the_run_instead_of_aborting() {
+    // With dt "auto" the unit length v·dt is known only from the assembled model's stability
+    // limit, after validation: a stiff fastener (1e19 N/m, below the magnitude cap) gives a step
+    // of nanoseconds and a unit of 0.1 µm (10^9 points), which used to abort on allocation.
+    let mut p = RunParams::preset("paper").unwrap();
+    p.run.dt_s = Auto::Auto;
+    p.track.fastener.stiffness_n_per_m = 1e19;
+    p.validate().unwrap();
+    let err = prepare(&p).err().expect("refused").to_string();
+    assert!(err.contains("track.mortar.unit_length_m"), "{err}");
+    assert!(err.contains("points"), "{err}");
+}

@@ -212,6 +212,30 @@ impl TrackModel {
             .fold(0.0, f64::max);
         let k_max = beta_max + support.as_ref().map_or(0.0, |s| s.wavenumber(s.count));
         let max_panel = (3.0 / k_max.max(1e-9)).min(0.5);
+        if track.mortar.model == MortarModel::Discrete {
+            // Δl = v·Δt comes from the stability limit when Δt is "auto", after the parameters
+            // were checked: refuse a unit that would need more memory than any run may hold,
+            // rather than abort on the allocation.
+            let units: Vec<f64> = slabs
+                .iter()
+                .map(|s| (s.modes.length_m / unit_length_m).round().max(1.0))
+                .collect();
+            let total: f64 = units.iter().sum();
+            let per_slab = units.iter().copied().fold(0.0, f64::max);
+            let nsup = support.as_ref().map_or(0, |s| s.count);
+            let bytes = mortar_bytes(total, per_slab, counts.slab, nsup);
+            if !(bytes <= crate::budget::Budget::HARD.bytes) {
+                return Err(Error::invalid(
+                    "track.mortar.unit_length_m",
+                    unit_length_m,
+                    format!(
+                        "the mortar would need {total:.3e} points (about {}); give a longer \
+                         unit length or a larger time step",
+                        crate::budget::Bytes(bytes)
+                    ),
+                ));
+            }
+        }
         let mortar_points: Vec<Vec<MortarPoint>> = slabs
             .iter()
             .map(|s| {
@@ -366,6 +390,13 @@ pub fn same_mortar_layout(
             .iter()
             .zip(pb)
             .all(|(p, q)| p.offset_m.to_bits() == q.offset_m.to_bits())
+}
+
+/// Memory (bytes) the assembly holds for a mortar of `total` points, at most `per_slab` under
+/// one slab: the points themselves and, for a slab's layout, the values of its `slab_modes` and
+/// of the `support_modes` (cosine and sine) at its points.
+pub fn mortar_bytes(total: f64, per_slab: f64, slab_modes: usize, support_modes: usize) -> f64 {
+    32.0 * total + 8.0 * per_slab * (slab_modes + 2 * support_modes) as f64
 }
 
 /// Adds the mortar under every slab (SPEC §6): the slab–slab and slab–support blocks, and the
