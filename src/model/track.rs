@@ -224,7 +224,7 @@ impl TrackModel {
             let per_slab = units.iter().copied().fold(0.0, f64::max);
             let nsup = support.as_ref().map_or(0, |s| s.count);
             let bytes = mortar_bytes(total, per_slab, counts.slab, nsup);
-            if !(bytes <= crate::budget::Budget::HARD.bytes) {
+            if bytes.is_nan() || bytes > crate::budget::Budget::HARD.bytes {
                 return Err(Error::invalid(
                     "track.mortar.unit_length_m",
                     unit_length_m,
