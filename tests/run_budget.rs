@@ -336,7 +336,10 @@ fn an_automatic_mortar_unit_below_what_any_run_may_hold_fails_the_run_instead_of
     p.run.dt_s = Auto::Auto;
     p.track.fastener.stiffness_n_per_m = 1e19;
     p.validate().unwrap();
-    let err = prepare(&p).err().expect("refused").to_string();
+    let Err(err) = prepare(&p) else {
+        panic!("not refused")
+    };
+    let err = err.to_string();
     assert!(err.contains("track.mortar.unit_length_m"), "{err}");
     assert!(err.contains("points"), "{err}");
 }

@@ -205,7 +205,10 @@ fn a_symbolic_link_at_the_lock_is_refused_and_its_target_untouched() {
     let out = dir.join("out");
     std::fs::create_dir_all(&out).unwrap();
     std::os::unix::fs::symlink(&victim, out.join(".lock")).unwrap();
-    let err = Lock::take_dir(&out).err().expect("refused").to_string();
+    let Err(err) = Lock::take_dir(&out) else {
+        panic!("not refused")
+    };
+    let err = err.to_string();
     assert!(
         err.contains(".lock") && err.contains("not a regular file"),
         "{err}"
@@ -230,7 +233,10 @@ fn a_lease_from_the_far_future_is_stale_a_slightly_skewed_one_is_live() {
     };
     // 30 s ahead: a live holder whose clock runs fast (within the 120 s lease).
     plant(Duration::from_secs(30));
-    let err = Lock::take_dir(&dir).err().expect("held").to_string();
+    let Err(err) = Lock::take_dir(&dir) else {
+        panic!("not held")
+    };
+    let err = err.to_string();
     assert!(
         err.contains("another slabtrack process (pid 12345"),
         "{err}"
