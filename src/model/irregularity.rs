@@ -15,6 +15,11 @@ use rustfft::num_complex::Complex;
 
 use crate::error::{Error, Result};
 
+/// Largest irregularity CSV accepted (bytes): 256 MiB, about ten million `x_m,z_m` rows (a
+/// 10 km profile at 1 mm); anything larger, or an endless device, is refused before it fills
+/// the memory.
+pub const MAX_CSV_BYTES: u64 = 256 << 20;
+
 /// A German vertical irregularity spectrum `S(Ω) = A_v Ω_c² / ((Ω² + Ω_r²)(Ω² + Ω_c²))`
 /// (one-sided, m²/(rad/m)).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,10 +106,7 @@ impl SpectralSample {
         lambda_max: f64,
         track_length: f64,
     ) -> Self {
-        let period = (1024f64)
-            .max((4.0 * lambda_max).log2().ceil().exp2())
-            .max((track_length * 1.01).log2().ceil().exp2());
-        let dx = (1.0 / 64f64).min((lambda_min / 64.0).log2().floor().exp2());
+        let (period, dx) = Self::grid(lambda_min, lambda_max, track_length);
         let d_omega = 2.0 * PI / period;
         let (w_lo, w_hi) = (2.0 * PI / lambda_max, 2.0 * PI / lambda_min);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -123,6 +125,18 @@ impl SpectralSample {
             dx_m: dx,
             components,
         }
+    }
+
+    /// Period and grid spacing (m) of the profile of [`SpectralSample::german`]: the period a
+    /// power of two of at least 1024 m, four longest wavelengths and 1.01 track lengths; the
+    /// spacing a power of two of at most 1/64 m and 1/64 of the shortest wavelength. The grid
+    /// holds `period / dx` points.
+    pub fn grid(lambda_min: f64, lambda_max: f64, track_length: f64) -> (f64, f64) {
+        let period = (1024f64)
+            .max((4.0 * lambda_max).log2().ceil().exp2())
+            .max((track_length * 1.01).log2().ceil().exp2());
+        let dx = (1.0 / 64f64).min((lambda_min / 64.0).log2().floor().exp2());
+        (period, dx)
     }
 
     /// The exact sum at x (m) — slow; for checks and plots.
@@ -157,11 +171,10 @@ impl SpectralSample {
 impl Profile {
     /// Reads a CSV profile of `x_m,z_m` rows (a non-numeric first line is a header; `#` starts a
     /// comment). x must increase strictly.
+    /// Refusals quote at most a short escaped excerpt of the offending line, since the file
+    /// may be anything the user pointed at, and files above [`MAX_CSV_BYTES`] are refused.
     pub fn from_csv(path: &Path) -> Result<Profile> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::store::read_text_capped(path, MAX_CSV_BYTES)?;
         let bad = |line: usize, reason: String| Error::Parse {
             file: path.display().to_string(),
             path: format!("line {line}"),
@@ -195,7 +208,10 @@ impl Profile {
                 _ => {
                     return Err(bad(
                         i + 1,
-                        format!("expected two numbers `x_m,z_m`, got `{raw}`"),
+                        format!(
+                            "expected two numbers `x_m,z_m`, got {}",
+                            crate::store::excerpt(raw)
+                        ),
                     ))
                 }
             }

@@ -38,8 +38,10 @@ pub fn static_equilibrium(
         Error::invalid(
             "track",
             "(assembled)",
-            "the track has no static support (its stiffness matrix is singular): give the \
-             fasteners or the mortar a stiffness above zero",
+            "the track's stiffness matrix is not positive definite in double precision: \
+             either nothing supports the track (give the fasteners or the mortar a stiffness \
+             above zero) or the stiffnesses span too many orders of magnitude (a stiffness \
+             such as 1e300 N/m; keep every stiffness within a few orders of the defaults)",
         )
     })?;
     let nr = track.rail.count;
@@ -360,6 +362,9 @@ mod tests {
         let tm = TrackModel::assemble(&t, counts, 0.05).expect("assemble");
         let err = static_equilibrium(None, &Hertz::for_wheel_radius(0.43), &tm, &[5.0], &[5e4])
             .expect_err("singular stiffness");
-        assert!(err.to_string().contains("no static support"), "{err}");
+        assert!(
+            err.to_string().contains("nothing supports the track"),
+            "{err}"
+        );
     }
 }
