@@ -11,8 +11,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::array::{Array, ArrayRef, AsArray, RecordBatch, StringArray};
+use arrow::datatypes::{DataType, Field, Float64Type, Int64Type, Schema, UInt64Type};
 use serde_json::Value;
 
 use super::plan::{
@@ -425,9 +425,134 @@ pub fn write_points(plan: &Plan, path: &Path) -> Result<()> {
     store::write_parquet_atomic(path, schema, &[batch])
 }
 
-/// Reads a points file: every column except `run_id`, `plan_index` and the `design_*` columns
-/// names a parameter (Float64, UInt64 or Utf8, no nulls); the `design_*` columns (all three or
-/// none) and a `design` schema metadata entry are kept.
+/// Why a points-file column cannot be taken as its field's values: a value at a row (0-based
+/// within the batch), or the column's type.
+#[derive(Debug)]
+enum Unfit {
+    Row(usize, String),
+    Type(String),
+}
+
+impl Unfit {
+    /// The refusal naming the file, the column `what`, the row (counted from the file's first
+    /// row: the batch starts at `row0`) and what to change.
+    fn refuse(self, r: &Refuse, what: &str, row0: usize) -> Error {
+        match self {
+            Unfit::Row(i, why) => r.at(format!("{what} row {}", row0 + i), why),
+            Unfit::Type(why) => r.at(what, why),
+        }
+    }
+}
+
+/// A column's values in the widest type of their kind, read exactly: every signed or unsigned
+/// integer width as `i128`, every float width as `f64` (widening a float is exact), every
+/// string layout (`Utf8`, `LargeUtf8`, `Utf8View`, dictionary-encoded) as `String`.
+enum Values {
+    Ints(Vec<i128>),
+    Floats(Vec<f64>),
+    Strs(Vec<String>),
+}
+
+/// Reads a column as [`Values`]; refuses nulls and types that are neither numbers nor strings.
+fn decode(col: &ArrayRef) -> std::result::Result<Values, Unfit> {
+    if let Some(i) = (0..col.len()).find(|&i| col.is_null(i)) {
+        return Err(Unfit::Row(i, "null value; every point needs a value".into()));
+    }
+    let dt = col.data_type();
+    let cast = |to: &DataType| {
+        arrow::compute::cast(col.as_ref(), to).map_err(|e| Unfit::Type(format!("is {dt}: {e}")))
+    };
+    let is_string = |t: &DataType| {
+        matches!(t, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View)
+    };
+    Ok(match dt {
+        t if t.is_signed_integer() => Values::Ints(
+            cast(&DataType::Int64)?.as_primitive::<Int64Type>().values().iter().map(|&n| n.into()).collect(),
+        ),
+        t if t.is_unsigned_integer() => Values::Ints(
+            cast(&DataType::UInt64)?.as_primitive::<UInt64Type>().values().iter().map(|&n| n.into()).collect(),
+        ),
+        t if t.is_floating() => Values::Floats(
+            cast(&DataType::Float64)?.as_primitive::<Float64Type>().values().to_vec(),
+        ),
+        DataType::Dictionary(_, v) if is_string(v.as_ref()) => Values::Strs(strs(&cast(&DataType::Utf8)?)),
+        t if is_string(t) => Values::Strs(strs(&cast(&DataType::Utf8)?)),
+        _ => return Err(Unfit::Type(format!("is {dt}, neither a number nor a string column"))),
+    })
+}
+
+fn strs(a: &ArrayRef) -> Vec<String> {
+    a.as_string::<i32>().iter().map(|s| s.unwrap_or_default().to_string()).collect()
+}
+
+/// A column for a real-valued field: any float width, or integers that have an exact `f64`
+/// (|n| ≤ 2^53, or larger ones that happen to be representable).
+fn floats(col: &ArrayRef) -> std::result::Result<Vec<f64>, Unfit> {
+    let xs = match decode(col)? {
+        Values::Floats(xs) => xs,
+        Values::Ints(ns) => ns
+            .into_iter()
+            .enumerate()
+            .map(|(i, n)| {
+                let x = n as f64;
+                (x as i128 == n).then_some(x).ok_or_else(|| {
+                    Unfit::Row(i, format!("{n} has no exact float64 (beyond 2^53); write the column as floats"))
+                })
+            })
+            .collect::<std::result::Result<_, _>>()?,
+        Values::Strs(_) => return Err(Unfit::Type(format!("is {}, a string column; the field takes a number (write any integer or float column)", col.data_type()))),
+    };
+    match xs.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(Unfit::Row(i, format!("{}: not a finite number; every point needs a finite value", xs[i]))),
+        None => Ok(xs),
+    }
+}
+
+/// 2^64, the first float above every `u64`.
+const TWO_POW_64: f64 = 18_446_744_073_709_551_616.0;
+
+/// A column for a whole-number field: any integer width with values from 0 to 2^64 − 1, or
+/// floats that are all whole numbers in that range (as pandas writes an integer column that
+/// once held a missing value).
+fn whole_numbers(col: &ArrayRef) -> std::result::Result<Vec<u64>, Unfit> {
+    match decode(col)? {
+        Values::Ints(ns) => ns
+            .into_iter()
+            .enumerate()
+            .map(|(i, n)| {
+                u64::try_from(n).map_err(|_| {
+                    Unfit::Row(i, format!("{n}: the field takes whole numbers from 0 to 2^64 - 1"))
+                })
+            })
+            .collect(),
+        Values::Floats(xs) => xs
+            .into_iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let n = x as u64;
+                (x >= 0.0 && x < TWO_POW_64 && n as f64 == x).then_some(n).ok_or_else(|| {
+                    Unfit::Row(i, format!("{x} is not a whole number from 0 to 2^64 - 1; the field takes whole numbers (round the column or write it as integers)"))
+                })
+            })
+            .collect(),
+        Values::Strs(_) => Err(Unfit::Type(format!("is {}, a string column; the field takes a whole number (write an integer column)", col.data_type()))),
+    }
+}
+
+/// A column for a name-valued field: any string layout.
+fn strings(col: &ArrayRef) -> std::result::Result<Vec<String>, Unfit> {
+    match decode(col)? {
+        Values::Strs(ss) => Ok(ss),
+        _ => Err(Unfit::Type(format!("is {}, a number column; the field takes a name (write a string column)", col.data_type()))),
+    }
+}
+
+/// Reads a points file as pandas, polars, DuckDB or pyarrow write it (any compression the
+/// engine is built with: uncompressed, snappy, gzip, lz4, zstd): every column except `run_id`,
+/// `plan_index` and the `design_*` columns names a parameter, with no nulls. A real-valued
+/// field takes any integer or float width whose values convert exactly; a whole-number field
+/// any integer width (or whole floats) from 0 to 2^64 − 1; a name any string layout. The
+/// `design_*` columns (all three or none) and a `design` metadata entry are kept.
 pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
     let file = path.display().to_string();
     let r = Refuse { file: &file };
@@ -465,63 +590,13 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
         };
         let mut values = Vec::new();
         for col in concat(name) {
-            let row0 = values.len();
-            let null = |i: usize| {
-                r.at(
-                    format!("{what} row {}", row0 + i),
-                    "null value; every point needs a value",
-                )
+            let taken = match field_kind {
+                AxisKind::Float => floats(&col).map(|xs| xs.into_iter().map(AxisValue::Float).collect()),
+                AxisKind::UInt => whole_numbers(&col).map(|ns| ns.into_iter().map(AxisValue::UInt).collect()),
+                AxisKind::Str => strings(&col).map(|ss| ss.into_iter().map(AxisValue::Str).collect()),
             };
-            match (col.data_type(), field_kind) {
-                (DataType::Float64, AxisKind::Float) => {
-                    let a = col
-                        .as_any()
-                        .downcast_ref::<Float64Array>()
-                        .expect("Float64");
-                    for i in 0..a.len() {
-                        if a.is_null(i) {
-                            return Err(null(i));
-                        }
-                        if !a.value(i).is_finite() {
-                            return Err(r.at(
-                                format!("{what} row {}", row0 + i),
-                                format!("{}: not a finite number", a.value(i)),
-                            ));
-                        }
-                        values.push(AxisValue::Float(a.value(i)));
-                    }
-                }
-                (DataType::UInt64, AxisKind::Float | AxisKind::UInt) => {
-                    let a = col.as_any().downcast_ref::<UInt64Array>().expect("UInt64");
-                    for i in 0..a.len() {
-                        if a.is_null(i) {
-                            return Err(null(i));
-                        }
-                        values.push(if field_kind == AxisKind::UInt {
-                            AxisValue::UInt(a.value(i))
-                        } else {
-                            AxisValue::Float(a.value(i) as f64)
-                        });
-                    }
-                }
-                (DataType::Utf8, AxisKind::Str) => {
-                    let a = col.as_any().downcast_ref::<StringArray>().expect("Utf8");
-                    for i in 0..a.len() {
-                        if a.is_null(i) {
-                            return Err(null(i));
-                        }
-                        values.push(AxisValue::Str(a.value(i).to_string()));
-                    }
-                }
-                (dt, kind) => {
-                    let want = match kind {
-                        AxisKind::Float => "Float64 (or UInt64)",
-                        AxisKind::UInt => "UInt64 (the field takes whole numbers)",
-                        AxisKind::Str => "Utf8 (the field takes a name)",
-                    };
-                    return Err(r.at(what, format!("is {dt}; `{name}` needs {want}")));
-                }
-            }
+            let taken: Vec<AxisValue> = taken.map_err(|e| e.refuse(&r, &what, values.len()))?;
+            values.extend(taken);
         }
         axes.push(Axis {
             path: name.to_string(),
@@ -541,23 +616,15 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
             let mut labels = Vec::new();
             for b in &batches {
                 let col = |name: &str| b.column_by_name(name).expect("present");
-                let (Some(block), Some(index), Some(step)) = (
-                    col("design_block").as_any().downcast_ref::<StringArray>(),
-                    col("design_index").as_any().downcast_ref::<UInt64Array>(),
-                    col("design_step").as_any().downcast_ref::<UInt64Array>(),
-                ) else {
-                    return Err(r.at(
-                        "design columns",
-                        "design_block must be Utf8, design_index and design_step UInt64",
-                    ));
-                };
-                for i in 0..b.num_rows() {
-                    labels.push(DesignLabel {
-                        block: block.value(i).to_string(),
-                        index: index.value(i),
-                        step: step.value(i),
-                    });
-                }
+                let row0 = labels.len();
+                let refuse = |name: &str, e: Unfit| e.refuse(&r, &format!("column '{name}'"), row0);
+                let block = strings(col("design_block")).map_err(|e| refuse("design_block", e))?;
+                let index =
+                    whole_numbers(col("design_index")).map_err(|e| refuse("design_index", e))?;
+                let step = whole_numbers(col("design_step")).map_err(|e| refuse("design_step", e))?;
+                labels.extend(block.into_iter().zip(index).zip(step).map(
+                    |((block, index), step)| DesignLabel { block, index, step },
+                ));
             }
             labels
         }
