@@ -11,6 +11,7 @@ use arrow::array::{ArrayRef, Float64Array, RecordBatch};
 use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
 use crate::error::{Error, Result};
@@ -46,7 +47,29 @@ fn rename_into_place(tmp: &Path, path: &Path) -> Result<()> {
     })
 }
 
-/// Writes record batches to a Parquet file atomically (temporary file, fsync, rename).
+/// The file-level key-value metadata of a Parquet file for `schema`: every schema metadata
+/// entry (engine version, study, parameters, …) and `units`, a JSON object column → unit of
+/// the fields with a `unit`. Tools that do not decode the embedded Arrow schema (DuckDB's
+/// `parquet_kv_metadata`, polars, pyarrow's `FileMetaData`) see these.
+fn key_value_metadata(schema: &Schema) -> Vec<KeyValue> {
+    let units: serde_json::Map<String, serde_json::Value> = schema
+        .fields()
+        .iter()
+        .filter_map(|f| Some((f.name().clone(), f.metadata().get("unit")?.clone().into())))
+        .collect();
+    let mut kv: Vec<KeyValue> = schema
+        .metadata()
+        .iter()
+        .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+        .collect();
+    if !units.is_empty() && !schema.metadata().contains_key("units") {
+        kv.push(KeyValue::new("units".to_string(), serde_json::Value::Object(units).to_string()));
+    }
+    kv
+}
+
+/// Writes record batches to a Parquet file atomically (temporary file, fsync, rename), with
+/// the schema metadata and units also as file-level key-value metadata.
 pub fn write_parquet_atomic(
     path: &Path,
     schema: Arc<Schema>,
@@ -57,10 +80,13 @@ pub fn write_parquet_atomic(
         path: tmp.clone(),
         source,
     })?;
-    let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties()))
+    let mut writer = ArrowWriter::try_new(file, schema.clone(), Some(writer_properties()))
         .map_err(|e| store_err(path, e))?;
     for b in batches {
         writer.write(b).map_err(|e| store_err(path, e))?;
+    }
+    for kv in key_value_metadata(&schema) {
+        writer.append_key_value_metadata(kv);
     }
     let file = writer.into_inner().map_err(|e| store_err(path, e))?;
     file.sync_all().map_err(|source| Error::Io {

@@ -155,12 +155,14 @@ pub fn point_columns(plan: &Plan, indices: &[u64]) -> (Vec<Field>, Vec<ArrayRef>
     (fields, columns)
 }
 
-/// Schema metadata of a plan's tables: engine version, study name and, for a design, the
-/// design (`design`, JSON) and points file (`points_file`).
+/// Schema metadata of a plan's tables: engine version, study name, the resolved parameters of
+/// the study's base run (`base_params`, JSON; each row's own are in `params_json`) and, for a
+/// design, the design (`design`, JSON) and points file (`points_file`).
 pub fn plan_metadata(plan: &Plan) -> BTreeMap<String, String> {
     let mut meta = BTreeMap::from([
         ("engine_version".to_string(), ENGINE_VERSION.to_string()),
         ("study".to_string(), plan.study.name.clone()),
+        ("base_params".to_string(), plan.base_json.to_string()),
     ]);
     if let Some(d) = &plan.design {
         let text = serde_json::to_string(d).expect("design serialises");
