@@ -324,6 +324,16 @@ impl DesignInfo {
         }
     }
 
+    /// The labels of the design's points, in run order. A Saltelli design's labels do not
+    /// depend on its base matrices, so they come without generating them (a design recorded
+    /// by another tool, such as SALib, may have more parameters than the Sobol' base here).
+    pub fn labels(&self) -> Vec<DesignLabel> {
+        match self.method {
+            Method::Saltelli => saltelli_labels(self.samples as usize, self.parameters.len()),
+            _ => self.generate().labels,
+        }
+    }
+
     /// Number of points of the design.
     pub fn runs(&self) -> u64 {
         let d = self.parameters.len() as u64;
@@ -353,21 +363,32 @@ pub fn saltelli(n: usize, d: usize, base: SaltelliBase, seed: u64) -> Sample {
         SaltelliBase::Latin => latin_points(n, 2 * d, seed),
     };
     let mut unit = Vec::with_capacity(n * (d + 2));
-    let mut labels = Vec::with_capacity(n * (d + 2));
-    for (j, row) in m.iter().enumerate() {
+    for row in &m {
         let (a, b) = row.split_at(d);
         unit.push(a.to_vec());
-        labels.push(DesignLabel::new("A", j, 0));
         unit.push(b.to_vec());
-        labels.push(DesignLabel::new("B", j, 0));
         for i in 0..d {
             let mut ab = a.to_vec();
             ab[i] = b[i];
             unit.push(ab);
-            labels.push(DesignLabel::new(format!("AB{}", i + 1), j, 0));
         }
     }
-    Sample { unit, labels }
+    Sample {
+        unit,
+        labels: saltelli_labels(n, d),
+    }
+}
+
+/// The labels of a Saltelli design in run order: for each row j, `A`, `B`, `AB1` … `ABd`.
+fn saltelli_labels(n: usize, d: usize) -> Vec<DesignLabel> {
+    (0..n)
+        .flat_map(|j| {
+            ["A".to_string(), "B".to_string()]
+                .into_iter()
+                .chain((1..=d).map(|i| format!("AB{i}")))
+                .map(move |block| DesignLabel::new(block, j, 0))
+        })
+        .collect()
 }
 
 /// Morris jump in unit coordinates for `levels` (even) grid levels: p / (2 (p − 1)).

@@ -334,8 +334,7 @@ pub fn analyze(
     let n = design.samples as usize;
     let names: Vec<String> = design.parameters.iter().map(|p| p.path.clone()).collect();
     let expected: BTreeSet<(u64, u64, String)> = design
-        .generate()
-        .labels
+        .labels()
         .into_iter()
         .map(|l| (l.index, l.step, l.block))
         .collect();
