@@ -203,3 +203,157 @@ fn unknown_image_format_is_refused() {
     );
     assert!(!path.exists());
 }
+
+/// The `<text …>` elements of an SVG whose content is `label`: their y coordinates (px).
+fn text_rows(svg: &str, label: &str) -> Vec<f64> {
+    svg.split("<text")
+        .skip(1)
+        .filter(|t| {
+            t.split_once('>')
+                .is_some_and(|(_, rest)| rest.starts_with(label))
+        })
+        .filter_map(|t| {
+            let y = t.split("y=\"").nth(1)?.split('"').next()?;
+            y.parse().ok()
+        })
+        .collect()
+}
+
+#[test]
+fn one_shared_legend_below_every_panel() {
+    // Two runs, two channels: before, each of the panels drew its own legend box on its data.
+    use slabtrack::plot::{Panel, Series};
+    let panel = |title: &str| Panel {
+        title: title.into(),
+        series: vec![
+            Series::line("intact run", vec![0.0, 1.0, 2.0], vec![0.0, 1.0, 0.0]),
+            Series::line("defect run", vec![0.0, 1.0, 2.0], vec![0.0, 2.0, 0.0]),
+        ],
+        shaded: vec![(0.5, 1.5)],
+        shaded_label: "defect extent".into(),
+        ..Panel::default()
+    };
+    let fig = Figure {
+        title: "two panels".into(),
+        panels: vec![panel("first"), panel("second")],
+        columns: 2,
+        size: (900, 400),
+    };
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("shared-legend.svg");
+    render(&fig, &path).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for label in ["intact run", "defect run", "defect extent"] {
+        let ys = text_rows(&svg, label);
+        assert_eq!(
+            ys.len(),
+            1,
+            "{label}: one legend entry for the figure, got {ys:?}"
+        );
+        // Below the panels: in the bottom strip (one 24 px row plus a 6 px gap), under every
+        // panel's x axis.
+        assert!(
+            ys[0] > 400.0 - 30.0,
+            "{label} at y = {} is not below the panels",
+            ys[0]
+        );
+    }
+}
+
+#[test]
+fn human_names_and_numbers_with_units() {
+    use slabtrack::plot::{field_name, quantity_text};
+    assert_eq!(field_name("run.speed_kmh"), "speed");
+    assert_eq!(
+        field_name("track.mortar.stiffness_n_per_m2"),
+        "mortar stiffness"
+    );
+    assert_eq!(field_name("track.defects.0.length_m"), "defect 1 length");
+    assert_eq!(
+        field_name("track.defects.2.stiffness_factor"),
+        "defect 3 stiffness factor"
+    );
+    assert_eq!(
+        field_name("vehicle.cars"),
+        "vehicle.cars",
+        "unknown paths stay exact"
+    );
+    // 6.25e8 N/m² = 625 MN/m²; 1.875e9 = 1.875 GN/m²; 3e7 N/m = 30 MN/m (hand-converted).
+    assert_eq!(quantity_text(6.25e8, "N/m^2"), "625 MN/m²");
+    assert_eq!(quantity_text(1.875e9, "N/m^2"), "1.875 GN/m²");
+    assert_eq!(quantity_text(3e7, "N/m"), "30 MN/m");
+    assert_eq!(quantity_text(250.0, "km/h"), "250 km/h");
+    assert_eq!(quantity_text(0.65, "m"), "0.65 m");
+    assert_eq!(quantity_text(0.5, "1"), "0.5");
+}
+
+#[test]
+fn report_draws_one_figure_per_value_of_a_third_axis() {
+    use slabtrack::plot::report::{metric_figure, select, Column, ColumnData, MetricsTable};
+    // speed × defect length × mortar stiffness, 2 × 2 × 2 ok runs; metric = speed · length ·
+    // stiffness / 1e9 so each figure's values are known.
+    let mut speed = Vec::new();
+    let mut length = Vec::new();
+    let mut stiffness = Vec::new();
+    let mut metric = Vec::new();
+    for k in [6.25e8, 1.25e9] {
+        for l in [0.0, 1.3] {
+            for v in [250.0, 350.0] {
+                speed.push(Some(v));
+                length.push(Some(l));
+                stiffness.push(Some(k));
+                metric.push(Some(v * (1.0 + l) * k / 1e9));
+            }
+        }
+    }
+    let col = |name: &str, role: &str, unit: &str, v: &[Option<f64>]| Column {
+        name: name.into(),
+        role: role.into(),
+        unit: unit.into(),
+        integer: false,
+        data: ColumnData::Num(v.to_vec()),
+    };
+    let t = MetricsTable {
+        path: "metrics.parquet".into(),
+        columns: vec![
+            col("run.speed_kmh", "axis", "km/h", &speed),
+            col("track.defects.0.length_m", "axis", "m", &length),
+            col(
+                "track.mortar.stiffness_n_per_m2",
+                "axis",
+                "N/m^2",
+                &stiffness,
+            ),
+            Column {
+                name: "status".into(),
+                role: "run".into(),
+                unit: String::new(),
+                integer: false,
+                data: ColumnData::Text(vec![Some("ok".into()); 8]),
+            },
+            col("contact_force_dynamic_factor", "metric", "1", &metric),
+        ],
+        rows: 8,
+    };
+    let sel = select(&t, &Default::default()).unwrap();
+    assert_eq!(sel.held, ["track.mortar.stiffness_n_per_m2"]);
+    assert_eq!(sel.slices.len(), 2, "one figure per mortar stiffness");
+    for (slice, k, text) in [(0, 6.25e8, "625 MN/m²"), (1, 1.25e9, "1.25 GN/m²")] {
+        let f =
+            metric_figure(&t, "contact_force_dynamic_factor", &sel, &sel.slices[slice]).unwrap();
+        let p = &f.panels[0];
+        assert!(
+            p.title.ends_with(&format!("mortar stiffness = {text}")),
+            "{}",
+            p.title
+        );
+        assert_eq!(p.x_label, "speed (km/h)");
+        let labels: Vec<&str> = p.series.iter().map(|s| s.label.as_str()).collect();
+        assert_eq!(labels, ["defect 1 length = 0 m", "defect 1 length = 1.3 m"]);
+        let y = |v: f64| v * (1.0 + 1.3) * k / 1e9;
+        assert_eq!(
+            p.series[1].y,
+            [y(250.0), y(350.0)],
+            "the rows of this stiffness"
+        );
+    }
+}

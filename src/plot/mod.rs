@@ -49,7 +49,8 @@ pub struct Panel {
     pub x_scale: Scale,
     /// Y axis scale.
     pub y_scale: Scale,
-    /// Series, drawn in order (the legend lists the labelled ones).
+    /// Series, drawn in order (the figure's one legend, below the panels, lists the labelled
+    /// ones).
     pub series: Vec<Series>,
     /// X ranges shaded behind the series (defect extents), in x-axis units.
     pub shaded: Vec<(f64, f64)>,
@@ -180,6 +181,82 @@ pub fn channel_title(name: &str) -> String {
             "{quantity} at {} m",
             pos.trim_end_matches('m').replace('_', ".")
         ),
+    }
+}
+
+/// Human names of run-parameter fields by path: the one table every axis label, legend entry
+/// and title of the figures uses (defect fields are named by [`field_name`] for any defect).
+pub const FIELD_NAMES: [(&str, &str); 13] = [
+    ("run.speed_kmh", "speed"),
+    ("run.dt_s", "time step"),
+    ("irregularity.seed", "irregularity seed"),
+    ("irregularity.source", "irregularity"),
+    ("track.length_m", "track length"),
+    ("track.mortar.stiffness_n_per_m2", "mortar stiffness"),
+    ("track.mortar.damping_n_s_per_m2", "mortar damping"),
+    ("track.fastener.stiffness_n_per_m", "fastener stiffness"),
+    ("track.fastener.damping_n_s_per_m", "fastener damping"),
+    (
+        "track.support.subgrade_stiffness_n_per_m2",
+        "subgrade stiffness",
+    ),
+    (
+        "track.support.subgrade_damping_n_s_per_m2",
+        "subgrade damping",
+    ),
+    (
+        "track.slab.flexural_rigidity_n_m2",
+        "slab bending stiffness",
+    ),
+    ("track.slab.mass_kg", "slab mass"),
+];
+
+/// The human name of a run-parameter path: from [`FIELD_NAMES`], `track.defects.<k>.<field>`
+/// as "defect k+1 <field>", else the path itself (exact, if not pretty).
+pub fn field_name(path: &str) -> String {
+    if let Some((_, name)) = FIELD_NAMES.iter().find(|(p, _)| *p == path) {
+        return name.to_string();
+    }
+    if let Some((k, field)) = path
+        .strip_prefix("track.defects.")
+        .and_then(|rest| rest.split_once('.'))
+    {
+        if let Ok(k) = k.parse::<usize>() {
+            let field = match field {
+                "length_m" => "length",
+                "start_m" => "start",
+                other => other,
+            };
+            return format!("defect {} {}", k + 1, field.replace('_', " "));
+        }
+    }
+    path.to_string()
+}
+
+/// The factor and unit label for showing values up to `max_abs` in `si_unit`: an SI prefix
+/// (k, M, G) for magnitudes of 10^4 and more, so that 6.25e8 N/m^2 reads 625 MN/m²; units
+/// that carry their own prefix or count things (km/h, kg, steps, dimensionless) unchanged.
+pub fn prefixed_unit(max_abs: f64, si_unit: &str) -> (f64, String) {
+    let pretty = si_unit.replace("^2", "²").replace("^4", "⁴");
+    let plain = matches!(si_unit, "" | "1" | "steps" | "s") || si_unit.starts_with('k');
+    if plain || !(max_abs >= 1e4) {
+        return (1.0, pretty);
+    }
+    let (f, p) = [(1e9, "G"), (1e6, "M"), (1e3, "k")]
+        .into_iter()
+        .find(|(f, _)| max_abs >= *f)
+        .expect("max_abs ≥ 1e4");
+    (1.0 / f, format!("{p}{pretty}"))
+}
+
+/// A value with its unit for legends and titles: `625 MN/m²`, `250 km/h`, `0.65 m`.
+pub fn quantity_text(x: f64, si_unit: &str) -> String {
+    let (f, unit) = prefixed_unit(x.abs(), si_unit);
+    let v = report::short(x * f);
+    if unit.is_empty() || unit == "1" {
+        v
+    } else {
+        format!("{v} {unit}")
     }
 }
 

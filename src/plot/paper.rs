@@ -98,7 +98,8 @@ pub fn figure5(intact: &HistoryRun, defect: &HistoryRun) -> Result<Figure> {
     let length = defect.defects_m[0].1 - defect.defects_m[0].0;
     Ok(Figure {
         title: format!(
-            "Figure 5: rail and slab at the defect centre, intact vs {length:.2} m defect"
+            "Figure 5: rail and slab at mid-track, intact vs a {length:.2} m defect centred \
+             at {centre:.2} m"
         ),
         panels: panels(&runs, &FIGURE5_CHANNELS, XAxis::Position)?,
         columns: 2,

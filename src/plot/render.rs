@@ -10,6 +10,7 @@ use std::sync::Once;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::{Figure, Panel, Scale};
 use crate::error::{Error, Result};
@@ -194,10 +195,145 @@ fn draw_figure<DB: DrawingBackend>(
         )
         .map_err(|e| e.to_string())?
     };
+    let legend = legend_entries(figure);
+    let area = if legend.is_empty() {
+        area
+    } else {
+        let (w, h) = area.dim_in_pixel();
+        let rows = legend_rows(&area, &legend, w);
+        let (body, strip) =
+            area.split_vertically(h.saturating_sub(LEGEND_ROW_PX * rows.len() as u32 + 6));
+        draw_legend(&strip, &legend, &rows)?;
+        body
+    };
     let columns = figure.columns.max(1);
     let rows = figure.panels.len().div_ceil(columns);
     for (panel, cell) in figure.panels.iter().zip(area.split_evenly((rows, columns))) {
-        draw_panel(&cell, panel)?;
+        draw_panel(&cell, panel, &legend)?;
+    }
+    Ok(())
+}
+
+/// Height of one row of the figure's legend (px).
+const LEGEND_ROW_PX: u32 = 24;
+
+/// One entry of a figure's legend: a series label and its colour, or the shaded ranges.
+#[derive(Debug, Clone, PartialEq)]
+enum LegendEntry {
+    Line(String, RGBColor),
+    Shade(String),
+}
+
+/// The legend of a whole figure, drawn once below the panels where it hides no data: every
+/// distinct series label in order of first appearance (one colour per label in every panel),
+/// then the shaded-range label.
+fn legend_entries(figure: &Figure) -> Vec<LegendEntry> {
+    let mut labels: Vec<&str> = Vec::new();
+    let mut shade: Option<&str> = None;
+    for p in &figure.panels {
+        for s in p.series.iter().filter(|s| !s.label.is_empty()) {
+            if !labels.contains(&s.label.as_str()) {
+                labels.push(&s.label);
+            }
+        }
+        if !p.shaded.is_empty() && !p.shaded_label.is_empty() {
+            shade = shade.or(Some(&p.shaded_label));
+        }
+    }
+    let mut entries: Vec<LegendEntry> = labels
+        .iter()
+        .enumerate()
+        .map(|(i, l)| LegendEntry::Line(l.to_string(), PALETTE[i % PALETTE.len()]))
+        .collect();
+    entries.extend(shade.map(|l| LegendEntry::Shade(l.to_string())));
+    entries
+}
+
+/// The colour of series `i` of a panel: its label's colour in the figure legend, else by its
+/// position in the panel.
+fn series_color(legend: &[LegendEntry], label: &str, i: usize) -> RGBColor {
+    legend
+        .iter()
+        .find_map(|e| match e {
+            LegendEntry::Line(l, c) if l == label => Some(*c),
+            _ => None,
+        })
+        .unwrap_or(PALETTE[i % PALETTE.len()])
+}
+
+/// Width of a legend entry: its 18 px sample, a gap, the label and the space to the next one.
+fn entry_width<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, e: &LegendEntry) -> u32 {
+    let label = match e {
+        LegendEntry::Line(l, _) | LegendEntry::Shade(l) => l,
+    };
+    let text = area
+        .estimate_text_size(label, &TextStyle::from((FAMILY, 13).into_font()))
+        .map_or(8 * label.len() as u32, |(w, _)| w);
+    18 + 6 + text + 24
+}
+
+/// The entries of each legend row (wrapped at the figure width), as index ranges.
+fn legend_rows<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    legend: &[LegendEntry],
+    width: u32,
+) -> Vec<std::ops::Range<usize>> {
+    let mut rows = Vec::new();
+    let (mut start, mut used) = (0, 0);
+    for (i, e) in legend.iter().enumerate() {
+        let w = entry_width(area, e);
+        if i > start && used + w > width.saturating_sub(20) {
+            rows.push(start..i);
+            (start, used) = (i, 0);
+        }
+        used += w;
+    }
+    rows.push(start..legend.len());
+    rows
+}
+
+/// Draws the legend rows centred in `strip`.
+fn draw_legend<DB: DrawingBackend>(
+    strip: &DrawingArea<DB, Shift>,
+    legend: &[LegendEntry],
+    rows: &[std::ops::Range<usize>],
+) -> std::result::Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let (w, _) = strip.dim_in_pixel();
+    let font = TextStyle::from((FAMILY, 13).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+    for (r, range) in rows.iter().enumerate() {
+        let total: u32 = legend[range.clone()]
+            .iter()
+            .map(|x| entry_width(strip, x))
+            .sum();
+        let mut x = (w.saturating_sub(total) / 2) as i32;
+        let y = (r as u32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
+        for entry in &legend[range.clone()] {
+            let label = match entry {
+                LegendEntry::Line(l, c) => {
+                    strip
+                        .draw(&PathElement::new(
+                            vec![(x, y), (x + 18, y)],
+                            c.stroke_width(2),
+                        ))
+                        .map_err(e)?;
+                    l
+                }
+                LegendEntry::Shade(l) => {
+                    strip
+                        .draw(&Rectangle::new(
+                            [(x, y - 5), (x + 18, y + 5)],
+                            SHADE.mix(0.3).filled(),
+                        ))
+                        .map_err(e)?;
+                    l
+                }
+            };
+            strip
+                .draw(&Text::new(label.clone(), (x + 24, y), font.clone()))
+                .map_err(e)?;
+            x += entry_width(strip, entry) as i32;
+        }
     }
     Ok(())
 }
@@ -245,6 +381,7 @@ fn range(values: impl Iterator<Item = f64>, scale: Scale, pad: bool) -> (f64, f6
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
+    legend: &[LegendEntry],
 ) -> std::result::Result<(), String> {
     let xs = panel.series.iter().flat_map(|s| s.x.iter().copied());
     let markers = panel.series.iter().any(|s| s.markers);
@@ -252,12 +389,16 @@ fn draw_panel<DB: DrawingBackend>(
     let ys = panel.series.iter().flat_map(|s| s.y.iter().copied());
     let (y0, y1) = range(ys, panel.y_scale, true);
     match (panel.x_scale, panel.y_scale) {
-        (Scale::Linear, Scale::Linear) => draw_in(area, panel, x0..x1, y0..y1),
-        (Scale::Log, Scale::Log) => {
-            draw_in(area, panel, (x0..x1).log_scale(), (y0..y1).log_scale())
-        }
-        (Scale::Linear, Scale::Log) => draw_in(area, panel, x0..x1, (y0..y1).log_scale()),
-        (Scale::Log, Scale::Linear) => draw_in(area, panel, (x0..x1).log_scale(), y0..y1),
+        (Scale::Linear, Scale::Linear) => draw_in(area, panel, legend, x0..x1, y0..y1),
+        (Scale::Log, Scale::Log) => draw_in(
+            area,
+            panel,
+            legend,
+            (x0..x1).log_scale(),
+            (y0..y1).log_scale(),
+        ),
+        (Scale::Linear, Scale::Log) => draw_in(area, panel, legend, x0..x1, (y0..y1).log_scale()),
+        (Scale::Log, Scale::Linear) => draw_in(area, panel, legend, (x0..x1).log_scale(), y0..y1),
     }
 }
 
@@ -279,53 +420,10 @@ fn tick(v: &f64) -> String {
     }
 }
 
-/// The corner of the plot area whose quarter holds the fewest points, for the legend.
-fn legend_corner(
-    panel: &Panel,
-    xr: &std::ops::Range<f64>,
-    yr: &std::ops::Range<f64>,
-) -> SeriesLabelPosition {
-    let frac = |v: f64, r: &std::ops::Range<f64>, scale: Scale| match scale {
-        Scale::Linear => (v - r.start) / (r.end - r.start),
-        Scale::Log => (v.ln() - r.start.ln()) / (r.end.ln() - r.start.ln()),
-    };
-    let mut counts = [0usize; 4]; // upper right, upper left, lower right, lower left
-    for s in &panel.series {
-        let pts: Vec<(f64, f64)> =
-            s.x.iter()
-                .zip(&s.y)
-                .map(|(&x, &y)| (frac(x, xr, panel.x_scale), frac(y, yr, panel.y_scale)))
-                .collect();
-        // Points along the drawn segments too (a few points joined by lines cross corners).
-        let along = pts.windows(2).flat_map(|w| {
-            (0..8).map(move |k| {
-                let t = k as f64 / 8.0;
-                (
-                    w[0].0 + t * (w[1].0 - w[0].0),
-                    w[0].1 + t * (w[1].1 - w[0].1),
-                )
-            })
-        });
-        for (fx, fy) in along.chain(pts.last().copied()) {
-            let (right, left) = (fx > 0.55, fx < 0.45);
-            let (upper, lower) = (fy > 0.6, fy < 0.4);
-            let inside = [upper && right, upper && left, lower && right, lower && left];
-            for (c, i) in counts.iter_mut().zip(inside) {
-                *c += usize::from(i);
-            }
-        }
-    }
-    match (0..4).min_by_key(|&i| (counts[i], i)) {
-        Some(1) => SeriesLabelPosition::UpperLeft,
-        Some(2) => SeriesLabelPosition::LowerRight,
-        Some(3) => SeriesLabelPosition::LowerLeft,
-        _ => SeriesLabelPosition::UpperRight,
-    }
-}
-
 fn draw_in<DB, X, Y>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
+    legend: &[LegendEntry],
     x_spec: X,
     y_spec: Y,
 ) -> std::result::Result<(), String>
@@ -360,7 +458,6 @@ where
         .map_err(e)?;
     let y_range = chart.y_range();
     let x_range = chart.x_range();
-    let mut legend = false;
     if !panel.shaded.is_empty() {
         let boxes = panel
             .shaded
@@ -374,16 +471,10 @@ where
                 )
             })
             .collect::<Vec<_>>();
-        let s = chart.draw_series(boxes).map_err(e)?;
-        if !panel.shaded_label.is_empty() {
-            legend = true;
-            s.label(panel.shaded_label.as_str()).legend(|(x, y)| {
-                Rectangle::new([(x, y - 5), (x + 18, y + 5)], SHADE.mix(0.3).filled())
-            });
-        }
+        chart.draw_series(boxes).map_err(e)?;
     }
     for (i, s) in panel.series.iter().enumerate() {
-        let color = PALETTE[i % PALETTE.len()];
+        let color = series_color(legend, &s.label, i);
         let style = color.stroke_width(if s.markers { 2 } else { 1 });
         let points =
             s.x.iter()
@@ -392,23 +483,7 @@ where
                 .map(|(&x, &y)| (x, y));
         let line = LineSeries::new(points, style);
         let line = if s.markers { line.point_size(3) } else { line };
-        let drawn = chart.draw_series(line).map_err(e)?;
-        if !s.label.is_empty() {
-            legend = true;
-            drawn.label(s.label.as_str()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-            });
-        }
-    }
-    if legend {
-        chart
-            .configure_series_labels()
-            .position(legend_corner(panel, &x_range, &y_range))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .label_font((FAMILY, 12))
-            .draw()
-            .map_err(e)?;
+        chart.draw_series(line).map_err(e)?;
     }
     Ok(())
 }

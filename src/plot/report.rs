@@ -3,8 +3,9 @@
 //!
 //! The x axis is a numeric axis column (default: the first); one line is drawn per value of a
 //! second axis (default: the next axis that is not zipped with x). Further axes that vary
-//! independently are held at their first value (named in the figure title); axes zipped with
-//! the chosen ones follow them.
+//! independently give one figure per combination of their values (named in the figure title
+//! and the file name); axes zipped with the chosen ones follow them. Axis labels, legends and
+//! titles use the human names of [`super::FIELD_NAMES`] and values with their units.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -13,7 +14,10 @@ use std::path::{Path, PathBuf};
 use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
 use arrow::datatypes::DataType;
 
-use super::{axis_label, channel_title, display_unit, render, Figure, Panel, Series};
+use super::{
+    axis_label, channel_title, display_unit, field_name, prefixed_unit, quantity_of_unit,
+    quantity_text, render, Figure, Panel, Series,
+};
 use crate::error::{Error, Result};
 
 /// Values of one column.
@@ -223,11 +227,21 @@ pub struct Selection {
     pub x: String,
     /// Axis with one line per value.
     pub lines: Option<String>,
-    /// Independent axes held fixed: (path, value as text).
-    pub fixed: Vec<(String, String)>,
+    /// Further independent axes: one figure per combination of their values.
+    pub held: Vec<String>,
     /// Axes that follow the chosen ones (zipped).
     pub dependent: Vec<String>,
-    /// Ok rows matching the fixed values.
+    /// The figures' slices: the held axes' values (path, value as text) and the ok rows with
+    /// them, in order of first appearance; one slice with no values when nothing is held.
+    pub slices: Vec<Slice>,
+}
+
+/// The rows of one figure: the values of the held axes and the ok rows that have them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Slice {
+    /// (axis path, value as text) of every held axis.
+    pub values: Vec<(String, String)>,
+    /// Ok rows with these values.
     pub rows: Vec<usize>,
 }
 
@@ -310,26 +324,49 @@ pub fn select(t: &MetricsTable, opts: &ReportOptions) -> Result<Selection> {
     }
     let mut keys: Vec<&Column> = vec![x];
     keys.extend(lines);
-    let (mut fixed, mut dependent, mut rows) = (Vec::new(), Vec::new(), ok);
+    let (mut held, mut dependent) = (Vec::<&Column>::new(), Vec::new());
     for a in axes.iter().copied() {
         if keys.iter().any(|k| k.name == a.name) {
             continue;
         }
-        if determined_by(a, &keys, &rows) {
+        let mut by = keys.clone();
+        by.extend(held.iter().copied());
+        if determined_by(a, &by, &ok) {
             dependent.push(a.name.clone());
-            continue;
+        } else {
+            held.push(a);
         }
-        let value = rows.first().map(|&i| a.display(i)).unwrap_or_default();
-        rows.retain(|&i| a.display(i) == value);
-        fixed.push((a.name.clone(), value));
+    }
+    let mut slices: Vec<Slice> = Vec::new();
+    for &i in &ok {
+        let values: Vec<(String, String)> = held
+            .iter()
+            .map(|a| (a.name.clone(), a.display(i)))
+            .collect();
+        match slices.iter_mut().find(|s| s.values == values) {
+            Some(s) => s.rows.push(i),
+            None => slices.push(Slice {
+                values,
+                rows: vec![i],
+            }),
+        }
     }
     Ok(Selection {
         x: x.name.clone(),
         lines: lines.map(|l| l.name.clone()),
-        fixed,
+        held: held.iter().map(|a| a.name.clone()).collect(),
         dependent,
-        rows,
+        slices,
     })
+}
+
+/// `name = value unit` of an axis value given as text (numbers with their unit).
+fn value_text(t: &MetricsTable, path: &str, value: &str) -> String {
+    let unit = t.column(path).map_or("", |c| c.unit.as_str());
+    match value.parse::<f64>() {
+        Ok(x) => format!("{} = {}", field_name(path), quantity_text(x, unit)),
+        Err(_) => format!("{} = {value}", field_name(path)),
+    }
 }
 
 /// A readable name of a metric: `slab_acc_at_defect1_peak` → "peak |slab acceleration …|".
@@ -355,12 +392,14 @@ pub fn metric_title(name: &str) -> String {
     }
 }
 
-fn axis_text(c: &Column) -> String {
-    axis_label(&c.name, &c.unit)
-}
-
-/// The figure of one metric against the x axis, one line per value of the line axis.
-pub fn metric_figure(t: &MetricsTable, metric: &str, sel: &Selection) -> Result<Figure> {
+/// The figure of one metric against the x axis for one slice, one line per value of the line
+/// axis.
+pub fn metric_figure(
+    t: &MetricsTable,
+    metric: &str,
+    sel: &Selection,
+    slice: &Slice,
+) -> Result<Figure> {
     let m = t
         .column(metric)
         .filter(|c| c.is_numeric())
@@ -375,15 +414,21 @@ pub fn metric_figure(t: &MetricsTable, metric: &str, sel: &Selection) -> Result<
     let lines = sel.lines.as_deref().and_then(|l| t.column(l));
     let (factor, unit) = display_unit(&m.unit);
     let unit = if unit == "1" { String::new() } else { unit };
+    let x_max = slice
+        .rows
+        .iter()
+        .filter_map(|&i| x.num(i))
+        .fold(0.0, |a: f64, v| a.max(v.abs()));
+    let (x_factor, x_unit) = prefixed_unit(x_max, &x.unit);
     let mut groups: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-    for &i in &sel.rows {
+    for &i in &slice.rows {
         let (Some(xv), Some(yv)) = (x.num(i), m.num(i)) else {
             continue;
         };
         let key = lines.map(|l| l.display(i)).unwrap_or_default();
         match groups.iter_mut().find(|(k, _)| *k == key) {
-            Some((_, pts)) => pts.push((xv, yv * factor)),
-            None => groups.push((key, vec![(xv, yv * factor)])),
+            Some((_, pts)) => pts.push((xv * x_factor, yv * factor)),
+            None => groups.push((key, vec![(xv * x_factor, yv * factor)])),
         }
     }
     if lines.is_some_and(Column::is_numeric) {
@@ -395,7 +440,7 @@ pub fn metric_figure(t: &MetricsTable, metric: &str, sel: &Selection) -> Result<
         .map(|(key, mut pts)| {
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
             let label = match lines {
-                Some(l) => format!("{} = {key}{}", l.name, unit_suffix(&l.unit)),
+                Some(l) => value_text(t, &l.name, &key),
                 None => String::new(),
             };
             Series {
@@ -407,20 +452,24 @@ pub fn metric_figure(t: &MetricsTable, metric: &str, sel: &Selection) -> Result<
         })
         .collect();
     let mut title = metric_title(metric);
-    if !sel.fixed.is_empty() {
-        let fixed: Vec<String> = sel
-            .fixed
+    if !slice.values.is_empty() {
+        let held: Vec<String> = slice
+            .values
             .iter()
-            .map(|(p, v)| format!("{p} = {v}"))
+            .map(|(p, v)| value_text(t, p, v))
             .collect();
-        title = format!("{title} ({})", fixed.join(", "));
+        title = format!("{title}, {}", held.join(", "));
     }
+    let quantity = match quantity_of_unit(&m.unit) {
+        "value" => metric_title(metric),
+        q => q.to_string(),
+    };
     Ok(Figure {
         title: String::new(),
         panels: vec![Panel {
             title,
-            x_label: axis_text(x),
-            y_label: axis_label(metric, &unit),
+            x_label: axis_label(&field_name(&x.name), &x_unit),
+            y_label: axis_label(&quantity, &unit),
             series,
             ..Panel::default()
         }],
@@ -429,11 +478,18 @@ pub fn metric_figure(t: &MetricsTable, metric: &str, sel: &Selection) -> Result<
     })
 }
 
-fn unit_suffix(unit: &str) -> String {
-    match unit {
-        "" | "1" => String::new(),
-        u => format!(" {u}"),
+/// The file name of a metric's figure for a slice: `<metric>.png`, with the held axes' values
+/// appended (`<metric>_<path>=<value>….png`) when there are several slices.
+pub fn figure_file(metric: &str, sel: &Selection, slice: &Slice) -> String {
+    if sel.slices.len() <= 1 {
+        return format!("{metric}.png");
     }
+    let values: String = slice
+        .values
+        .iter()
+        .map(|(p, v)| format!("_{p}={}", v.replace(['/', ' '], "-")))
+        .collect();
+    format!("{metric}{values}.png")
 }
 
 /// What [`report`] wrote.
@@ -545,17 +601,13 @@ pub fn summary_markdown(
             .lines
             .as_deref()
             .map_or(String::new(), |l| format!(", one line per `{l}`"));
-        let fixed = if sel.fixed.is_empty() {
+        let held = if sel.held.is_empty() {
             String::new()
         } else {
-            let f: Vec<String> = sel
-                .fixed
-                .iter()
-                .map(|(p, v)| format!("`{p}` = {v}"))
-                .collect();
-            format!("; held fixed: {}", f.join(", "))
+            let f: Vec<String> = sel.held.iter().map(|p| format!("`{p}`")).collect();
+            format!("; one figure per value of {}", f.join(", "))
         };
-        let _ = writeln!(s, "x = `{}`{lines}{fixed}.\n", sel.x);
+        let _ = writeln!(s, "x = `{}`{lines}{held}.\n", sel.x);
         for f in figures {
             let file = f.file_name().unwrap_or_default().to_string_lossy();
             let _ = writeln!(s, "![{file}]({file})");
@@ -605,10 +657,10 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<ReportOutput> {
         _ => main_metrics(&t),
     };
     let mut figures = Vec::new();
-    if !sel.rows.is_empty() {
-        for m in &metrics {
-            let fig = metric_figure(&t, m, &sel)?;
-            let out = dir.join(format!("{m}.png"));
+    for m in &metrics {
+        for slice in &sel.slices {
+            let fig = metric_figure(&t, m, &sel, slice)?;
+            let out = dir.join(figure_file(m, &sel, slice));
             render(&fig, &out)?;
             figures.push(out);
         }
