@@ -63,7 +63,10 @@ fn key_value_metadata(schema: &Schema) -> Vec<KeyValue> {
         .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
         .collect();
     if !units.is_empty() && !schema.metadata().contains_key("units") {
-        kv.push(KeyValue::new("units".to_string(), serde_json::Value::Object(units).to_string()));
+        kv.push(KeyValue::new(
+            "units".to_string(),
+            serde_json::Value::Object(units).to_string(),
+        ));
     }
     kv
 }

@@ -456,33 +456,57 @@ enum Values {
 /// Reads a column as [`Values`]; refuses nulls and types that are neither numbers nor strings.
 fn decode(col: &ArrayRef) -> std::result::Result<Values, Unfit> {
     if let Some(i) = (0..col.len()).find(|&i| col.is_null(i)) {
-        return Err(Unfit::Row(i, "null value; every point needs a value".into()));
+        return Err(Unfit::Row(
+            i,
+            "null value; every point needs a value".into(),
+        ));
     }
     let dt = col.data_type();
     let cast = |to: &DataType| {
         arrow::compute::cast(col.as_ref(), to).map_err(|e| Unfit::Type(format!("is {dt}: {e}")))
     };
-    let is_string = |t: &DataType| {
-        matches!(t, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View)
-    };
+    let is_string =
+        |t: &DataType| matches!(t, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View);
     Ok(match dt {
         t if t.is_signed_integer() => Values::Ints(
-            cast(&DataType::Int64)?.as_primitive::<Int64Type>().values().iter().map(|&n| n.into()).collect(),
+            cast(&DataType::Int64)?
+                .as_primitive::<Int64Type>()
+                .values()
+                .iter()
+                .map(|&n| n.into())
+                .collect(),
         ),
         t if t.is_unsigned_integer() => Values::Ints(
-            cast(&DataType::UInt64)?.as_primitive::<UInt64Type>().values().iter().map(|&n| n.into()).collect(),
+            cast(&DataType::UInt64)?
+                .as_primitive::<UInt64Type>()
+                .values()
+                .iter()
+                .map(|&n| n.into())
+                .collect(),
         ),
         t if t.is_floating() => Values::Floats(
-            cast(&DataType::Float64)?.as_primitive::<Float64Type>().values().to_vec(),
+            cast(&DataType::Float64)?
+                .as_primitive::<Float64Type>()
+                .values()
+                .to_vec(),
         ),
-        DataType::Dictionary(_, v) if is_string(v.as_ref()) => Values::Strs(strs(&cast(&DataType::Utf8)?)),
+        DataType::Dictionary(_, v) if is_string(v.as_ref()) => {
+            Values::Strs(strs(&cast(&DataType::Utf8)?))
+        }
         t if is_string(t) => Values::Strs(strs(&cast(&DataType::Utf8)?)),
-        _ => return Err(Unfit::Type(format!("is {dt}, neither a number nor a string column"))),
+        _ => {
+            return Err(Unfit::Type(format!(
+                "is {dt}, neither a number nor a string column"
+            )))
+        }
     })
 }
 
 fn strs(a: &ArrayRef) -> Vec<String> {
-    a.as_string::<i32>().iter().map(|s| s.unwrap_or_default().to_string()).collect()
+    a.as_string::<i32>()
+        .iter()
+        .map(|s| s.unwrap_or_default().to_string())
+        .collect()
 }
 
 /// A column for a real-valued field: any float width, or integers that have an exact `f64`
@@ -496,14 +520,28 @@ fn floats(col: &ArrayRef) -> std::result::Result<Vec<f64>, Unfit> {
             .map(|(i, n)| {
                 let x = n as f64;
                 (x as i128 == n).then_some(x).ok_or_else(|| {
-                    Unfit::Row(i, format!("{n} has no exact float64 (beyond 2^53); write the column as floats"))
+                    Unfit::Row(
+                        i,
+                        format!(
+                            "{n} has no exact float64 (beyond 2^53); write the column as floats"
+                        ),
+                    )
                 })
             })
             .collect::<std::result::Result<_, _>>()?,
-        Values::Strs(_) => return Err(Unfit::Type(format!("is {}, a string column; the field takes a number (write any integer or float column)", col.data_type()))),
+        Values::Strs(_) => return Err(Unfit::Type(format!(
+            "is {}, a string column; the field takes a number (write any integer or float column)",
+            col.data_type()
+        ))),
     };
     match xs.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(Unfit::Row(i, format!("{}: not a finite number; every point needs a finite value", xs[i]))),
+        Some(i) => Err(Unfit::Row(
+            i,
+            format!(
+                "{}: not a finite number; every point needs a finite value",
+                xs[i]
+            ),
+        )),
         None => Ok(xs),
     }
 }
@@ -543,7 +581,10 @@ fn whole_numbers(col: &ArrayRef) -> std::result::Result<Vec<u64>, Unfit> {
 fn strings(col: &ArrayRef) -> std::result::Result<Vec<String>, Unfit> {
     match decode(col)? {
         Values::Strs(ss) => Ok(ss),
-        _ => Err(Unfit::Type(format!("is {}, a number column; the field takes a name (write a string column)", col.data_type()))),
+        _ => Err(Unfit::Type(format!(
+            "is {}, a number column; the field takes a name (write a string column)",
+            col.data_type()
+        ))),
     }
 }
 
@@ -591,9 +632,15 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
         let mut values = Vec::new();
         for col in concat(name) {
             let taken = match field_kind {
-                AxisKind::Float => floats(&col).map(|xs| xs.into_iter().map(AxisValue::Float).collect()),
-                AxisKind::UInt => whole_numbers(&col).map(|ns| ns.into_iter().map(AxisValue::UInt).collect()),
-                AxisKind::Str => strings(&col).map(|ss| ss.into_iter().map(AxisValue::Str).collect()),
+                AxisKind::Float => {
+                    floats(&col).map(|xs| xs.into_iter().map(AxisValue::Float).collect())
+                }
+                AxisKind::UInt => {
+                    whole_numbers(&col).map(|ns| ns.into_iter().map(AxisValue::UInt).collect())
+                }
+                AxisKind::Str => {
+                    strings(&col).map(|ss| ss.into_iter().map(AxisValue::Str).collect())
+                }
             };
             let taken: Vec<AxisValue> = taken.map_err(|e| e.refuse(&r, &what, values.len()))?;
             values.extend(taken);
@@ -621,10 +668,15 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
                 let block = strings(col("design_block")).map_err(|e| refuse("design_block", e))?;
                 let index =
                     whole_numbers(col("design_index")).map_err(|e| refuse("design_index", e))?;
-                let step = whole_numbers(col("design_step")).map_err(|e| refuse("design_step", e))?;
-                labels.extend(block.into_iter().zip(index).zip(step).map(
-                    |((block, index), step)| DesignLabel { block, index, step },
-                ));
+                let step =
+                    whole_numbers(col("design_step")).map_err(|e| refuse("design_step", e))?;
+                labels.extend(
+                    block
+                        .into_iter()
+                        .zip(index)
+                        .zip(step)
+                        .map(|((block, index), step)| DesignLabel { block, index, step }),
+                );
             }
             labels
         }
