@@ -313,14 +313,11 @@ fn analyze(dir: &Path, metrics: &[String], boot: sensitivity::Bootstrap) -> Resu
 
 /// The plan of a study file, or of its base run at the points of a points file.
 fn load_plan(path: &Path, points: Option<&Path>, allow_large: bool) -> Result<study::Plan> {
-    let plan_opts = study::PlanOptions { allow_large };
-    Ok(match points {
-        None => study::Plan::from_file(path, plan_opts)?,
-        Some(p) => {
-            let s = study::Study::from_file(path)?;
-            study::Plan::with_points_file(s, &path.display().to_string(), p, plan_opts)?
-        }
-    })
+    Ok(study::Plan::load(
+        path,
+        points,
+        study::PlanOptions { allow_large },
+    )?)
 }
 
 fn run_study(

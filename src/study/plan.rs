@@ -575,6 +575,18 @@ impl Plan {
         Plan::new(study, &path.display().to_string(), opts)
     }
 
+    /// Reads a study file and plans it, or (with `points`) its base run at the points of a
+    /// points file: what `run`, `slurm` and the Python `run_study` plan.
+    pub fn load(path: &Path, points: Option<&Path>, opts: PlanOptions) -> Result<Plan> {
+        match points {
+            None => Plan::from_file(path, opts),
+            Some(p) => {
+                let study = Study::from_file(path)?;
+                Plan::with_points_file(study, &path.display().to_string(), p, opts)
+            }
+        }
+    }
+
     /// Plans a study; `file` names the study file in every refusal.
     pub fn new(study: Study, file: &str, opts: PlanOptions) -> Result<Plan> {
         let r = Refuse { file };
