@@ -12,7 +12,9 @@ use std::path::Path;
 use std::sync::Arc;
 
 use arrow::array::{Array, ArrayRef, AsArray, RecordBatch, StringArray};
-use arrow::datatypes::{DataType, Field, Float64Type, Int64Type, Schema, UInt64Type};
+use arrow::datatypes::{
+    ArrowPrimitiveType, DataType, Field, Float64Type, Int64Type, Schema, UInt64Type,
+};
 use serde_json::Value;
 
 use super::plan::{
@@ -465,34 +467,17 @@ fn decode(col: &ArrayRef) -> std::result::Result<Values, Unfit> {
     let cast = |to: &DataType| {
         arrow::compute::cast(col.as_ref(), to).map_err(|e| Unfit::Type(format!("is {dt}: {e}")))
     };
-    let is_string =
-        |t: &DataType| matches!(t, DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View);
     Ok(match dt {
-        t if t.is_signed_integer() => Values::Ints(
-            cast(&DataType::Int64)?
-                .as_primitive::<Int64Type>()
-                .values()
-                .iter()
-                .map(|&n| n.into())
-                .collect(),
-        ),
-        t if t.is_unsigned_integer() => Values::Ints(
-            cast(&DataType::UInt64)?
-                .as_primitive::<UInt64Type>()
-                .values()
-                .iter()
-                .map(|&n| n.into())
-                .collect(),
-        ),
+        t if t.is_signed_integer() => Values::Ints(widen::<Int64Type>(&cast(&DataType::Int64)?)),
+        t if t.is_unsigned_integer() => {
+            Values::Ints(widen::<UInt64Type>(&cast(&DataType::UInt64)?))
+        }
         t if t.is_floating() => Values::Floats(
             cast(&DataType::Float64)?
                 .as_primitive::<Float64Type>()
                 .values()
                 .to_vec(),
         ),
-        DataType::Dictionary(_, v) if is_string(v.as_ref()) => {
-            Values::Strs(strs(&cast(&DataType::Utf8)?))
-        }
         t if is_string(t) => Values::Strs(strs(&cast(&DataType::Utf8)?)),
         _ => {
             return Err(Unfit::Type(format!(
@@ -502,6 +487,28 @@ fn decode(col: &ArrayRef) -> std::result::Result<Values, Unfit> {
     })
 }
 
+/// Whether a column type holds strings: any string layout, or a dictionary of strings.
+fn is_string(t: &DataType) -> bool {
+    match t {
+        DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => true,
+        DataType::Dictionary(_, v) => is_string(v),
+        _ => false,
+    }
+}
+
+/// The values of an integer array as `i128` (exact for every integer width).
+fn widen<T: ArrowPrimitiveType>(a: &ArrayRef) -> Vec<i128>
+where
+    T::Native: Into<i128>,
+{
+    a.as_primitive::<T>()
+        .values()
+        .iter()
+        .map(|&n| n.into())
+        .collect()
+}
+
+/// The values of a Utf8 array (nulls were refused by [`decode`]).
 fn strs(a: &ArrayRef) -> Vec<String> {
     a.as_string::<i32>()
         .iter()
@@ -529,10 +536,12 @@ fn floats(col: &ArrayRef) -> std::result::Result<Vec<f64>, Unfit> {
                 })
             })
             .collect::<std::result::Result<_, _>>()?,
-        Values::Strs(_) => return Err(Unfit::Type(format!(
+        Values::Strs(_) => {
+            return Err(Unfit::Type(format!(
             "is {}, a string column; the field takes a number (write any integer or float column)",
             col.data_type()
-        ))),
+        )))
+        }
     };
     match xs.iter().position(|x| !x.is_finite()) {
         Some(i) => Err(Unfit::Row(
