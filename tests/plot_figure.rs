@@ -204,13 +204,14 @@ fn unknown_image_format_is_refused() {
     assert!(!path.exists());
 }
 
-/// The `<text …>` elements of an SVG whose content is `label`: their y coordinates (px).
+/// The `<text …>` elements of an SVG whose content (after the line break plotters writes)
+/// is `label`: their y coordinates (px).
 fn text_rows(svg: &str, label: &str) -> Vec<f64> {
     svg.split("<text")
         .skip(1)
         .filter(|t| {
             t.split_once('>')
-                .is_some_and(|(_, rest)| rest.starts_with(label))
+                .is_some_and(|(_, rest)| rest.trim_start().starts_with(label))
         })
         .filter_map(|t| {
             let y = t.split("y=\"").nth(1)?.split('"').next()?;
