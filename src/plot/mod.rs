@@ -239,7 +239,7 @@ pub fn field_name(path: &str) -> String {
 pub fn prefixed_unit(max_abs: f64, si_unit: &str) -> (f64, String) {
     let pretty = si_unit.replace("^2", "²").replace("^4", "⁴");
     let plain = matches!(si_unit, "" | "1" | "steps" | "s") || si_unit.starts_with('k');
-    if plain || !(max_abs >= 1e4) {
+    if plain || max_abs.is_nan() || max_abs < 1e4 {
         return (1.0, pretty);
     }
     let (f, p) = [(1e9, "G"), (1e6, "M"), (1e3, "k")]

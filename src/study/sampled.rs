@@ -577,7 +577,7 @@ fn whole_numbers(col: &ArrayRef) -> std::result::Result<Vec<u64>, Unfit> {
             .enumerate()
             .map(|(i, x)| {
                 let n = x as u64;
-                (x >= 0.0 && x < TWO_POW_64 && n as f64 == x).then_some(n).ok_or_else(|| {
+                ((0.0..TWO_POW_64).contains(&x) && n as f64 == x).then_some(n).ok_or_else(|| {
                     Unfit::Row(i, format!("{x} is not a whole number from 0 to 2^64 - 1; the field takes whole numbers (round the column or write it as integers)"))
                 })
             })
