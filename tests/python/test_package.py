@@ -107,24 +107,25 @@ def test_run_study_matches_the_cli_and_resumes(tmp_path):
 
 
 def test_the_gil_is_released_while_running():
+    """Counts this thread's ticks while another thread is inside one simulation (the paper
+    preset, about 0.3 s). With the GIL held this thread could not run at all meanwhile (at
+    most the tick already under way); released, it ticks about every millisecond, and even
+    on a loaded machine (a tick taking 10 ms) well over 10 times."""
+    inside = threading.Event()
     done = threading.Event()
-    started = threading.Event()
 
     def work():
-        started.set()
-        for _ in range(3):
-            st.simulate(run_dict())
+        inside.set()
+        st.simulate({"preset": "paper"})
         done.set()
 
     t = threading.Thread(target=work)
     t.start()
-    started.wait()
+    inside.wait()
     ticks, t0 = 0, time.perf_counter()
     while not done.is_set():
         ticks += 1
         time.sleep(0.001)
     elapsed = time.perf_counter() - t0
     t.join()
-    # With the GIL held this thread could not run at all during a simulation; released, it
-    # ticks about once a millisecond (at least a fifth of that on a busy machine).
-    assert elapsed > 0.05 and ticks > 0.2 * elapsed / 0.001, (ticks, elapsed)
+    assert elapsed > 0.05 and ticks >= 10, (ticks, elapsed)
