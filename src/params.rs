@@ -171,6 +171,15 @@ pub struct Slab {
     pub mass_kg: f64,
     /// Flexural rigidity per rail E_s I_s (N m²). Default 4e7.
     pub flexural_rigidity_n_m2: f64,
+    /// Modal damping ratio ζ of every elastic slab mode (dimensionless; the loss factor is
+    /// η = 2ζ): each mode gets the damping `2 ζ M ω_n`, the rigid bounce and pitch none.
+    /// Default 0 (the paper's slabs are undamped). Measured values for concrete members lie
+    /// between about 0.005 and 0.04: prestressed concrete 0.4–0.7 %, uncracked reinforced
+    /// concrete 0.7–1.0 %, cracked reinforced concrete 1–4 % (Bachmann et al., *Vibration
+    /// Problems in Structures*, Birkhäuser 1995, Table 2.3); 0.02 is a common design value.
+    pub damping_ratio: f64,
+    /// How adjacent slabs are tied at their ends.
+    pub joints: SlabJoints,
 }
 
 impl Default for Slab {
@@ -179,8 +188,74 @@ impl Default for Slab {
             length_m: 6.45,
             mass_kg: 4_300.0,
             flexural_rigidity_n_m2: 4e7,
+            damping_ratio: 0.0,
+            joints: SlabJoints::default(),
         }
     }
+}
+
+/// Whether adjacent slabs act on each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointModel {
+    /// Independent free–free slabs (the paper; CRTS I).
+    #[default]
+    Free,
+    /// CRTS II: the wide–narrow joints are cast with concrete around tensioned steel bars, so
+    /// each joint is a bending and a shear spring between the slab ends (values in
+    /// `crate::model::joint`).
+    Connected,
+}
+
+/// The wide–narrow joint between CRTS II slabs (values per rail), from which the joint's
+/// bending (N m/rad) and shear (N/m) springs are derived (see `crate::model::joint`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlabJoints {
+    /// `free` (default) or `connected`.
+    pub model: JointModel,
+    /// Length a of the cast joint between the slab ends (m): the narrow joint, 0.05 m in
+    /// CRTS II. Default 0.05.
+    pub width_m: f64,
+    /// Shear modulus of the joint concrete G_c (Pa). Default 1.48e10 (C55: E = 3.55e10 Pa,
+    /// ν = 0.2, G = E / (2 (1 + ν))).
+    pub concrete_shear_modulus_pa: f64,
+    /// Concrete cross-section of the joint per rail A_c (m²). Default 0.255 (half of the
+    /// 2.55 m × 0.20 m slab section).
+    pub concrete_area_m2: f64,
+    /// Steel area of the tension bars per rail A_b (m²). Default 9.42e-4 (three of the six
+    /// 20 mm bars of a joint).
+    pub bar_area_m2: f64,
+    /// Shear modulus of the bar steel G_b (Pa). Default 7.9e10.
+    pub bar_shear_modulus_pa: f64,
+}
+
+impl Default for SlabJoints {
+    fn default() -> Self {
+        SlabJoints {
+            model: JointModel::Free,
+            width_m: 0.05,
+            concrete_shear_modulus_pa: 1.48e10,
+            concrete_area_m2: 0.255,
+            bar_area_m2: 9.42e-4,
+            bar_shear_modulus_pa: 7.9e10,
+        }
+    }
+}
+
+/// A cracked or opened slab joint: its bending and shear springs multiplied by the factors
+/// (0 = open, 1 = intact). Acts only with `track.slab.joints.model = "connected"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointDefect {
+    /// Which joint: joint i (1-based) lies between slab i and slab i + 1, at x = i L_s.
+    pub joint: usize,
+    /// Multiplier on the joint's bending spring, in [0, 1]. Default 0.
+    #[serde(default)]
+    pub bending_factor: f64,
+    /// Multiplier on the joint's shear spring, in [0, 1]. Default 0.
+    #[serde(default)]
+    pub shear_factor: f64,
 }
 
 /// How the CA mortar layer is represented (SPEC §6).
@@ -314,6 +389,85 @@ pub struct Track {
     pub support: Support,
     /// Mortar defects (none by default).
     pub defects: Vec<Defect>,
+    /// Cracked or opened slab joints (none by default).
+    pub joint_defects: Vec<JointDefect>,
+}
+
+impl Track {
+    /// Number of slabs laid on the track: full slabs from x = 0 and a last one cut to fit.
+    pub fn slab_count(&self) -> usize {
+        let (l, ls) = (self.length_m, self.slab.length_m);
+        let full = (l / ls + 1e-9).floor() as usize;
+        full + usize::from(l - full as f64 * ls > 1e-6)
+    }
+
+    /// Checks the as-built options of the track (slab damping, joints, joint defects); field
+    /// paths as in the run file.
+    fn validate_as_built(&self) -> Result<()> {
+        let s = &self.slab;
+        if !(s.damping_ratio.is_finite() && (0.0..1.0).contains(&s.damping_ratio)) {
+            return Err(Error::invalid(
+                "track.slab.damping_ratio",
+                s.damping_ratio,
+                "must lie in [0, 1) (concrete: about 0.005 to 0.04)",
+            ));
+        }
+        let j = &s.joints;
+        for (path, value) in [
+            ("track.slab.joints.width_m", j.width_m),
+            (
+                "track.slab.joints.concrete_shear_modulus_pa",
+                j.concrete_shear_modulus_pa,
+            ),
+            ("track.slab.joints.concrete_area_m2", j.concrete_area_m2),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(Error::invalid(
+                    path,
+                    value,
+                    "must be a finite number above zero",
+                ));
+            }
+        }
+        for (path, value) in [
+            ("track.slab.joints.bar_area_m2", j.bar_area_m2),
+            (
+                "track.slab.joints.bar_shear_modulus_pa",
+                j.bar_shear_modulus_pa,
+            ),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(Error::invalid(
+                    path,
+                    value,
+                    "must be a finite number, zero or above",
+                ));
+            }
+        }
+        let joints = self.slab_count() - 1;
+        for (i, d) in self.joint_defects.iter().enumerate() {
+            let p = |f: &str| format!("track.joint_defects.{i}.{f}");
+            if !(1..=joints).contains(&d.joint) {
+                return Err(Error::invalid(
+                    p("joint"),
+                    d.joint,
+                    format!(
+                        "the track has joints 1 to {joints} (joint i lies between slab i and \
+                         slab i + 1)"
+                    ),
+                ));
+            }
+            for (f, x) in [
+                ("bending_factor", d.bending_factor),
+                ("shear_factor", d.shear_factor),
+            ] {
+                if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
+                    return Err(Error::invalid(p(f), x, "must lie in [0, 1]"));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for Track {
@@ -326,6 +480,7 @@ impl Default for Track {
             mortar: Mortar::default(),
             support: Support::default(),
             defects: Vec::new(),
+            joint_defects: Vec::new(),
         }
     }
 }
@@ -811,6 +966,7 @@ impl RunParams {
                 ));
             }
         }
+        t.validate_as_built()?;
         let irr = &self.irregularity;
         if irr.min_wavelength_m >= irr.max_wavelength_m {
             return Err(Error::invalid(

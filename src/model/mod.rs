@@ -4,6 +4,7 @@
 pub mod beam;
 pub mod contact;
 pub mod irregularity;
+pub mod joint;
 pub mod mortar;
 pub mod slab;
 pub mod track;

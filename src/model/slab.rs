@@ -92,6 +92,31 @@ impl FreeFreeModes {
         }
     }
 
+    /// Slope `dX_n/dx` (1/m) of mode n (0-based) at local coordinate `x` ∈ [0, L]; zero outside.
+    /// The derivative of [`shape`](Self::shape) term by term, in the same cancellation-free form.
+    pub fn slope(&self, n: usize, x: f64) -> f64 {
+        let l = self.length_m;
+        if !(0.0..=l).contains(&x) {
+            return 0.0;
+        }
+        match n {
+            0 => 0.0,
+            1 => -2.0 * 3f64.sqrt() / l,
+            _ => {
+                let b = self.beta[n];
+                let u = b * x;
+                let (c, h) = self.coef[n];
+                b * (h * (u - b * l).exp() - 0.5 * (1.0 + c) * (-u).exp() - u.sin() - c * u.cos())
+            }
+        }
+    }
+
+    /// Modal damping (N s/m) of mode n (0-based) at damping ratio ζ: `2 ζ M ω_n` (zero for the
+    /// rigid modes, whose ω is zero).
+    pub fn damping(&self, n: usize, zeta: f64) -> f64 {
+        2.0 * zeta * self.mass_kg * self.omega2(n).sqrt()
+    }
+
     /// Writes all mode values at local coordinate x into `out`.
     pub fn eval_into(&self, x: f64, out: &mut [f64]) {
         for (n, y) in out.iter_mut().enumerate() {

@@ -10,6 +10,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::beam::SineModes;
+use super::joint::{joints, SlabJoint};
 use super::mortar::{MortarLayer, MortarPoint};
 use super::slab::FreeFreeModes;
 use crate::error::{Error, Result};
@@ -119,6 +120,65 @@ pub struct TrackModel {
     /// and `damping` (zero for `traditional`, whose uniform mortar is diagonal, see
     /// [`slab_diagonal`](Self::slab_diagonal)). The structured operator keeps them per slab.
     pub slab_mortar: Vec<[DMatrix<f64>; 2]>,
+    /// Modal damping ratio ζ of the slabs' elastic modes.
+    pub slab_damping_ratio: f64,
+    /// Joints between adjacent slabs (empty for free slabs).
+    pub joints: Vec<SlabJoint>,
+}
+
+/// A spring between two layers (or two slabs) in modal coordinates: force `k (wᵤ·u[oᵤ..] −
+/// wₗ·u[oₗ..])` on the upper side, its reaction on the lower side; `K += k b bᵀ` with
+/// `b = [wᵤ | −wₗ]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModalSpring {
+    /// First coordinate and mode values of the upper (or left) side.
+    pub upper: (usize, Vec<f64>),
+    /// First coordinate and mode values of the lower (or right) side; `None` for fixed ground.
+    pub lower: Option<(usize, Vec<f64>)>,
+    /// Stiffness (N/m, or N m/rad for a rotation spring).
+    pub k: f64,
+    /// Damping (N s/m, or N m s/rad).
+    pub c: f64,
+}
+
+impl ModalSpring {
+    /// Adds the spring's force to `out`: `out += b (k bᵀu + c bᵀv)`.
+    pub fn apply(&self, u: &[f64], v: &[f64], out: &mut [f64]) {
+        use crate::kernels::{axpy, dot};
+        let (o, w) = &self.upper;
+        let (mut rel, mut relv) = (dot(w, &u[*o..*o + w.len()]), dot(w, &v[*o..*o + w.len()]));
+        if let Some((ol, wl)) = &self.lower {
+            rel -= dot(wl, &u[*ol..*ol + wl.len()]);
+            relv -= dot(wl, &v[*ol..*ol + wl.len()]);
+        }
+        let f = self.k * rel + self.c * relv;
+        axpy(f, w, &mut out[*o..*o + w.len()]);
+        if let Some((ol, wl)) = &self.lower {
+            axpy(-f, wl, &mut out[*ol..*ol + wl.len()]);
+        }
+    }
+
+    /// Adds `k b bᵀ` to `k_mat` and `c b bᵀ` to `c_mat`.
+    fn add_to(&self, k_mat: &mut DMatrix<f64>, c_mat: &mut DMatrix<f64>) {
+        let mut sides = vec![(self.upper.0, self.upper.1.clone())];
+        if let Some((o, w)) = &self.lower {
+            sides.push((*o, w.iter().map(|x| -x).collect()));
+        }
+        for (target, g) in [(k_mat, self.k), (c_mat, self.c)] {
+            if g == 0.0 {
+                continue;
+            }
+            for (oi, wi) in &sides {
+                for (oj, wj) in &sides {
+                    for (j, b) in wj.iter().enumerate() {
+                        for (i, a) in wi.iter().enumerate() {
+                            target[(oi + i, oj + j)] += g * a * b;
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Lays out the slabs of the track (SPEC §5): full slabs from x = 0 and a last slab cut to fit
@@ -183,11 +243,13 @@ impl TrackModel {
         for i in 0..rail.count {
             k[(i, i)] = rail.bending_omega2(i + 1);
         }
+        let zeta = track.slab.damping_ratio;
         for s in &slabs {
             for j in 0..s.modes.count() {
                 let d = s.dof0 + j;
                 mass[d] = s.modes.mass_kg;
                 k[(d, d)] = s.modes.mass_kg * s.modes.omega2(j);
+                c[(d, d)] = s.modes.damping(j, zeta);
             }
         }
         if let Some(sup) = &support {
@@ -256,6 +318,11 @@ impl TrackModel {
             track.fastener.damping_n_s_per_m,
         );
         add_fasteners(&mut k, &mut c, &rail, &slabs, &fasteners, fastener_kc);
+        let starts: Vec<f64> = slabs.iter().map(|s| s.start_m).collect();
+        let joints = joints(track, &starts);
+        for spring in joint_springs(&slabs, &joints) {
+            spring.add_to(&mut k, &mut c);
+        }
 
         if !k.as_slice().iter().all(|x| x.is_finite()) {
             return Err(Error::invalid(
@@ -286,7 +353,15 @@ impl TrackModel {
             stiffness: k,
             damping: c,
             slab_mortar,
+            slab_damping_ratio: zeta,
+            joints,
         })
+    }
+
+    /// The joints' springs (those above zero): per joint, a shear spring between the slab
+    /// ends' deflections and a bending spring between their slopes.
+    pub fn joint_springs(&self) -> Vec<ModalSpring> {
+        joint_springs(&self.slabs, &self.joints)
     }
 
     /// Number of generalised coordinates.
@@ -295,7 +370,8 @@ impl TrackModel {
     }
 
     /// The diagonal of the slab coordinates' stiffness (N/m) and damping (N s/m) apart from
-    /// the mortar springs: each mode's bending `m ω²`, plus the traditional model's uniform
+    /// the mortar springs and joints: each mode's bending `m ω²` and modal damping
+    /// `2 ζ m ω`, plus the traditional model's uniform
     /// mortar `k L`, `c L` (diagonal under free–free modes). Slab by slab, mode by mode, in
     /// coordinate order.
     pub fn slab_diagonal(&self) -> (Vec<f64>, Vec<f64>) {
@@ -313,7 +389,7 @@ impl TrackModel {
                     (0.0, 0.0)
                 };
                 k.push(s.modes.mass_kg * s.modes.omega2(j) + kt);
-                c.push(ct);
+                c.push(s.modes.damping(j, self.slab_damping_ratio) + ct);
             }
         }
         (k, c)
@@ -349,6 +425,39 @@ impl TrackModel {
             },
         }
     }
+}
+
+/// The springs of `joints` between `slabs` that are above zero: the shear spring on the mode
+/// values, the bending spring on the mode slopes, left slab's right end minus right slab's left
+/// end.
+fn joint_springs(slabs: &[SlabPiece], joints: &[SlabJoint]) -> Vec<ModalSpring> {
+    let mut out = Vec::new();
+    for j in joints {
+        let (a, b) = (&slabs[j.left], &slabs[j.left + 1]);
+        let la = a.modes.length_m;
+        let end = |s: &SlabPiece, x: f64, f: &dyn Fn(&FreeFreeModes, usize, f64) -> f64| {
+            (0..s.modes.count()).map(|n| f(&s.modes, n, x)).collect()
+        };
+        let value = |m: &FreeFreeModes, n, x| m.shape(n, x);
+        let slope = |m: &FreeFreeModes, n, x| m.slope(n, x);
+        for (k, f) in [
+            (
+                j.shear_n_per_m,
+                &value as &dyn Fn(&FreeFreeModes, usize, f64) -> f64,
+            ),
+            (j.bending_n_m_per_rad, &slope),
+        ] {
+            if k > 0.0 {
+                out.push(ModalSpring {
+                    upper: (a.dof0, end(a, la, f)),
+                    lower: Some((b.dof0, end(b, 0.0, f))),
+                    k,
+                    c: 0.0,
+                });
+            }
+        }
+    }
+    out
 }
 
 /// Whether two slabs have the same mortar layout — slab length, mode count and point offsets

@@ -26,10 +26,10 @@ use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
 use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
-use crate::kernels::{axpy, dot, row_block};
+use crate::kernels::row_block;
 
 use crate::error::{Error, Result};
-use crate::model::track::{same_mortar_layout, TrackModel};
+use crate::model::track::{same_mortar_layout, ModalSpring, TrackModel};
 use crate::params::TrackOperator;
 
 /// A dense block stored row-major.
@@ -215,6 +215,8 @@ pub struct StructuredTrack {
     mortar_k: GridRows,
     mortar_c: Option<GridRows>,
     sup_c_mortar: Option<ShiftedLowRank>,
+    /// The slab joints' springs (few: two per joint), each applied as a rank-one term.
+    joints: Vec<ModalSpring>,
 }
 
 /// Common ratio c/k of a set of springs, if every spring has it (to 1e-12 relative).
@@ -467,6 +469,7 @@ impl StructuredTrack {
             mortar_k,
             mortar_c,
             sup_c_mortar,
+            joints: t.joint_springs(),
         })
     }
 
@@ -608,16 +611,10 @@ impl StructuredTrack {
                 (None, None) => unreachable!("damping block present when not proportional"),
             }
         }
+        for j in &self.joints {
+            j.apply(u, v, out);
+        }
     }
-}
-
-/// One spring–damper between two layers, with the mode values of each side at its position.
-#[derive(Debug, Clone)]
-struct Spring {
-    upper: (usize, Vec<f64>),
-    lower: Option<(usize, Vec<f64>)>,
-    k: f64,
-    c: f64,
 }
 
 /// The paper's equations evaluated literally: modal bending terms plus every fastener and every
@@ -626,7 +623,7 @@ struct Spring {
 pub struct DirectTrack {
     diag_k: Vec<f64>,
     diag_c: Vec<f64>,
-    springs: Vec<Spring>,
+    springs: Vec<ModalSpring>,
 }
 
 impl DirectTrack {
@@ -650,7 +647,7 @@ impl DirectTrack {
         diag_c[nr..nr + slab_c.len()].copy_from_slice(&slab_c);
         for (si, points) in t.mortar_points.iter().enumerate() {
             for p in points {
-                springs.push(Spring {
+                springs.push(ModalSpring {
                     upper: slab_values(si, p.x_m),
                     lower: t
                         .support
@@ -669,13 +666,14 @@ impl DirectTrack {
             }
         }
         for f in &t.fasteners {
-            springs.push(Spring {
+            springs.push(ModalSpring {
                 upper: (0, t.rail.eval(f.x_m)),
                 lower: Some(slab_values(f.slab, f.x_m)),
                 k: t.fastener_kc.0,
                 c: t.fastener_kc.1,
             });
         }
+        springs.extend(t.joint_springs());
         DirectTrack {
             diag_k,
             diag_c,
@@ -689,17 +687,7 @@ impl DirectTrack {
             out[i] = self.diag_k[i] * u[i] + self.diag_c[i] * v[i];
         }
         for s in &self.springs {
-            let (o, w) = &s.upper;
-            let (mut rel, mut relv) = (dot(w, &u[*o..*o + w.len()]), dot(w, &v[*o..*o + w.len()]));
-            if let Some((ol, wl)) = &s.lower {
-                rel -= dot(wl, &u[*ol..*ol + wl.len()]);
-                relv -= dot(wl, &v[*ol..*ol + wl.len()]);
-            }
-            let f = s.k * rel + s.c * relv;
-            axpy(f, w, &mut out[*o..*o + w.len()]);
-            if let Some((ol, wl)) = &s.lower {
-                axpy(-f, wl, &mut out[*ol..*ol + wl.len()]);
-            }
+            s.apply(u, v, out);
         }
     }
 }
