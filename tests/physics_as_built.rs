@@ -1,0 +1,523 @@
+//! CRTS II as built: slab modal damping, connected slabs with joint springs and joint defects,
+//! each against an answer this code did not produce (closed forms, an independent beam finite-
+//! element model written here), and the three track-force evaluations agreeing with them.
+
+use nalgebra::{DMatrix, DVector};
+use slabtrack::model::joint::intact_stiffness;
+use slabtrack::model::track::{ModeCounts, TrackModel};
+use slabtrack::params::{
+    Base, Defect, JointDefect, JointModel, MortarModel, RunParams, Track, TrackOperator,
+};
+use slabtrack::solve::integrator::Zhai;
+use slabtrack::solve::track_operator::TrackForces;
+
+/// `slabs` full default slabs on a rigid base with the traditional (uniform, diagonal) mortar
+/// of stiffness `k_mortar` (N/m²) and no fasteners, so the slab layer stands on its own.
+fn slab_band(slabs: usize, k_mortar: f64) -> Track {
+    let mut t = Track {
+        length_m: slabs as f64 * 6.45,
+        ..Track::default()
+    };
+    t.fastener.stiffness_n_per_m = 0.0;
+    t.fastener.damping_n_s_per_m = 0.0;
+    t.mortar.model = MortarModel::Traditional;
+    t.mortar.stiffness_n_per_m2 = k_mortar;
+    t.mortar.damping_n_s_per_m2 = 0.0;
+    t
+}
+
+fn counts(slab: usize) -> ModeCounts {
+    ModeCounts {
+        rail: 8,
+        slab,
+        support: 8,
+    }
+}
+
+/// The slab coordinates' block of a track matrix.
+fn slab_block(tm: &TrackModel, m: &DMatrix<f64>) -> DMatrix<f64> {
+    let (a, n) = (
+        tm.slabs[0].dof0,
+        tm.slabs.iter().map(|s| s.modes.count()).sum(),
+    );
+    m.view((a, a), (n, n)).into_owned()
+}
+
+/// The slab layer's deflection at `x` under a unit static load at `x0` (m/N), from the slab
+/// block of K (the rail is decoupled: no fasteners).
+fn slab_static(tm: &TrackModel, x0: f64, xs: &[f64]) -> Vec<f64> {
+    let k = slab_block(tm, &tm.stiffness);
+    let a = tm.slabs[0].dof0;
+    let load = tm.probe(slabtrack::model::track::Layer::Slab, x0);
+    let mut f = DVector::zeros(k.nrows());
+    for (i, w) in load.weights.iter().enumerate() {
+        f[load.offset - a + i] = *w;
+    }
+    let u = k
+        .lu()
+        .solve(&f)
+        .expect("slab layer on mortar is non-singular");
+    let mut full = vec![0.0; tm.dof()];
+    full[a..a + u.len()].copy_from_slice(u.as_slice());
+    xs.iter()
+        .map(|&x| {
+            tm.probe(slabtrack::model::track::Layer::Slab, x)
+                .read(&full)
+        })
+        .collect()
+}
+
+/// Independent reference: a free–free Euler beam of length `len` (flexural rigidity `ei`) on a
+/// Winkler foundation `kw` (N/m²), `ne` cubic Hermite elements with the consistent foundation
+/// matrix, and the deflection at the nodes `xs` (which must be nodes) under a unit load at the
+/// node `x0`.
+fn fe_beam_on_winkler(len: f64, ei: f64, kw: f64, ne: usize, x0: f64, xs: &[f64]) -> Vec<f64> {
+    let h = len / ne as f64;
+    let n = 2 * (ne + 1);
+    let mut k = DMatrix::zeros(n, n);
+    let kb = DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            12.0,
+            6.0 * h,
+            -12.0,
+            6.0 * h,
+            6.0 * h,
+            4.0 * h * h,
+            -6.0 * h,
+            2.0 * h * h,
+            -12.0,
+            -6.0 * h,
+            12.0,
+            -6.0 * h,
+            6.0 * h,
+            2.0 * h * h,
+            -6.0 * h,
+            4.0 * h * h,
+        ],
+    ) * (ei / h.powi(3));
+    let kf = DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            156.0,
+            22.0 * h,
+            54.0,
+            -13.0 * h,
+            22.0 * h,
+            4.0 * h * h,
+            13.0 * h,
+            -3.0 * h * h,
+            54.0,
+            13.0 * h,
+            156.0,
+            -22.0 * h,
+            -13.0 * h,
+            -3.0 * h * h,
+            -22.0 * h,
+            4.0 * h * h,
+        ],
+    ) * (kw * h / 420.0);
+    for e in 0..ne {
+        for i in 0..4 {
+            for j in 0..4 {
+                k[(2 * e + i, 2 * e + j)] += kb[(i, j)] + kf[(i, j)];
+            }
+        }
+    }
+    let node = |x: f64| {
+        let i = (x / h).round() as usize;
+        assert!((i as f64 * h - x).abs() < 1e-9, "{x} is not a node");
+        2 * i
+    };
+    let mut f = DVector::zeros(n);
+    f[node(x0)] = 1.0;
+    let u = k.cholesky().expect("beam on foundation").solve(&f);
+    xs.iter().map(|&x| u[node(x)]).collect()
+}
+
+#[test]
+fn slab_mode_free_decay_has_the_damped_oscillators_logarithmic_decrement() {
+    // A slab mode released from rest decays as x₀ e^{−ζωt}(cos ω_d t + ζ/√(1−ζ²) sin ω_d t), so
+    // over every damped period T_d = 2π/(ω√(1−ζ²)) the ratio is e^{−δ}, δ = 2πζ/√(1−ζ²). The
+    // slab block of the assembled M, C, K is integrated with Zhai's scheme at 4 000 steps per
+    // period (phase and amplitude errors ~ (ωΔt)² ≈ 2.5e-6), so δ over 5 periods must match to
+    // 1e-4 relative; the rigid modes must carry no damping.
+    let zeta = 0.02;
+    let mut t = slab_band(1, 0.0);
+    t.slab.damping_ratio = zeta;
+    let tm = TrackModel::assemble(&t, counts(6), 0.05).expect("assemble");
+    let (m, c, k) = (
+        tm.mass.rows(tm.slabs[0].dof0, 6).into_owned(),
+        slab_block(&tm, &tm.damping),
+        slab_block(&tm, &tm.stiffness),
+    );
+    assert_eq!(c[(0, 0)], 0.0, "bounce undamped");
+    assert_eq!(c[(1, 1)], 0.0, "pitch undamped");
+    for mode in 2..6 {
+        let omega = (k[(mode, mode)] / m[mode]).sqrt();
+        let td = 2.0 * std::f64::consts::PI / (omega * (1.0 - zeta * zeta).sqrt());
+        let steps = 4000;
+        let dt = td / steps as f64;
+        let mut x = vec![0.0; 6];
+        x[mode] = 1e-3;
+        let mut v = vec![0.0; 6];
+        let (mut a, mut a_prev) = (vec![0.0; 6], vec![0.0; 6]);
+        let accel = |x: &[f64], v: &[f64], a: &mut [f64]| {
+            for i in 0..6 {
+                a[i] = -(0..6)
+                    .map(|j| k[(i, j)] * x[j] + c[(i, j)] * v[j])
+                    .sum::<f64>()
+                    / m[i];
+            }
+        };
+        let mut peaks = vec![x[mode]];
+        for n in 0..5 * steps {
+            accel(&x, &v, &mut a);
+            Zhai::default().step(dt, n == 0, &mut x, &mut v, &a, &a_prev);
+            a_prev.copy_from_slice(&a);
+            if (n + 1) % steps == 0 {
+                peaks.push(x[mode]);
+            }
+        }
+        let got = (peaks[0] / peaks[5]).ln() / 5.0;
+        let want = 2.0 * std::f64::consts::PI * zeta / (1.0 - zeta * zeta).sqrt();
+        assert!(
+            ((got - want) / want).abs() < 1e-4,
+            "mode {mode}: logarithmic decrement {got}, damped oscillator {want}"
+        );
+    }
+}
+
+/// The lowest elastic frequencies of the slab block (rad/s), ascending, skipping `rigid`.
+fn slab_frequencies(tm: &TrackModel, rigid: usize, count: usize) -> Vec<f64> {
+    let k = slab_block(tm, &tm.stiffness);
+    let n = k.nrows();
+    let a = tm.slabs[0].dof0;
+    let s = DMatrix::from_fn(n, n, |i, j| {
+        k[(i, j)] / (tm.mass[a + i] * tm.mass[a + j]).sqrt()
+    });
+    let mut ev: Vec<f64> = s.symmetric_eigen().eigenvalues.iter().copied().collect();
+    ev.sort_by(f64::total_cmp);
+    ev[rigid..rigid + count]
+        .iter()
+        .map(|x| x.max(0.0).sqrt())
+        .collect()
+}
+
+/// The slab-mode series of a connected band converges like 1/N in the slab mode count N: the
+/// free–free modes all have zero end moment, which the joint's bending spring must supply, so
+/// the curvature near a joint is resolved only over a length ~ L/N. From the relative errors
+/// at N and 2N this checks that rate (the error halves, ratio 1.6 to 2.4) and that the
+/// Richardson extrapolation `2 e(2N) − e(N)` (the 1/N term removed) is below `tol`.
+fn assert_first_order(what: &str, e_n: f64, e_2n: f64, tol: f64) {
+    let ratio = e_n / e_2n;
+    let extrapolated = 2.0 * e_2n - e_n;
+    eprintln!(
+        "{what}: errors {e_n:.3e}, {e_2n:.3e}, ratio {ratio:.2}, extrapolated {extrapolated:.1e}"
+    );
+    assert!(
+        extrapolated.abs() < tol && (e_n.abs() < tol || (1.6..2.4).contains(&ratio)),
+        "{what}: errors {e_n:e} at N, {e_2n:e} at 2N (ratio {ratio}), extrapolated {extrapolated:e}"
+    );
+}
+
+#[test]
+fn stiff_joints_make_two_slabs_one_free_free_beam() {
+    // Two slabs with joints 1e4 times stiffer than the derived ones (joint width 5 µm) must
+    // vibrate as one free–free beam of length 2L: ω_n = (β_n 2L)² √(EI/ρ)/(2L)², β_n 2L the
+    // roots of cos x cosh x = 1 (Blevins: 4.730041, 7.853205, 10.995608, 14.137165), table
+    // precision 1e-6. The Ritz frequencies lie above them (Rayleigh–Ritz bound) and converge
+    // like 1/N (see `assert_first_order`) for the symmetric modes, which bend the joint, and
+    // faster for the antisymmetric ones, which do not: extrapolated tolerance 5e-4 (the
+    // extrapolation leaves the next, 1/N² term: about 3e-4 at 40 and 80 modes).
+    let roots = [4.730041, 7.853205, 10.995608, 14.137165];
+    let mut t = slab_band(2, 0.0);
+    t.slab.joints.model = JointModel::Connected;
+    t.slab.joints.width_m = 5e-6;
+    let (ei, rho, l2): (f64, f64, f64) = (4e7, 4300.0 / 6.45, 12.9);
+    let want: Vec<f64> = roots
+        .iter()
+        .map(|b: &f64| b * b / (l2 * l2) * (ei / rho).sqrt())
+        .collect();
+    let err_at = |n: usize| -> Vec<f64> {
+        let tm = TrackModel::assemble(&t, counts(n), 0.05).expect("assemble");
+        let got = slab_frequencies(&tm, 2, 4);
+        got.iter().zip(&want).map(|(g, w)| (g - w) / w).collect()
+    };
+    let (coarse, fine) = (err_at(40), err_at(80));
+    for (i, (c, f)) in coarse.iter().zip(&fine).enumerate() {
+        assert!(*f > -1e-6, "mode {i}: below the closed form by {f:e}");
+        assert_first_order(&format!("band mode {i}"), *c, *f, 5e-4);
+    }
+    // Free slabs, by contrast, keep each slab's own first elastic frequency (4.73²/L²·√(EI/ρ)),
+    // twice: four times the band's.
+    let mut free = t.clone();
+    free.slab.joints.model = JointModel::Free;
+    let tm = TrackModel::assemble(&free, counts(20), 0.05).expect("assemble");
+    let got = slab_frequencies(&tm, 4, 1)[0];
+    let single = 4.730041f64.powi(2) / (6.45f64 * 6.45) * (ei / rho).sqrt();
+    assert!(
+        ((got - single) / single).abs() < 1e-6,
+        "free slab {got} vs {single}"
+    );
+}
+
+#[test]
+fn stiff_joints_on_mortar_deflect_as_one_beam_on_winkler_foundation() {
+    // Two slabs with stiff joints on the mortar (Winkler k = 1.25e9 N/m²) under a point load,
+    // against a free–free beam of length 2L on the same foundation assembled here from 516
+    // cubic Hermite elements (element error < 1e-8): loaded at the joint, where the joint
+    // carries the largest moment, and 1.25 m from it; read there and at 0.6 m and 1.25 m. The
+    // modal series converges like 1/N (at the joint: −38 % at 10 modes a slab, −5 % at 80);
+    // extrapolated from 80 and 160 modes, tolerance 1 % of the deflection under the load.
+    let mut t = slab_band(2, 1.25e9);
+    t.slab.joints.model = JointModel::Connected;
+    t.slab.joints.width_m = 5e-6;
+    let h = 12.9 / 516.0;
+    let models = [80, 160].map(|n| TrackModel::assemble(&t, counts(n), 0.05).expect("assemble"));
+    for x0 in [6.45, 6.45 + 50.0 * h] {
+        let xs = [x0, x0 - 50.0 * h, x0 + 25.0 * h];
+        let want = fe_beam_on_winkler(12.9, 4e7, 1.25e9, 516, x0, &xs);
+        let err = |tm: &TrackModel| -> Vec<f64> {
+            let got = slab_static(tm, x0, &xs);
+            got.iter()
+                .zip(&want)
+                .map(|(g, w)| (g - w) / want[0])
+                .collect()
+        };
+        let (coarse, fine) = (err(&models[0]), err(&models[1]));
+        for i in 0..3 {
+            assert_first_order(
+                &format!("load at {x0} m, point {i}"),
+                coarse[i],
+                fine[i],
+                1e-2,
+            );
+        }
+    }
+}
+
+#[test]
+fn connected_band_under_a_point_load_far_from_the_ends_is_the_infinite_beam_on_winkler() {
+    // Five slabs (32.25 m) with stiff joints; a unit load on joint 2 (12.9 m) or mid-slab 3
+    // (16.125 m) is ≥ 12 m = 20 decay lengths 1/λ from the band's ends, so the infinite beam
+    // on elastic foundation applies: w(x) = P λ/(2k) e^{−λ|x|}(cos λ|x| + sin λ|x|),
+    // λ = (k/(4EI))^{1/4} = 1.67 /m (Hetényi). Errors relative to w(0), extrapolated from 80
+    // and 160 modes a slab (1/N convergence, see `assert_first_order`), tolerance 1 %. Free
+    // slabs loaded at their common end deflect like a semi-infinite beam's end (2Pλ/k, four
+    // times as much; 1 %, the series converges like N⁻³ there); the intact derived joints
+    // must bring it close to the continuous band's.
+    let (k, ei): (f64, f64) = (1.25e9, 4e7);
+    let lambda = (k / (4.0 * ei)).powf(0.25);
+    let w = |x: f64| {
+        let s = lambda * x.abs();
+        lambda / (2.0 * k) * (-s).exp() * (s.cos() + s.sin())
+    };
+    let mut t = slab_band(5, k);
+    t.slab.joints.model = JointModel::Connected;
+    t.slab.joints.width_m = 5e-6;
+    let models = [80, 160].map(|n| TrackModel::assemble(&t, counts(n), 0.05).expect("assemble"));
+    for x0 in [12.9, 16.125] {
+        let xs = [x0, x0 + 0.5, x0 - 1.0];
+        let err = |tm: &TrackModel| -> Vec<f64> {
+            let got = slab_static(tm, x0, &xs);
+            got.iter()
+                .zip(xs)
+                .map(|(g, x)| (g - w(x - x0)) / w(0.0))
+                .collect()
+        };
+        let (coarse, fine) = (err(&models[0]), err(&models[1]));
+        for i in 0..3 {
+            assert_first_order(
+                &format!("load at {x0} m, at {}", xs[i]),
+                coarse[i],
+                fine[i],
+                1e-2,
+            );
+        }
+    }
+    let mut free = t.clone();
+    free.slab.joints.model = JointModel::Free;
+    let tm_free = TrackModel::assemble(&free, counts(40), 0.05).expect("assemble");
+    // Loaded just left of the joint: only the left slab's end carries the load.
+    let end = slab_static(&tm_free, 12.9 - 1e-9, &[12.9 - 1e-9])[0];
+    let semi = 2.0 * lambda / k;
+    assert!(
+        ((end - semi) / semi).abs() < 1e-2,
+        "free slab end {end:e}, semi-infinite beam end {semi:e}"
+    );
+    let mut intact = t.clone();
+    intact.slab.joints.width_m = 0.05;
+    let tm_intact = TrackModel::assemble(&intact, counts(160), 0.05).expect("assemble");
+    let at_joint = slab_static(&tm_intact, 12.9, &[12.9])[0];
+    eprintln!(
+        "load at a joint: continuous {:.4e}, derived joint {at_joint:.4e}, free {end:.4e} m/N",
+        w(0.0)
+    );
+    assert!(at_joint < 1.1 * w(0.0), "derived joint {at_joint:e}");
+}
+
+#[test]
+fn zero_joint_stiffness_is_bit_identical_to_free_slabs() {
+    // Connected slabs whose every joint is fully opened (both factors 0) add no spring: K, C
+    // and every operator's forces must equal those of free slabs to the bit.
+    let mut t = slab_band(3, 1.25e9);
+    t.fastener = Track::default().fastener;
+    t.mortar.model = MortarModel::Discrete;
+    t.support.base = Base::SupportLayer;
+    let free = TrackModel::assemble(&t, counts(6), 0.05).expect("assemble");
+    t.slab.joints.model = JointModel::Connected;
+    t.joint_defects = (1..=2)
+        .map(|joint| JointDefect {
+            joint,
+            bending_factor: 0.0,
+            shear_factor: 0.0,
+        })
+        .collect();
+    let open = TrackModel::assemble(&t, counts(6), 0.05).expect("assemble");
+    assert!(open.joint_springs().is_empty());
+    let bits = |m: &DMatrix<f64>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&free.stiffness), bits(&open.stiffness));
+    assert_eq!(bits(&free.damping), bits(&open.damping));
+    let n = free.dof();
+    let u: Vec<f64> = (0..n)
+        .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-6)
+        .collect();
+    let v: Vec<f64> = (0..n)
+        .map(|i| ((i * 53 % 97) as f64 - 48.0) * 1e-4)
+        .collect();
+    for op in [
+        TrackOperator::Structured,
+        TrackOperator::Dense,
+        TrackOperator::Direct,
+    ] {
+        let force = |tm: &TrackModel| {
+            let mut f = TrackForces::new(op, tm).expect("operator");
+            let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
+            f.apply(&u, &v, &mut out, &mut scratch);
+            out.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(force(&free), force(&open), "{op:?}");
+    }
+}
+
+#[test]
+fn joint_factor_scales_the_joint_springs() {
+    // A cracked joint (factors 0.3 and 0.5) contributes 0.3 and 0.5 of the intact springs:
+    // K(cracked) − K(free) = 0.3 Kθ + 0.5 Kv, with Kθ, Kv the intact joint's terms
+    // (K(bending only) − K(free), …). Derived values: k_θ = EI/a, k_v = κ(G_c A_c + G_b A_b)/a.
+    let t0 = slab_band(2, 1.25e9);
+    let (kb, kv) = intact_stiffness(&t0);
+    assert!((kb - 4e7 / 0.05).abs() < 1e-6 * kb);
+    let want_kv = 5.0 / 6.0 * (1.48e10 * 0.255 + 7.9e10 * 9.42e-4) / 0.05;
+    assert!((kv - want_kv).abs() < 1e-9 * want_kv);
+    let assemble = |bending: f64, shear: f64, model| {
+        let mut t = t0.clone();
+        t.slab.joints.model = model;
+        if bending < 1.0 || shear < 1.0 {
+            t.joint_defects = vec![JointDefect {
+                joint: 1,
+                bending_factor: bending,
+                shear_factor: shear,
+            }];
+        }
+        TrackModel::assemble(&t, counts(6), 0.05)
+            .expect("assemble")
+            .stiffness
+    };
+    let free = assemble(1.0, 1.0, JointModel::Free);
+    let kb_only = assemble(1.0, 0.0, JointModel::Connected) - &free;
+    let kv_only = assemble(0.0, 1.0, JointModel::Connected) - &free;
+    let cracked = assemble(0.3, 0.5, JointModel::Connected) - &free;
+    let want = &kb_only * 0.3 + &kv_only * 0.5;
+    assert!((cracked - &want).norm() < 1e-9 * want.norm());
+    // The shear term is k_v b bᵀ with b the slab ends' mode values: its trace is k_v |b|²,
+    // |b|² = Σ_n X_n(L)² + X_n(0)² = 2 (1 + 3 + 4 · 4) for 6 free–free modes (ends ±1, ±√3, ±2).
+    let trace: f64 = kv_only.diagonal().sum();
+    assert!((trace - kv * 40.0).abs() < 1e-9 * trace, "trace {trace:e}");
+}
+
+#[test]
+fn the_three_operators_agree_with_joints_damping_and_defects() {
+    // Structured, dense and direct forces K u + C v on one (u, v) for connected slabs with one
+    // cracked joint, slab damping and a mortar defect across a joint, for both mortar models on
+    // a support layer: same terms summed in different orders, so 1e-10 of the force scale.
+    for model in [MortarModel::Discrete, MortarModel::Continuous] {
+        let mut t = slab_band(4, 1.25e9);
+        t.length_m = 24.0;
+        t.fastener = Track::default().fastener;
+        t.mortar = Track::default().mortar;
+        t.mortar.model = model;
+        t.support.base = Base::SupportLayer;
+        t.slab.damping_ratio = 0.02;
+        t.slab.joints.model = JointModel::Connected;
+        t.joint_defects = vec![JointDefect {
+            joint: 2,
+            bending_factor: 0.1,
+            shear_factor: 0.4,
+        }];
+        t.defects = vec![Defect {
+            start_m: 12.0,
+            length_m: 1.95,
+            stiffness_factor: 0.2,
+            damping_factor: 0.5,
+        }];
+        let tm = TrackModel::assemble(&t, counts(8), 0.05).expect("assemble");
+        assert_eq!(
+            tm.joint_springs().len(),
+            6,
+            "three joints, two springs each"
+        );
+        let n = tm.dof();
+        let u: Vec<f64> = (0..n)
+            .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-6)
+            .collect();
+        let v: Vec<f64> = (0..n)
+            .map(|i| ((i * 53 % 97) as f64 - 48.0) * 1e-4)
+            .collect();
+        let force = |op| {
+            let mut f = TrackForces::new(op, &tm).expect("operator");
+            let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
+            f.apply(&u, &v, &mut out, &mut scratch);
+            out
+        };
+        let dense = force(TrackOperator::Dense);
+        let scale = dense.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        for op in [TrackOperator::Structured, TrackOperator::Direct] {
+            let other = force(op);
+            let d = other
+                .iter()
+                .zip(&dense)
+                .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+            assert!(d < 1e-10 * scale, "{model:?} {op:?}: {d:e} of {scale:e}");
+        }
+    }
+}
+
+#[test]
+fn bad_joint_input_is_refused_naming_the_field() {
+    for (patch, field) in [
+        (
+            serde_json::json!({"track": {"joint_defects": [{"joint": 16}]}}),
+            "track.joint_defects.0.joint",
+        ),
+        (
+            serde_json::json!({"track": {"joint_defects": [{"joint": 2, "shear_factor": 1.5}]}}),
+            "track.joint_defects.0.shear_factor",
+        ),
+        (
+            serde_json::json!({"track": {"slab": {"damping_ratio": -0.1}}}),
+            "track.slab.damping_ratio",
+        ),
+        (
+            serde_json::json!({"track": {"slab": {"joints": {"width_m": 0}}}}),
+            "track.slab.joints.width_m",
+        ),
+    ] {
+        let p = RunParams::from_overrides(patch, "test.json").expect("parses");
+        let e = p.validate().expect_err("refused").to_string();
+        assert!(e.contains(field), "{e}");
+    }
+}
