@@ -371,6 +371,34 @@ impl Defect {
     }
 }
 
+/// A mortar void with a gap: no mortar contact over the stretch (a defect with both factors 0)
+/// until the slab has moved `gap_mm` toward the support layer; then the intact mortar's
+/// stiffness and damping act on the further motion (a unilateral spring per mortar unit, or
+/// per integration point of the continuous mortar). Displacements count from the track's rest
+/// state, so the gap is the one the slab sees at rest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GapVoid {
+    /// Start position along the track (m).
+    pub start_m: f64,
+    /// Length (m).
+    pub length_m: f64,
+    /// Gap between the slab and the mortar at rest (mm), ≥ 0.
+    pub gap_mm: f64,
+}
+
+impl GapVoid {
+    /// The void as a mortar defect: no contact (both factors 0) over the same stretch.
+    pub fn as_defect(&self) -> Defect {
+        Defect {
+            start_m: self.start_m,
+            length_m: self.length_m,
+            stiffness_factor: 0.0,
+            damping_factor: 0.0,
+        }
+    }
+}
+
 /// The computed track section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -391,6 +419,8 @@ pub struct Track {
     pub defects: Vec<Defect>,
     /// Cracked or opened slab joints (none by default).
     pub joint_defects: Vec<JointDefect>,
+    /// Mortar voids with a gap (none by default).
+    pub voids: Vec<GapVoid>,
 }
 
 impl Track {
@@ -466,7 +496,48 @@ impl Track {
                 }
             }
         }
+        let l = self.length_m;
+        for (i, v) in self.voids.iter().enumerate() {
+            let p = |f: &str| format!("track.voids.{i}.{f}");
+            if !(v.start_m.is_finite()
+                && v.length_m.is_finite()
+                && v.start_m >= 0.0
+                && v.length_m > 0.0
+                && v.start_m + v.length_m <= l + 1e-9)
+            {
+                return Err(Error::invalid(
+                    p("length_m"),
+                    v.length_m,
+                    format!(
+                        "the void ({} m long from {} m) must have a length above zero and lie \
+                         inside the computed track [0, {l}] m",
+                        v.length_m, v.start_m
+                    ),
+                ));
+            }
+            if !(v.gap_mm.is_finite() && v.gap_mm >= 0.0) {
+                return Err(Error::invalid(
+                    p("gap_mm"),
+                    v.gap_mm,
+                    "must be a finite gap in mm, zero or above",
+                ));
+            }
+            if self.mortar.model == MortarModel::Traditional {
+                return Err(Error::invalid(
+                    p("length_m"),
+                    v.length_m,
+                    "the traditional (Zhai–Sun) mortar cannot represent a local void; use \
+                     track.mortar.model = \"discrete\" or \"continuous\"",
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// The mortar defects including the voids (as no-contact defects), in that order.
+    pub fn mortar_defects(&self) -> Vec<Defect> {
+        let voids = self.voids.iter().map(GapVoid::as_defect);
+        self.defects.iter().cloned().chain(voids).collect()
     }
 }
 
@@ -481,6 +552,7 @@ impl Default for Track {
             support: Support::default(),
             defects: Vec::new(),
             joint_defects: Vec::new(),
+            voids: Vec::new(),
         }
     }
 }

@@ -9,3 +9,4 @@ pub mod mortar;
 pub mod slab;
 pub mod track;
 pub mod vehicle;
+pub mod void;

@@ -21,6 +21,8 @@ pub struct MortarPoint {
     pub stiffness_n_per_m: f64,
     /// Damping (N s/m).
     pub damping_n_s_per_m: f64,
+    /// Length of mortar the point stands for (m): its quadrature weight.
+    pub weight_m: f64,
 }
 
 /// Distributed mortar properties with defects.
@@ -54,6 +56,7 @@ impl MortarLayer<'_> {
             offset_m: offset,
             stiffness_n_per_m: self.stiffness_n_per_m2 * weight_m * fk,
             damping_n_s_per_m: self.damping_n_s_per_m2 * weight_m * fc,
+            weight_m,
         }
     }
 

@@ -13,6 +13,7 @@ use super::beam::SineModes;
 use super::joint::{joints, SlabJoint};
 use super::mortar::{MortarLayer, MortarPoint};
 use super::slab::FreeFreeModes;
+use super::void::VoidContact;
 use crate::error::{Error, Result};
 use crate::params::{Base, MortarModel, Track};
 
@@ -124,6 +125,9 @@ pub struct TrackModel {
     pub slab_damping_ratio: f64,
     /// Joints between adjacent slabs (empty for free slabs).
     pub joints: Vec<SlabJoint>,
+    /// The mortar voids' unilateral contacts, in `track.voids` order (not in K and C: the
+    /// linear track has them open).
+    pub voids: Vec<VoidContact>,
 }
 
 /// A spring between two layers (or two slabs) in modal coordinates: force `k (wᵤ·u[oᵤ..] −
@@ -156,6 +160,31 @@ impl ModalSpring {
         if let Some((ol, wl)) = &self.lower {
             axpy(-f, wl, &mut out[*ol..*ol + wl.len()]);
         }
+    }
+
+    /// Adds the force of the spring as a unilateral contact that closes once the extension
+    /// `bᵀu` exceeds `gap` (m): `out += b (k (bᵀu − gap) + c bᵀv)` if closed; says whether it
+    /// was.
+    pub fn apply_beyond(&self, gap: f64, u: &[f64], v: &[f64], out: &mut [f64]) -> bool {
+        use crate::kernels::{axpy, dot};
+        let (o, w) = &self.upper;
+        let mut rel = dot(w, &u[*o..*o + w.len()]);
+        if let Some((ol, wl)) = &self.lower {
+            rel -= dot(wl, &u[*ol..*ol + wl.len()]);
+        }
+        if rel <= gap {
+            return false;
+        }
+        let mut relv = dot(w, &v[*o..*o + w.len()]);
+        if let Some((ol, wl)) = &self.lower {
+            relv -= dot(wl, &v[*ol..*ol + wl.len()]);
+        }
+        let f = self.k * (rel - gap) + self.c * relv;
+        axpy(f, w, &mut out[*o..*o + w.len()]);
+        if let Some((ol, wl)) = &self.lower {
+            axpy(-f, wl, &mut out[*ol..*ol + wl.len()]);
+        }
+        true
     }
 
     /// Adds `k b bᵀ` to `k_mat` and `c b bᵀ` to `c_mat`.
@@ -262,11 +291,12 @@ impl TrackModel {
             }
         }
 
-        // Mortar.
+        // Mortar (voids are defects without contact; their contact springs follow below).
+        let mortar_defects = track.mortar_defects();
         let layer = MortarLayer {
             stiffness_n_per_m2: track.mortar.stiffness_n_per_m2,
             damping_n_s_per_m2: track.mortar.damping_n_s_per_m2,
-            defects: &track.defects,
+            defects: &mortar_defects,
         };
         let beta_max = slabs
             .iter()
@@ -292,6 +322,7 @@ impl TrackModel {
                 }
             })
             .collect();
+        let voids = void_contacts(track, &slabs, &mortar_points, support.as_ref(), support_dof0);
         let slab_mortar = add_mortar(
             &mut k,
             &mut c,
@@ -355,6 +386,7 @@ impl TrackModel {
             slab_mortar,
             slab_damping_ratio: zeta,
             joints,
+            voids,
         })
     }
 
@@ -425,6 +457,46 @@ impl TrackModel {
             },
         }
     }
+}
+
+/// The unilateral contacts of the track's voids: at every mortar point inside a void
+/// (`start ≤ x < end`, as for the defect factors), the intact mortar's share `k_ca w_p`,
+/// `c_ca w_p` between the slab and the support layer (or the rigid base).
+fn void_contacts(
+    track: &Track,
+    slabs: &[SlabPiece],
+    points: &[Vec<MortarPoint>],
+    support: Option<&SineModes>,
+    support_dof0: usize,
+) -> Vec<VoidContact> {
+    let (k, c) = (
+        track.mortar.stiffness_n_per_m2,
+        track.mortar.damping_n_s_per_m2,
+    );
+    track
+        .voids
+        .iter()
+        .map(|void| {
+            let end = void.start_m + void.length_m;
+            let mut springs = Vec::new();
+            for (s, pts) in slabs.iter().zip(points) {
+                for p in pts.iter().filter(|p| void.start_m <= p.x_m && p.x_m < end) {
+                    let mut w = vec![0.0; s.modes.count()];
+                    s.modes.eval_into(p.offset_m, &mut w);
+                    springs.push(ModalSpring {
+                        upper: (s.dof0, w),
+                        lower: support.map(|sup| (support_dof0, sup.eval(p.x_m))),
+                        k: k * p.weight_m,
+                        c: c * p.weight_m,
+                    });
+                }
+            }
+            VoidContact {
+                gap_m: 1e-3 * void.gap_mm,
+                springs,
+            }
+        })
+        .collect()
 }
 
 /// The springs of `joints` between `slabs` that are above zero: the shear spring on the mode

@@ -703,6 +703,8 @@ impl Prepared {
         let mut time_s = Vec::with_capacity(steps);
         let mut front_m = Vec::with_capacity(steps);
         let mut contact_loss_steps = 0usize;
+        // Mortar voids with a gap: unilateral contact forces, added to K u + C u̇ each step.
+        let mut voids = crate::model::void::VoidContacts::new(&track.voids);
 
         for n in 0..steps {
             let t = n as f64 * dt;
@@ -747,6 +749,7 @@ impl Prepared {
                 at.as_mut_slice(),
                 &mut scratch,
             );
+            voids.add_forces(xt.as_slice(), vt.as_slice(), at.as_mut_slice());
             for (g, sh) in shapes.iter().enumerate() {
                 let f4 = std::array::from_fn(|l| -forces.get(4 * g + l).copied().unwrap_or(0.0));
                 lanes_combine(sh, f4, &mut at.as_mut_slice()[..nr]);
@@ -847,6 +850,7 @@ impl Prepared {
             }
         }
         metrics.insert("contact_loss_steps".into(), contact_loss_steps as f64);
+        voids.record(&mut metrics);
         let info = RunInfo {
             dt_s: dt,
             dt_limit_s: self.stability.dt_max_s,
