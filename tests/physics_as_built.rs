@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use slabtrack::model::joint::intact_stiffness;
 use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{
-    Base, Defect, JointDefect, JointModel, MortarModel, RunParams, Track, TrackOperator,
+    Base, Defect, GapVoid, JointDefect, JointModel, MortarModel, RunParams, Track, TrackOperator,
 };
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::track_operator::TrackForces;
@@ -520,4 +520,172 @@ fn bad_joint_input_is_refused_naming_the_field() {
         let e = p.validate().expect_err("refused").to_string();
         assert!(e.contains(field), "{e}");
     }
+}
+
+/// Static slab response to `f` (generalised forces on the whole track) with the voids' contacts:
+/// Newton on `K u + g(u) = f`, g the engine's void forces, the Jacobian K plus the closed
+/// springs' `k b bᵀ` (built here from the springs' mode values). Piecewise linear, so it ends
+/// once the closed set repeats (at most 20 iterations).
+fn static_with_voids(tm: &TrackModel, f: &DVector<f64>) -> DVector<f64> {
+    let n = tm.dof();
+    let mut u = DVector::zeros(n);
+    let zero = vec![0.0; n];
+    for _ in 0..20 {
+        let mut r = &tm.stiffness * &u - f;
+        let mut g = vec![0.0; n];
+        let mut jac = tm.stiffness.clone();
+        for void in &tm.voids {
+            void.add_forces(u.as_slice(), &zero, &mut g);
+            for s in &void.springs {
+                let mut b = DVector::zeros(n);
+                let (o, w) = &s.upper;
+                for (i, x) in w.iter().enumerate() {
+                    b[o + i] += x;
+                }
+                if let Some((o, w)) = &s.lower {
+                    for (i, x) in w.iter().enumerate() {
+                        b[o + i] -= x;
+                    }
+                }
+                if b.dot(&u) > void.gap_m {
+                    jac += &b * b.transpose() * s.k;
+                }
+            }
+        }
+        r += DVector::from_vec(g);
+        let du = jac.lu().solve(&r).expect("non-singular");
+        u -= &du;
+        if du.norm() <= 1e-14 * u.norm() {
+            break;
+        }
+    }
+    u
+}
+
+/// One slab on the continuous mortar on a rigid base, no fasteners, a void of length `a` centred
+/// on the slab with gap `gap_mm`.
+fn slab_with_void(a: f64, gap_mm: f64, modes: usize) -> TrackModel {
+    let mut t = slab_band(1, 1.25e9);
+    t.mortar.model = MortarModel::Continuous;
+    t.support.base = Base::Rigid;
+    t.voids = vec![GapVoid {
+        start_m: 3.225 - 0.5 * a,
+        length_m: a,
+        gap_mm,
+    }];
+    TrackModel::assemble(&t, counts(modes), 0.05).expect("assemble")
+}
+
+/// Generalised forces of a load `p` (N) on the slab at x.
+fn slab_load(tm: &TrackModel, x: f64, p: f64) -> DVector<f64> {
+    let probe = tm.probe(slabtrack::model::track::Layer::Slab, x);
+    let mut f = DVector::zeros(tm.dof());
+    for (i, w) in probe.weights.iter().enumerate() {
+        f[probe.offset + i] = p * w;
+    }
+    f
+}
+
+#[test]
+fn a_closing_gap_follows_the_hand_computed_piecewise_linear_static_solution() {
+    // A rigid slab (bounce and pitch only) of length L on mortar k (N/m²) with a void of length
+    // a centred on it, loaded by P at its centre: by symmetry it sinks uniformly by w. Open:
+    // P = k (L − a) w; once w exceeds the gap g: P = k (L − a) w + k a (w − g), so
+    // w = (P + k a g)/(k L), with the kink at P* = k (L − a) g. The continuous mortar
+    // integrates exactly, so 1e-9 relative (rounding of the Newton solve).
+    let (l, a, k, gap) = (6.45, 1.95, 1.25e9, 0.5e-3);
+    let tm = slab_with_void(a, 0.5, 2);
+    let p_kink = k * (l - a) * gap;
+    for p in [0.3 * p_kink, 0.999 * p_kink, 1.5 * p_kink, 4.0 * p_kink] {
+        let u = static_with_voids(&tm, &slab_load(&tm, 3.225, p));
+        let got = tm
+            .probe(slabtrack::model::track::Layer::Slab, 3.225)
+            .read(u.as_slice());
+        let want = if p <= p_kink {
+            p / (k * (l - a))
+        } else {
+            (p + k * a * gap) / (k * l)
+        };
+        assert!(
+            ((got - want) / want).abs() < 1e-9,
+            "P = {p:e} N: w = {got:e}, hand solution {want:e}"
+        );
+    }
+}
+
+#[test]
+fn a_zero_gap_void_under_compression_is_intact_mortar() {
+    // With no gap the void's contacts close at once; under a downward load whose deflection
+    // stays downward over the void (the beam-on-foundation deflection changes sign only
+    // 3π/(4λ) = 1.4 m from the load, the void reaches 0.975 m) the elastic slab (10 modes) must
+    // deflect as on intact mortar: the same linear problem, so 1e-9 relative.
+    let tm = slab_with_void(1.95, 0.0, 10);
+    let mut t = slab_band(1, 1.25e9);
+    t.mortar.model = MortarModel::Continuous;
+    t.support.base = Base::Rigid;
+    let intact = TrackModel::assemble(&t, counts(10), 0.05).expect("assemble");
+    let f = slab_load(&tm, 3.225, 1e5);
+    let u = static_with_voids(&tm, &f);
+    let want = intact.stiffness.clone().lu().solve(&f).expect("solve");
+    for x in [3.225, 2.5, 4.0, 0.3] {
+        let probe = tm.probe(slabtrack::model::track::Layer::Slab, x);
+        let (g, w) = (probe.read(u.as_slice()), probe.read(want.as_slice()));
+        assert!(
+            (g - w).abs() < 1e-9 * want.amax(),
+            "at {x}: {g:e} vs intact {w:e}"
+        );
+    }
+}
+
+/// A short vehicle run (30 m track) with `track` overrides.
+fn short_run(track: serde_json::Value) -> RunParams {
+    let mut v = serde_json::json!({
+        "track": { "length_m": 30, "mortar": { "model": "discrete", "unit_length_m": 0.05 } },
+        "run": {
+            "end_front_wheel_m": 26.0,
+            "window_front_wheel_m": [22.0, 26.0],
+            "modes": { "rail": 60, "slab": 6, "support": 60 },
+            "observe_at_m": [13.0, 15.0]
+        }
+    });
+    slabtrack::params::merge_json(&mut v, serde_json::json!({ "track": track }));
+    RunParams::from_overrides(v, "test").expect("valid test parameters")
+}
+
+#[test]
+fn a_gap_larger_than_any_motion_is_a_zero_stiffness_defect_and_a_small_gap_closes() {
+    // A 10 mm gap is never closed (slab deflections are ~0.1 mm): the run must equal the one
+    // with a plain defect of factor 0 to the bit, with 0 closed steps. The slab over the void
+    // sinks by ~4 µm under the train, so a 1 µm gap closes and stiffens the slab response.
+    let run = |track| {
+        slabtrack::solve::prepare(&short_run(track))
+            .expect("prepare")
+            .run()
+            .expect("run")
+    };
+    let void = |gap: f64| serde_json::json!({ "voids": [{ "start_m": 12.0, "length_m": 1.95, "gap_mm": gap }] });
+    let defect = run(serde_json::json!({ "defects": [{ "start_m": 12.0, "length_m": 1.95 }] }));
+    let wide = run(void(10.0));
+    assert_eq!(wide.metrics["void1_closed_steps"], 0.0);
+    for (a, b) in wide
+        .histories
+        .channels
+        .iter()
+        .zip(&defect.histories.channels)
+    {
+        assert_eq!(a.name, b.name);
+        let bits = |c: &slabtrack::solve::Channel| {
+            c.values.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(bits(a), bits(b), "{}", a.name);
+    }
+    let narrow = run(void(0.001));
+    let closed = narrow.metrics["void1_closed_steps"];
+    let key = "slab_disp_at_13m_max";
+    eprintln!(
+        "1 µm gap closed {closed} steps; slab peak {:.4e} (void open: {:.4e})",
+        narrow.metrics[key], defect.metrics[key]
+    );
+    assert!(closed > 0.0);
+    assert!(narrow.metrics[key] < defect.metrics[key]);
 }

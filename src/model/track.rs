@@ -322,7 +322,13 @@ impl TrackModel {
                 }
             })
             .collect();
-        let voids = void_contacts(track, &slabs, &mortar_points, support.as_ref(), support_dof0);
+        let voids = void_contacts(
+            track,
+            &slabs,
+            &mortar_points,
+            support.as_ref(),
+            support_dof0,
+        );
         let slab_mortar = add_mortar(
             &mut k,
             &mut c,
