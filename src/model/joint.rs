@@ -18,6 +18,14 @@
 //! stiff against the slab itself (`E_s I_s / L_s` = 6.2e6 N m/rad, the mortar under one slab
 //! 8e9 N/m), so an intact joint makes the band practically continuous. A crack or an opened
 //! joint is a [`JointDefect`] factor on either spring. The springs carry no damping.
+//!
+//! Accuracy and cost. Every free–free slab mode has zero end moment, so the moment an intact
+//! joint carries is built up only over a length ~ L/N near the slab end: near a joint the
+//! response converges like 1/N in the slab mode count N (a point load on a stiff joint: the
+//! deflection under it −38 % at N = 10, −5 % at N = 80; away from the joints and for the
+//! modes that do not bend the joint, much faster). The stiff shear spring also raises the
+//! highest frequency of the track (paper baseline: ω_max 2.4e4 → 3.4e4 rad/s, stable Δt
+//! 1.3e-4 → 5.9e-5 s), so connected runs need `run.dt_s = "auto"` or a smaller step.
 
 use crate::params::{JointDefect, JointModel, Track};
 

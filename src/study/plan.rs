@@ -168,7 +168,7 @@ pub fn run_id(params_json: &str) -> String {
 
 /// Unit of a parameter from its field name's suffix, if it has one.
 pub fn unit_of_path(path: &str) -> Option<&'static str> {
-    const SUFFIXES: [(&str, &str); 17] = [
+    const SUFFIXES: [(&str, &str); 19] = [
         ("_n_s_per_m2", "N s/m^2"),
         ("_n_per_m2", "N/m^2"),
         ("_n_s_per_m", "N s/m"),
@@ -181,6 +181,8 @@ pub fn unit_of_path(path: &str) -> Option<&'static str> {
         ("_hz", "Hz"),
         ("_pa", "Pa"),
         ("_m4", "m^4"),
+        ("_m2", "m^2"),
+        ("_mm", "mm"),
         ("_kg", "kg"),
         ("_factor", "1"),
         ("_n", "N"),
