@@ -359,6 +359,22 @@ fn connected_band_under_a_point_load_far_from_the_ends_is_the_infinite_beam_on_w
     assert!(at_joint < 1.1 * w(0.0), "derived joint {at_joint:e}");
 }
 
+/// `K u + C v` by the operator `op` on a fixed, deterministic (u, v) of mixed signs
+/// (displacements ~1e-5 m, velocities ~1e-3 m/s in modal units).
+fn operator_forces(tm: &TrackModel, op: TrackOperator) -> Vec<f64> {
+    let n = tm.dof();
+    let u: Vec<f64> = (0..n)
+        .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-6)
+        .collect();
+    let v: Vec<f64> = (0..n)
+        .map(|i| ((i * 53 % 97) as f64 - 48.0) * 1e-4)
+        .collect();
+    let mut f = TrackForces::new(op, tm).expect("operator");
+    let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
+    f.apply(&u, &v, &mut out, &mut scratch);
+    out
+}
+
 #[test]
 fn zero_joint_stiffness_is_bit_identical_to_free_slabs() {
     // Connected slabs whose every joint is fully opened (both factors 0) add no spring: K, C
@@ -381,22 +397,13 @@ fn zero_joint_stiffness_is_bit_identical_to_free_slabs() {
     let bits = |m: &DMatrix<f64>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&free.stiffness), bits(&open.stiffness));
     assert_eq!(bits(&free.damping), bits(&open.damping));
-    let n = free.dof();
-    let u: Vec<f64> = (0..n)
-        .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-6)
-        .collect();
-    let v: Vec<f64> = (0..n)
-        .map(|i| ((i * 53 % 97) as f64 - 48.0) * 1e-4)
-        .collect();
     for op in [
         TrackOperator::Structured,
         TrackOperator::Dense,
         TrackOperator::Direct,
     ] {
         let force = |tm: &TrackModel| {
-            let mut f = TrackForces::new(op, tm).expect("operator");
-            let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
-            f.apply(&u, &v, &mut out, &mut scratch);
+            let out = operator_forces(tm, op);
             out.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
         };
         assert_eq!(force(&free), force(&open), "{op:?}");
@@ -470,19 +477,7 @@ fn the_three_operators_agree_with_joints_damping_and_defects() {
             6,
             "three joints, two springs each"
         );
-        let n = tm.dof();
-        let u: Vec<f64> = (0..n)
-            .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-6)
-            .collect();
-        let v: Vec<f64> = (0..n)
-            .map(|i| ((i * 53 % 97) as f64 - 48.0) * 1e-4)
-            .collect();
-        let force = |op| {
-            let mut f = TrackForces::new(op, &tm).expect("operator");
-            let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
-            f.apply(&u, &v, &mut out, &mut scratch);
-            out
-        };
+        let force = |op| operator_forces(&tm, op);
         let dense = force(TrackOperator::Dense);
         let scale = dense.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         for op in [TrackOperator::Structured, TrackOperator::Direct] {
