@@ -127,6 +127,18 @@ pub struct Rail {
     pub second_moment_m4: f64,
     /// Mass per metre m_r (kg/m). Default 60.64.
     pub mass_per_m_kg: f64,
+    /// Beam theory of the rail: `euler` (the paper, default) or `timoshenko`.
+    pub beam: RailBeam,
+    /// Shear modulus G of the rail steel (Pa), for `timoshenko`. Default 7.9e10.
+    pub shear_modulus_pa: f64,
+    /// Shear coefficient κ of the rail section, for `timoshenko` (dimensionless). Default 0.4:
+    /// the effective shear area of a flat-bottom rail is mostly its web; values used for the
+    /// 60 kg/m rail lie between 0.34 (Grassie et al., J. Mech. Eng. Sci. 24, 1982) and 0.4
+    /// (Knothe and Grassie, Veh. Syst. Dyn. 22, 1993).
+    pub shear_coefficient: f64,
+    /// Cross-section area A (m²), for `timoshenko`: the shear stiffness κ G A and the rotary
+    /// inertia per metre ρ I = (m_r / A) I. Default 7.745e-3 (60 kg/m rail, 77.45 cm²).
+    pub area_m2: f64,
 }
 
 impl Default for Rail {
@@ -135,8 +147,23 @@ impl Default for Rail {
             youngs_modulus_pa: 2.059e11,
             second_moment_m4: 3.217e-5,
             mass_per_m_kg: 60.64,
+            beam: RailBeam::Euler,
+            shear_modulus_pa: 7.9e10,
+            shear_coefficient: 0.4,
+            area_m2: 7.745e-3,
         }
     }
+}
+
+/// Beam theory of the rail.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RailBeam {
+    /// Euler–Bernoulli (the paper): bending only.
+    #[default]
+    Euler,
+    /// Timoshenko: shear deformation and rotary inertia, a rotation coordinate per mode.
+    Timoshenko,
 }
 
 /// Rail pads / fasteners: discrete spring–dampers at a constant spacing.
@@ -441,6 +468,21 @@ impl Track {
                 s.damping_ratio,
                 "must lie in [0, 1) (concrete: about 0.005 to 0.04)",
             ));
+        }
+        if self.rail.beam == RailBeam::Timoshenko {
+            for (path, value) in [
+                ("track.rail.shear_modulus_pa", self.rail.shear_modulus_pa),
+                ("track.rail.shear_coefficient", self.rail.shear_coefficient),
+                ("track.rail.area_m2", self.rail.area_m2),
+            ] {
+                if !(value.is_finite() && value > 0.0) {
+                    return Err(Error::invalid(
+                        path,
+                        value,
+                        "must be a finite number above zero",
+                    ));
+                }
+            }
         }
         let j = &s.joints;
         for (path, value) in [

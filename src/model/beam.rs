@@ -48,6 +48,22 @@ impl SineModes {
         self.flexural_rigidity * self.wavenumber(k).powi(4) / self.mass_per_m
     }
 
+    /// Modal stiffness of sine mode k (1-based) of a Timoshenko beam with shear stiffness
+    /// `kga` = κ G A (N) and rotary inertia `rho_i` = ρ I (kg m), in the coordinates (q_k, r_k)
+    /// of `w = Σ q_k Y_k` and the section rotation `ψ = Σ r_k Ψ_k`, `Ψ_k = sqrt(2/(ρI l))
+    /// cos(kπx/l)` (rotary modal mass 1; the simply supported ends have w = ψ' = 0). From the
+    /// strain energy `½∫ EI ψ'² + κGA (w' − ψ)² dx` with wavenumber κ_k = kπ/l:
+    /// `(κGA κ_k²/m, −κGA κ_k/√(m ρI), (EI κ_k² + κGA)/(ρI))` for (qq, qr, rr) (1/s²). As
+    /// κGA → ∞ the lower eigenvalue tends to the Euler `EI κ_k⁴/m`.
+    pub fn timoshenko_stiffness(&self, k: usize, kga: f64, rho_i: f64) -> [f64; 3] {
+        let kk = self.wavenumber(k);
+        [
+            kga * kk * kk / self.mass_per_m,
+            -kga * kk / (self.mass_per_m * rho_i).sqrt(),
+            (self.flexural_rigidity * kk * kk + kga) / rho_i,
+        ]
+    }
+
     /// Number of modes whose bending frequency, with an added foundation term
     /// `foundation_omega2` (rad²/s²), is at most `cutoff_rad_s`. At least one.
     pub fn count_below(&self, foundation_omega2: f64, cutoff_rad_s: f64) -> usize {

@@ -15,7 +15,7 @@ use super::mortar::{MortarLayer, MortarPoint};
 use super::slab::FreeFreeModes;
 use super::void::VoidContact;
 use crate::error::{Error, Result};
-use crate::params::{Base, MortarModel, Track};
+use crate::params::{Base, MortarModel, RailBeam, Track};
 
 /// Resolved modal truncation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -128,6 +128,9 @@ pub struct TrackModel {
     /// The mortar voids' unilateral contacts, in `track.voids` order (not in K and C: the
     /// linear track has them open).
     pub voids: Vec<VoidContact>,
+    /// First of the Timoshenko rail's rotation coordinates (one per rail mode, after the
+    /// support's; mass-normalised), `None` for the Euler rail.
+    pub rail_rotation_dof0: Option<usize>,
 }
 
 /// A spring between two layers (or two slabs) in modal coordinates: force `k (wᵤ·u[oᵤ..] −
@@ -264,13 +267,30 @@ impl TrackModel {
             )
         });
         let support_dof0 = dof;
-        let n = dof + support.as_ref().map_or(0, |s| s.count);
+        let timoshenko = track.rail.beam == RailBeam::Timoshenko;
+        let rail_rotation_dof0 =
+            timoshenko.then(|| support_dof0 + support.as_ref().map_or(0, |s| s.count));
+        let n = rail_rotation_dof0.map_or(support_dof0 + support.as_ref().map_or(0, |s| s.count), |r| {
+            r + rail.count
+        });
 
         let mut mass = DVector::from_element(n, 1.0);
         let mut k = DMatrix::zeros(n, n);
         let mut c = DMatrix::zeros(n, n);
         for i in 0..rail.count {
             k[(i, i)] = rail.bending_omega2(i + 1);
+        }
+        if let Some(r0) = rail_rotation_dof0 {
+            let r = &track.rail;
+            let kga = r.shear_coefficient * r.shear_modulus_pa * r.area_m2;
+            let rho_i = r.mass_per_m_kg / r.area_m2 * r.second_moment_m4;
+            for i in 0..rail.count {
+                let [qq, qr, rr] = rail.timoshenko_stiffness(i + 1, kga, rho_i);
+                k[(i, i)] = qq;
+                k[(i, r0 + i)] = qr;
+                k[(r0 + i, i)] = qr;
+                k[(r0 + i, r0 + i)] = rr;
+            }
         }
         let zeta = track.slab.damping_ratio;
         for s in &slabs {
@@ -393,6 +413,7 @@ impl TrackModel {
             slab_damping_ratio: zeta,
             joints,
             voids,
+            rail_rotation_dof0,
         })
     }
 

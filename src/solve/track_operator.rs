@@ -707,6 +707,14 @@ impl TrackForces {
     /// Prepares the evaluation of `kind` for a track (see [`StructuredTrack::new`] for when the
     /// structured one is refused).
     pub fn new(kind: TrackOperator, t: &TrackModel) -> Result<Self> {
+        if t.rail_rotation_dof0.is_some() && kind != TrackOperator::Dense {
+            return Err(Error::invalid(
+                "run.track_operator",
+                format!("{kind:?}").to_lowercase(),
+                "the Timoshenko rail (track.rail.beam = \"timoshenko\") is evaluated only by \
+                 the dense operator: set run.track_operator = \"dense\"",
+            ));
+        }
         Ok(match kind {
             TrackOperator::Structured => {
                 TrackForces::Structured(Box::new(StructuredTrack::new(t)?))
