@@ -6,7 +6,8 @@ use nalgebra::{DMatrix, DVector};
 use slabtrack::model::joint::intact_stiffness;
 use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{
-    Base, Defect, GapVoid, JointDefect, JointModel, MortarModel, RunParams, Track, TrackOperator,
+    Base, Defect, GapVoid, JointDefect, JointModel, MortarModel, RailBeam, RunParams, Track,
+    TrackOperator,
 };
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::track_operator::TrackForces;
@@ -683,4 +684,224 @@ fn a_gap_larger_than_any_motion_is_a_zero_stiffness_defect_and_a_small_gap_close
     );
     assert!(closed > 0.0);
     assert!(narrow.metrics[key] < defect.metrics[key]);
+}
+
+/// A rail of length `l` on fasteners whose slabs are held (mortar and rail beam as given).
+fn timoshenko_track(l: f64, beam: RailBeam) -> Track {
+    let mut t = Track {
+        length_m: l,
+        ..Track::default()
+    };
+    t.slab.length_m = l.min(6.5);
+    t.rail.beam = beam;
+    t.mortar.model = MortarModel::Traditional;
+    t
+}
+
+/// The rail's (and rotation's) rows and columns of K, in that order.
+fn rail_block(tm: &TrackModel) -> (DMatrix<f64>, Vec<usize>) {
+    let nr = tm.rail.count;
+    let mut idx: Vec<usize> = (0..nr).collect();
+    if let Some(r0) = tm.rail_rotation_dof0 {
+        idx.extend(r0..r0 + nr);
+    }
+    let k = DMatrix::from_fn(idx.len(), idx.len(), |i, j| tm.stiffness[(idx[i], idx[j])]);
+    (k, idx)
+}
+
+#[test]
+fn timoshenko_rail_has_two_branches_per_wavenumber_at_the_closed_form_frequencies() {
+    // Simply supported Timoshenko beam, w ∝ sin(κx), ψ ∝ cos(κx), κ = kπ/l: the frequency
+    // equation m ρI ω⁴ − ω² [m (EI κ² + κGA) + ρI κGA κ²] + κGA EI κ⁴ = 0 (e.g. Han, Benaroya
+    // and Wei, J. Sound Vib. 225, 1999) gives a bending and a shear branch for every k. With no
+    // fasteners the rail block of K (modal masses 1) must have exactly these eigenvalues:
+    // 1e-7 relative (a symmetric eigen-solver on entries from 7e1 to 2e9 rad²/s²: rounding
+    // ~ ε ‖K‖ / ω² ≈ 1e-8 for the lowest).
+    let mut t = timoshenko_track(20.0, RailBeam::Timoshenko);
+    t.fastener.stiffness_n_per_m = 0.0;
+    t.fastener.damping_n_s_per_m = 0.0;
+    let nm = 40;
+    let tm = TrackModel::assemble(
+        &t,
+        ModeCounts {
+            rail: nm,
+            slab: 4,
+            support: 4,
+        },
+        0.05,
+    )
+    .expect("assemble");
+    let r = &t.rail;
+    let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
+    let kga = r.shear_coefficient * r.shear_modulus_pa * r.area_m2;
+    let rho_i = m / r.area_m2 * r.second_moment_m4;
+    let mut want = Vec::new();
+    for k in 1..=nm {
+        let kk = k as f64 * std::f64::consts::PI / 20.0;
+        let (a, b, c) = (
+            m * rho_i,
+            m * (ei * kk * kk + kga) + rho_i * kga * kk * kk,
+            kga * ei * kk.powi(4),
+        );
+        let disc = (b * b - 4.0 * a * c).sqrt();
+        let high = (b + disc) / (2.0 * a);
+        want.push(c / (a * high)); // low root by Vieta, without cancellation
+        want.push(high);
+        // The bending branch tends to Euler's EI κ⁴/m at long wavelengths.
+        if k == 1 {
+            let euler = ei * kk.powi(4) / m;
+            assert!(
+                (want[0] / euler - 1.0).abs() < 1e-3,
+                "k = 1: {} vs Euler {euler}",
+                want[0]
+            );
+        }
+    }
+    want.sort_by(f64::total_cmp);
+    let (kb, _) = rail_block(&tm);
+    let mut got: Vec<f64> = kb.symmetric_eigen().eigenvalues.iter().copied().collect();
+    got.sort_by(f64::total_cmp);
+    assert_eq!(got.len(), want.len());
+    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert!(
+            ((g - w) / w).abs() < 1e-7,
+            "eigenvalue {i}: {g:e} vs closed form {w:e}"
+        );
+    }
+}
+
+/// Independent reference: a simply supported Timoshenko beam on discrete springs `kf` at
+/// `springs` (m), exact two-node Timoshenko elements (Przemieniecki, Φ = 12 EI/(κGA h²)) between
+/// the nodes (ends, springs, load), and its deflection at `xs` under a unit load at `x0`.
+fn fe_timoshenko_on_springs(
+    l: f64,
+    (ei, kga): (f64, f64),
+    kf: f64,
+    springs: &[f64],
+    x0: f64,
+    xs: &[f64],
+) -> Vec<f64> {
+    let mut nodes: Vec<f64> = vec![0.0, l, x0];
+    nodes.extend_from_slice(springs);
+    nodes.extend_from_slice(xs);
+    nodes.sort_by(f64::total_cmp);
+    nodes.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
+    let n = 2 * nodes.len();
+    let mut k = DMatrix::zeros(n, n);
+    for e in 0..nodes.len() - 1 {
+        let h = nodes[e + 1] - nodes[e];
+        let phi = 12.0 * ei / (kga * h * h);
+        let s = ei / ((1.0 + phi) * h.powi(3));
+        let ke = [
+            [12.0, 6.0 * h, -12.0, 6.0 * h],
+            [6.0 * h, (4.0 + phi) * h * h, -6.0 * h, (2.0 - phi) * h * h],
+            [-12.0, -6.0 * h, 12.0, -6.0 * h],
+            [6.0 * h, (2.0 - phi) * h * h, -6.0 * h, (4.0 + phi) * h * h],
+        ];
+        for i in 0..4 {
+            for j in 0..4 {
+                k[(2 * e + i, 2 * e + j)] += s * ke[i][j];
+            }
+        }
+    }
+    let at = |x: f64| {
+        2 * nodes
+            .iter()
+            .position(|y| (y - x).abs() < 1e-12)
+            .expect("node")
+    };
+    for &x in springs {
+        k[(at(x), at(x))] += kf;
+    }
+    // Simply supported: w = 0 at both ends (a stiff spring, 1e12 times the fasteners').
+    for x in [0.0, l] {
+        k[(at(x), at(x))] += 1e12 * kf;
+    }
+    let mut f = DVector::zeros(n);
+    f[at(x0)] = 1.0;
+    let u = k.lu().solve(&f).expect("supported beam");
+    xs.iter().map(|&x| u[at(x)]).collect()
+}
+
+#[test]
+fn timoshenko_rail_on_fasteners_deflects_as_an_independent_finite_element_model() {
+    // The rail on the fasteners with the slabs held (the rail block of K), a unit load between
+    // two fasteners and on one, against the exact-element FE model above; also the Euler rail
+    // against the same FE with κGA → ∞ (1e6 times stiffer). The modal series of the shear
+    // deflection converges like 1/N, so errors at N and 2N are extrapolated (see
+    // `assert_first_order`): tolerance 5e-3 of the deflection under the load.
+    let l = 19.5;
+    let springs: Vec<f64> = (0..30).map(|i| 0.325 + 0.65 * i as f64).collect();
+    let r = Track::default().rail;
+    let ei = r.youngs_modulus_pa * r.second_moment_m4;
+    let kga = r.shear_coefficient * r.shear_modulus_pa * r.area_m2;
+    let kf = Track::default().fastener.stiffness_n_per_m;
+    for (beam, shear) in [(RailBeam::Timoshenko, kga), (RailBeam::Euler, 1e6 * kga)] {
+        let t = timoshenko_track(l, beam);
+        let models = [300, 600].map(|nm| {
+            TrackModel::assemble(
+                &t,
+                ModeCounts {
+                    rail: nm,
+                    slab: 4,
+                    support: 4,
+                },
+                0.05,
+            )
+            .expect("assemble")
+        });
+        for x0 in [9.75, 9.425] {
+            let xs = [x0, x0 + 0.325, x0 + 1.3];
+            let want = fe_timoshenko_on_springs(l, (ei, shear), kf, &springs, x0, &xs);
+            let err = |tm: &TrackModel| -> Vec<f64> {
+                let (kb, _) = rail_block(tm);
+                let nr = tm.rail.count;
+                let mut f = DVector::zeros(kb.nrows());
+                let load = tm.rail.eval(x0);
+                f.rows_mut(0, nr).copy_from_slice(&load);
+                let u = kb.lu().solve(&f).expect("solve");
+                xs.iter()
+                    .zip(&want)
+                    .map(|(&x, w)| {
+                        let g: f64 = tm
+                            .rail
+                            .eval(x)
+                            .iter()
+                            .zip(u.iter())
+                            .map(|(a, b)| a * b)
+                            .sum();
+                        (g - w) / want[0]
+                    })
+                    .collect()
+            };
+            let (coarse, fine) = (err(&models[0]), err(&models[1]));
+            for i in 0..3 {
+                assert_first_order(
+                    &format!("{beam:?} load at {x0}, point {i}"),
+                    coarse[i],
+                    fine[i],
+                    5e-3,
+                );
+            }
+            eprintln!(
+                "{beam:?}: FE deflection under the load at {x0} m: {:.5e} m/N",
+                want[0]
+            );
+        }
+    }
+}
+
+#[test]
+fn timoshenko_rail_refuses_the_structured_operator_naming_dense() {
+    let mut t = timoshenko_track(20.0, RailBeam::Timoshenko);
+    t.slab.length_m = 6.45;
+    let tm = TrackModel::assemble(&t, counts(4), 0.05).expect("assemble");
+    for op in [TrackOperator::Structured, TrackOperator::Direct] {
+        let e = TrackForces::new(op, &tm).expect_err("refused").to_string();
+        assert!(
+            e.contains("dense") && e.contains("run.track_operator"),
+            "{e}"
+        );
+    }
+    assert!(TrackForces::new(TrackOperator::Dense, &tm).is_ok());
 }

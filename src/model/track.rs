@@ -270,9 +270,10 @@ impl TrackModel {
         let timoshenko = track.rail.beam == RailBeam::Timoshenko;
         let rail_rotation_dof0 =
             timoshenko.then(|| support_dof0 + support.as_ref().map_or(0, |s| s.count));
-        let n = rail_rotation_dof0.map_or(support_dof0 + support.as_ref().map_or(0, |s| s.count), |r| {
-            r + rail.count
-        });
+        let n = rail_rotation_dof0.map_or(
+            support_dof0 + support.as_ref().map_or(0, |s| s.count),
+            |r| r + rail.count,
+        );
 
         let mut mass = DVector::from_element(n, 1.0);
         let mut k = DMatrix::zeros(n, n);
