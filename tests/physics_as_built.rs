@@ -905,3 +905,82 @@ fn timoshenko_rail_refuses_the_structured_operator_naming_dense() {
     }
     assert!(TrackForces::new(TrackOperator::Dense, &tm).is_ok());
 }
+
+#[test]
+fn pinned_pinned_resonance_appears_near_the_span_frequency_of_the_fastener_spacing() {
+    // Between supports spaced d the rail has its pinned–pinned resonance, a wave of length 2d
+    // with nodes at the fasteners: a simply supported span, f_pp = ω(π/d)/(2π) with ω the Euler
+    // (EI κ⁴/m)^{1/2} or the Timoshenko bending branch at κ = π/d (frequency equation above).
+    // There the point receptance mid-span peaks while the one over a fastener dips, so their
+    // ratio |H_mid/H_fastener| peaks. It is computed from the rail block of K and C (slabs
+    // held, fastener damping included) on a 19.5 m rail at the middle span, 5 Hz steps over
+    // 0.7–1.3 f_pp; the peak must lie within 3 % of f_pp (a finite rail of 30 spans, whose
+    // modes are 80 Hz apart there and smeared by the pad damping).
+    let (l, d) = (19.5, 0.65);
+    let r = Track::default().rail;
+    let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
+    let kga = r.shear_coefficient * r.shear_modulus_pa * r.area_m2;
+    let rho_i = m / r.area_m2 * r.second_moment_m4;
+    let kk = std::f64::consts::PI / d;
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let euler = (ei * kk.powi(4) / m).sqrt() / two_pi;
+    let (a, b, c) = (
+        m * rho_i,
+        m * (ei * kk * kk + kga) + rho_i * kga * kk * kk,
+        kga * ei * kk.powi(4),
+    );
+    let high = (b + (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
+    let timo = (c / (a * high)).sqrt() / two_pi;
+    for (beam, f_pp) in [(RailBeam::Euler, euler), (RailBeam::Timoshenko, timo)] {
+        let t = timoshenko_track(l, beam);
+        let tm = TrackModel::assemble(
+            &t,
+            ModeCounts {
+                rail: 120,
+                slab: 4,
+                support: 4,
+            },
+            0.05,
+        )
+        .expect("assemble");
+        let (kb, idx) = rail_block(&tm);
+        let cb = DMatrix::from_fn(idx.len(), idx.len(), |i, j| tm.damping[(idx[i], idx[j])]);
+        let n = kb.nrows();
+        let nr = tm.rail.count;
+        let receptance = |omega: f64, x: f64| {
+            // [[K − ω²I, −ωC], [ωC, K − ω²I]] [re; im] = [b; 0].
+            let mut big = DMatrix::zeros(2 * n, 2 * n);
+            let dyn_k = &kb - DMatrix::identity(n, n) * (omega * omega);
+            big.view_mut((0, 0), (n, n)).copy_from(&dyn_k);
+            big.view_mut((n, n), (n, n)).copy_from(&dyn_k);
+            big.view_mut((0, n), (n, n)).copy_from(&(&cb * -omega));
+            big.view_mut((n, 0), (n, n)).copy_from(&(&cb * omega));
+            let y = tm.rail.eval(x);
+            let mut f = DVector::zeros(2 * n);
+            f.rows_mut(0, nr).copy_from_slice(&y);
+            let u = big.lu().solve(&f).expect("damped system");
+            let re: f64 = y.iter().zip(u.rows(0, nr).iter()).map(|(a, b)| a * b).sum();
+            let im: f64 = y.iter().zip(u.rows(n, nr).iter()).map(|(a, b)| a * b).sum();
+            re.hypot(im)
+        };
+        let (mid, fastener) = (9.75, 9.425);
+        let mut best = (0.0, 0.0);
+        let mut f = 0.7 * f_pp;
+        while f < 1.3 * f_pp {
+            let ratio = receptance(two_pi * f, mid) / receptance(two_pi * f, fastener);
+            if ratio > best.0 {
+                best = (ratio, f);
+            }
+            f += 5.0;
+        }
+        eprintln!(
+            "{beam:?}: f_pp {f_pp:.1} Hz, receptance ratio peaks at {:.1} Hz ({:.1})",
+            best.1, best.0
+        );
+        assert!(
+            ((best.1 - f_pp) / f_pp).abs() < 3e-2,
+            "{beam:?}: peak at {} Hz, f_pp {f_pp} Hz",
+            best.1
+        );
+    }
+}
