@@ -136,6 +136,7 @@ pub fn deterioration_cases() -> Result<Vec<(String, RunParams, RunParams)>> {
             p.irregularity.min_wavelength_m = 5.0
         }),
     ];
+    cases.extend(as_built_cases(&pair));
     for (label, x) in [
         (
             format!("defect centred on the joint at {joint:.2} m"),
@@ -153,6 +154,61 @@ pub fn deterioration_cases() -> Result<Vec<(String, RunParams, RunParams)>> {
         ));
     }
     Ok(cases)
+}
+
+/// CRTS II as built, each beside the paper's model: slab damping, connected slabs (with the
+/// joint next to the defect cracked or opened), the Timoshenko rail, and the defect as a void
+/// whose gap closes. Connected slabs and the Timoshenko rail raise ω_max, so they run at
+/// `dt_s = "auto"`; the Timoshenko rail needs the dense operator.
+fn as_built_cases(
+    pair: &dyn Fn(&str, &dyn Fn(&mut RunParams)) -> (String, RunParams, RunParams),
+) -> Vec<(String, RunParams, RunParams)> {
+    use crate::params::{GapVoid, JointDefect, JointModel, RailBeam, TrackOperator};
+    let connected = |p: &mut RunParams| {
+        p.track.slab.joints.model = JointModel::Connected;
+        p.run.dt_s = Auto::Auto;
+    };
+    // The joint at the right end of the defect's slab (x = 8 L_s = 51.6 m).
+    let joint = |factor: f64| {
+        move |p: &mut RunParams| {
+            connected(p);
+            p.track.joint_defects = vec![JointDefect {
+                joint: 8,
+                bending_factor: factor,
+                shear_factor: factor,
+            }];
+        }
+    };
+    let void = |gap_mm: f64| {
+        move |p: &mut RunParams| {
+            p.track.voids = p
+                .track
+                .defects
+                .drain(..)
+                .map(|d| GapVoid {
+                    start_m: d.start_m,
+                    length_m: d.length_m,
+                    gap_mm,
+                })
+                .collect();
+        }
+    };
+    vec![
+        pair("slab damping ratio 0.02", &|p| {
+            p.track.slab.damping_ratio = 0.02
+        }),
+        pair("connected slabs (dt auto)", &connected),
+        pair("connected, joint 8 cracked (x 0.1)", &joint(0.1)),
+        pair("connected, joint 8 opened", &joint(0.0)),
+        pair("Timoshenko rail (dense, dt auto)", &|p| {
+            p.track.rail.beam = RailBeam::Timoshenko;
+            p.run.track_operator = TrackOperator::Dense;
+            p.run.dt_s = Auto::Auto;
+        }),
+        pair("void with a 0.5 mm gap", &void(0.5)),
+        pair("void with a 1.5 mm gap", &void(1.5)),
+        pair("void with a 0.002 mm gap", &void(0.002)),
+    ]
 }
 
 const TABLE3: [(&str, &str, f64); 8] = [
@@ -221,7 +277,8 @@ pub fn run() -> Result<Report> {
     let mut ratios = Vec::new();
     for (i, (label, _, b)) in cases.iter().enumerate() {
         let (oi, od) = (&outputs[base + 2 * i], &outputs[base + 1 + 2 * i]);
-        let lab = crate::params::position_label(b.track.defects[0].centre_m());
+        let observed = b.run.observe_at_m.as_ref().and_then(|x| x.first().copied());
+        let lab = crate::params::position_label(observed.unwrap_or(f64::NAN));
         for (layer, paper) in [
             ("slab_acc", Some(2.0)),
             ("slab_disp", Some(1.6)),
