@@ -156,13 +156,17 @@ pub fn deterioration_cases() -> Result<Vec<(String, RunParams, RunParams)>> {
     Ok(cases)
 }
 
+/// One deterioration case: label, intact run, run with the defect.
+type Case = (String, RunParams, RunParams);
+
+/// Builds a case from a label and a change applied to both runs.
+type Pair<'a> = &'a dyn Fn(&str, &dyn Fn(&mut RunParams)) -> Case;
+
 /// CRTS II as built, each beside the paper's model: slab damping, connected slabs (with the
 /// joint next to the defect cracked or opened), the Timoshenko rail, and the defect as a void
 /// whose gap closes. Connected slabs and the Timoshenko rail raise ω_max, so they run at
 /// `dt_s = "auto"`; the Timoshenko rail needs the dense operator.
-fn as_built_cases(
-    pair: &dyn Fn(&str, &dyn Fn(&mut RunParams)) -> (String, RunParams, RunParams),
-) -> Vec<(String, RunParams, RunParams)> {
+fn as_built_cases(pair: Pair) -> Vec<Case> {
     use crate::params::{GapVoid, JointDefect, JointModel, RailBeam, TrackOperator};
     let connected = |p: &mut RunParams| {
         p.track.slab.joints.model = JointModel::Connected;

@@ -224,6 +224,13 @@ fn assert_first_order(what: &str, e_n: f64, e_2n: f64, tol: f64) {
     );
 }
 
+/// [`assert_first_order`] point by point.
+fn assert_all_first_order(what: &str, coarse: &[f64], fine: &[f64], tol: f64) {
+    for (i, (c, f)) in coarse.iter().zip(fine).enumerate() {
+        assert_first_order(&format!("{what}, point {i}"), *c, *f, tol);
+    }
+}
+
 #[test]
 fn stiff_joints_make_two_slabs_one_free_free_beam() {
     // Two slabs with joints 1e4 times stiffer than the derived ones (joint width 5 µm) must
@@ -289,14 +296,7 @@ fn stiff_joints_on_mortar_deflect_as_one_beam_on_winkler_foundation() {
                 .collect()
         };
         let (coarse, fine) = (err(&models[0]), err(&models[1]));
-        for i in 0..3 {
-            assert_first_order(
-                &format!("load at {x0} m, point {i}"),
-                coarse[i],
-                fine[i],
-                1e-2,
-            );
-        }
+        assert_all_first_order(&format!("load at {x0} m"), &coarse, &fine, 1e-2);
     }
 }
 
@@ -330,14 +330,12 @@ fn connected_band_under_a_point_load_far_from_the_ends_is_the_infinite_beam_on_w
                 .collect()
         };
         let (coarse, fine) = (err(&models[0]), err(&models[1]));
-        for i in 0..3 {
-            assert_first_order(
-                &format!("load at {x0} m, at {}", xs[i]),
-                coarse[i],
-                fine[i],
-                1e-2,
-            );
-        }
+        assert_all_first_order(
+            &format!("load at {x0} m, read at {xs:?}"),
+            &coarse,
+            &fine,
+            1e-2,
+        );
     }
     let mut free = t.clone();
     free.slab.joints.model = JointModel::Free;
@@ -875,14 +873,7 @@ fn timoshenko_rail_on_fasteners_deflects_as_an_independent_finite_element_model(
                     .collect()
             };
             let (coarse, fine) = (err(&models[0]), err(&models[1]));
-            for i in 0..3 {
-                assert_first_order(
-                    &format!("{beam:?} load at {x0}, point {i}"),
-                    coarse[i],
-                    fine[i],
-                    5e-3,
-                );
-            }
+            assert_all_first_order(&format!("{beam:?} load at {x0} m"), &coarse, &fine, 5e-3);
             eprintln!(
                 "{beam:?}: FE deflection under the load at {x0} m: {:.5e} m/N",
                 want[0]
