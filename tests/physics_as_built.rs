@@ -696,6 +696,17 @@ fn timoshenko_track(l: f64, beam: RailBeam) -> Track {
     t
 }
 
+/// `t` assembled with `rail` rail modes (and 4 slab and support modes, which these tests do
+/// not read).
+fn with_rail_modes(t: &Track, rail: usize) -> TrackModel {
+    let counts = ModeCounts {
+        rail,
+        slab: 4,
+        support: 4,
+    };
+    TrackModel::assemble(t, counts, 0.05).expect("assemble")
+}
+
 /// The rail's (and rotation's) rows and columns of K, in that order.
 fn rail_block(tm: &TrackModel) -> (DMatrix<f64>, Vec<usize>) {
     let nr = tm.rail.count;
@@ -719,16 +730,7 @@ fn timoshenko_rail_has_two_branches_per_wavenumber_at_the_closed_form_frequencie
     t.fastener.stiffness_n_per_m = 0.0;
     t.fastener.damping_n_s_per_m = 0.0;
     let nm = 40;
-    let tm = TrackModel::assemble(
-        &t,
-        ModeCounts {
-            rail: nm,
-            slab: 4,
-            support: 4,
-        },
-        0.05,
-    )
-    .expect("assemble");
+    let tm = with_rail_modes(&t, nm);
     let r = &t.rail;
     let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
     let kga = r.shear_coefficient * r.shear_modulus_pa * r.area_m2;
@@ -836,18 +838,7 @@ fn timoshenko_rail_on_fasteners_deflects_as_an_independent_finite_element_model(
     let kf = Track::default().fastener.stiffness_n_per_m;
     for (beam, shear) in [(RailBeam::Timoshenko, kga), (RailBeam::Euler, 1e6 * kga)] {
         let t = timoshenko_track(l, beam);
-        let models = [300, 600].map(|nm| {
-            TrackModel::assemble(
-                &t,
-                ModeCounts {
-                    rail: nm,
-                    slab: 4,
-                    support: 4,
-                },
-                0.05,
-            )
-            .expect("assemble")
-        });
+        let models = [300, 600].map(|nm| with_rail_modes(&t, nm));
         for x0 in [9.75, 9.425] {
             let xs = [x0, x0 + 0.325, x0 + 1.3];
             let want = fe_timoshenko_on_springs(l, (ei, shear), kf, &springs, x0, &xs);
@@ -924,16 +915,7 @@ fn pinned_pinned_resonance_appears_near_the_span_frequency_of_the_fastener_spaci
     let timo = (c / (a * high)).sqrt() / two_pi;
     for (beam, f_pp) in [(RailBeam::Euler, euler), (RailBeam::Timoshenko, timo)] {
         let t = timoshenko_track(l, beam);
-        let tm = TrackModel::assemble(
-            &t,
-            ModeCounts {
-                rail: 120,
-                slab: 4,
-                support: 4,
-            },
-            0.05,
-        )
-        .expect("assemble");
+        let tm = with_rail_modes(&t, 120);
         let (kb, idx) = rail_block(&tm);
         let cb = DMatrix::from_fn(idx.len(), idx.len(), |i, j| tm.damping[(idx[i], idx[j])]);
         let n = kb.nrows();
