@@ -127,6 +127,18 @@ pub struct Rail {
     pub second_moment_m4: f64,
     /// Mass per metre m_r (kg/m). Default 60.64.
     pub mass_per_m_kg: f64,
+    /// Beam theory of the rail: `euler` (the paper, default) or `timoshenko`.
+    pub beam: RailBeam,
+    /// Shear modulus G of the rail steel (Pa), for `timoshenko`. Default 7.9e10.
+    pub shear_modulus_pa: f64,
+    /// Shear coefficient κ of the rail section, for `timoshenko` (dimensionless). Default 0.4:
+    /// the effective shear area of a flat-bottom rail is mostly its web; values used for the
+    /// 60 kg/m rail lie between 0.34 (Grassie et al., J. Mech. Eng. Sci. 24, 1982) and 0.4
+    /// (Knothe and Grassie, Veh. Syst. Dyn. 22, 1993).
+    pub shear_coefficient: f64,
+    /// Cross-section area A (m²), for `timoshenko`: the shear stiffness κ G A and the rotary
+    /// inertia per metre ρ I = (m_r / A) I. Default 7.745e-3 (60 kg/m rail, 77.45 cm²).
+    pub area_m2: f64,
 }
 
 impl Default for Rail {
@@ -135,8 +147,23 @@ impl Default for Rail {
             youngs_modulus_pa: 2.059e11,
             second_moment_m4: 3.217e-5,
             mass_per_m_kg: 60.64,
+            beam: RailBeam::Euler,
+            shear_modulus_pa: 7.9e10,
+            shear_coefficient: 0.4,
+            area_m2: 7.745e-3,
         }
     }
+}
+
+/// Beam theory of the rail.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RailBeam {
+    /// Euler–Bernoulli (the paper): bending only.
+    #[default]
+    Euler,
+    /// Timoshenko: shear deformation and rotary inertia, a rotation coordinate per mode.
+    Timoshenko,
 }
 
 /// Rail pads / fasteners: discrete spring–dampers at a constant spacing.
@@ -171,6 +198,15 @@ pub struct Slab {
     pub mass_kg: f64,
     /// Flexural rigidity per rail E_s I_s (N m²). Default 4e7.
     pub flexural_rigidity_n_m2: f64,
+    /// Modal damping ratio ζ of every elastic slab mode (dimensionless; the loss factor is
+    /// η = 2ζ): each mode gets the damping `2 ζ M ω_n`, the rigid bounce and pitch none.
+    /// Default 0 (the paper's slabs are undamped). Measured values for concrete members lie
+    /// between about 0.005 and 0.04: prestressed concrete 0.4–0.7 %, uncracked reinforced
+    /// concrete 0.7–1.0 %, cracked reinforced concrete 1–4 % (Bachmann et al., *Vibration
+    /// Problems in Structures*, Birkhäuser 1995, Table 2.3); 0.02 is a common design value.
+    pub damping_ratio: f64,
+    /// How adjacent slabs are tied at their ends.
+    pub joints: SlabJoints,
 }
 
 impl Default for Slab {
@@ -179,8 +215,74 @@ impl Default for Slab {
             length_m: 6.45,
             mass_kg: 4_300.0,
             flexural_rigidity_n_m2: 4e7,
+            damping_ratio: 0.0,
+            joints: SlabJoints::default(),
         }
     }
+}
+
+/// Whether adjacent slabs act on each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointModel {
+    /// Independent free–free slabs (the paper; CRTS I).
+    #[default]
+    Free,
+    /// CRTS II: the wide–narrow joints are cast with concrete around tensioned steel bars, so
+    /// each joint is a bending and a shear spring between the slab ends (values in
+    /// `crate::model::joint`).
+    Connected,
+}
+
+/// The wide–narrow joint between CRTS II slabs (values per rail), from which the joint's
+/// bending (N m/rad) and shear (N/m) springs are derived (see `crate::model::joint`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlabJoints {
+    /// `free` (default) or `connected`.
+    pub model: JointModel,
+    /// Length a of the cast joint between the slab ends (m): the narrow joint, 0.05 m in
+    /// CRTS II. Default 0.05.
+    pub width_m: f64,
+    /// Shear modulus of the joint concrete G_c (Pa). Default 1.48e10 (C55: E = 3.55e10 Pa,
+    /// ν = 0.2, G = E / (2 (1 + ν))).
+    pub concrete_shear_modulus_pa: f64,
+    /// Concrete cross-section of the joint per rail A_c (m²). Default 0.255 (half of the
+    /// 2.55 m × 0.20 m slab section).
+    pub concrete_area_m2: f64,
+    /// Steel area of the tension bars per rail A_b (m²). Default 9.42e-4 (three of the six
+    /// 20 mm bars of a joint).
+    pub bar_area_m2: f64,
+    /// Shear modulus of the bar steel G_b (Pa). Default 7.9e10.
+    pub bar_shear_modulus_pa: f64,
+}
+
+impl Default for SlabJoints {
+    fn default() -> Self {
+        SlabJoints {
+            model: JointModel::Free,
+            width_m: 0.05,
+            concrete_shear_modulus_pa: 1.48e10,
+            concrete_area_m2: 0.255,
+            bar_area_m2: 9.42e-4,
+            bar_shear_modulus_pa: 7.9e10,
+        }
+    }
+}
+
+/// A cracked or opened slab joint: its bending and shear springs multiplied by the factors
+/// (0 = open, 1 = intact). Acts only with `track.slab.joints.model = "connected"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointDefect {
+    /// Which joint: joint i (1-based) lies between slab i and slab i + 1, at x = i L_s.
+    pub joint: usize,
+    /// Multiplier on the joint's bending spring, in [0, 1]. Default 0.
+    #[serde(default)]
+    pub bending_factor: f64,
+    /// Multiplier on the joint's shear spring, in [0, 1]. Default 0.
+    #[serde(default)]
+    pub shear_factor: f64,
 }
 
 /// How the CA mortar layer is represented (SPEC §6).
@@ -296,6 +398,34 @@ impl Defect {
     }
 }
 
+/// A mortar void with a gap: no mortar contact over the stretch (a defect with both factors 0)
+/// until the slab has moved `gap_mm` toward the support layer; then the intact mortar's
+/// stiffness and damping act on the further motion (a unilateral spring per mortar unit, or
+/// per integration point of the continuous mortar). Displacements count from the track's rest
+/// state, so the gap is the one the slab sees at rest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GapVoid {
+    /// Start position along the track (m).
+    pub start_m: f64,
+    /// Length (m).
+    pub length_m: f64,
+    /// Gap between the slab and the mortar at rest (mm), ≥ 0.
+    pub gap_mm: f64,
+}
+
+impl GapVoid {
+    /// The void as a mortar defect: no contact (both factors 0) over the same stretch.
+    pub fn as_defect(&self) -> Defect {
+        Defect {
+            start_m: self.start_m,
+            length_m: self.length_m,
+            stiffness_factor: 0.0,
+            damping_factor: 0.0,
+        }
+    }
+}
+
 /// The computed track section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -314,6 +444,143 @@ pub struct Track {
     pub support: Support,
     /// Mortar defects (none by default).
     pub defects: Vec<Defect>,
+    /// Cracked or opened slab joints (none by default).
+    pub joint_defects: Vec<JointDefect>,
+    /// Mortar voids with a gap (none by default).
+    pub voids: Vec<GapVoid>,
+}
+
+impl Track {
+    /// Number of slabs laid on the track: full slabs from x = 0 and a last one cut to fit.
+    pub fn slab_count(&self) -> usize {
+        let (l, ls) = (self.length_m, self.slab.length_m);
+        let full = (l / ls + 1e-9).floor() as usize;
+        full + usize::from(l - full as f64 * ls > 1e-6)
+    }
+
+    /// Checks the as-built options of the track (slab damping, joints, joint defects); field
+    /// paths as in the run file.
+    fn validate_as_built(&self) -> Result<()> {
+        let s = &self.slab;
+        if !(s.damping_ratio.is_finite() && (0.0..1.0).contains(&s.damping_ratio)) {
+            return Err(Error::invalid(
+                "track.slab.damping_ratio",
+                s.damping_ratio,
+                "must lie in [0, 1) (concrete: about 0.005 to 0.04)",
+            ));
+        }
+        if self.rail.beam == RailBeam::Timoshenko {
+            for (path, value) in [
+                ("track.rail.shear_modulus_pa", self.rail.shear_modulus_pa),
+                ("track.rail.shear_coefficient", self.rail.shear_coefficient),
+                ("track.rail.area_m2", self.rail.area_m2),
+            ] {
+                if !(value.is_finite() && value > 0.0) {
+                    return Err(Error::invalid(
+                        path,
+                        value,
+                        "must be a finite number above zero",
+                    ));
+                }
+            }
+        }
+        let j = &s.joints;
+        for (path, value) in [
+            ("track.slab.joints.width_m", j.width_m),
+            (
+                "track.slab.joints.concrete_shear_modulus_pa",
+                j.concrete_shear_modulus_pa,
+            ),
+            ("track.slab.joints.concrete_area_m2", j.concrete_area_m2),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(Error::invalid(
+                    path,
+                    value,
+                    "must be a finite number above zero",
+                ));
+            }
+        }
+        for (path, value) in [
+            ("track.slab.joints.bar_area_m2", j.bar_area_m2),
+            (
+                "track.slab.joints.bar_shear_modulus_pa",
+                j.bar_shear_modulus_pa,
+            ),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(Error::invalid(
+                    path,
+                    value,
+                    "must be a finite number, zero or above",
+                ));
+            }
+        }
+        let joints = self.slab_count() - 1;
+        for (i, d) in self.joint_defects.iter().enumerate() {
+            let p = |f: &str| format!("track.joint_defects.{i}.{f}");
+            if !(1..=joints).contains(&d.joint) {
+                return Err(Error::invalid(
+                    p("joint"),
+                    d.joint,
+                    format!(
+                        "the track has joints 1 to {joints} (joint i lies between slab i and \
+                         slab i + 1)"
+                    ),
+                ));
+            }
+            for (f, x) in [
+                ("bending_factor", d.bending_factor),
+                ("shear_factor", d.shear_factor),
+            ] {
+                if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
+                    return Err(Error::invalid(p(f), x, "must lie in [0, 1]"));
+                }
+            }
+        }
+        let l = self.length_m;
+        for (i, v) in self.voids.iter().enumerate() {
+            let p = |f: &str| format!("track.voids.{i}.{f}");
+            if !(v.start_m.is_finite()
+                && v.length_m.is_finite()
+                && v.start_m >= 0.0
+                && v.length_m > 0.0
+                && v.start_m + v.length_m <= l + 1e-9)
+            {
+                return Err(Error::invalid(
+                    p("length_m"),
+                    v.length_m,
+                    format!(
+                        "the void ({} m long from {} m) must have a length above zero and lie \
+                         inside the computed track [0, {l}] m",
+                        v.length_m, v.start_m
+                    ),
+                ));
+            }
+            if !(v.gap_mm.is_finite() && v.gap_mm >= 0.0) {
+                return Err(Error::invalid(
+                    p("gap_mm"),
+                    v.gap_mm,
+                    "must be a finite gap in mm, zero or above",
+                ));
+            }
+            if self.mortar.model == MortarModel::Traditional {
+                return Err(Error::invalid(
+                    p("length_m"),
+                    v.length_m,
+                    "the traditional (Zhai–Sun) mortar cannot represent a local void; use \
+                     track.mortar.model = \"discrete\" or \"continuous\"",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The mortar defects including the voids (as no-contact defects), in that order.
+    pub fn mortar_defects(&self) -> Vec<Defect> {
+        let voids = self.voids.iter().map(GapVoid::as_defect);
+        self.defects.iter().cloned().chain(voids).collect()
+    }
 }
 
 impl Default for Track {
@@ -326,6 +593,8 @@ impl Default for Track {
             mortar: Mortar::default(),
             support: Support::default(),
             defects: Vec::new(),
+            joint_defects: Vec::new(),
+            voids: Vec::new(),
         }
     }
 }
@@ -861,6 +1130,7 @@ impl RunParams {
                 ));
             }
         }
+        t.validate_as_built()?;
         let irr = &self.irregularity;
         if irr.min_wavelength_m >= irr.max_wavelength_m {
             return Err(Error::invalid(

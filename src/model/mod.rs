@@ -4,7 +4,9 @@
 pub mod beam;
 pub mod contact;
 pub mod irregularity;
+pub mod joint;
 pub mod mortar;
 pub mod slab;
 pub mod track;
 pub mod vehicle;
+pub mod void;

@@ -790,6 +790,8 @@ impl Prepared {
         let mut time_s = Vec::with_capacity(steps);
         let mut front_m = Vec::with_capacity(steps);
         let mut contact_loss_steps = 0usize;
+        // Mortar voids with a gap: unilateral contact forces, added to K u + C u̇ each step.
+        let mut voids = crate::model::void::VoidContacts::new(&track.voids);
 
         for n in 0..steps {
             let (t, front, fade) = wheels_at(n, &mut wheel_x);
@@ -827,6 +829,7 @@ impl Prepared {
                 at.as_mut_slice(),
                 &mut scratch,
             );
+            voids.add_forces(xt.as_slice(), vt.as_slice(), at.as_mut_slice());
             for (g, sh) in shapes.iter().enumerate() {
                 let f4 = std::array::from_fn(|l| -forces.get(4 * g + l).copied().unwrap_or(0.0));
                 lanes_combine(sh, f4, &mut at.as_mut_slice()[..nr]);
@@ -961,6 +964,7 @@ impl Prepared {
             }
         }
         metrics.insert("contact_loss_steps".into(), contact_loss_steps as f64);
+        voids.record(&mut metrics);
         let info = RunInfo {
             dt_s: dt,
             dt_limit_s: self.stability.dt_max_s,
