@@ -277,7 +277,7 @@ unsafe fn lanes_combine_avx(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) -> u
 /// the CPU.
 pub fn dst_fold(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]) {
     let n = buf.len();
-    assert!(n % 2 == 0 && a.len() >= n && b.len() >= n && sines.len() > n / 2);
+    assert!(n.is_multiple_of(2) && a.len() >= n && b.len() >= n && sines.len() > n / 2);
     buf[0] = [0.0, 0.0];
     let mut j = 1;
     #[cfg(target_arch = "x86_64")]
@@ -347,7 +347,7 @@ unsafe fn dst_fold_avx(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]
 pub fn dst_unfold(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4]) {
     let n = buf.len();
     let h = n / 2;
-    assert!(n % 2 == 0 && out.iter().all(|o| o.len() >= h));
+    assert!(n.is_multiple_of(2) && out.iter().all(|o| o.len() >= h));
     let [ra, rb, ea, eb] = out;
     let mut k = 1;
     #[cfg(target_arch = "x86_64")]
@@ -441,7 +441,7 @@ pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
 ) {
     let [st, s, kt, ct] = blocks;
     assert!(
-        m % SLAB_CHUNK == 0 && p % SLAB_CHUNK == 0,
+        m.is_multiple_of(SLAB_CHUNK) && p.is_multiple_of(SLAB_CHUNK),
         "blocks not padded"
     );
     assert!(f.len() >= p, "fastener lanes too short");

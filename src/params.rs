@@ -1131,6 +1131,16 @@ impl RunParams {
             }
         }
         t.validate_as_built()?;
+        if t.rail.beam == RailBeam::Timoshenko && r.integrator == Integrator::Split {
+            // The split scheme propagates the Euler rail's bending EI (kπ/l)⁴ in closed form;
+            // the Timoshenko rail's 2 × 2 modal blocks are not that diagonal.
+            return Err(Error::invalid(
+                "run.integrator",
+                "split",
+                "the split scheme needs the Euler rail; with track.rail.beam = \"timoshenko\" \
+                 use run.integrator = \"zhai\"",
+            ));
+        }
         let irr = &self.irregularity;
         if irr.min_wavelength_m >= irr.max_wavelength_m {
             return Err(Error::invalid(

@@ -509,6 +509,12 @@ fn bad_joint_input_is_refused_naming_the_field() {
             serde_json::json!({"track": {"slab": {"joints": {"width_m": 0}}}}),
             "track.slab.joints.width_m",
         ),
+        // The split scheme's closed-form diagonal is the Euler rail's bending.
+        (
+            serde_json::json!({"track": {"rail": {"beam": "timoshenko"}},
+                               "run": {"integrator": "split"}}),
+            "run.integrator",
+        ),
     ] {
         let p = RunParams::from_overrides(patch, "test.json").expect("parses");
         let e = p.validate().expect_err("refused").to_string();

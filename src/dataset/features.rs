@@ -179,14 +179,14 @@ impl Extractor {
                 best = p;
                 best_k = k;
             }
-            let c = if k == 0 || (n % 2 == 0 && k == half) {
+            let c = if k == 0 || (n.is_multiple_of(2) && k == half) {
                 1.0
             } else {
                 2.0
             };
             let f = k as f64 * df;
             for (e, &(lo, hi)) in energy.iter_mut().zip(bands) {
-                if f >= lo && hi.map_or(true, |h| f < h) {
+                if f >= lo && hi.is_none_or(|h| f < h) {
                     *e += c * p;
                 }
             }

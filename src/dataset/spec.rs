@@ -659,7 +659,7 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
     let mut names = BTreeSet::new();
     for (i, &(lo, hi)) in spec.features.bands_hz.iter().enumerate() {
         let path = format!("dataset.features.bands_hz.{i}");
-        let ok = lo.is_finite() && lo >= 0.0 && hi.map_or(true, |h| h.is_finite() && h > lo);
+        let ok = lo.is_finite() && lo >= 0.0 && hi.is_none_or(|h| h.is_finite() && h > lo);
         if !ok {
             return Err(refuse(
                 file,

@@ -158,11 +158,12 @@ impl Columns {
 fn head(ds: &DatasetPlan, run: &PlannedRun, channel_sets: Vec<String>) -> Columns {
     let rows = channel_sets.len();
     let mut c = Columns::default();
-    let ids = Arc::new(StringArray::from_iter_values(
-        std::iter::repeat(run.run_id.as_str()).take(rows),
-    ));
+    let ids = Arc::new(StringArray::from_iter_values(std::iter::repeat_n(
+        run.run_id.as_str(),
+        rows,
+    )));
     c.push("run_id", ids, false, "id", None);
-    c.u64("plan_index", std::iter::repeat(run.index).take(rows), "id");
+    c.u64("plan_index", std::iter::repeat_n(run.index, rows), "id");
     let (fields, cols) = point_columns(&ds.plan, &vec![run.index; rows]);
     c.fields.extend(fields);
     c.columns.extend(cols);

@@ -186,7 +186,7 @@ impl Clone for Dst {
 
 impl Dst {
     fn new(n: usize) -> Self {
-        assert!(n >= 2 && n % 2 == 0, "an even transform length");
+        assert!(n >= 2 && n.is_multiple_of(2), "an even transform length");
         let fft = crate::kernels::inverse_fft(n);
         Dst {
             n,

@@ -655,7 +655,7 @@ impl<'a> Store<'a> {
     pub(super) fn owns(&self, plan_index: u64) -> bool {
         self.shard
             .as_ref()
-            .map_or(true, |(s, split)| split.shard_of(plan_index) == s.index)
+            .is_none_or(|(s, split)| split.shard_of(plan_index) == s.index)
     }
 
     /// Reads the rows of one file; `from_shard` = the shard whose own file this is (its rows
