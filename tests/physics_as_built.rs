@@ -966,12 +966,12 @@ fn pinned_pinned_resonance_appears_near_the_span_frequency_of_the_fastener_spaci
 
 #[test]
 fn the_bundled_as_built_study_plans_joint_void_and_gap_runs() {
-    // studies/as-built.json: 3 joint conditions x 2 void lengths x 2 gaps, every void centred
+    // studies/as-built.json: 3 joint conditions x 2 void lengths x 3 gaps, every void centred
     // at 50 m on the slab 45.15-51.6 m, every run valid.
     use slabtrack::study::{Plan, PlanOptions};
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/as-built.json");
     let plan = Plan::from_file(&path, PlanOptions::default()).expect("plans");
-    assert_eq!(plan.runs.len(), 12);
+    assert_eq!(plan.runs.len(), 18);
     for r in &plan.runs {
         r.params.validate().expect("valid run");
         let v = &r.params.track.voids[0];
