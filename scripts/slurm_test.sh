@@ -12,7 +12,7 @@
 #      field metadata; floats compared as bit patterns).
 # Needs root (apt-get, daemons) on Debian 12. Idempotent: stops daemons it left running before,
 # starts from a clean state, and stops its daemons on exit. About 15 s once the packages are
-# installed, 30 s with the install (README, "The real-Slurm test").
+# installed, 30 s with the install (docs/guide/cluster.md, "The real-Slurm test").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 repo=$(pwd)

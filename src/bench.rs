@@ -1,7 +1,7 @@
 //! `slabtrack bench`: the performance figures of the engine, each measured against a baseline
 //! in the same process (never asserted in tests).
 //!
-//! 1. The paper baseline run (SPEC §11) with the structured track operator, best of N, against
+//! 1. The paper baseline run (docs/validation.md §1) with the structured track operator, best of N, against
 //!    the dense-matrix evaluation and the paper's per-spring evaluation (the reference), with
 //!    the largest difference of any channel relative to its peak.
 //! 2. Campaign throughput with 1 and 2 worker threads.

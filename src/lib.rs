@@ -1,6 +1,6 @@
 //! slabtrack: vertical dynamics of a high-speed vehicle on CRTS II ballastless slab track with
 //! CA-mortar deterioration, after "An improved method for dynamic modelling of a slab track on a
-//! high-speed railway" (see `SPEC.md` conventions in the README).
+//! high-speed railway" (model and conventions: docs/model.md).
 //!
 //! Data flows one way: parameters ([`params`]) → model assembly ([`model`]) → integration and
 //! observation ([`solve`]). Nothing here knows of studies or files beyond reading a run file.

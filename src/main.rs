@@ -716,7 +716,7 @@ fn validate_plots(dir: &Path) -> Result<()> {
 fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<()> {
     let r = slabtrack::bench::run(&opts, &|what| eprintln!("bench: {what} …"))?;
     println!(
-        "Paper baseline (SPEC §11: 300 km/h, 100 m, dt 1e-4 s, NM 200, NMS 10, NMSS 200, \
+        "Paper baseline (docs/validation.md §1: 300 km/h, 100 m, dt 1e-4 s, NM 200, NMS 10, NMSS 200, \
          discrete mortar dl = v dt, German low): {} steps, one core",
         r.steps
     );

@@ -1,7 +1,7 @@
 //! Run parameters: serde structs with units and defaults, the bundled presets, loading a run file
 //! (preset + overrides) and physical validation with field paths.
 //!
-//! Conventions (SPEC §1): SI units, displacements positive downward, every track quantity is the
+//! Conventions (docs/model.md §1): SI units, displacements positive downward, every track quantity is the
 //! value *per rail*, the vehicle carries full masses. Field names carry their unit.
 
 use std::fmt;
@@ -47,7 +47,7 @@ impl<'de, T: serde::de::DeserializeOwned> Deserialize<'de> for Auto<T> {
 }
 
 /// The vehicle: one or more identical cars of a car body, two bogies and four wheelsets
-/// (Table 1). Primary values are per axle box, secondary values per bogie side (SPEC §1).
+/// (Table 1). Primary values are per axle box, secondary values per bogie side (docs/model.md §1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Vehicle {
@@ -285,7 +285,7 @@ pub struct JointDefect {
     pub shear_factor: f64,
 }
 
-/// How the CA mortar layer is represented (SPEC §6).
+/// How the CA mortar layer is represented (docs/model.md §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MortarModel {
@@ -613,7 +613,7 @@ pub enum IrregularitySource {
     Csv,
 }
 
-/// Vertical rail irregularity (SPEC §8).
+/// Vertical rail irregularity (docs/model.md §8).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Irregularity {

@@ -1,4 +1,4 @@
-//! The paper's comparisons (SPEC §11 items 1–2): improved vs traditional model (Table 3) and the
+//! The paper's comparisons (docs/validation.md §2–3): improved vs traditional model (Table 3) and the
 //! effect of a 1.95 m mortar defect, with its dependence on slab flexibility, defect position
 //! and irregularity band. The cases are the bundled `studies/paper-*.json` run files.
 

@@ -1,4 +1,4 @@
-//! Track assembly (SPEC §5–7): the assembled K and C equal the straightforward spring-by-spring
+//! Track assembly (docs/model.md §5–7): the assembled K and C equal the straightforward spring-by-spring
 //! formula `K = diag(bending, subgrade) + Σ_p k_p b_p b_pᵀ`, with `b_p` the upper body's mode
 //! values minus the lower body's at each mortar point and each fastener, evaluated here point by
 //! point with no reuse between slabs. The engine assembles the fasteners block by block and

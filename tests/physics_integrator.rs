@@ -1,4 +1,4 @@
-//! Zhai's explicit scheme (SPEC §9): second-order convergence on a damped oscillator against the
+//! Zhai's explicit scheme (docs/model.md §9): second-order convergence on a damped oscillator against the
 //! exact solution, the undamped stability limit ωΔt = 2 (hand-derived characteristic polynomial),
 //! and Δt-halving convergence of a short full vehicle–track run.
 

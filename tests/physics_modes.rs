@@ -190,7 +190,7 @@ fn rail_modes_are_mass_normalised() {
 #[test]
 fn rail_and_support_frequencies_match_closed_form() {
     // Fasteners and mortar at zero stiffness decouple the layers; then the rail modal stiffness
-    // is ω_k² = (kπ/l)⁴ EI/m and the support's ω_m² = (k_sg + E_f I_f (mπ/l)⁴)/m_f (SPEC §7,
+    // is ω_k² = (kπ/l)⁴ EI/m and the support's ω_m² = (k_sg + E_f I_f (mπ/l)⁴)/m_f (docs/model.md §7,
     // the corrected eq. 14), and the whole K is diagonal. Tolerance 1e-12 relative (rounding).
     let mut t = Track {
         length_m: 20.0,
@@ -255,7 +255,7 @@ fn rail_and_support_frequencies_match_closed_form() {
 
 #[test]
 fn rigid_base_removes_support_layer() {
-    // `support.base = rigid` leaves only rail and slab coordinates (SPEC §6 traditional/rigid).
+    // `support.base = rigid` leaves only rail and slab coordinates (docs/model.md §6 traditional/rigid).
     let mut t = Track {
         length_m: 20.0,
         ..Track::default()
@@ -272,7 +272,7 @@ fn rigid_base_removes_support_layer() {
     assert_eq!(tm.dof(), 10 + 3 * 4 + 2, "rail + slab coordinates only");
 }
 
-/// The classical 10-DOF equations written out by hand (Zhai's vehicle model, SPEC §2) with the
+/// The classical 10-DOF equations written out by hand (Zhai's vehicle model, docs/model.md §2) with the
 /// engine's DOF order [Z_c, β_c, Z_t1, β_t1, Z_t2, β_t2, Z_w1..Z_w4], point displacement Z + eβ
 /// (e positive forward), bogie 1 at +l_c, wheelsets front to rear at +l_t, −l_t of each bogie.
 fn hand_matrix(ks: f64, kp: f64, lc: f64, lt: f64) -> DMatrix<f64> {
@@ -364,7 +364,7 @@ fn vehicle_matrices_match_closed_form_10_dof() {
             "gravity[{i}]"
         );
     }
-    // Wheel offsets behind the leading wheelset: a = (0, 2l_t, 2l_c, 2l_c + 2l_t) (SPEC §2),
+    // Wheel offsets behind the leading wheelset: a = (0, 2l_t, 2l_c, 2l_c + 2l_t) (docs/model.md §2),
     // wheel dofs 6..9 front to rear. 1e-12 m: sums of two lengths.
     let want_a = [0.0, 2.0 * lt, 2.0 * lc, 2.0 * lc + 2.0 * lt];
     for (j, w) in vm.wheels.iter().enumerate() {
@@ -376,7 +376,7 @@ fn vehicle_matrices_match_closed_form_10_dof() {
             want_a[j]
         );
     }
-    // P0 = (M_c + 2 M_t + 4 M_w) g / 8 = 48.68 kN for the CRH2 trailer (SPEC §1).
+    // P0 = (M_c + 2 M_t + 4 M_w) g / 8 = 48.68 kN for the CRH2 trailer (docs/model.md §1).
     let p0 = (v.car_body_mass_kg + 2.0 * v.bogie_mass_kg + 4.0 * v.wheelset_mass_kg) * g / 8.0;
     let got = vm.nominal_wheel_load();
     assert!(((got - p0) / p0).abs() < 1e-12, "P0 {got} N, expected {p0}");
@@ -392,7 +392,7 @@ fn vehicle_matrices_match_closed_form_10_dof() {
 #[test]
 fn two_car_train_is_two_independent_cars() {
     // Two cars without couplers: K is block-diagonal with two copies of the single-car K, and the
-    // second car's wheels sit car_spacing behind the first car's (SPEC §13).
+    // second car's wheels sit car_spacing behind the first car's (docs/model.md §12).
     let v = Vehicle {
         cars: 2,
         car_spacing_m: 25.0,

@@ -1,4 +1,4 @@
-//! CA mortar treatments (SPEC §6): `discrete` → `continuous` as Δl → 0 (rate 2 intact by the
+//! CA mortar treatments (docs/model.md §6): `discrete` → `continuous` as Δl → 0 (rate 2 intact by the
 //! midpoint rule, rate 1 when a defect edge cuts a unit) on the assembled stiffness and on a
 //! static deflection; zero-length and factor-1 defects equal the intact track; the continuous
 //! quadrature is converged; `discrete`/`continuous` on a rigid base equal `traditional`.
@@ -215,7 +215,7 @@ fn continuous_quadrature_is_converged() {
     // Engine's continuous mortar stiffness (K_continuous − K_without_mortar) against the same
     // integral assembled here with much finer panels (0.05 m and 0.025 m; the products of the
     // slab and support modes have wavenumbers ≤ 7 rad/m, so 16-point GL per 0.05 m panel is exact
-    // to rounding). Both differences must be < 1e-12 relative (SPEC §6: exact to 1e-12).
+    // to rounding). Both differences must be < 1e-12 relative (docs/model.md §6: exact to 1e-12).
     let defects = third_defect();
     let t = track(MortarModel::Continuous, defects.clone());
     let kc = TrackModel::assemble(&t, COUNTS, 0.1).unwrap();
@@ -305,7 +305,7 @@ fn discrete_and_continuous_on_rigid_base_equal_traditional() {
     // the modes that carry the vehicle and rail responses). Measured at Δl = vΔt, vΔt/2, vΔt/4:
     // every channel's difference must fall ≈ 4× per halving (second order: it *is* the
     // discretisation, not a physics difference), vehicle and rail channels must already be
-    // within SPEC §11.3's 1e-5 at Δl = vΔt, and all channels at vΔt/4.
+    // within docs/validation.md §4's 1e-5 at Δl = vΔt, and all channels at vΔt/4.
     let dl = rigid_params(MortarModel::Discrete, Base::Rigid)
         .run
         .speed_m_s()

@@ -1,4 +1,4 @@
-//! Stability analysis (SPEC §9): Lanczos ω_max against dense eigenvalues (track alone and the
+//! Stability analysis (docs/model.md §9): Lanczos ω_max against dense eigenvalues (track alone and the
 //! coupled vehicle–track system rebuilt here by hand), refusal of a Δt above the limit with the
 //! largest stable Δt in the message, and `dt_s: "auto"`.
 

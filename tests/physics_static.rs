@@ -1,4 +1,4 @@
-//! Static start (SPEC §9, §11.3): vehicle force balance, equal wheel loads of the statically
+//! Static start (docs/model.md §9, docs/validation.md §4): vehicle force balance, equal wheel loads of the statically
 //! determinate car, force and moment balance of every free–free slab, and the static rail
 //! deflection against an exact discretely supported beam and the beam on elastic foundation.
 
@@ -280,7 +280,7 @@ fn static_rail_deflection_matches_exact_discrete_beam_and_boef() {
     // β d ≈ 0.89 is not small, and the slab settlement is not uniform under the rail's bending
     // length. The exact discrete beam itself differs from BOEF by `worst_ref_boef`; the engine must
     // agree with BOEF to within that plus the truncation allowance, and both are "a few per cent"
-    // (SPEC §11.3) — 5 % is asserted.
+    // (docs/validation.md §4) — 5 % is asserted.
     assert!(
         worst_boef <= worst_ref_boef + 2e-3 && worst_boef < 0.05,
         "engine vs BOEF: worst {worst_boef:e} (exact discrete beam vs BOEF {worst_ref_boef:e})"

@@ -352,7 +352,7 @@ impl DatasetPlan {
                 file,
                 "dataset",
                 "missing: `slabtrack dataset` needs a \"dataset\" section (sensors, windows, \
-                 features, labels); see the README",
+                 features, labels); see docs/guide/datasets.md",
             )
         })?;
         let spec: DatasetSpec = serde_path_to_error::deserialize(section).map_err(|e| {

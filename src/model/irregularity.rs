@@ -1,4 +1,4 @@
-//! Vertical rail irregularity (SPEC §8): German low/high-disturbance spectra sampled from a seed,
+//! Vertical rail irregularity (docs/model.md §8): German low/high-disturbance spectra sampled from a seed,
 //! a smooth rail, or a user profile.
 //!
 //! A sampled profile is `Z_0(x) = Σ_k sqrt(2 S(Ω_k) ΔΩ) cos(Ω_k x + φ_k)` over the frequencies

@@ -1,4 +1,4 @@
-//! Free–free Euler beam modes of one track slab (SPEC §5), evaluated in a numerically stable
+//! Free–free Euler beam modes of one track slab (docs/model.md §5), evaluated in a numerically stable
 //! form, normalised so that `∫_0^L X_n² dx = L`.
 
 /// `β_j L` of the j-th elastic free–free mode (j = 1, 2, …): the j-th positive root of

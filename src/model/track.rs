@@ -213,7 +213,7 @@ impl ModalSpring {
     }
 }
 
-/// Lays out the slabs of the track (SPEC §5): full slabs from x = 0 and a last slab cut to fit
+/// Lays out the slabs of the track (docs/model.md §5): full slabs from x = 0 and a last slab cut to fit
 /// with `2 + round((NMS − 2) L/L_s)` modes.
 pub fn lay_slabs(track: &Track, nms: usize) -> Vec<(f64, f64, usize)> {
     let (l, ls) = (track.length_m, track.slab.length_m);
@@ -633,7 +633,7 @@ pub fn mortar_bytes(total: f64, per_slab: f64, slab_modes: usize, support_modes:
     32.0 * total + 8.0 * per_slab * (slab_modes + 2 * support_modes) as f64
 }
 
-/// Adds the mortar under every slab (SPEC §6): the slab–slab and slab–support blocks, and the
+/// Adds the mortar under every slab (docs/model.md §6): the slab–slab and slab–support blocks, and the
 /// point forces' cosine sums that give the support–support block.
 ///
 /// Slabs with the same layout (length, mode count and point offsets from the slab start: all full

@@ -1,4 +1,4 @@
-//! The multibody vehicle (SPEC §2), assembled from spring–damper elements between rigid bodies so
+//! The multibody vehicle (docs/model.md §2), assembled from spring–damper elements between rigid bodies so
 //! that the same code serves one car or a train of several.
 //!
 //! Degrees of freedom per car, in order: car body bounce `Z_c` (m) and pitch `β_c` (rad), bogie 1
@@ -17,7 +17,7 @@ pub const DOF_PER_CAR: usize = 10;
 pub struct Wheel {
     /// Index of the wheelset bounce DOF.
     pub dof: usize,
-    /// Distance behind the leading wheelset of the train (m): `a_j` of SPEC §2.
+    /// Distance behind the leading wheelset of the train (m): `a_j` of docs/model.md §2.
     pub offset_m: f64,
 }
 
@@ -34,7 +34,7 @@ pub struct VehicleModel {
     pub gravity: DVector<f64>,
     /// Wheel contacts, leading first.
     pub wheels: Vec<Wheel>,
-    /// Each wheelset stands on two rails; the half-track rail carries one of them (SPEC §1).
+    /// Each wheelset stands on two rails; the half-track rail carries one of them (docs/model.md §1).
     pub rails_per_wheelset: f64,
 }
 
@@ -135,7 +135,7 @@ impl VehicleModel {
     }
 
     /// Static load of one wheel on one rail if the weight is shared equally (N):
-    /// `P0 = (M_c + 2 M_t + 4 M_w) g / 8` for one car (SPEC §1).
+    /// `P0 = (M_c + 2 M_t + 4 M_w) g / 8` for one car (docs/model.md §1).
     pub fn nominal_wheel_load(&self) -> f64 {
         self.gravity.sum() / (self.rails_per_wheelset * self.wheels.len() as f64)
     }

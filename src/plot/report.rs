@@ -407,7 +407,7 @@ pub fn metric_figure(
             path: t.path.clone(),
             reason: format!(
                 "no numeric column `{metric}`; metrics are named {{channel}}_{{max,min,peak,rms,std}} \
-                 (see the README, \"Columns of metrics.parquet\")"
+                 (see docs/guide/studies.md, \"Columns of metrics.parquet\")"
             ),
         })?;
     let x = t.column(&sel.x).expect("selected axis exists");

@@ -1,4 +1,4 @@
-//! Static equilibrium of the whole system with the vehicle at its start position (SPEC §9),
+//! Static equilibrium of the whole system with the vehicle at its start position (docs/model.md §9),
 //! solved with Newton's method on the Hertz contacts after condensing the linear track onto the
 //! wheel positions (one Cholesky factorisation of the track stiffness, by panels that skip the
 //! zero blocks of the track's coupling pattern).

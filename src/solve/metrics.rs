@@ -1,4 +1,4 @@
-//! Channel statistics (SPEC §10): max, min, peak |x|, RMS and standard deviation over a window.
+//! Channel statistics (docs/model.md §10): max, min, peak |x|, RMS and standard deviation over a window.
 
 use serde::Serialize;
 

@@ -616,7 +616,7 @@ fn row_scaled(m: &DMatrix<f64>, mass: &DVector<f64>) -> DMatrix<f64> {
     out
 }
 
-/// What a run records besides the standard channels of SPEC §10.
+/// What a run records besides the standard channels of docs/model.md §10.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Observe {
     /// Also record the acceleration of every car body, bogie and wheelset of the train and the

@@ -71,7 +71,7 @@ pub const RUN_COLUMNS: [&str; 7] = [
     "params_json",
 ];
 
-/// Units of the metrics of a run (SPEC §10): a channel's statistics carry the channel's unit;
+/// Units of the metrics of a run (docs/model.md §10): a channel's statistics carry the channel's unit;
 /// the contact-force factors are dimensionless (`1`), `contact_loss_steps` counts steps.
 pub fn metric_units(metrics: &BTreeMap<String, f64>, histories: &Histories) -> Units {
     let mut units = Units::new();
