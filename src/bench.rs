@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::Result;
-use crate::params::{Auto, Integrator, RunParams, TrackOperator};
+use crate::params::{Auto, Integrator, JointModel, RailBeam, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
 use crate::solve::{prepare, RunOutput};
 use crate::study::execute::with_prepared;
@@ -75,7 +75,8 @@ pub struct OperatorTiming {
     pub ratio_to_structured: f64,
 }
 
-/// One scheme and resolution on the paper baseline: its whole fresh run and its peaks.
+/// One scheme, resolution or track option on the paper baseline: its whole fresh run and its
+/// peaks.
 #[derive(Debug, Clone, Serialize)]
 pub struct SchemeRun {
     /// Scheme, modes and Δt.
@@ -122,7 +123,8 @@ pub struct BenchReport {
     pub mode_scaling: Vec<Scaling>,
     /// Fitted exponent of cost per step against track length.
     pub length_exponent: f64,
-    /// The paper's numerics against the split integrator at finer resolutions.
+    /// The paper's numerics against the split integrator at finer resolutions and the
+    /// as-built options (connected slabs, Timoshenko rail), each a whole fresh run.
     pub schemes: Vec<SchemeRun>,
 }
 
@@ -312,32 +314,39 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         length_exponent: f64::NAN,
         schemes: Vec::new(),
     };
-    progress("paper numerics against the split integrator");
-    for (label, integrator, nm, dt) in [
-        (
-            "zhai, NM 200, dt 1e-4 (paper)",
-            Integrator::Zhai,
-            200,
-            Auto::Value(1e-4),
-        ),
-        (
-            "split, NM 200, dt 1e-4",
-            Integrator::Split,
-            200,
-            Auto::Value(1e-4),
-        ),
-        (
-            "split, NM 400, dt 1e-4",
-            Integrator::Split,
-            400,
-            Auto::Value(1e-4),
-        ),
-        ("split, NM 800, dt auto", Integrator::Split, 800, Auto::Auto),
-    ] {
+    progress("paper numerics against the split integrator and the as-built options");
+    type Variant = (&'static str, fn(&mut RunParams));
+    let variants: [Variant; 6] = [
+        ("zhai, NM 200, dt 1e-4 (paper)", |_| {}),
+        ("split, NM 200, dt 1e-4", |p| {
+            p.run.integrator = Integrator::Split;
+        }),
+        ("split, NM 400, dt 1e-4", |p| {
+            p.run.integrator = Integrator::Split;
+            p.run.modes.rail = Auto::Value(400);
+        }),
+        ("split, NM 800, dt auto", |p| {
+            p.run.integrator = Integrator::Split;
+            p.run.modes.rail = Auto::Value(800);
+            p.run.dt_s = Auto::Auto;
+        }),
+        // The as-built options' cost: connected slabs lower the stable step; the Timoshenko
+        // rail runs only on the dense operator.
+        ("connected slabs, dt auto", |p| {
+            p.track.slab.joints.model = JointModel::Connected;
+            p.run.dt_s = Auto::Auto;
+        }),
+        ("timoshenko rail, dense, dt auto", |p| {
+            p.track.rail.beam = RailBeam::Timoshenko;
+            p.run.track_operator = TrackOperator::Dense;
+            p.run.dt_s = Auto::Auto;
+        }),
+    ];
+    for (label, vary) in variants {
         let mut p = base.clone();
-        p.run.integrator = integrator;
-        p.run.modes.rail = Auto::Value(nm);
-        p.run.dt_s = dt;
+        p.run.modes.rail = Auto::Value(200);
+        p.run.dt_s = Auto::Value(1e-4);
+        vary(&mut p);
         let (o, t, prep_s, _, _) = timed_run(&p, 1)?;
         report.schemes.push(SchemeRun {
             label: label.into(),

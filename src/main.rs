@@ -763,7 +763,10 @@ fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<
         g.intervals, g.window_nodes, g.fastener_error, g.coupling_error
     );
     if let Some(paper) = r.schemes.first() {
-        println!("paper numerics against the split integrator (peaks relative to the paper row):");
+        println!(
+            "paper numerics against the split integrator and the as-built options (peaks relative \
+             to the paper row):"
+        );
         for row in &r.schemes {
             let rel: Vec<String> = row
                 .peaks
