@@ -8,17 +8,18 @@
 //! 3. Peak resident memory of one run without time histories written.
 //! 4. Cost per step against track length (mode counts scaled with length) and mode counts.
 
+use std::fmt;
 use std::time::Instant;
 
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::params::{Auto, Integrator, JointModel, RailBeam, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
 use crate::solve::{prepare, RunOutput};
-use crate::study::execute::with_prepared;
-use crate::validate::{bundled, PAPER_IMPROVED};
+use crate::study::execute::{with_prepared, worker_pool};
+use crate::validate::{bundled, convergence_peaks, PAPER_IMPROVED};
 
 /// Options of the benchmark.
 #[derive(Debug, Clone)]
@@ -353,15 +354,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
             dt_s: o.info.dt_s,
             prepare_s: prep_s,
             integrate_s: t,
-            peaks: crate::validate::CONVERGENCE_METRICS
-                .iter()
-                .map(|m| {
-                    (
-                        m.to_string(),
-                        o.metrics.get(*m).copied().unwrap_or(f64::NAN),
-                    )
-                })
-                .collect(),
+            peaks: convergence_peaks(&o.metrics),
         });
     }
     if opts.baseline_only {
@@ -379,10 +372,8 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     let mut rates = Vec::new();
     for reuse in [false, true] {
         for threads in [1usize, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("thread pool");
+            let pool = worker_pool(Some(threads))
+                .map_err(|reason| Error::invalid("bench threads", threads, reason))?;
             let t = Instant::now();
             pool.install(|| {
                 campaign
@@ -446,4 +437,128 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     report.mode_scaling = mode_scaling;
     report.length_exponent = length_exponent;
     Ok(report)
+}
+
+impl fmt::Display for BenchReport {
+    /// What `slabtrack bench` prints (with `baseline_only`, the measurements up to the schemes).
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = self;
+        writeln!(
+            f,
+            "Paper baseline (docs/validation.md §1: 300 km/h, 100 m, dt 1e-4 s, NM 200, NMS 10, \
+             NMSS 200, discrete mortar dl = v dt, German low): {} steps, one core",
+            r.steps
+        )?;
+        writeln!(
+            f,
+            "preparation (assembly, static start, stability limit): {:.3} s first in the process, \
+             {:.3} s repeated (a campaign's later runs, FFT plans made)",
+            r.prepare_s, r.prepare_repeat_s
+        )?;
+        if let Some(t) = r.timings.first() {
+            writeln!(
+                f,
+                "whole run, structured (preparation + integration): {:.3} s first, {:.3} s \
+                 repeated",
+                r.prepare_s + t.seconds,
+                r.prepare_repeat_s + t.seconds
+            )?;
+        }
+        writeln!(
+            f,
+            "{:<50} {:>10} {:>10} {:>12} {:>14}",
+            "track operator", "run s", "us/step", "x structured", "max rel diff"
+        )?;
+        for t in &r.timings {
+            writeln!(
+                f,
+                "{:<50} {:>10.3} {:>10.1} {:>12.1} {:>14.2e}",
+                t.label, t.seconds, t.us_per_step, t.ratio_to_structured, t.max_rel_diff
+            )?;
+        }
+        writeln!(
+            f,
+            "{:<50} {:>10} {:>12}",
+            "one evaluation of K u + C v", "us", "x structured"
+        )?;
+        for o in &r.operator {
+            writeln!(
+                f,
+                "{:<50} {:>10.2} {:>12.1}",
+                o.label, o.us_per_apply, o.ratio_to_structured
+            )?;
+        }
+        writeln!(
+            f,
+            "support-mortar block of the structured path: identity plus rank {} of {}",
+            r.support_mortar_rank.0, r.support_mortar_rank.1
+        )?;
+        let g = &r.grid;
+        writeln!(
+            f,
+            "sine grid of the structured path: {} intervals (FFT length), {} nodes per window; \
+             largest error against the exact point sums: fasteners {:.1e}, slab-support {:.1e}",
+            g.intervals, g.window_nodes, g.fastener_error, g.coupling_error
+        )?;
+        if let Some(paper) = r.schemes.first() {
+            writeln!(
+                f,
+                "paper numerics against the split integrator and the as-built options (peaks \
+                 relative to the paper row):"
+            )?;
+            for row in &r.schemes {
+                let rel: Vec<String> = row
+                    .peaks
+                    .iter()
+                    .zip(&paper.peaks)
+                    .map(|((name, v), (_, p))| format!("{} {:+.1}%", name, (v / p - 1.0) * 100.0))
+                    .collect();
+                writeln!(
+                    f,
+                    "  {:<32} dt {:.2e} s  prepare {:.3} s  integrate {:.3} s  {}",
+                    row.label,
+                    row.dt_s,
+                    row.prepare_s,
+                    row.integrate_s,
+                    rel.join(", ")
+                )?;
+            }
+        }
+        let (r1, r2, ratio) = r.throughput;
+        if r1.is_nan() {
+            return Ok(());
+        }
+        writeln!(
+            f,
+            "campaign throughput, every run prepared: {r1:.3} runs/s with -j 1, {r2:.3} runs/s \
+             with -j 2: x{ratio:.2}"
+        )?;
+        let (q1, q2, qratio) = r.throughput_reused;
+        writeln!(
+            f,
+            "seed sweep as a campaign runs it (preparation reused): {q1:.3} runs/s with -j 1, \
+             {q2:.3} runs/s with -j 2: x{qratio:.2}"
+        )?;
+        match r.peak_rss_mib {
+            Some(m) => writeln!(f, "peak resident memory after one baseline run: {m:.1} MiB")?,
+            None => writeln!(f, "peak resident memory: not reported by this OS")?,
+        }
+        writeln!(
+            f,
+            "cost per step against track length (modes scaled with length):"
+        )?;
+        for s in r.length_scaling.iter().chain(&r.mode_scaling) {
+            writeln!(
+                f,
+                "  l = {:>5.0} m  NM/NMS/NMSS = {:>4}/{:>2}/{:>4}  DOF {:>5}  {:>9.1} us/step  \
+                 prepare {:.3} s",
+                s.length_m, s.modes.0, s.modes.1, s.modes.2, s.dof, s.us_per_step, s.prepare_s
+            )?;
+        }
+        writeln!(
+            f,
+            "fitted exponent of cost per step in track length: {:.2}",
+            r.length_exponent
+        )
+    }
 }

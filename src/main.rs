@@ -1,6 +1,5 @@
 //! `slabtrack` command line: parse, call the library, print, set the exit code.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -484,14 +483,7 @@ fn campaign_status(dir: &Path) -> Result<u8> {
 }
 
 fn merge(dir: &Path) -> Result<u8> {
-    let m = match study::merge(dir) {
-        Ok(m) => m,
-        Err(e @ slabtrack::Error::Incomplete { .. }) => {
-            eprintln!("error: {e}");
-            return Ok(EXIT_INCOMPLETE);
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let m = study::merge(dir)?;
     let from = match m.shards {
         0 => String::new(),
         n => format!(" from {n} shards"),
@@ -588,12 +580,12 @@ fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let params_json = params.to_json();
     let info_json = serde_json::to_value(&output.info)?;
-    let meta = BTreeMap::from([
-        ("engine_version".to_string(), ENGINE_VERSION.to_string()),
-        ("params".to_string(), params_json.to_string()),
-        ("run_info".to_string(), info_json.to_string()),
-    ]);
-    store::write_histories(&out.join("histories.parquet"), &output.histories, meta)?;
+    study::write_run_histories(
+        &out.join("histories.parquet"),
+        None,
+        &params_json.to_string(),
+        &output,
+    )?;
     let metrics = serde_json::json!({
         "engine_version": ENGINE_VERSION,
         "params": params_json,
@@ -609,71 +601,6 @@ fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
         output.info.integration_time_s
     );
     Ok(())
-}
-
-fn print_validation(report: &validate::Report) {
-    for set in &report.table3 {
-        println!(
-            "Table 3 — improved ({}) vs traditional (Zhai–Sun)",
-            set.variant
-        );
-        println!(
-            "{:<30} {:>10} {:>16} {:>18}",
-            "response", "paper", "|σa/σb − 1|", "std(a−b)/std(b)"
-        );
-        for r in &set.rows {
-            println!(
-                "{:<30} {:>10.4} {:>16.4} {:>18.4}",
-                r.response, r.paper, r.sigma_ratio_dev, r.std_diff
-            );
-        }
-        println!();
-    }
-    println!("Deterioration: 1.95 m defect (factor 0) vs intact, peak |x| at the defect centre");
-    println!(
-        "{:<40} {:<22} {:>12} {:>12} {:>8} {:>7}",
-        "variant", "channel", "intact", "defect", "ratio", "paper"
-    );
-    for r in &report.ratios {
-        let paper = r.paper_ratio.map_or("-".to_string(), |p| format!("{p:.1}"));
-        println!(
-            "{:<40} {:<22} {:>12.4e} {:>12.4e} {:>8.3} {:>7}",
-            r.variant, r.channel, r.intact_peak, r.defect_peak, r.ratio, paper
-        );
-    }
-    let sum = |f: fn(&validate::RunTimes) -> f64| report.run_times_s.iter().map(move |(_, t)| f(t));
-    println!(
-        "\n{} runs: {:.1} s of preparation and {:.1} s of integration in total",
-        report.run_times_s.len(),
-        sum(|t| t.preparation).sum::<f64>(),
-        sum(|t| t.integration).sum::<f64>()
-    );
-}
-
-fn print_convergence(rows: &[validate::ConvergenceRow]) {
-    println!("\nMode convergence (paper baseline, improved model), peak |x| or std");
-    print!(
-        "{:<44} {:>15} {:>9} {:>9}",
-        "setting", "NM/NMS/NMSS", "dt", "dt_max"
-    );
-    for m in validate::CONVERGENCE_METRICS {
-        print!(
-            " {:>12}",
-            m.trim_end_matches("_peak").trim_end_matches("_at_mid")
-        );
-    }
-    println!(" {:>8}", "wall s");
-    for r in rows {
-        let modes = format!("{}/{}/{}", r.modes.0, r.modes.1, r.modes.2);
-        print!(
-            "{:<44} {:>15} {:>9.2e} {:>9.2e}",
-            r.setting, modes, r.dt_s, r.dt_limit_s
-        );
-        for (_, v) in &r.peaks {
-            print!(" {:>12.4e}", v);
-        }
-        println!(" {:>8.1}", r.times_s.preparation + r.times_s.integration);
-    }
 }
 
 fn plot_histories(
@@ -715,112 +642,30 @@ fn validate_plots(dir: &Path) -> Result<()> {
 
 fn bench(opts: slabtrack::bench::BenchOptions, json: Option<PathBuf>) -> Result<()> {
     let r = slabtrack::bench::run(&opts, &|what| eprintln!("bench: {what} …"))?;
-    println!(
-        "Paper baseline (docs/validation.md §1: 300 km/h, 100 m, dt 1e-4 s, NM 200, NMS 10, NMSS 200, \
-         discrete mortar dl = v dt, German low): {} steps, one core",
-        r.steps
-    );
-    println!(
-        "preparation (assembly, static start, stability limit): {:.3} s first in the process, \
-         {:.3} s repeated (a campaign's later runs, FFT plans made)",
-        r.prepare_s, r.prepare_repeat_s
-    );
-    if let Some(t) = r.timings.first() {
-        println!(
-            "whole run, structured (preparation + integration): {:.3} s first, {:.3} s repeated",
-            r.prepare_s + t.seconds,
-            r.prepare_repeat_s + t.seconds
-        );
-    }
-    println!(
-        "{:<50} {:>10} {:>10} {:>12} {:>14}",
-        "track operator", "run s", "us/step", "x structured", "max rel diff"
-    );
-    for t in &r.timings {
-        println!(
-            "{:<50} {:>10.3} {:>10.1} {:>12.1} {:>14.2e}",
-            t.label, t.seconds, t.us_per_step, t.ratio_to_structured, t.max_rel_diff
-        );
-    }
-    println!(
-        "{:<50} {:>10} {:>12}",
-        "one evaluation of K u + C v", "us", "x structured"
-    );
-    for o in &r.operator {
-        println!(
-            "{:<50} {:>10.2} {:>12.1}",
-            o.label, o.us_per_apply, o.ratio_to_structured
-        );
-    }
-    println!(
-        "support-mortar block of the structured path: identity plus rank {} of {}",
-        r.support_mortar_rank.0, r.support_mortar_rank.1
-    );
-    let g = &r.grid;
-    println!(
-        "sine grid of the structured path: {} intervals (FFT length), {} nodes per window; \
-         largest error against the exact point sums: fasteners {:.1e}, slab-support {:.1e}",
-        g.intervals, g.window_nodes, g.fastener_error, g.coupling_error
-    );
-    if let Some(paper) = r.schemes.first() {
-        println!(
-            "paper numerics against the split integrator and the as-built options (peaks relative \
-             to the paper row):"
-        );
-        for row in &r.schemes {
-            let rel: Vec<String> = row
-                .peaks
-                .iter()
-                .zip(&paper.peaks)
-                .map(|((name, v), (_, p))| format!("{} {:+.1}%", name, (v / p - 1.0) * 100.0))
-                .collect();
-            println!(
-                "  {:<32} dt {:.2e} s  prepare {:.3} s  integrate {:.3} s  {}",
-                row.label,
-                row.dt_s,
-                row.prepare_s,
-                row.integrate_s,
-                rel.join(", ")
-            );
-        }
-    }
-    let (r1, r2, ratio) = r.throughput;
-    if r1.is_nan() {
-        return write_bench_json(&r, json);
-    }
-    println!(
-        "campaign throughput, every run prepared: {r1:.3} runs/s with -j 1, {r2:.3} runs/s with \
-         -j 2: x{ratio:.2}"
-    );
-    let (q1, q2, qratio) = r.throughput_reused;
-    println!(
-        "seed sweep as a campaign runs it (preparation reused): {q1:.3} runs/s with -j 1, \
-         {q2:.3} runs/s with -j 2: x{qratio:.2}"
-    );
-    match r.peak_rss_mib {
-        Some(m) => println!("peak resident memory after one baseline run: {m:.1} MiB"),
-        None => println!("peak resident memory: not reported by this OS"),
-    }
-    println!("cost per step against track length (modes scaled with length):");
-    for s in r.length_scaling.iter().chain(&r.mode_scaling) {
-        println!(
-            "  l = {:>5.0} m  NM/NMS/NMSS = {:>4}/{:>2}/{:>4}  DOF {:>5}  {:>9.1} us/step  prepare {:.3} s",
-            s.length_m, s.modes.0, s.modes.1, s.modes.2, s.dof, s.us_per_step, s.prepare_s
-        );
-    }
-    println!(
-        "fitted exponent of cost per step in track length: {:.2}",
-        r.length_exponent
-    );
-    write_bench_json(&r, json)
-}
-
-fn write_bench_json(r: &slabtrack::bench::BenchReport, json: Option<PathBuf>) -> Result<()> {
+    print!("{r}");
     if let Some(path) = json {
         store::write_json_atomic(
             &path,
             &serde_json::json!({ "engine_version": ENGINE_VERSION, "bench": r }),
         )?;
+    }
+    Ok(())
+}
+
+fn validate_paper(json: Option<PathBuf>, convergence: bool, plots: Option<PathBuf>) -> Result<()> {
+    let report = validate::run()?;
+    print!("{report}");
+    let mut doc = serde_json::json!({ "engine_version": ENGINE_VERSION, "report": report });
+    if convergence {
+        let study = validate::convergence()?;
+        print!("{study}");
+        doc["convergence"] = serde_json::to_value(&study)?;
+    }
+    if let Some(path) = json {
+        store::write_json_atomic(&path, &doc)?;
+    }
+    if let Some(dir) = plots {
+        validate_plots(&dir)?;
     }
     Ok(())
 }
@@ -841,25 +686,47 @@ fn error_chain(e: &anyhow::Error) -> String {
     text
 }
 
-/// The exit code of a command that sets its own, or 2 with the error printed.
+/// The exit code of a command that sets its own, or the error printed with its code: 3 for
+/// `merge` refused because planned runs have no row yet, 2 for every other error (bad input,
+/// refused plan, I/O).
 fn exit_code(result: Result<u8>) -> ExitCode {
     match result {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {}", error_chain(&e));
-            ExitCode::from(2)
+            let incomplete = matches!(
+                e.downcast_ref::<slabtrack::Error>(),
+                Some(slabtrack::Error::Incomplete { .. })
+            );
+            ExitCode::from(if incomplete { EXIT_INCOMPLETE } else { 2 })
         }
     }
 }
 
+/// Worker threads, retries, flushing and Ctrl-C of a `run` or `dataset` campaign.
+fn campaign(jobs: Option<u64>, retry_failed: bool, flush_rows: u64) -> study::CampaignOptions {
+    study::CampaignOptions {
+        jobs: jobs.map(|j| j as usize),
+        retry_failed,
+        flush_rows: flush_rows as usize,
+        cancel: Some(cancel_on_ctrl_c()),
+        ..Default::default()
+    }
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let result = match cli.command {
+    exit_code(command(Cli::parse().command))
+}
+
+/// Runs one command: its exit code (0 unless the command sets one), or the error.
+fn command(command: Command) -> Result<u8> {
+    let done = |r: Result<()>| r.map(|()| 0);
+    match command {
         Command::Plan {
             study,
             rows,
             allow_large,
-        } => plan_study(&study, rows, allow_large),
+        } => done(plan_study(&study, rows, allow_large)),
         Command::Run {
             study,
             out,
@@ -871,21 +738,13 @@ fn main() -> ExitCode {
             points,
             shard,
         } => {
-            let code = study::Shard::select(shard.as_deref(), &|k| std::env::var(k).ok())
-                .map_err(anyhow::Error::from)
-                .and_then(|shard| {
-                    let opts = study::RunOptions {
-                        jobs: jobs.map(|j| j as usize),
-                        histories,
-                        retry_failed,
-                        flush_rows: flush_rows as usize,
-                        cancel: Some(cancel_on_ctrl_c()),
-                        shard,
-                        ..Default::default()
-                    };
-                    run_study(&study, &out, points.as_deref(), opts, allow_large)
-                });
-            return exit_code(code);
+            let shard = study::Shard::select(shard.as_deref(), &|k| std::env::var(k).ok())?;
+            let opts = study::RunOptions {
+                campaign: campaign(jobs, retry_failed, flush_rows),
+                histories,
+                shard,
+            };
+            run_study(&study, &out, points.as_deref(), opts, allow_large)
         }
         Command::Slurm {
             study,
@@ -900,7 +759,7 @@ fn main() -> ExitCode {
             histories,
             allow_large,
             points,
-        } => slurm_script(
+        } => done(slurm_script(
             &study,
             &out,
             points.as_deref(),
@@ -918,9 +777,9 @@ fn main() -> ExitCode {
                 allow_large,
                 script,
             },
-        ),
-        Command::Status { dir } => return exit_code(campaign_status(&dir)),
-        Command::Merge { dir } => return exit_code(merge(&dir)),
+        )),
+        Command::Status { dir } => campaign_status(&dir),
+        Command::Merge { dir } => merge(&dir),
         Command::Dataset {
             study,
             out,
@@ -928,28 +787,24 @@ fn main() -> ExitCode {
             retry_failed,
             allow_large,
             flush_rows,
-        } => {
-            let opts = dataset::DatasetOptions {
-                jobs: jobs.map(|j| j as usize),
-                retry_failed,
-                flush_rows: flush_rows as usize,
-                cancel: Some(cancel_on_ctrl_c()),
-                ..Default::default()
-            };
-            return exit_code(build_dataset(&study, &out, opts, allow_large));
-        }
+        } => build_dataset(
+            &study,
+            &out,
+            campaign(jobs, retry_failed, flush_rows),
+            allow_large,
+        ),
         Command::Sample {
             study,
             out,
             allow_large,
-        } => sample_study(&study, &out, allow_large),
+        } => done(sample_study(&study, &out, allow_large)),
         Command::Analyze {
             dir,
             metric,
             bootstrap,
             confidence,
             seed,
-        } => analyze(
+        } => done(analyze(
             &dir,
             &metric,
             sensitivity::Bootstrap {
@@ -957,19 +812,19 @@ fn main() -> ExitCode {
                 confidence,
                 seed,
             },
-        ),
+        )),
         Command::Simulate {
             run,
             out,
             allow_large,
-        } => simulate(run, out, allow_large),
+        } => done(simulate(run, out, allow_large)),
         Command::Bench {
             repeats,
             skip_direct,
             campaign_runs,
             json,
             baseline_only,
-        } => bench(
+        } => done(bench(
             slabtrack::bench::BenchOptions {
                 repeats,
                 skip_direct,
@@ -977,7 +832,7 @@ fn main() -> ExitCode {
                 baseline_only,
             },
             json,
-        ),
+        )),
         Command::Plot {
             files,
             out,
@@ -986,7 +841,7 @@ fn main() -> ExitCode {
             x,
             title,
             size,
-        } => (|| {
+        } => {
             let opts = plot::histories::HistoryOptions {
                 channels: Some(channels),
                 x: x.parse().map_err(anyhow::Error::msg)?,
@@ -997,48 +852,25 @@ fn main() -> ExitCode {
                     .map_err(|e| anyhow::anyhow!("--size: {e}"))?,
                 ..Default::default()
             };
-            plot_histories(&files, &labels, &out, opts)
-        })(),
+            done(plot_histories(&files, &labels, &out, opts))
+        }
         Command::Report {
             dir,
             x,
             lines,
             metrics,
-        } => report(
+        } => done(report(
             &dir,
             &plot::report::ReportOptions {
                 x,
                 lines,
                 metrics: Some(metrics),
             },
-        ),
+        )),
         Command::Validate {
             json,
             convergence,
             plots,
-        } => (|| {
-            let report = validate::run()?;
-            print_validation(&report);
-            let mut doc = serde_json::json!({ "engine_version": ENGINE_VERSION, "report": report });
-            if convergence {
-                let rows = validate::convergence()?;
-                print_convergence(&rows);
-                doc["convergence"] = serde_json::to_value(&rows)?;
-            }
-            if let Some(path) = json {
-                store::write_json_atomic(&path, &doc)?;
-            }
-            if let Some(dir) = plots {
-                validate_plots(&dir)?;
-            }
-            Ok(())
-        })(),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", error_chain(&e));
-            ExitCode::from(2)
-        }
+        } => done(validate_paper(json, convergence, plots)),
     }
 }

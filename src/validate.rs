@@ -2,6 +2,8 @@
 //! effect of a 1.95 m mortar defect, with its dependence on slab flexibility, defect position
 //! and irregularity band. The cases are the bundled `studies/paper-*.json` run files.
 
+use std::fmt;
+
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -9,6 +11,7 @@ use crate::error::Result;
 use crate::params::{Auto, RunParams};
 use crate::solve::metrics::{std_of_difference, Stats};
 use crate::solve::{prepare, RunOutput};
+use crate::study::execute::with_prepared;
 
 /// Bundled run file of the improved (three-layer, discrete mortar) baseline.
 pub const PAPER_IMPROVED: &str = include_str!("../studies/paper-improved.json");
@@ -17,7 +20,55 @@ pub const PAPER_TRADITIONAL: &str = include_str!("../studies/paper-traditional.j
 /// Bundled run file of the 1.95 m defect centred at mid-track.
 pub const PAPER_DEFECT: &str = include_str!("../studies/paper-defect.json");
 
-/// One row of the Table 3 comparison.
+/// Irregularity seeds over which Table 3 is computed. One sample of the irregularity is noise
+/// for differences of a few per cent (|σa/σb − 1| of the wheelset ranges 0.0003–0.04 over these
+/// seeds), so the table gives the median and the range over 20 samples.
+pub const TABLE3_SEEDS: std::ops::RangeInclusive<u64> = 1..=20;
+
+/// Median and range of one quantity over a set of samples (NaN for none).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    /// Median (the mean of the two middle values for an even count).
+    pub median: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Spread {
+    /// Median and range of `values` (NaN for an empty slice; NaNs sort last).
+    pub fn of(values: &[f64]) -> Spread {
+        if values.is_empty() {
+            return Spread {
+                median: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        Spread {
+            median: 0.5 * (v[(n - 1) / 2] + v[n / 2]),
+            min: v[0],
+            max: v[n - 1],
+        }
+    }
+}
+
+/// One Table 3 response from one pair of runs over the same irregularity (channel units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Table3Sample {
+    /// σ of the improved model's history over its window.
+    pub sigma_improved: f64,
+    /// σ of the traditional model's history.
+    pub sigma_traditional: f64,
+    /// std(improved − traditional).
+    pub std_of_difference: f64,
+}
+
+/// One row of the Table 3 comparison, over the seeds of its [`Table3Set`].
 #[derive(Debug, Clone, Serialize)]
 pub struct Table3Row {
     /// Response, as the paper names it.
@@ -26,10 +77,34 @@ pub struct Table3Row {
     pub channel: String,
     /// The paper's "normalised standard deviation".
     pub paper: f64,
-    /// `|σ_improved/σ_traditional − 1|`.
-    pub sigma_ratio_dev: f64,
+    /// `|σ_improved/σ_traditional − 1|`, each seed's value aggregated.
+    pub sigma_ratio_dev: Spread,
+    /// `σ_improved/σ_traditional`.
+    pub sigma_ratio: Spread,
     /// `std(improved − traditional)/std(traditional)`.
-    pub std_diff: f64,
+    pub std_diff: Spread,
+}
+
+impl Table3Row {
+    /// The row of one response from its per-seed samples: each ratio is formed per seed, then
+    /// aggregated (the median of |r − 1| is not |median r − 1|).
+    pub fn from_samples(
+        response: &'static str,
+        channel: &str,
+        paper: f64,
+        samples: &[Table3Sample],
+    ) -> Table3Row {
+        let of =
+            |f: fn(&Table3Sample) -> f64| Spread::of(&samples.iter().map(f).collect::<Vec<_>>());
+        Table3Row {
+            response,
+            channel: channel.to_string(),
+            paper,
+            sigma_ratio_dev: of(|s| (s.sigma_improved / s.sigma_traditional - 1.0).abs()),
+            sigma_ratio: of(|s| s.sigma_improved / s.sigma_traditional),
+            std_diff: of(|s| s.std_of_difference / s.sigma_traditional),
+        }
+    }
 }
 
 /// Peak of a channel with and without the defect.
@@ -49,11 +124,14 @@ pub struct RatioRow {
     pub paper_ratio: Option<f64>,
 }
 
-/// Table 3 for one variant of the improved model (always against the same traditional run).
+/// Table 3 for one variant of the improved model (always against the traditional model over
+/// the same irregularity samples).
 #[derive(Debug, Clone, Serialize)]
 pub struct Table3Set {
     /// What differs from the paper's improved model.
     pub variant: String,
+    /// Irregularity seeds of the pairs of runs the rows aggregate.
+    pub seeds: Vec<u64>,
     /// One row per response.
     pub rows: Vec<Table3Row>,
 }
@@ -226,58 +304,141 @@ const TABLE3: [(&str, &str, f64); 8] = [
     ("Acceleration of track plate", "slab_acc_at_mid", 0.0255),
 ];
 
-/// Table 3 from two runs over the same irregularity.
-pub fn table3(improved: &RunOutput, traditional: &RunOutput) -> Vec<Table3Row> {
+/// The histories of the [`TABLE3`] responses over their windows, one per response (`None`
+/// where the run lacks the channel).
+type Table3Windows = Vec<Option<Vec<f64>>>;
+
+fn table3_windows(out: &RunOutput) -> Table3Windows {
     TABLE3
         .iter()
-        .filter_map(|&(response, channel, paper)| {
-            let (a, b) = (
-                improved.histories.channel(channel)?,
-                traditional.histories.channel(channel)?,
-            );
-            let (wa, wb) = (
-                improved.histories.window(a),
-                traditional.histories.window(b),
-            );
-            let n = wa.len().min(wb.len());
-            let (sa, sb) = (Stats::of(&wa[..n]).std, Stats::of(&wb[..n]).std);
-            Some(Table3Row {
-                response,
-                channel: channel.to_string(),
-                paper,
-                sigma_ratio_dev: (sa / sb - 1.0).abs(),
-                std_diff: std_of_difference(&wa[..n], &wb[..n]) / sb,
+        .map(|&(_, channel, _)| {
+            let c = out.histories.channel(channel)?;
+            Some(out.histories.window(c).to_vec())
+        })
+        .collect()
+}
+
+/// The Table 3 samples of two runs over the same irregularity, one per [`TABLE3`] response
+/// (`None` where a run lacks the channel); both windows are cut to the shorter.
+fn table3_samples(
+    improved: &Table3Windows,
+    traditional: &Table3Windows,
+) -> Vec<Option<Table3Sample>> {
+    improved
+        .iter()
+        .zip(traditional)
+        .map(|(a, b)| {
+            let (a, b) = (a.as_deref()?, b.as_deref()?);
+            let n = a.len().min(b.len());
+            Some(Table3Sample {
+                sigma_improved: Stats::of(&a[..n]).std,
+                sigma_traditional: Stats::of(&b[..n]).std,
+                std_of_difference: std_of_difference(&a[..n], &b[..n]),
             })
         })
         .collect()
 }
 
-/// Runs every case (in parallel) and builds the report.
+/// Table 3 of one variant from its samples, one list (in [`TABLE3`] order) per seed; a response
+/// missing from any seed's runs is left out.
+pub fn table3_set(
+    variant: &str,
+    seeds: &[u64],
+    samples: &[Vec<Option<Table3Sample>>],
+) -> Table3Set {
+    let rows = TABLE3
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &(response, channel, paper))| {
+            let per_seed: Vec<Table3Sample> = samples
+                .iter()
+                .map(|s| s.get(i).copied().flatten())
+                .collect::<Option<_>>()?;
+            Some(Table3Row::from_samples(response, channel, paper, &per_seed))
+        })
+        .collect();
+    Table3Set {
+        variant: variant.to_string(),
+        seeds: seeds.to_vec(),
+        rows,
+    }
+}
+
+/// `p` with its irregularity drawn from `seed`.
+fn with_seed(p: &RunParams, seed: u64) -> RunParams {
+    let mut p = p.clone();
+    p.irregularity.seed = seed;
+    p
+}
+
+/// What is kept of one run of the report: its Table 3 samples (improved-model runs of Table 3)
+/// or its metrics (deterioration runs), and its wall times. The histories are dropped as soon
+/// as they are reduced, so that a hundred runs do not sit in memory at once.
+struct Kept {
+    samples: Vec<Option<Table3Sample>>,
+    metrics: std::collections::BTreeMap<String, f64>,
+    times: RunTimes,
+}
+
+/// Runs every case (in parallel; a worker reuses its preparation across a model's seeds) and
+/// builds the report: first the traditional model over [`TABLE3_SEEDS`], then the improved
+/// variants over the same seeds and the deterioration cases.
 pub fn run() -> Result<Report> {
     let traditional = bundled(PAPER_TRADITIONAL, "studies/paper-traditional.json")?;
     let t3 = table3_cases()?;
     let cases = deterioration_cases()?;
-    let mut jobs: Vec<(String, RunParams)> = vec![("traditional".into(), traditional)];
+    let seeds: Vec<u64> = TABLE3_SEEDS.collect();
+    let run = |p: &RunParams| with_prepared(p, |prepared| prepared.run());
+    let reference: Vec<(Table3Windows, RunTimes)> = seeds
+        .par_iter()
+        .map(|&seed| {
+            let out = run(&with_seed(&traditional, seed))?;
+            Ok((table3_windows(&out), RunTimes::of(&out.info)))
+        })
+        .collect::<Result<_>>()?;
+    // Each variant's seeds one after another, so that a worker prepares each model once;
+    // the job's seed index says which traditional run it is compared with.
+    let mut jobs: Vec<(String, RunParams, Option<usize>)> = Vec::new();
     for (label, p) in &t3 {
-        jobs.push((format!("improved, {label}"), p.clone()));
+        for (k, &seed) in seeds.iter().enumerate() {
+            jobs.push((
+                format!("improved, {label}, seed {seed}"),
+                with_seed(p, seed),
+                Some(k),
+            ));
+        }
     }
     for (label, a, b) in &cases {
-        jobs.push((format!("{label} / intact"), a.clone()));
-        jobs.push((format!("{label} / defect"), b.clone()));
+        jobs.push((format!("{label} / intact"), a.clone(), None));
+        jobs.push((format!("{label} / defect"), b.clone(), None));
     }
-    let outputs: Vec<RunOutput> = jobs
+    let outputs: Vec<Kept> = jobs
         .par_iter()
-        .map(|(_, p)| prepare(p)?.run())
+        .map(|(_, p, seed_index)| {
+            let out = run(p)?;
+            let samples = seed_index.map_or_else(Vec::new, |k| {
+                table3_samples(&table3_windows(&out), &reference[k].0)
+            });
+            Ok(Kept {
+                samples,
+                metrics: out.metrics,
+                times: RunTimes::of(&out.info),
+            })
+        })
         .collect::<Result<_>>()?;
+    let n = seeds.len();
     let table3 = t3
         .iter()
         .enumerate()
-        .map(|(i, (label, _))| Table3Set {
-            variant: label.clone(),
-            rows: table3(&outputs[1 + i], &outputs[0]),
+        .map(|(i, (label, _))| {
+            let samples: Vec<_> = outputs[n * i..n * (i + 1)]
+                .iter()
+                .map(|k| k.samples.clone())
+                .collect();
+            table3_set(label, &seeds, &samples)
         })
         .collect();
-    let base = 1 + t3.len();
+    let base = n * t3.len();
     let mut ratios = Vec::new();
     for (i, (label, _, b)) in cases.iter().enumerate() {
         let (oi, od) = (&outputs[base + 2 * i], &outputs[base + 1 + 2 * i]);
@@ -301,10 +462,15 @@ pub fn run() -> Result<Report> {
             });
         }
     }
-    let run_times_s = jobs
+    let run_times_s = seeds
         .iter()
-        .zip(&outputs)
-        .map(|((l, _), o)| (l.clone(), RunTimes::of(&o.info)))
+        .zip(&reference)
+        .map(|(seed, (_, t))| (format!("traditional, seed {seed}"), *t))
+        .chain(
+            jobs.iter()
+                .zip(&outputs)
+                .map(|((l, _, _), k)| (l.clone(), k.times)),
+        )
         .collect();
     Ok(Report {
         table3,
@@ -359,10 +525,59 @@ pub const CONVERGENCE_METRICS: [&str; 7] = [
     "support_disp_at_mid_peak",
 ];
 
+/// The peaks (or std) of [`CONVERGENCE_METRICS`] in a run's metrics, by name (NaN where
+/// missing).
+pub fn convergence_peaks(metrics: &std::collections::BTreeMap<String, f64>) -> Vec<(String, f64)> {
+    CONVERGENCE_METRICS
+        .iter()
+        .map(|m| (m.to_string(), metrics.get(*m).copied().unwrap_or(f64::NAN)))
+        .collect()
+}
+
+/// The mode-convergence study: its rows and the reference they are compared with.
+#[derive(Debug, Clone, Serialize)]
+pub struct Convergence {
+    /// One row per setting.
+    pub rows: Vec<ConvergenceRow>,
+    /// Index of the reference row: the finest resolution of the paper's scheme computed
+    /// (Zhai's method, NM x 4 at the Δt it needs). Not a converged solution: refining further
+    /// is too costly to run here.
+    pub reference: usize,
+    /// Index of the next-finest row of the same refinement (NM x 2): the reference's difference
+    /// from it estimates the reference's own remaining error.
+    pub next_finest: usize,
+}
+
+impl Convergence {
+    /// `(v / reference − 1)` of each of `row`'s peaks (empty without a reference row).
+    pub fn errors(&self, row: &ConvergenceRow) -> Vec<f64> {
+        let Some(reference) = self.rows.get(self.reference) else {
+            return Vec::new();
+        };
+        row.peaks
+            .iter()
+            .zip(&reference.peaks)
+            .map(|((_, v), (_, r))| v / r - 1.0)
+            .collect()
+    }
+
+    /// The reference's estimated remaining error per channel: |reference / next-finest − 1|.
+    pub fn reference_error(&self) -> Vec<f64> {
+        let Some(next) = self.rows.get(self.next_finest) else {
+            return Vec::new();
+        };
+        self.errors(next)
+            .iter()
+            .map(|e| (1.0 / (1.0 + e) - 1.0).abs())
+            .collect()
+    }
+}
+
 /// Mode-convergence study on the improved paper baseline: each of NM, NMS, NMSS doubled (and
 /// NM quadrupled) with the time step each model needs (`dt = "auto"` below the limit), and the
-/// split integrator at NM 400 (Δt 1e-4) and NM 800 (Δt auto).
-pub fn convergence() -> Result<Vec<ConvergenceRow>> {
+/// split integrator at NM 400 (Δt 1e-4) and NM 800 (Δt auto); every row compared with the
+/// NM x 4 row.
+pub fn convergence() -> Result<Convergence> {
     let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
     let set = |nm: usize, nms: usize, nmss: usize, auto: bool| {
         let mut p = base.clone();
@@ -379,6 +594,7 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
         p.run.integrator = crate::params::Integrator::Split;
         p
     };
+    let (next_finest, reference) = (2, 3);
     let cases = vec![
         (
             "paper: NM 200, NMS 10, NMSS 200, dt 1e-4".to_string(),
@@ -399,7 +615,7 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
             split(set(800, 10, 200, true)),
         ),
     ];
-    cases
+    let rows = cases
         .par_iter()
         .map(|(label, p)| {
             let prep = prepare(p)?;
@@ -409,19 +625,16 @@ pub fn convergence() -> Result<Vec<ConvergenceRow>> {
                 modes: (prep.modes.rail, prep.modes.slab, prep.modes.support),
                 dt_s: prep.dt_s,
                 dt_limit_s: prep.stability.dt_max_s,
-                peaks: CONVERGENCE_METRICS
-                    .iter()
-                    .map(|m| {
-                        (
-                            m.to_string(),
-                            out.metrics.get(*m).copied().unwrap_or(f64::NAN),
-                        )
-                    })
-                    .collect(),
+                peaks: convergence_peaks(&out.metrics),
                 times_s: RunTimes::of(&out.info),
             })
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    Ok(Convergence {
+        rows,
+        reference,
+        next_finest,
+    })
 }
 
 /// The runs behind the paper's Figures 4 and 5, each with its parameters. The improved run is
@@ -457,4 +670,172 @@ pub fn paper_figure_runs() -> Result<FigureRuns> {
         traditional: (traditional, t),
         defect: (defect, d),
     })
+}
+
+/// `1–20` for a run of consecutive seeds, else the list.
+fn seed_list(seeds: &[u64]) -> String {
+    match (seeds.first(), seeds.last()) {
+        (Some(a), Some(b)) if seeds.windows(2).all(|w| w[1] == w[0] + 1) && a != b => {
+            format!("{a}–{b}")
+        }
+        _ => seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
+    }
+}
+
+/// `min–max` with four decimals.
+fn range(s: &Spread) -> String {
+    format!("{:.4}–{:.4}", s.min, s.max)
+}
+
+impl fmt::Display for Table3Set {
+    /// The table as `validate` prints it: per response the paper's value, then the median and
+    /// range over the seeds of |σa/σb − 1| and σa/σb, and the median of std(a−b)/std(b).
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let n = self.seeds.len();
+        writeln!(
+            f,
+            "Table 3 — improved ({}) vs traditional (Zhai–Sun): median and range over {n} \
+             irregularity seed{} ({})",
+            self.variant,
+            if n == 1 { "" } else { "s" },
+            seed_list(&self.seeds)
+        )?;
+        writeln!(
+            f,
+            "{:<30} {:>7} {:>12} {:>14} {:>8} {:>14} {:>16}",
+            "response", "paper", "|σa/σb − 1|", "range", "σa/σb", "range", "std(a−b)/std(b)"
+        )?;
+        for r in &self.rows {
+            writeln!(
+                f,
+                "{:<30} {:>7.4} {:>12.4} {:>14} {:>8.4} {:>14} {:>16.4}",
+                r.response,
+                r.paper,
+                r.sigma_ratio_dev.median,
+                range(&r.sigma_ratio_dev),
+                r.sigma_ratio.median,
+                range(&r.sigma_ratio),
+                r.std_diff.median
+            )?;
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for Report {
+    /// What `slabtrack validate` prints: every Table 3 set, the deterioration ratios and the
+    /// total run time.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for set in &self.table3 {
+            writeln!(f, "{set}")?;
+        }
+        writeln!(
+            f,
+            "Deterioration: 1.95 m defect (factor 0) vs intact, peak |x| at the defect centre"
+        )?;
+        writeln!(
+            f,
+            "{:<40} {:<22} {:>12} {:>12} {:>8} {:>7}",
+            "variant", "channel", "intact", "defect", "ratio", "paper"
+        )?;
+        for r in &self.ratios {
+            let paper = r.paper_ratio.map_or("-".to_string(), |p| format!("{p:.1}"));
+            writeln!(
+                f,
+                "{:<40} {:<22} {:>12.4e} {:>12.4e} {:>8.3} {:>7}",
+                r.variant, r.channel, r.intact_peak, r.defect_peak, r.ratio, paper
+            )?;
+        }
+        let total =
+            |t: fn(&RunTimes) -> f64| self.run_times_s.iter().map(|(_, r)| t(r)).sum::<f64>();
+        writeln!(
+            f,
+            "\n{} runs: {:.1} s of preparation and {:.1} s of integration in total",
+            self.run_times_s.len(),
+            total(|t| t.preparation),
+            total(|t| t.integration)
+        )
+    }
+}
+
+/// A convergence channel's short name (`slab_acc` for `slab_acc_at_mid_peak`).
+fn short_name(metric: &str) -> &str {
+    metric.trim_end_matches("_peak").trim_end_matches("_at_mid")
+}
+
+impl fmt::Display for Convergence {
+    /// The rows' peaks with their numerics and wall time, then each row's error against the
+    /// reference, and the reference's estimated remaining error.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let modes = |r: &ConvergenceRow| format!("{}/{}/{}", r.modes.0, r.modes.1, r.modes.2);
+        let wall = |r: &ConvergenceRow| r.times_s.preparation + r.times_s.integration;
+        writeln!(
+            f,
+            "\nMode convergence (paper baseline, improved model), peak |x| or std"
+        )?;
+        let names: Vec<&str> = self.rows.first().map_or(Vec::new(), |r| {
+            r.peaks.iter().map(|(m, _)| short_name(m)).collect()
+        });
+        write!(
+            f,
+            "{:<44} {:>15} {:>9} {:>9}",
+            "setting", "NM/NMS/NMSS", "dt", "dt_max"
+        )?;
+        for m in &names {
+            write!(f, " {:>12}", m)?;
+        }
+        writeln!(f, " {:>8}", "wall s")?;
+        for r in &self.rows {
+            write!(
+                f,
+                "{:<44} {:>15} {:>9.2e} {:>9.2e}",
+                r.setting,
+                modes(r),
+                r.dt_s,
+                r.dt_limit_s
+            )?;
+            for (_, v) in &r.peaks {
+                write!(f, " {:>12.4e}", v)?;
+            }
+            writeln!(f, " {:>8.1}", wall(r))?;
+        }
+        let (Some(reference), Some(next)) = (
+            self.rows.get(self.reference),
+            self.rows.get(self.next_finest),
+        ) else {
+            return Ok(());
+        };
+        writeln!(
+            f,
+            "\nError against the reference, %: \"{}\" (Zhai's method, NM/NMS/NMSS {}, dt {:.2e} \
+             s), the finest resolution computed here, not a converged solution; its remaining \
+             error is estimated by its difference from the next-finest level, \"{}\" ({})",
+            reference.setting,
+            modes(reference),
+            reference.dt_s,
+            next.setting,
+            modes(next)
+        )?;
+        write!(f, "{:<44}", "setting")?;
+        for m in &names {
+            write!(f, " {:>12}", m)?;
+        }
+        writeln!(f, " {:>8}", "wall s")?;
+        for r in &self.rows {
+            write!(f, "{:<44}", r.setting)?;
+            for e in self.errors(r) {
+                write!(f, " {:>+12.2}", 100.0 * e)?;
+            }
+            writeln!(f, " {:>8.1}", wall(r))?;
+        }
+        write!(f, "{:<44}", "reference's estimated remaining error")?;
+        for e in self.reference_error() {
+            write!(f, " {:>12.2}", 100.0 * e)?;
+        }
+        writeln!(f)
+    }
 }

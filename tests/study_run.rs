@@ -11,7 +11,7 @@ use std::process::{Command, Stdio};
 use arrow::datatypes::DataType;
 use indicatif::ProgressBar;
 use serde_json::{json, Value};
-use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study, Summary};
+use slabtrack::study::{execute, CampaignOptions, Plan, PlanOptions, RunOptions, Study, Summary};
 use slabtrack::{solve, RunParams};
 use study_support::{
     column_values, f64_bits, finished_before, irregular_study, kill_when, read_table, scratch,
@@ -30,7 +30,10 @@ fn run_lib(study: &Path, out: &Path, opts: RunOptions) -> Summary {
 
 fn jobs(n: usize) -> RunOptions {
     RunOptions {
-        jobs: Some(n),
+        campaign: CampaignOptions {
+            jobs: Some(n),
+            ..Default::default()
+        },
         ..Default::default()
     }
 }

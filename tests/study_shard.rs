@@ -18,7 +18,7 @@ use arrow::datatypes::{DataType, Field, Schema};
 use indicatif::ProgressBar;
 use serde_json::{json, Value};
 use slabtrack::study::{
-    execute, merge, status, Plan, PlanOptions, RunOptions, Shard, Split, Study,
+    execute, merge, status, CampaignOptions, Plan, PlanOptions, RunOptions, Shard, Split, Study,
 };
 use study_support::{
     column_values, finished_before, irregular_study, kill_when, read_table, scratch, small_base,
@@ -37,7 +37,10 @@ fn shard(k: usize, n: usize) -> Shard {
 
 fn run_lib(plan: &Plan, out: &Path, shard: Option<Shard>) -> slabtrack::study::Summary {
     let opts = RunOptions {
-        jobs: Some(1),
+        campaign: CampaignOptions {
+            jobs: Some(1),
+            ..Default::default()
+        },
         shard,
         ..Default::default()
     };
@@ -731,7 +734,10 @@ fn a_lock_from_another_machine_holds_until_its_lease_expires() {
     let lock = own.join(".lock");
     std::fs::write(&lock, "1 node-elsewhere-17\n").unwrap();
     let opts = RunOptions {
-        jobs: Some(1),
+        campaign: CampaignOptions {
+            jobs: Some(1),
+            ..Default::default()
+        },
         shard: Some(shard(1, 3)),
         ..Default::default()
     };

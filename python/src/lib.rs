@@ -104,10 +104,13 @@ fn run_study(
     }
     let cancel = Arc::new(AtomicBool::new(false));
     let opts = study::RunOptions {
-        jobs,
+        campaign: study::CampaignOptions {
+            jobs,
+            retry_failed,
+            cancel: Some(cancel.clone()),
+            ..Default::default()
+        },
         histories,
-        retry_failed,
-        cancel: Some(cancel.clone()),
         ..Default::default()
     };
     let worker = std::thread::spawn(move || -> slabtrack::Result<study::Summary> {

@@ -24,9 +24,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
-use std::time::Duration;
 
 use indicatif::ProgressBar;
 use serde_json::{json, Value};
@@ -35,39 +32,15 @@ use super::sensors::extract;
 use super::spec::DatasetPlan;
 use super::table::{onboard_batch, run_file, wayside_batch, TABLES};
 use crate::error::{Error, Result};
-use crate::study::execute::{run_guarded, run_pool, Drive};
+use crate::study::execute::{run_guarded, run_pool, CampaignOptions};
 use crate::study::results::{Lock, Store};
 use crate::study::table::{metric_units, Row, Status, Units};
 use crate::study::PlannedRun;
 use crate::{store, ENGINE_VERSION};
 
-/// Options of a dataset campaign.
-#[derive(Debug, Clone)]
-pub struct DatasetOptions {
-    /// Worker threads; `None` = every core.
-    pub jobs: Option<usize>,
-    /// Run failed runs again instead of counting them as finished.
-    pub retry_failed: bool,
-    /// Flush finished ledger rows to a part after this many runs…
-    pub flush_rows: usize,
-    /// …or after this long, whichever comes first.
-    pub flush_interval: Duration,
-    /// Set from outside (SIGINT) to stop: runs in progress finish, no new run starts, the
-    /// finished rows are flushed and [`DatasetSummary::interrupted`] is set.
-    pub cancel: Option<Arc<AtomicBool>>,
-}
-
-impl Default for DatasetOptions {
-    fn default() -> Self {
-        DatasetOptions {
-            jobs: None,
-            retry_failed: false,
-            flush_rows: 16,
-            flush_interval: Duration::from_secs(2),
-            cancel: None,
-        }
-    }
-}
+/// Options of a dataset campaign: those of every campaign (threads, retries, flushing of the
+/// ledger rows, cancellation).
+pub type DatasetOptions = CampaignOptions;
 
 /// Windows of one table over the ok runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,7 +68,7 @@ pub struct DatasetSummary {
     pub failed: usize,
     /// The first failed runs: (plan index, run id, reason).
     pub failures: Vec<(u64, String, String)>,
-    /// Stopped by [`DatasetOptions::cancel`] before every run finished (rerun to resume).
+    /// Stopped by [`CampaignOptions::cancel`] before every run finished (rerun to resume).
     pub interrupted: bool,
     /// Everything was already done; no file was touched.
     pub unchanged: bool,
@@ -317,19 +290,13 @@ pub fn execute(
     let unchanged = pending.is_empty() && ledger.is_compacted();
     progress.set_length(total as u64);
     progress.set_position(skipped as u64);
-    let drive = Drive {
-        jobs: opts.jobs,
-        flush_rows: opts.flush_rows,
-        flush_interval: opts.flush_interval,
-        cancel: opts.cancel.as_deref(),
-    };
     // Every planned run is run on its own, a repeated point too: its windows carry its plan
     // index.
     let no_repeats = BTreeMap::new();
     let done_now = run_pool(
         &pending,
         &no_repeats,
-        &drive,
+        opts,
         dir,
         &mut ledger,
         &mut lock,

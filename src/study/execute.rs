@@ -25,39 +25,45 @@ use super::table::{self, Row, Status, Units};
 use crate::error::{Error, Result};
 use crate::{solve, store, ENGINE_VERSION};
 
-/// Options of the executor.
+/// What every campaign (`run` and `dataset`) is driven by: worker threads, whether failed runs
+/// are run again, how often finished rows are flushed, and the flag that stops it.
 #[derive(Debug, Clone)]
-pub struct RunOptions {
+pub struct CampaignOptions {
     /// Worker threads; `None` = every core.
     pub jobs: Option<usize>,
-    /// Also write per-run time histories (`DIR/histories/run_id=<id>/data.parquet`); finished
-    /// ok runs without a histories file are run again (their metrics are identical).
-    pub histories: bool,
     /// Run failed runs again instead of counting them as finished.
     pub retry_failed: bool,
-    /// Flush finished rows to a part after this many rows…
+    /// Flush finished rows to a part after this many rows (default 64)…
     pub flush_rows: usize,
-    /// …or after this long, whichever comes first.
+    /// …or after this long (default 2 s), whichever comes first.
     pub flush_interval: Duration,
     /// Set from outside (e.g. on SIGINT) to stop: runs in progress finish, no new run starts,
-    /// finished rows are flushed to a part, and [`Summary::interrupted`] is set.
+    /// finished rows are flushed to a part, and the summary says the campaign was interrupted.
     pub cancel: Option<Arc<AtomicBool>>,
-    /// Run only this shard of the plan (its files go to `DIR/shards/K-of-N`); `None` = all.
-    pub shard: Option<Shard>,
 }
 
-impl Default for RunOptions {
+impl Default for CampaignOptions {
     fn default() -> Self {
-        RunOptions {
+        CampaignOptions {
             jobs: None,
-            histories: false,
             retry_failed: false,
             flush_rows: 64,
             flush_interval: Duration::from_secs(2),
             cancel: None,
-            shard: None,
         }
     }
+}
+
+/// Options of the executor.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Threads, retries, flushing and cancellation.
+    pub campaign: CampaignOptions,
+    /// Also write per-run time histories (`DIR/histories/run_id=<id>/data.parquet`); finished
+    /// ok runs without a histories file are run again (their metrics are identical).
+    pub histories: bool,
+    /// Run only this shard of the plan (its files go to `DIR/shards/K-of-N`); `None` = all.
+    pub shard: Option<Shard>,
 }
 
 /// What a campaign did.
@@ -84,7 +90,7 @@ pub struct Summary {
     /// With [`RunOptions::histories`]: ok runs of the scope whose histories file is missing
     /// (it could not be written; rerun to write it).
     pub histories_missing: usize,
-    /// True when [`RunOptions::cancel`] stopped the campaign before every run finished: the
+    /// True when [`CampaignOptions::cancel`] stopped the campaign before every run finished: the
     /// finished rows are in the scope's `parts/`, `metrics.parquet` is not (re)written; rerun
     /// to resume.
     pub interrupted: bool,
@@ -166,7 +172,8 @@ fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
     let (mut row, units) = run_guarded(run, || {
         let output = with_prepared(&run.params, |prepared| prepared.run())?;
         if let Some(path) = histories {
-            unwritten = write_run_histories(path, run, &output).err();
+            unwritten =
+                write_run_histories(path, Some(&run.run_id), &run.params_json, &output).err();
         }
         let units = table::metric_units(&output.metrics, &output.histories);
         Ok((output.metrics, units))
@@ -183,17 +190,28 @@ fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
 /// The start of the `reason` of an ok row whose histories could not be written.
 pub const HISTORIES_NOT_WRITTEN: &str = "histories not written";
 
-fn write_run_histories(path: &Path, run: &PlannedRun, output: &solve::RunOutput) -> Result<()> {
+/// Writes a run's time histories to `path` (its folder created) with the metadata that readers
+/// of the file (`plot`, Python) rely on: the engine version, the run id (campaign runs), the
+/// run's parameters and its run info, each as JSON. `simulate` and campaigns both write
+/// through here.
+pub fn write_run_histories(
+    path: &Path,
+    run_id: Option<&str>,
+    params_json: &str,
+    output: &solve::RunOutput,
+) -> Result<()> {
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(io_err(parent))?;
     }
     let info = serde_json::to_value(&output.info).expect("run info serialises");
-    let meta = BTreeMap::from([
+    let mut meta = BTreeMap::from([
         ("engine_version".to_string(), ENGINE_VERSION.to_string()),
-        ("run_id".to_string(), run.run_id.clone()),
-        ("params".to_string(), run.params_json.clone()),
+        ("params".to_string(), params_json.to_string()),
         ("run_info".to_string(), info.to_string()),
     ]);
+    if let Some(id) = run_id {
+        meta.insert("run_id".to_string(), id.to_string());
+    }
     store::write_histories(path, &output.histories, meta)
 }
 
@@ -236,17 +254,15 @@ pub(crate) fn run_guarded(
     (row, units)
 }
 
-/// How a campaign's runs are driven: worker threads, how often finished rows are flushed, and
-/// the flag that stops it.
-pub(crate) struct Drive<'a> {
-    /// Worker threads; `None` = every core.
-    pub jobs: Option<usize>,
-    /// Flush finished rows to a part after this many rows…
-    pub flush_rows: usize,
-    /// …or after this long, whichever comes first.
-    pub flush_interval: Duration,
-    /// Set from outside to stop: runs in progress finish, no new run starts.
-    pub cancel: Option<&'a AtomicBool>,
+/// A pool of `jobs` worker threads (`None`: one per core), or why it could not be started.
+pub(crate) fn worker_pool(jobs: Option<usize>) -> std::result::Result<rayon::ThreadPool, String> {
+    let jobs = jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| format!("cannot start {jobs} worker threads: {e}"))
 }
 
 /// Runs `todo` with `work` on a pool of worker threads, flushing the rows to `store` as they
@@ -258,7 +274,7 @@ pub(crate) struct Drive<'a> {
 pub(crate) fn run_pool(
     todo: &[&PlannedRun],
     repeats: &BTreeMap<&str, Vec<u64>>,
-    drive: &Drive,
+    drive: &CampaignOptions,
     dir: &Path,
     store: &mut Store,
     lock: &mut Lock,
@@ -288,17 +304,16 @@ pub(crate) fn run_pool(
         .collect();
     order.sort_by_key(|(group, _)| *group);
     let todo: Vec<&PlannedRun> = order.into_iter().map(|(_, run)| run).collect();
-    let cancelled = || drive.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
-    let jobs = drive
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.max(1))
-        .build()
-        .map_err(|e| Error::Store {
-            path: dir.to_path_buf(),
-            reason: format!("cannot start {jobs} worker threads: {e}"),
-        })?;
+    let cancelled = || {
+        drive
+            .cancel
+            .as_deref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    };
+    let pool = worker_pool(drive.jobs).map_err(|reason| Error::Store {
+        path: dir.to_path_buf(),
+        reason,
+    })?;
     let stop = AtomicBool::new(false);
     let (tx, rx) = mpsc::channel::<(Row, Units)>();
     let mut done_now = 0usize;
@@ -381,7 +396,7 @@ pub fn execute(
     let needs_run = |run: &PlannedRun| match store.rows.get(&run.index) {
         None => true,
         Some(row) => match row.status {
-            Status::Failed => opts.retry_failed,
+            Status::Failed => opts.campaign.retry_failed,
             Status::Ok => opts.histories && !histories_path(dir, &run.run_id).exists(),
         },
     };
@@ -405,19 +420,20 @@ pub fn execute(
     }
     progress.set_length(total as u64);
     progress.set_position(skipped as u64);
-    let drive = Drive {
-        jobs: opts.jobs,
-        flush_rows: opts.flush_rows,
-        flush_interval: opts.flush_interval,
-        cancel: opts.cancel.as_deref(),
-    };
     let hist_dir = opts.histories.then_some(dir);
     let work = |run: &PlannedRun| {
         let hist = hist_dir.map(|d| histories_path(d, &run.run_id));
         run_one(run, hist.as_deref())
     };
     let done_now = run_pool(
-        &todo, &twins, &drive, dir, &mut store, &mut lock, progress, work,
+        &todo,
+        &twins,
+        &opts.campaign,
+        dir,
+        &mut store,
+        &mut lock,
+        progress,
+        work,
     )?;
     let interrupted = done_now < pending.len();
     if !unchanged && !interrupted {

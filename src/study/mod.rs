@@ -19,7 +19,9 @@ pub mod spec;
 pub mod status;
 pub mod table;
 
-pub use execute::{execute, progress_bar, RunOptions, Summary};
+pub use execute::{
+    execute, progress_bar, write_run_histories, CampaignOptions, RunOptions, Summary,
+};
 pub use plan::{Axis, AxisKind, AxisValue, Plan, PlanOptions, PlannedRun, DEFAULT_MAX_RUNS};
 pub use sampled::write_points;
 pub use shard::{Shard, Split};
