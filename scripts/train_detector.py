@@ -1,14 +1,16 @@
 #!/usr/bin/env python3
 """Proof that a `slabtrack dataset` table is usable: loads DIR/onboard and DIR/wayside as Hive
-datasets, splits by irregularity seed (the highest third of the seeds is held out), trains a
-logistic regression on the feature columns to predict `defect_present`, and prints its accuracy
-next to the majority-class baseline. Not a detector to tune: a check that the table loads,
-splits and learns.
+datasets, splits by irregularity seed (the highest third of the seeds is held out), trains two
+classifiers on the feature columns to predict `defect_present` and prints their test accuracy
+next to the majority-class baseline: a logistic regression on standardised features (linear)
+and scikit-learn's histogram gradient boosting (non-linear, fixed random_state), on the same
+split. Not a detector to tune: a check that the table loads, splits and learns, and how much a
+non-linear model finds that a linear one misses.
 
 usage: python3 scripts/train_detector.py DIR [--no-install]
 
-Installs pyarrow, pandas and scikit-learn with pip (--quiet, --user fallback) unless they
-import already.
+Installs pyarrow, pandas and scikit-learn (>= 1.0 for HistGradientBoostingClassifier) with pip
+(--quiet, --user fallback) unless they import already.
 """
 
 import argparse
@@ -52,36 +54,47 @@ def load(table_dir):
     return data, data.to_table().to_pandas(), features
 
 
-def train(name, table_dir):
+def models():
+    """The classifiers compared, by name; each fitted on the same training rows."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
     from sklearn.linear_model import LogisticRegression
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
+    return {
+        "logistic regression": make_pipeline(StandardScaler(), LogisticRegression(max_iter=5000)),
+        "gradient boosting": HistGradientBoostingClassifier(random_state=0),
+    }
+
+
+def train(name, table_dir):
+    """Fits every classifier of `models()` on the training seeds; their test accuracies."""
     data, df, features = load(table_dir)
     seeds = sorted(df["irregularity.seed"].unique())
     held = seeds[len(seeds) - max(1, len(seeds) // 3):]
     test = df["irregularity.seed"].isin(held)
     x = df[features].fillna(0.0).to_numpy()
     y = df["defect_present"].to_numpy()
-    model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=5000))
-    model.fit(x[~test], y[~test])
-    pred = model.predict(x[test])
-    acc = (pred == y[test]).mean()
     majority = max(y[test].mean(), 1 - y[test].mean())
     print(
         f"{name}: {len(df)} windows ({y.mean():.1%} with a defect), {len(features)} features; "
         f"train seeds {[int(s) for s in seeds if s not in held]}, test seeds {[int(s) for s in held]}"
     )
-    print(f"{name}: logistic regression test accuracy {acc:.3f} (majority class {majority:.3f})")
-    for speed in sorted(df["run.speed_kmh"].unique()):
-        at = (df["run.speed_kmh"] == speed)[test].to_numpy()
-        print(f"{name}:   {speed:g} km/h: {(pred[at] == y[test][at]).mean():.3f}")
+    scores = {}
+    for label, model in models().items():
+        model.fit(x[~test], y[~test])
+        pred = model.predict(x[test])
+        scores[label] = (pred == y[test]).mean()
+        print(f"{name}: {label} test accuracy {scores[label]:.3f} (majority class {majority:.3f})")
+        for speed in sorted(df["run.speed_kmh"].unique()):
+            at = (df["run.speed_kmh"] == speed)[test].to_numpy()
+            print(f"{name}:   {speed:g} km/h: {(pred[at] == y[test][at]).mean():.3f}")
     # One speed at a time, as a reader filtering on the partition key would.
     import pyarrow.dataset as pads
 
     one = data.to_table(filter=pads.field("speed_kmh") == int(df["run.speed_kmh"].iloc[0]))
     print(f"{name}: partition speed_kmh={df['run.speed_kmh'].iloc[0]:g} alone: {one.num_rows} rows")
-    return acc
+    return scores
 
 
 def main():
