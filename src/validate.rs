@@ -1,6 +1,9 @@
-//! The paper's comparisons (docs/validation.md §2–3): improved vs traditional model (Table 3) and the
-//! effect of a 1.95 m mortar defect, with its dependence on slab flexibility, defect position
-//! and irregularity band. The cases are the bundled `studies/paper-*.json` run files.
+//! The paper's comparisons (docs/validation.md §2–3): improved vs traditional model (Table 3,
+//! as median and range over the irregularity seeds [`TABLE3_SEEDS`]) and the effect of a 1.95 m
+//! mortar defect, with its dependence on slab flexibility, defect position and irregularity
+//! band; and the mode-convergence study against a stated reference. The cases are the bundled
+//! `studies/paper-*.json` run files. The report types format themselves as `validate` prints
+//! them (`Display`).
 
 use std::fmt;
 
@@ -37,7 +40,7 @@ pub struct Spread {
 }
 
 impl Spread {
-    /// Median and range of `values` (NaN for an empty slice; NaNs sort last).
+    /// Median and range of `values` (NaN for an empty slice).
     pub fn of(values: &[f64]) -> Spread {
         if values.is_empty() {
             return Spread {
