@@ -9,8 +9,8 @@ use slabtrack::validate::{
     TABLE3_SEEDS,
 };
 
-/// Exact in binary for the medians used here up to one rounding of a sum and a halving: 1e-15
-/// relative.
+/// The decimal inputs below are not exact in binary, and each ratio, difference from 1 and
+/// median adds a rounding: a few 1e-16 at most, so 1e-15 (absolute up to 1, relative above).
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-15 * b.abs().max(1.0)
 }
