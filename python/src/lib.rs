@@ -33,21 +33,21 @@ fn column(name: &str, unit: &str, values: &[f64]) -> Column {
     (name.to_string(), unit.to_string(), bytes)
 }
 
+/// What [`simulate`] hands to Python: the history columns as (name, unit, the values' native-endian
+/// f64 bytes), then the metrics, the run info and the resolved parameters as JSON text.
+type Simulated<'py> = (
+    Vec<(String, String, Bound<'py, PyBytes>)>,
+    String,
+    String,
+    String,
+);
+
 /// Runs one simulation from run parameters as JSON text (`origin` names them in errors, as the
 /// run file does on the command line). Returns the history columns (`time_s`, `front_wheel_m`,
 /// then every channel) and, as JSON text, the metrics, the run info and the resolved
 /// parameters: what `slabtrack simulate` writes to histories.parquet and metrics.json.
 #[pyfunction]
-fn simulate<'py>(
-    py: Python<'py>,
-    run_json: &str,
-    origin: &str,
-) -> PyResult<(
-    Vec<(String, String, Bound<'py, PyBytes>)>,
-    String,
-    String,
-    String,
-)> {
+fn simulate<'py>(py: Python<'py>, run_json: &str, origin: &str) -> PyResult<Simulated<'py>> {
     let (columns, metrics, info, params) = py.detach(|| {
         let params = RunParams::from_json_str(run_json, origin).map_err(refused)?;
         let prepared =
