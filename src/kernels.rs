@@ -2,13 +2,136 @@
 //! matrix rows that does both directions at once.
 //!
 //! Every kernel has a fixed summation order, so a run gives the same bits whatever the thread
-//! count. On x86-64 CPUs with AVX2 and FMA a fused multiply-add version is used, chosen once per
-//! process from the CPU, so one machine always computes the same bits; other CPUs take the
-//! portable version (the same partial sums without fused multiply-add).
+//! count. Each has two implementations ([`Kernels`]): a portable one, and on x86-64 CPUs with
+//! AVX2 and FMA a native one with fused multiply-adds. Both follow the same summation order
+//! (the same partial sums, combined the same way); they differ only in the rounding of the
+//! multiply-adds, which the native path does once (`a b + c` rounded once) and the portable path
+//! twice. The kernels whose native code fuses nothing ([`lanes_combine`], [`dst_fold`],
+//! [`dst_unfold`], and the code [`wide`] runs) give the same bits on both. The path is chosen
+//! once per process ([`Kernels::active`]: from the CPU, or forced with the environment variable
+//! `SLABTRACK_KERNELS`), so one machine always computes the same bits.
 
-/// Whether the AVX2 + FMA kernels can run on this CPU (cached by the standard library).
-#[inline]
-pub(crate) fn has_fma() -> bool {
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::OnceLock;
+
+use crate::error::{Error, Result};
+
+/// Environment variable that forces the kernel path: `portable`, `native` (AVX2 + FMA; refused
+/// on a CPU without them) or `auto` (the default: native where the CPU has it).
+pub const KERNELS_ENV: &str = "SLABTRACK_KERNELS";
+
+/// Which implementation of the kernels runs: portable code, or AVX2 + FMA (`native`).
+///
+/// A value with the native path exists only on a CPU that has AVX2 and FMA (every constructor
+/// checks), so its methods can run the native code safely. The free functions of this module
+/// run on [`Kernels::active`]; the methods take the path explicitly (the tests run both).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Kernels {
+    /// AVX2 + FMA; true only where the CPU has both.
+    fma: bool,
+}
+
+/// [`Kernels::active`] before it is first read, and its two values afterwards.
+const UNSET: u8 = 0;
+const PORTABLE_SET: u8 = 1;
+const NATIVE_SET: u8 = 2;
+static ACTIVE: AtomicU8 = AtomicU8::new(UNSET);
+
+impl Kernels {
+    /// The portable path (plain Rust; no fused multiply-add).
+    pub const PORTABLE: Kernels = Kernels { fma: false };
+
+    /// The native path (AVX2 + FMA), if this CPU has it.
+    pub fn native() -> Option<Kernels> {
+        cpu_has_fma().then_some(Kernels { fma: true })
+    }
+
+    /// Every path this CPU can run: portable, then native where available.
+    pub fn available() -> Vec<Kernels> {
+        std::iter::once(Kernels::PORTABLE)
+            .chain(Kernels::native())
+            .collect()
+    }
+
+    /// `"portable"` or `"native"`, as [`KERNELS_ENV`] names them.
+    pub fn name(self) -> &'static str {
+        if self.fma {
+            "native"
+        } else {
+            "portable"
+        }
+    }
+
+    /// The path a value of [`KERNELS_ENV`] asks for (`None`: unset).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for a value other than `portable`, `native` and `auto`, or `native` on
+    /// a CPU without AVX2 and FMA.
+    pub fn from_setting(value: Option<&str>) -> Result<Kernels> {
+        let refuse = |v: &str, reason: &str| Error::Invalid {
+            path: KERNELS_ENV.to_string(),
+            value: format!("{v:?}"),
+            reason: reason.to_string(),
+        };
+        match value.map(str::trim) {
+            None | Some("" | "auto") => Ok(Kernels::native().unwrap_or(Kernels::PORTABLE)),
+            Some("portable") => Ok(Kernels::PORTABLE),
+            Some("native") => Kernels::native().ok_or_else(|| {
+                refuse(
+                    "native",
+                    "this CPU lacks AVX2 or FMA; set it to `portable` or `auto`, or unset it",
+                )
+            }),
+            Some(other) => Err(refuse(
+                other,
+                "takes `portable`, `native` (AVX2 + FMA) or `auto` (native where the CPU has \
+                 it, the default)",
+            )),
+        }
+    }
+
+    /// The path [`KERNELS_ENV`] asks for in this process's environment.
+    ///
+    /// # Errors
+    /// As [`Kernels::from_setting`]; a front end can call this at start-up to refuse a bad
+    /// value before any run.
+    pub fn from_env() -> Result<Kernels> {
+        let value = std::env::var(KERNELS_ENV).ok();
+        Kernels::from_setting(value.as_deref())
+    }
+
+    /// The path of this process, fixed at its first use from [`Kernels::from_env`]. A bad value
+    /// of [`KERNELS_ENV`] is reported once on stderr and the CPU's default taken instead.
+    ///
+    /// One relaxed atomic load per call (the same cost as the CPU-feature check it replaces).
+    #[inline]
+    pub fn active() -> Kernels {
+        match ACTIVE.load(Ordering::Relaxed) {
+            PORTABLE_SET => Kernels::PORTABLE,
+            // Stored only from a value that passed the CPU check.
+            NATIVE_SET => Kernels { fma: true },
+            _ => Kernels::init_active(),
+        }
+    }
+
+    #[cold]
+    fn init_active() -> Kernels {
+        static CHOSEN: OnceLock<Kernels> = OnceLock::new();
+        let k = *CHOSEN.get_or_init(|| {
+            Kernels::from_env().unwrap_or_else(|e| {
+                let k = Kernels::from_setting(None).unwrap_or(Kernels::PORTABLE);
+                eprintln!("warning: {e}; using the {} kernels", k.name());
+                k
+            })
+        });
+        let set = if k.fma { NATIVE_SET } else { PORTABLE_SET };
+        ACTIVE.store(set, Ordering::Relaxed);
+        k
+    }
+}
+
+/// Whether this CPU has AVX2 and FMA (cached by the standard library).
+fn cpu_has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
@@ -32,21 +155,29 @@ pub fn inverse_fft(n: usize) -> std::sync::Arc<dyn rustfft::Fft<f64>> {
         .plan_fft_inverse(n)
 }
 
-/// Runs `f` compiled for AVX2 and FMA when the CPU has them, else as is: the elementwise loops
-/// inlined into `f` then run four lanes wide (pass `#[inline(always)] || body(…)` with an
-/// `#[inline(always)]` body: a closure that is not inlined keeps the portable code). The
-/// results are the same bits either way: Rust never fuses `a * b + c` on its own,
-/// and elementwise loops have no order to change.
+/// [`Kernels::wide`] on the active path.
 #[inline(always)]
 pub fn wide<R>(f: impl FnOnce() -> R) -> R {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { wide_avx2(f) };
+    Kernels::active().wide(f)
+}
+
+impl Kernels {
+    /// Runs `f` compiled for AVX2 and FMA on the native path, else as is: the elementwise
+    /// loops inlined into `f` then run four lanes wide (pass `#[inline(always)] || body(…)`
+    /// with an `#[inline(always)]` body: a closure that is not inlined keeps the portable
+    /// code). The results are the same bits either way: Rust never fuses `a * b + c` on its
+    /// own, and elementwise loops have no order to change.
+    #[inline(always)]
+    pub fn wide<R>(self, f: impl FnOnce() -> R) -> R {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                return unsafe { wide_avx2(f) };
+            }
         }
+        f()
     }
-    f()
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -55,44 +186,57 @@ unsafe fn wide_avx2<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
-/// Dot product. Fixed summation order (eight interleaved partial sums), so results do not
-/// depend on threads; on x86-64 with AVX2 and FMA a fused multiply-add version is used (chosen
-/// once per process from the CPU, so one machine always computes the same bits).
+/// [`Kernels::dot`] on the active path.
 #[inline]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { dot_fma(a, b) };
-        }
-    }
-    dot_portable(a, b)
+    Kernels::active().dot(a, b)
 }
 
-macro_rules! dot_body {
-    ($a:expr, $b:expr, $madd:expr) => {{
-        let n = $a.len().min($b.len());
-        let (a, b) = (&$a[..n], &$b[..n]);
-        let mut acc = [0.0f64; 8];
-        let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-        let (ra, rb) = (ca.remainder(), cb.remainder());
-        for (x, y) in ca.zip(cb) {
-            for k in 0..8 {
-                acc[k] = $madd(x[k], y[k], acc[k]);
+impl Kernels {
+    /// Dot product over the common length, in a fixed order: sixteen interleaved partial sums
+    /// `acc[i]` over the indices `≡ i (mod 16)` of the whole 16-blocks, then the whole 4-blocks
+    /// of the rest added to `acc[0..4]`; lane sums `L_l = (acc[l] + acc[l+4]) + (acc[l+8] +
+    /// acc[l+12])`, `s = (L_0 + L_1) + (L_2 + L_3)`; the last `n mod 4` products added to `s`
+    /// in turn. (The native path's four 4-lane accumulators, written out.)
+    #[inline]
+    pub fn dot(self, a: &[f64], b: &[f64]) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                return unsafe { dot_fma(a, b) };
             }
         }
-        let mut s =
-            ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-        for (x, y) in ra.iter().zip(rb) {
-            s = $madd(*x, *y, s);
-        }
-        s
-    }};
+        dot_portable(a, b)
+    }
 }
 
+/// [`Kernels::dot`]'s order with separate multiplies and adds.
 fn dot_portable(a: &[f64], b: &[f64]) -> f64 {
-    dot_body!(a, b, |x: f64, y: f64, z: f64| x * y + z)
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    // acc[4q + l]: lane l of the native path's accumulator q.
+    let mut acc = [0.0f64; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for ((s, x), y) in acc.iter_mut().zip(x).zip(y) {
+            *s += x * y;
+        }
+    }
+    let (ca4, cb4) = (ra.chunks_exact(4), rb.chunks_exact(4));
+    let (ra4, rb4) = (ca4.remainder(), cb4.remainder());
+    for (x, y) in ca4.zip(cb4) {
+        for ((s, x), y) in acc[..4].iter_mut().zip(x).zip(y) {
+            *s += x * y;
+        }
+    }
+    let lane = |l: usize| (acc[l] + acc[l + 4]) + (acc[l + 8] + acc[l + 12]);
+    let mut s = (lane(0) + lane(1)) + (lane(2) + lane(3));
+    for (x, y) in ra4.iter().zip(rb4) {
+        s += x * y;
+    }
+    s
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -140,18 +284,26 @@ unsafe fn dot_fma(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
-/// `y += alpha x` (fused multiply-add where the CPU has it, like [`dot`]).
+/// [`Kernels::axpy`] on the active path.
 #[inline]
 pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { axpy_fma(alpha, x, y) };
+    Kernels::active().axpy(alpha, x, y)
+}
+
+impl Kernels {
+    /// `y += alpha x` over the common length, element by element.
+    #[inline]
+    pub fn axpy(self, alpha: f64, x: &[f64], y: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                return unsafe { axpy_fma(alpha, x, y) };
+            }
         }
-    }
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
+        for (yi, xi) in y.iter_mut().zip(x) {
+            *yi += alpha * xi;
+        }
     }
 }
 
@@ -163,19 +315,28 @@ unsafe fn axpy_fma(alpha: f64, x: &[f64], y: &mut [f64]) {
     }
 }
 
-/// Dot products of four lanes at once: `Σ_k lanes[k][w] x[k]` for w = 0..4 (the wheel–rail
-/// contact reads the rail under four wheels this way). Fixed order: four interleaved partial
-/// sums over k mod 4, combined pairwise.
+/// [`Kernels::lanes_dot`] on the active path.
 #[inline]
 pub fn lanes_dot(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { lanes_dot_fma(lanes, x) };
+    Kernels::active().lanes_dot(lanes, x)
+}
+
+impl Kernels {
+    /// Dot products of four lanes at once: `Σ_k lanes[k][w] x[k]` for w = 0..4 over the
+    /// common length (the wheel–rail contact reads the rail under four wheels this way).
+    /// Fixed order: four partial sums `acc[r]` over the k ≡ r (mod 4), each in increasing k,
+    /// combined `(acc[0] + acc[1]) + (acc[2] + acc[3])`.
+    #[inline]
+    pub fn lanes_dot(self, lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                return unsafe { lanes_dot_fma(lanes, x) };
+            }
         }
+        lanes_dot_portable(lanes, x)
     }
-    lanes_dot_portable(lanes, x)
 }
 
 #[allow(clippy::needless_range_loop)] // lanes and partial sums indexed together
@@ -221,20 +382,30 @@ unsafe fn lanes_dot_fma(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
     out
 }
 
-/// `y[k] += Σ_w lanes[k][w] f[w]`, summed as `(l₀f₀ + l₁f₁) + (l₂f₂ + l₃f₃)`: the adjoint of
-/// [`lanes_dot`] (the contact forces of four wheels onto the rail modes).
+/// [`Kernels::lanes_combine`] on the active path.
 #[inline]
 pub fn lanes_combine(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) {
-    let mut k = 0;
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            k = unsafe { lanes_combine_avx(lanes, f, y) };
+    Kernels::active().lanes_combine(lanes, f, y)
+}
+
+impl Kernels {
+    /// `y[k] += Σ_w lanes[k][w] f[w]` over the common length, summed as
+    /// `(l₀f₀ + l₁f₁) + (l₂f₂ + l₃f₃)` without fused multiply-adds on either path (the same
+    /// bits): the adjoint of [`lanes_dot`] (the contact forces of four wheels onto the rail
+    /// modes).
+    #[inline]
+    pub fn lanes_combine(self, lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) {
+        let mut k = 0;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                k = unsafe { lanes_combine_avx(lanes, f, y) };
+            }
         }
-    }
-    for (yk, l) in y[k..].iter_mut().zip(&lanes[k..]) {
-        *yk += (l[0] * f[0] + l[1] * f[1]) + (l[2] * f[2] + l[3] * f[3]);
+        for (yk, l) in y[k..].iter_mut().zip(&lanes[k..]) {
+            *yk += (l[0] * f[0] + l[1] * f[1]) + (l[2] * f[2] + l[3] * f[3]);
+        }
     }
 }
 
@@ -269,30 +440,41 @@ unsafe fn lanes_combine_avx(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) -> u
     k
 }
 
-/// First pass of two DST-I's of length n − 1 by one complex FFT of n points
-/// (`solve::sine_grid`): for j = 1..n/2,
-/// `P = s_j (x_j + x_{n−j})`, `Q = ½ (x_j − x_{n−j})`, `buf[j] = P + Q` and `buf[n−j] = P − Q`,
-/// x = `a` in the real and `b` in the imaginary parts (`s_j = sines[j]`); `buf[0] = 0`.
-/// Multiplies and adds only, in the same order on every path, so the bits do not depend on
-/// the CPU.
+/// [`Kernels::dst_fold`] on the active path.
 pub fn dst_fold(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]) {
-    let n = buf.len();
-    assert!(n.is_multiple_of(2) && a.len() >= n && b.len() >= n && sines.len() > n / 2);
-    buf[0] = [0.0, 0.0];
-    let mut j = 1;
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports AVX2; the lengths were checked above.
-            j = unsafe { dst_fold_avx(a, b, sines, buf) };
+    Kernels::active().dst_fold(a, b, sines, buf)
+}
+
+impl Kernels {
+    /// First pass of two DST-I's of length n − 1 by one complex FFT of n points
+    /// (`solve::sine_grid`): for j = 1..n/2,
+    /// `P = s_j (x_j + x_{n−j})`, `Q = ½ (x_j − x_{n−j})`, `buf[j] = P + Q` and
+    /// `buf[n−j] = P − Q`, x = `a` in the real and `b` in the imaginary parts
+    /// (`s_j = sines[j]`); `buf[0] = 0`. Multiplies and adds only, in the same order on every
+    /// path, so the bits do not depend on the path.
+    ///
+    /// # Panics
+    /// If n = `buf.len()` is odd, `a` or `b` hold fewer than n values or `sines` n/2 or fewer.
+    pub fn dst_fold(self, a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]) {
+        let n = buf.len();
+        assert!(n.is_multiple_of(2) && a.len() >= n && b.len() >= n && sines.len() > n / 2);
+        buf[0] = [0.0, 0.0];
+        let mut j = 1;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA; the lengths were
+                // checked above.
+                j = unsafe { dst_fold_avx(a, b, sines, buf) };
+            }
         }
-    }
-    for j in j..=n / 2 {
-        let s = sines[j];
-        let (pa, qa) = (s * (a[j] + a[n - j]), 0.5 * (a[j] - a[n - j]));
-        let (pb, qb) = (s * (b[j] + b[n - j]), 0.5 * (b[j] - b[n - j]));
-        buf[j] = [pa + qa, pb + qb];
-        buf[n - j] = [pa - qa, pb - qb];
+        for j in j..=n / 2 {
+            let s = sines[j];
+            let (pa, qa) = (s * (a[j] + a[n - j]), 0.5 * (a[j] - a[n - j]));
+            let (pb, qb) = (s * (b[j] + b[n - j]), 0.5 * (b[j] - b[n - j]));
+            buf[j] = [pa + qa, pb + qb];
+            buf[n - j] = [pa - qa, pb - qb];
+        }
     }
 }
 
@@ -340,29 +522,40 @@ unsafe fn dst_fold_avx(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]
     j
 }
 
-/// Last pass of [`dst_fold`]'s transforms: from `Z = FFT(buf)`, for k = 1..n/2,
-/// `ra[k] = ½(Re Z_k + Re Z_{n−k})·back[0]`, `rb[k] = ½(Im Z_k + Im Z_{n−k})·back[1]`,
-/// `ea[k] = ½(Im Z_k − Im Z_{n−k})·back[0]`, `eb[k] = ½(Re Z_{n−k} − Re Z_k)·back[1]`
-/// (the two sequences' `R_k` and `I_k`). Multiplies and adds only, as [`dst_fold`].
+/// [`Kernels::dst_unfold`] on the active path.
 pub fn dst_unfold(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4]) {
-    let n = buf.len();
-    let h = n / 2;
-    assert!(n.is_multiple_of(2) && out.iter().all(|o| o.len() >= h));
-    let [ra, rb, ea, eb] = out;
-    let mut k = 1;
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports AVX2; the lengths were checked above.
-            k = unsafe { dst_unfold_avx(buf, back, [&mut *ra, &mut *rb, &mut *ea, &mut *eb]) };
+    Kernels::active().dst_unfold(buf, back, out)
+}
+
+impl Kernels {
+    /// Last pass of [`dst_fold`]'s transforms: from `Z = FFT(buf)`, for k = 1..n/2,
+    /// `ra[k] = ½(Re Z_k + Re Z_{n−k})·back[0]`, `rb[k] = ½(Im Z_k + Im Z_{n−k})·back[1]`,
+    /// `ea[k] = ½(Im Z_k − Im Z_{n−k})·back[0]`, `eb[k] = ½(Re Z_{n−k} − Re Z_k)·back[1]`
+    /// (the two sequences' `R_k` and `I_k`). Multiplies and adds only, as [`dst_fold`].
+    ///
+    /// # Panics
+    /// If n = `buf.len()` is odd or an output holds fewer than n/2 values.
+    pub fn dst_unfold(self, buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4]) {
+        let n = buf.len();
+        let h = n / 2;
+        assert!(n.is_multiple_of(2) && out.iter().all(|o| o.len() >= h));
+        let [ra, rb, ea, eb] = out;
+        let mut k = 1;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA; the lengths were
+                // checked above.
+                k = unsafe { dst_unfold_avx(buf, back, [&mut *ra, &mut *rb, &mut *ea, &mut *eb]) };
+            }
         }
-    }
-    for k in k..h {
-        let (z, zc) = (buf[k], buf[n - k]);
-        ra[k] = 0.5 * (z[0] + zc[0]) * back[0];
-        rb[k] = 0.5 * (z[1] + zc[1]) * back[1];
-        ea[k] = 0.5 * (z[1] - zc[1]) * back[0];
-        eb[k] = 0.5 * (zc[0] - z[0]) * back[1];
+        for k in k..h {
+            let (z, zc) = (buf[k], buf[n - k]);
+            ra[k] = 0.5 * (z[0] + zc[0]) * back[0];
+            rb[k] = 0.5 * (z[1] + zc[1]) * back[1];
+            ea[k] = 0.5 * (z[1] - zc[1]) * back[0];
+            eb[k] = 0.5 * (zc[0] - z[0]) * back[1];
+        }
     }
 }
 
@@ -417,16 +610,7 @@ unsafe fn dst_unfold_avx(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4])
 /// chains (enough to hide the FMA latency). Block sizes must be multiples of it.
 pub const SLAB_CHUNK: usize = 5;
 
-/// The per-slab products of four slabs at once, every value a 4-lane vector (one lane per
-/// slab; see `solve::slab_blocks`), in two phases around the rail's part of the fastener
-/// forces. With `S` (fasteners `p` × modes `m`) and the mortar blocks `K`, `C` (`m` × `m`),
-/// given column by column (`st[j][k] = S[k][j]`, `s[k][i] = S[k][i]`, `kt[j][i] = K[i][j]`,
-/// `ct` likewise) so that every pass runs down contiguous columns:
-/// - `SHARE`: `f = S comb` (the slabs' share of the fastener forces);
-/// - `REACT`: `out = Sᵀ f + K u + C v`, the `C` term only where `ct` is given (proportional
-///   mortar damping is folded into `u` by the caller).
-///
-/// `m` and `p` are multiples of [`SLAB_CHUNK`].
+/// [`Kernels::slab_lanes`] on the active path.
 #[allow(clippy::too_many_arguments)] // the blocks and vectors of one product chain
 #[inline]
 pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
@@ -439,67 +623,100 @@ pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
     f: &mut [[f64; 4]],
     out: &mut [[f64; 4]],
 ) {
-    let [st, s, kt, ct] = blocks;
-    assert!(
-        m.is_multiple_of(SLAB_CHUNK) && p.is_multiple_of(SLAB_CHUNK),
-        "blocks not padded"
-    );
-    assert!(f.len() >= p, "fastener lanes too short");
-    if SHARE {
+    Kernels::active().slab_lanes::<SHARE, REACT>(m, p, blocks, comb, u, v, f, out)
+}
+
+impl Kernels {
+    /// The per-slab products of four slabs at once, every value a 4-lane vector (one lane per
+    /// slab; see `solve::slab_blocks`), in two phases around the rail's part of the fastener
+    /// forces. With `S` (fasteners `p` × modes `m`) and the mortar blocks `K`, `C` (`m` × `m`),
+    /// given column by column (`st[j][k] = S[k][j]`, `s[k][i] = S[k][i]`, `kt[j][i] = K[i][j]`,
+    /// `ct` likewise) so that every pass runs down contiguous columns:
+    /// - `SHARE`: `f = S comb` (the slabs' share of the fastener forces);
+    /// - `REACT`: `out = Sᵀ f + K u + C v`, the `C` term only where `ct` is given (proportional
+    ///   mortar damping is folded into `u` by the caller).
+    ///
+    /// `m` and `p` are multiples of [`SLAB_CHUNK`]. Each product is summed over its index in
+    /// increasing order, lane by lane (the same order on both paths).
+    ///
+    /// # Panics
+    /// If `m` or `p` is not a multiple of [`SLAB_CHUNK`] or an input is too short.
+    #[allow(clippy::too_many_arguments)] // the blocks and vectors of one product chain
+    #[inline]
+    pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
+        self,
+        m: usize,
+        p: usize,
+        blocks: [&[[f64; 4]]; 4],
+        comb: &[[f64; 4]],
+        u: &[[f64; 4]],
+        v: &[[f64; 4]],
+        f: &mut [[f64; 4]],
+        out: &mut [[f64; 4]],
+    ) {
+        let [st, s, kt, ct] = blocks;
         assert!(
-            st.len() >= p * m && comb.len() >= m,
-            "share inputs too short"
+            m.is_multiple_of(SLAB_CHUNK) && p.is_multiple_of(SLAB_CHUNK),
+            "blocks not padded"
         );
-    }
-    if REACT {
-        assert!(
-            s.len() >= p * m && kt.len() >= m * m && u.len() >= m && out.len() >= m,
-            "reaction inputs too short"
-        );
-        assert!(
-            ct.is_empty() || (ct.len() >= m * m && v.len() >= m),
-            "damping block too short"
-        );
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports AVX2 and FMA; the lengths were checked above.
-            return unsafe { slab_lanes_fma::<SHARE, REACT>(m, p, blocks, comb, u, v, f, out) };
+        assert!(f.len() >= p, "fastener lanes too short");
+        if SHARE {
+            assert!(
+                st.len() >= p * m && comb.len() >= m,
+                "share inputs too short"
+            );
         }
-    }
-    const R: usize = SLAB_CHUNK;
-    // `acc[t] += Σ_j block[j · stride + base + t] x[j]` over j < count, lane by lane.
-    let pass = |acc: &mut [[f64; 4]; R],
-                block: &[[f64; 4]],
-                (stride, base): (usize, usize),
-                x: &[[f64; 4]],
-                count: usize| {
-        for (j, xj) in x.iter().enumerate().take(count) {
-            for (t, a) in acc.iter_mut().enumerate() {
-                let b = &block[j * stride + base + t];
-                for l in 0..4 {
-                    a[l] += b[l] * xj[l];
+        if REACT {
+            assert!(
+                s.len() >= p * m && kt.len() >= m * m && u.len() >= m && out.len() >= m,
+                "reaction inputs too short"
+            );
+            assert!(
+                ct.is_empty() || (ct.len() >= m * m && v.len() >= m),
+                "damping block too short"
+            );
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA; the lengths were
+                // checked above.
+                return unsafe { slab_lanes_fma::<SHARE, REACT>(m, p, blocks, comb, u, v, f, out) };
+            }
+        }
+        const R: usize = SLAB_CHUNK;
+        // `acc[t] += Σ_j block[j · stride + base + t] x[j]` over j < count, lane by lane.
+        let pass = |acc: &mut [[f64; 4]; R],
+                    block: &[[f64; 4]],
+                    (stride, base): (usize, usize),
+                    x: &[[f64; 4]],
+                    count: usize| {
+            for (j, xj) in x.iter().enumerate().take(count) {
+                for (t, a) in acc.iter_mut().enumerate() {
+                    let b = &block[j * stride + base + t];
+                    for l in 0..4 {
+                        a[l] += b[l] * xj[l];
+                    }
                 }
             }
-        }
-    };
-    if SHARE {
-        for k0 in (0..p).step_by(R) {
-            let mut acc = [[0.0; 4]; R];
-            pass(&mut acc, st, (p, k0), comb, m);
-            f[k0..k0 + R].copy_from_slice(&acc);
-        }
-    }
-    if REACT {
-        for i0 in (0..m).step_by(R) {
-            let mut acc = [[0.0; 4]; R];
-            pass(&mut acc, s, (m, i0), f, p);
-            pass(&mut acc, kt, (m, i0), u, m);
-            if !ct.is_empty() {
-                pass(&mut acc, ct, (m, i0), v, m);
+        };
+        if SHARE {
+            for k0 in (0..p).step_by(R) {
+                let mut acc = [[0.0; 4]; R];
+                pass(&mut acc, st, (p, k0), comb, m);
+                f[k0..k0 + R].copy_from_slice(&acc);
             }
-            out[i0..i0 + R].copy_from_slice(&acc);
+        }
+        if REACT {
+            for i0 in (0..m).step_by(R) {
+                let mut acc = [[0.0; 4]; R];
+                pass(&mut acc, s, (m, i0), f, p);
+                pass(&mut acc, kt, (m, i0), u, m);
+                if !ct.is_empty() {
+                    pass(&mut acc, ct, (m, i0), v, m);
+                }
+                out[i0..i0 + R].copy_from_slice(&acc);
+            }
         }
     }
 }
@@ -561,38 +778,7 @@ unsafe fn slab_lanes_fma<const SHARE: bool, const REACT: bool>(
     }
 }
 
-/// One pass over `R` rows of equal length `n`:
-/// - with `DOT`, returns `Σ_j row_r[j] x[j]` for each row (`x` holds at least `n` values);
-/// - with `AXPY`, adds `Σ_r alpha_r row_r` to `y` (`y` holds at least `n` values).
-///
-/// Both at once read each matrix entry once for two multiply-adds: `y = Bᵀ α` and `B x` of a
-/// block in one sweep, which is what the symmetric and coupling blocks of the track need.
-///
-/// # Panics
-/// If the rows differ in length or `x`/`y` are shorter than the rows (a programming error).
-#[inline(always)]
-pub fn rows<const R: usize, const DOT: bool, const AXPY: bool>(
-    rows: [&[f64]; R],
-    x: &[f64],
-    alpha: [f64; R],
-    y: &mut [f64],
-) -> [f64; R] {
-    let n = rows.first().map_or(0, |r| r.len());
-    assert!(rows.iter().all(|r| r.len() == n), "rows of unequal length");
-    assert!(!DOT || x.len() >= n, "x shorter than the rows");
-    assert!(!AXPY || y.len() >= n, "y shorter than the rows");
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_fma() {
-            // SAFETY: the CPU supports AVX2 and FMA; the lengths were checked above.
-            return unsafe { rows_fma::<R, DOT, AXPY>(rows, x, alpha, y, n) };
-        }
-    }
-    rows_portable::<R, DOT, AXPY>(rows, x, alpha, y, n)
-}
-
-/// Rows `0..count` of a block (`row(r)`, all of one length) through [`rows`], four, two or one
-/// at a time: `y_rows[r] += row(r) · x` (`DOT`) and `y += Σ_r alpha[r] row(r)` (`AXPY`).
+/// [`Kernels::row_block`] on the active path.
 #[inline(always)]
 pub fn row_block<'a, const DOT: bool, const AXPY: bool>(
     count: usize,
@@ -602,33 +788,88 @@ pub fn row_block<'a, const DOT: bool, const AXPY: bool>(
     y: &mut [f64],
     y_rows: &mut [f64],
 ) {
-    let a = |r: usize| if AXPY { alpha[r] } else { 0.0 };
-    let mut r = 0;
-    while r < count {
-        let left = count - r;
-        let d: &[f64] = if left >= 4 {
-            &rows::<4, DOT, AXPY>(
-                std::array::from_fn(|q| row(r + q)),
-                x,
-                std::array::from_fn(|q| a(r + q)),
-                y,
-            )
-        } else if left >= 2 {
-            &rows::<2, DOT, AXPY>(
-                std::array::from_fn(|q| row(r + q)),
-                x,
-                std::array::from_fn(|q| a(r + q)),
-                y,
-            )
-        } else {
-            &rows::<1, DOT, AXPY>([row(r)], x, [a(r)], y)
-        };
-        if DOT {
-            for (yr, v) in y_rows[r..].iter_mut().zip(d) {
-                *yr += v;
+    Kernels::active().row_block::<DOT, AXPY>(count, row, x, alpha, y, y_rows)
+}
+
+impl Kernels {
+    /// One pass over `R` rows of equal length `n`:
+    /// - with `DOT`, returns `Σ_j row_r[j] x[j]` for each row (`x` holds at least `n` values);
+    /// - with `AXPY`, adds `Σ_r alpha_r row_r` to `y` (`y` holds at least `n` values).
+    ///
+    /// Both at once read each matrix entry once for two multiply-adds: `y = Bᵀ α` and `B x` of
+    /// a block in one sweep, which is what the symmetric and coupling blocks of the track need.
+    ///
+    /// Fixed order, on both paths: each row's dot product in eight partial sums `a[l]` over
+    /// the j ≡ l (mod 8) of the whole 8-blocks, combined `((a[0] + a[4]) + (a[1] + a[5])) +
+    /// ((a[2] + a[6]) + (a[3] + a[7]))`, then the last `n mod 8` products added in turn; each
+    /// `y[j]` takes the rows' terms in row order.
+    ///
+    /// # Panics
+    /// If the rows differ in length or `x`/`y` are shorter than the rows (a programming error).
+    #[inline(always)]
+    pub fn rows<const R: usize, const DOT: bool, const AXPY: bool>(
+        self,
+        rows: [&[f64]; R],
+        x: &[f64],
+        alpha: [f64; R],
+        y: &mut [f64],
+    ) -> [f64; R] {
+        let n = rows.first().map_or(0, |r| r.len());
+        assert!(rows.iter().all(|r| r.len() == n), "rows of unequal length");
+        assert!(!DOT || x.len() >= n, "x shorter than the rows");
+        assert!(!AXPY || y.len() >= n, "y shorter than the rows");
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA; the lengths were
+                // checked above.
+                return unsafe { rows_fma::<R, DOT, AXPY>(rows, x, alpha, y, n) };
             }
         }
-        r += d.len();
+        rows_portable::<R, DOT, AXPY>(rows, x, alpha, y, n)
+    }
+
+    /// Rows `0..count` of a block (`row(r)`, all of one length) through [`Kernels::rows`],
+    /// four, two or one at a time: `y_rows[r] += row(r) · x` (`DOT`) and
+    /// `y += Σ_r alpha[r] row(r)` (`AXPY`).
+    #[inline(always)]
+    pub fn row_block<'a, const DOT: bool, const AXPY: bool>(
+        self,
+        count: usize,
+        row: impl Fn(usize) -> &'a [f64],
+        x: &[f64],
+        alpha: &[f64],
+        y: &mut [f64],
+        y_rows: &mut [f64],
+    ) {
+        let a = |r: usize| if AXPY { alpha[r] } else { 0.0 };
+        let mut r = 0;
+        while r < count {
+            let left = count - r;
+            let d: &[f64] = if left >= 4 {
+                &self.rows::<4, DOT, AXPY>(
+                    std::array::from_fn(|q| row(r + q)),
+                    x,
+                    std::array::from_fn(|q| a(r + q)),
+                    y,
+                )
+            } else if left >= 2 {
+                &self.rows::<2, DOT, AXPY>(
+                    std::array::from_fn(|q| row(r + q)),
+                    x,
+                    std::array::from_fn(|q| a(r + q)),
+                    y,
+                )
+            } else {
+                &self.rows::<1, DOT, AXPY>([row(r)], x, [a(r)], y)
+            };
+            if DOT {
+                for (yr, v) in y_rows[r..].iter_mut().zip(d) {
+                    *yr += v;
+                }
+            }
+            r += d.len();
+        }
     }
 }
 
@@ -767,155 +1008,4 @@ unsafe fn rows_fma<const R: usize, const DOT: bool, const AXPY: bool>(
         }
     }
     out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn data(n: usize, seed: f64) -> Vec<f64> {
-        (0..n).map(|i| ((i as f64 + seed) * 0.731).sin()).collect()
-    }
-
-    /// The lane and complex kernels against plain sums, including lengths that leave tails:
-    /// agreement to 1e-13 (a few dozen roundings of values of order one).
-    #[test]
-    fn lane_and_complex_kernels_match_plain_sums() {
-        for n in [0usize, 1, 3, 4, 7, 10, 13] {
-            let lanes: Vec<[f64; 4]> = (0..n)
-                .map(|k| std::array::from_fn(|w| data(1, (4 * k + w) as f64)[0]))
-                .collect();
-            let x = data(n, 2.0);
-            let d = lanes_dot(&lanes, &x);
-            let f = [0.3, -1.1, 0.7, 2.0];
-            let mut y = data(n, 4.0);
-            let y0 = y.clone();
-            lanes_combine(&lanes, f, &mut y);
-            for w in 0..4 {
-                let want: f64 = (0..n).map(|k| lanes[k][w] * x[k]).sum();
-                assert!((d[w] - want).abs() < 1e-13, "lanes_dot n {n} lane {w}");
-            }
-            for k in 0..n {
-                let want = y0[k] + (0..4).map(|w| lanes[k][w] * f[w]).sum::<f64>();
-                assert!((y[k] - want).abs() < 1e-13, "lanes_combine n {n} mode {k}");
-                // The vector path sums in the documented order: the same bits as plain code.
-                let l = lanes[k];
-                let same = y0[k] + ((l[0] * f[0] + l[1] * f[1]) + (l[2] * f[2] + l[3] * f[3]));
-                assert_eq!(
-                    y[k].to_bits(),
-                    same.to_bits(),
-                    "lanes_combine n {n} mode {k}"
-                );
-            }
-        }
-        // DST passes: the dispatched kernels (AVX2 here) against the plain definition, with
-        // the same operations in the same order, so bit for bit; n = 8 has no full vector
-        // pass, 256 many plus a remainder.
-        for n in [8usize, 22, 256] {
-            let (a, b) = (data(n, 0.1), data(n, 0.7));
-            let sines: Vec<f64> = (0..=n / 2).map(|j| (j as f64 * 0.37).sin()).collect();
-            let mut buf = vec![[9.0, 9.0]; n];
-            dst_fold(&a, &b, &sines, &mut buf);
-            assert_eq!(buf[0], [0.0, 0.0]);
-            for j in 1..=n / 2 {
-                let s = sines[j];
-                let (pa, qa) = (s * (a[j] + a[n - j]), 0.5 * (a[j] - a[n - j]));
-                let (pb, qb) = (s * (b[j] + b[n - j]), 0.5 * (b[j] - b[n - j]));
-                assert_eq!(buf[j], [pa + qa, pb + qb], "fold n {n} j {j}");
-                assert_eq!(buf[n - j], [pa - qa, pb - qb], "fold n {n} j {}", n - j);
-            }
-            let back = [0.25, 4.0];
-            let mut out: [Vec<f64>; 4] = std::array::from_fn(|_| vec![0.0; n / 2]);
-            let [ra, rb, ea, eb] = &mut out;
-            dst_unfold(&buf, back, [ra, rb, ea, eb]);
-            for k in 1..n / 2 {
-                let (z, zc) = (buf[k], buf[n - k]);
-                assert_eq!(
-                    out[0][k],
-                    0.5 * (z[0] + zc[0]) * back[0],
-                    "unfold n {n} k {k}"
-                );
-                assert_eq!(out[1][k], 0.5 * (z[1] + zc[1]) * back[1]);
-                assert_eq!(out[2][k], 0.5 * (z[1] - zc[1]) * back[0]);
-                assert_eq!(out[3][k], 0.5 * (zc[0] - z[0]) * back[1]);
-            }
-        }
-        // Slab lanes: two blocks of 5 modes and 5 fasteners in four lanes.
-        let (m, p) = (5, 5);
-        let mk = |len: usize, seed: f64| -> Vec<[f64; 4]> {
-            (0..len)
-                .map(|e| std::array::from_fn(|l| data(1, seed + (4 * e + l) as f64)[0]))
-                .collect()
-        };
-        let (st, k, c) = (mk(p * m, 0.0), mk(m * m, 100.0), mk(m * m, 200.0));
-        // `s[k][i]` is the same matrix as `st[j][k]` read by rows.
-        let s: Vec<[f64; 4]> = (0..p * m).map(|e| st[(e % m) * p + e / m]).collect();
-        let (comb, u, v) = (mk(m, 300.0), mk(m, 400.0), mk(m, 500.0));
-        // The two phases apart (the rail's part of f comes in between), and the reaction with
-        // and without the damping block.
-        let f_rail = mk(p, 600.0);
-        let (mut f, mut out) = (vec![[9.0; 4]; p], vec![[0.0; 4]; m]);
-        slab_lanes::<true, false>(m, p, [&st, &[], &[], &[]], &comb, &[], &[], &mut f, &mut []);
-        for l in 0..4 {
-            for kk in 0..p {
-                let want = (0..m).map(|j| st[j * p + kk][l] * comb[j][l]).sum::<f64>();
-                assert!(
-                    (f[kk][l] - want).abs() < 1e-13,
-                    "slab_lanes f {kk} lane {l}"
-                );
-                f[kk][l] += f_rail[kk][l];
-            }
-        }
-        for damped in [true, false] {
-            let ct: &[[f64; 4]] = if damped { &c } else { &[] };
-            slab_lanes::<false, true>(m, p, [&[], &s, &k, ct], &[], &u, &v, &mut f, &mut out);
-            for l in 0..4 {
-                for i in 0..m {
-                    let want = (0..p).map(|kk| st[i * p + kk][l] * f[kk][l]).sum::<f64>()
-                        + (0..m)
-                            .map(|j| {
-                                k[j * m + i][l] * u[j][l]
-                                    + if damped {
-                                        c[j * m + i][l] * v[j][l]
-                                    } else {
-                                        0.0
-                                    }
-                            })
-                            .sum::<f64>();
-                    assert!(
-                        (out[i][l] - want).abs() < 1e-13,
-                        "slab_lanes out {i} lane {l} damped {damped}"
-                    );
-                }
-            }
-        }
-    }
-
-    /// Every length from 0 to 40 (covering the 8-wide body and every tail) against a plain
-    /// sum: agreement to 1e-14 (a few roundings of values of order one).
-    #[test]
-    fn row_kernels_match_plain_sums() {
-        for n in 0..40 {
-            let r: Vec<Vec<f64>> = (0..4).map(|s| data(n, s as f64)).collect();
-            let x = data(n, 9.0);
-            let alpha = [0.5, -1.5, 2.0, 0.25];
-            let mut y = data(n, 5.0);
-            let y0 = y.clone();
-            let d = rows::<4, true, true>([&r[0], &r[1], &r[2], &r[3]], &x, alpha, &mut y);
-            for k in 0..4 {
-                let want: f64 = r[k].iter().zip(&x).map(|(a, b)| a * b).sum();
-                assert!((d[k] - want).abs() < 1e-14, "n {n} row {k}");
-            }
-            for j in 0..n {
-                let want = y0[j] + (0..4).map(|k| alpha[k] * r[k][j]).sum::<f64>();
-                assert!((y[j] - want).abs() < 1e-14, "n {n} col {j}");
-            }
-            assert!((dot(&r[0], &x) - d[0]).abs() < 1e-14);
-            let mut z = y0.clone();
-            axpy(2.0, &r[1], &mut z);
-            for j in 0..n {
-                assert!((z[j] - (y0[j] + 2.0 * r[1][j])).abs() < 1e-14);
-            }
-        }
-    }
 }
