@@ -7,11 +7,10 @@ use std::f64::consts::PI;
 
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use slabtrack::dataset::features::{Extractor, Features};
+use slabtrack::dataset::features::{Extractor, Features, Taper};
 use slabtrack::dataset::signal::{
     gaussian, noise_seed, Chain, ChainDesign, ANTI_ALIAS_DB, BAND_PASS_DB,
 };
-use slabtrack::dataset::spec::Taper;
 
 fn sine(amp: f64, f_hz: f64, dt: f64, n: usize) -> Vec<f64> {
     (0..n)

@@ -20,11 +20,21 @@ use std::sync::Arc;
 
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
-
-use super::spec::Taper;
+use serde::{Deserialize, Serialize};
 
 /// A frequency band `[lo, hi)` in Hz; `hi = None` reaches the Nyquist frequency, included.
 pub type Band = (f64, Option<f64>);
+
+/// Taper applied before the FFT (`dataset.features.taper`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Taper {
+    /// Periodic Hann window `w_n = ½ (1 − cos(2π n / N))` (default).
+    #[default]
+    Hann,
+    /// No taper.
+    Rectangular,
+}
 
 /// Features of one window.
 #[derive(Debug, Clone, PartialEq)]

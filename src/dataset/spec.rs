@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use super::features::{band_name, Taper};
 use crate::error::{Error, Result};
 use crate::params::{Load, RunParams};
 use crate::study::{AxisKind, Plan, PlanOptions, Study};
@@ -235,17 +236,6 @@ impl BandPassSpec {
     pub fn transition(&self) -> f64 {
         self.transition_hz.unwrap_or(0.5 * self.low_hz)
     }
-}
-
-/// Taper applied before the FFT.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Taper {
-    /// Periodic Hann window `w_n = ½ (1 − cos(2π n / N))` (default).
-    #[default]
-    Hann,
-    /// No taper.
-    Rectangular,
 }
 
 /// `"dataset.features"`.
@@ -667,7 +657,7 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
                 format!("[{lo}, {hi:?}] needs 0 ≤ low < high (high null = to Nyquist)"),
             ));
         }
-        if !names.insert(super::features::band_name(lo, hi)) {
+        if !names.insert(band_name(lo, hi)) {
             return Err(refuse(file, path, "the band is listed twice"));
         }
     }
