@@ -343,3 +343,155 @@ pub fn read_parquet_with_schema(path: &Path) -> Result<(SchemaRef, Vec<RecordBat
         .map_err(|e| store_err(path, e))?;
     Ok((schema, batches))
 }
+
+/// The values of one points-file column in the widest type of their kind, read exactly: every
+/// signed or unsigned integer width as `i128`, every float width as `f64` (widening a float is
+/// exact), every string layout (`Utf8`, `LargeUtf8`, `Utf8View`, dictionary-encoded) as
+/// `String`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PointValues {
+    /// Integers of any width.
+    Ints(Vec<i128>),
+    /// Floats of any width.
+    Floats(Vec<f64>),
+    /// Strings of any layout.
+    Strs(Vec<String>),
+}
+
+/// Why a points-file column cannot be taken as values: a value at a row (0-based, counted from
+/// the file's first row), or the column's type.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ColumnFault {
+    /// The value at this row, and why.
+    Row(usize, String),
+    /// The column's type, and why (`"is Boolean, …"`).
+    Type(String),
+}
+
+/// One column of a points file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointsColumn {
+    /// Column name.
+    pub name: String,
+    /// The Arrow type as written (for messages).
+    pub data_type: String,
+    /// Every row's value, or why they cannot be read as numbers or strings.
+    pub values: std::result::Result<PointValues, ColumnFault>,
+}
+
+/// A points file (Parquet, as `sample`, pandas, polars, DuckDB or pyarrow write it) read into
+/// plain values: what the planner takes ([`crate::study::Plan::with_points_file`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointsTable {
+    /// Number of rows.
+    pub rows: usize,
+    /// Every column, in file order.
+    pub columns: Vec<PointsColumn>,
+    /// The schema's key-value metadata.
+    pub metadata: std::collections::HashMap<String, String>,
+}
+
+impl PointsTable {
+    /// The column of this name (the first, if several share it).
+    pub fn column(&self, name: &str) -> Option<&PointsColumn> {
+        self.columns.iter().find(|c| c.name == name)
+    }
+}
+
+/// Reads a points file (any compression the engine is built with: uncompressed, snappy, gzip,
+/// lz4, zstd): every column's values, decoded by [`decode_points_column`].
+pub fn read_points_table(path: &Path) -> Result<PointsTable> {
+    let (schema, batches) = read_parquet_with_schema(path)?;
+    let columns = schema
+        .fields()
+        .iter()
+        .map(|field| {
+            let parts: Vec<&dyn arrow::array::Array> = batches
+                .iter()
+                .filter_map(|b| b.column_by_name(field.name()))
+                .map(|c| c.as_ref())
+                .collect();
+            let whole = if parts.is_empty() {
+                arrow::array::new_empty_array(field.data_type())
+            } else {
+                arrow::compute::concat(&parts).map_err(|e| store_err(path, e))?
+            };
+            Ok(PointsColumn {
+                name: field.name().clone(),
+                data_type: field.data_type().to_string(),
+                values: decode_points_column(&whole),
+            })
+        })
+        .collect::<Result<_>>()?;
+    Ok(PointsTable {
+        rows: batches.iter().map(RecordBatch::num_rows).sum(),
+        columns,
+        metadata: schema.metadata().clone().into(),
+    })
+}
+
+/// A column's values as [`PointValues`]; refuses nulls and types that are neither numbers nor
+/// strings.
+fn decode_points_column(col: &ArrayRef) -> std::result::Result<PointValues, ColumnFault> {
+    use arrow::array::{Array, AsArray};
+    use arrow::datatypes::{ArrowPrimitiveType, Float64Type, Int64Type, UInt64Type};
+
+    /// The values of an integer array as `i128` (exact for every integer width).
+    fn widen<T: ArrowPrimitiveType>(a: &ArrayRef) -> Vec<i128>
+    where
+        T::Native: Into<i128>,
+    {
+        a.as_primitive::<T>()
+            .values()
+            .iter()
+            .map(|&n| n.into())
+            .collect()
+    }
+    /// Whether a column type holds strings: any string layout, or a dictionary of strings.
+    fn is_string(t: &DataType) -> bool {
+        match t {
+            DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => true,
+            DataType::Dictionary(_, v) => is_string(v),
+            _ => false,
+        }
+    }
+
+    if let Some(i) = (0..col.len()).find(|&i| col.is_null(i)) {
+        return Err(ColumnFault::Row(
+            i,
+            "null value; every point needs a value".into(),
+        ));
+    }
+    let dt = col.data_type();
+    let cast = |to: &DataType| {
+        arrow::compute::cast(col.as_ref(), to)
+            .map_err(|e| ColumnFault::Type(format!("is {dt}: {e}")))
+    };
+    Ok(match dt {
+        t if t.is_signed_integer() => {
+            PointValues::Ints(widen::<Int64Type>(&cast(&DataType::Int64)?))
+        }
+        t if t.is_unsigned_integer() => {
+            PointValues::Ints(widen::<UInt64Type>(&cast(&DataType::UInt64)?))
+        }
+        t if t.is_floating() => PointValues::Floats(
+            cast(&DataType::Float64)?
+                .as_primitive::<Float64Type>()
+                .values()
+                .to_vec(),
+        ),
+        // Nulls were refused above.
+        t if is_string(t) => PointValues::Strs(
+            cast(&DataType::Utf8)?
+                .as_string::<i32>()
+                .iter()
+                .map(|s| s.unwrap_or_default().to_string())
+                .collect(),
+        ),
+        _ => {
+            return Err(ColumnFault::Type(format!(
+                "is {dt}, neither a number nor a string column"
+            )))
+        }
+    })
+}

@@ -21,8 +21,8 @@ use super::labels::Labels;
 use super::sensors::{Extracted, Instance};
 use super::spec::DatasetPlan;
 use crate::error::{Error, Result};
-use crate::study::plan::AxisValue;
 use crate::study::table::{plan_metadata, point_columns};
+use crate::study::AxisValue;
 use crate::study::PlannedRun;
 
 /// The two tables.

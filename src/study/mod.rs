@@ -9,6 +9,7 @@
 //! run at dotted field paths and hands every point to [`crate::RunParams`] to deserialise and
 //! validate.
 
+pub mod axis;
 pub mod execute;
 pub mod plan;
 pub mod results;
@@ -19,9 +20,10 @@ pub mod spec;
 pub mod status;
 pub mod table;
 
+pub use axis::{Axis, AxisKind, AxisValue};
 pub use execute::{execute, progress_bar, RunOptions, Summary};
-pub use plan::{Axis, AxisKind, AxisValue, Plan, PlanOptions, PlannedRun, DEFAULT_MAX_RUNS};
-pub use sampled::write_points;
+pub use plan::{Plan, PlanOptions, PlannedRun, DEFAULT_MAX_RUNS};
 pub use shard::{Shard, Split};
 pub use spec::Study;
 pub use status::{merge, status, CampaignStatus, Merged, ShardStatus};
+pub use table::write_points;

@@ -7,17 +7,22 @@
 //! the engine accepts; each refusal names the study file, the axis and the value.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::fmt;
+use std::fmt::Write as _;
 use std::path::Path;
 
 use serde_json::Value;
 use sha2::{Digest, Sha256};
 
+use super::axis::{
+    kind_name, lookup, set_at, unit_of_path, Axis, AxisKind, AxisValue, Points, Refuse,
+};
+use super::sampled;
 use super::spec::{AxisSpec, DerivedSpec, RangeSpec, Study};
 use crate::budget::{Budget, Bytes, Estimate, Shown};
 use crate::error::{Error, Result};
 use crate::params::RunParams;
-use crate::sampling::{DesignInfo, DesignLabel};
+use crate::sampling::{DesignInfo, DesignLabel, Distribution, Method};
+use crate::store;
 use crate::ENGINE_VERSION;
 
 /// Cap on the number of runs of a study that does not state `max_runs`.
@@ -46,65 +51,6 @@ pub struct Resources {
 pub struct PlanOptions {
     /// Accept plans above the study's cap (`max_runs`, default [`DEFAULT_MAX_RUNS`]).
     pub allow_large: bool,
-}
-
-/// Column type of an axis.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AxisKind {
-    /// Real numbers (Float64).
-    Float,
-    /// Whole numbers ≥ 0, for integer fields such as seeds and counts (UInt64).
-    UInt,
-    /// Strings, for enum fields such as `track.mortar.model` (Utf8).
-    Str,
-}
-
-/// One value of an axis.
-#[derive(Debug, Clone, PartialEq)]
-pub enum AxisValue {
-    /// A real number.
-    Float(f64),
-    /// A whole number.
-    UInt(u64),
-    /// A string.
-    Str(String),
-}
-
-impl AxisValue {
-    /// The value as JSON, as set into the run parameters.
-    pub fn to_json(&self) -> Value {
-        match self {
-            AxisValue::Float(x) => Value::from(*x),
-            AxisValue::UInt(n) => Value::from(*n),
-            AxisValue::Str(s) => Value::from(s.as_str()),
-        }
-    }
-}
-
-impl fmt::Display for AxisValue {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            AxisValue::Float(x) if *x != 0.0 && !(1e-3..1e6).contains(&x.abs()) => {
-                write!(f, "{x:e}")
-            }
-            AxisValue::Float(x) => write!(f, "{x}"),
-            AxisValue::UInt(n) => write!(f, "{n}"),
-            AxisValue::Str(s) => write!(f, "{s:?}"),
-        }
-    }
-}
-
-/// An expanded axis.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Axis {
-    /// Dotted field path (also the column name in the output).
-    pub path: String,
-    /// Column type.
-    pub kind: AxisKind,
-    /// Values in order.
-    pub values: Vec<AxisValue>,
-    /// Unit, from the field name's suffix (`_kmh` → km/h, `_m` → m, …), if known.
-    pub unit: Option<&'static str>,
 }
 
 /// One point of the plan.
@@ -149,16 +95,6 @@ pub struct Plan {
     pub points_file: Option<String>,
 }
 
-/// The points of a sampled study or points file, before resolution: the axes (one per
-/// parameter, every value in run order) and, optionally, the design.
-#[derive(Debug, Clone)]
-pub(super) struct Points {
-    pub axes: Vec<Axis>,
-    pub labels: Vec<DesignLabel>,
-    pub design: Option<DesignInfo>,
-    pub points_file: Option<String>,
-}
-
 /// The engine's `major.minor` version (part of every run id).
 pub fn engine_major_minor() -> String {
     ENGINE_VERSION
@@ -182,144 +118,10 @@ pub fn run_id(params_json: &str) -> String {
         .collect()
 }
 
-/// Unit of a parameter from its field name's suffix, if it has one.
-pub fn unit_of_path(path: &str) -> Option<&'static str> {
-    const SUFFIXES: [(&str, &str); 19] = [
-        ("_n_s_per_m2", "N s/m^2"),
-        ("_n_per_m2", "N/m^2"),
-        ("_n_s_per_m", "N s/m"),
-        ("_n_per_m", "N/m"),
-        ("_per_m_kg", "kg/m"),
-        ("_kg_m2", "kg m^2"),
-        ("_n_m2", "N m^2"),
-        ("_m_s2", "m/s^2"),
-        ("_kmh", "km/h"),
-        ("_hz", "Hz"),
-        ("_pa", "Pa"),
-        ("_m4", "m^4"),
-        ("_m2", "m^2"),
-        ("_mm", "mm"),
-        ("_kg", "kg"),
-        ("_factor", "1"),
-        ("_n", "N"),
-        ("_s", "s"),
-        ("_m", "m"),
-    ];
-    let last = path.rsplit('.').next().unwrap_or(path);
-    SUFFIXES
-        .iter()
-        .find(|(suffix, _)| last.ends_with(suffix))
-        .map(|&(_, unit)| unit)
-}
-
 /// Rounds to 12 significant digits, so that counted range values are the decimals the user
 /// means (0.65 × 3 → 1.95, not 1.9500000000000002) and equal points of two studies share ids.
 pub(super) fn tidy(x: f64) -> f64 {
     format!("{x:.11e}").parse().unwrap_or(x)
-}
-
-pub(super) fn kind_name(v: &Value) -> &'static str {
-    match v {
-        Value::Null => "null",
-        Value::Bool(_) => "a boolean",
-        Value::Number(_) => "a number",
-        Value::String(_) => "a string",
-        Value::Array(_) => "an array",
-        Value::Object(_) => "an object",
-    }
-}
-
-/// The value at a dotted path, or a description of why the path does not exist.
-pub fn lookup<'a>(root: &'a Value, path: &str) -> std::result::Result<&'a Value, String> {
-    let mut here = root;
-    let mut walked = String::new();
-    for seg in path.split('.') {
-        let at = if walked.is_empty() {
-            "the run parameters".to_string()
-        } else {
-            format!("`{walked}`")
-        };
-        if seg.is_empty() {
-            return Err(
-                "the path has an empty segment (two dots, or a leading/trailing dot)".into(),
-            );
-        }
-        here = match here {
-            Value::Object(map) => map.get(seg).ok_or_else(|| {
-                let fields: Vec<&str> = map.keys().map(String::as_str).collect();
-                format!("{at} has no field `{seg}` (fields: {})", fields.join(", "))
-            })?,
-            Value::Array(items) => {
-                let i: usize = seg.parse().map_err(|_| {
-                    format!("{at} is an array; the next segment must be an index, not `{seg}`")
-                })?;
-                items.get(i).ok_or_else(|| {
-                    if items.is_empty() {
-                        format!("{at} is empty in the base run; add an element to `base.{walked}` first")
-                    } else {
-                        format!(
-                            "{at} has {} element(s) in the base run, so index {i} does not exist; \
-                             add it to `base.{walked}` first",
-                            items.len()
-                        )
-                    }
-                })?
-            }
-            other => {
-                return Err(format!(
-                    "{at} is {}, it has no field `{seg}`",
-                    kind_name(other)
-                ))
-            }
-        };
-        if !walked.is_empty() {
-            walked.push('.');
-        }
-        walked.push_str(seg);
-    }
-    Ok(here)
-}
-
-/// Sets the value at a dotted path that [`lookup`] found.
-pub(super) fn set_at(root: &mut Value, path: &str, new: Value) {
-    let mut here = root;
-    for seg in path.split('.') {
-        here = match here {
-            Value::Object(map) => map.get_mut(seg).expect("path checked by lookup"),
-            Value::Array(items) => {
-                let i: usize = seg.parse().expect("path checked by lookup");
-                &mut items[i]
-            }
-            _ => unreachable!("path checked by lookup"),
-        };
-    }
-    *here = new;
-}
-
-/// Builds refusals that name the study file.
-pub(super) struct Refuse<'a> {
-    pub file: &'a str,
-}
-
-impl Refuse<'_> {
-    pub(super) fn at(&self, what: impl Into<String>, reason: impl Into<String>) -> Error {
-        Error::Parse {
-            file: self.file.to_string(),
-            path: what.into(),
-            reason: reason.into(),
-        }
-    }
-    pub(super) fn axis(&self, path: &str, reason: impl Into<String>) -> Error {
-        self.at(format!("axis '{path}'"), reason)
-    }
-    pub(super) fn value(
-        &self,
-        path: &str,
-        value: impl fmt::Display,
-        reason: impl Into<String>,
-    ) -> Error {
-        self.at(format!("axis '{path}' value {value}"), reason)
-    }
 }
 
 /// Number of values of a range, checked (exact step count, non-empty, positive step).
@@ -635,13 +437,17 @@ impl Plan {
                 "must be a run-file object (optional \"preset\" plus overrides)",
             ));
         }
-        let base = RunParams::from_overrides(study.base.clone(), file).map_err(|e| match e {
-            Error::Parse { path, reason, .. } => r.at(format!("base.{path}"), reason),
-            other => other,
-        })?;
-        let base_json = base.to_json();
+        let base_json = base_json(&r, &study)?;
         if study.sampling.is_some() || !study.parameters.is_empty() {
-            let points = super::sampled::design_points(&r, &study, &base_json)?;
+            let design = sampled::design_info(&r, &study, &base_json)?;
+            let runs = design.runs();
+            if runs > HARD_MAX_RUNS {
+                return Err(r.at(
+                    "sampling",
+                    format!("the design has {runs} runs; the engine plans at most {HARD_MAX_RUNS}"),
+                ));
+            }
+            let points = sampled::design_points(design);
             return Plan::from_points(study, file, base_json, points, opts);
         }
 
@@ -660,7 +466,7 @@ impl Plan {
             .map(|spec| expand_axis(&r, spec, &base_json))
             .collect::<Result<_>>()?;
         let groups = groups(&r, &study, &axes)?;
-        let derived = super::sampled::check_derived(&r, &study, &base_json, &axes)?;
+        let derived = sampled::check_derived(&r, &study, &base_json, &axes)?;
 
         let cap = study.max_runs.unwrap_or(DEFAULT_MAX_RUNS);
         let sizes: Vec<u64> = groups
@@ -739,7 +545,8 @@ impl Plan {
 
     /// Plans the study's base run at the points of a points file (`run --points`, as written
     /// by `sample`): the file's points replace the study's axes or sampling; its `derived`
-    /// fields still apply.
+    /// fields still apply. The file is read by [`store::read_points_table`]; the planner takes
+    /// its values.
     pub fn with_points_file(
         study: Study,
         file: &str,
@@ -747,12 +554,9 @@ impl Plan {
         opts: PlanOptions,
     ) -> Result<Plan> {
         let r = Refuse { file };
-        let base = RunParams::from_overrides(study.base.clone(), file).map_err(|e| match e {
-            Error::Parse { path, reason, .. } => r.at(format!("base.{path}"), reason),
-            other => other,
-        })?;
-        let base_json = base.to_json();
-        let pts = super::sampled::read_points(points, &base_json)?;
+        let base_json = base_json(&r, &study)?;
+        let table = store::read_points_table(points)?;
+        let pts = sampled::table_points(&points.display().to_string(), &table, &base_json)?;
         Plan::from_points(study, file, base_json, pts, opts)
     }
 
@@ -772,7 +576,7 @@ impl Plan {
             design,
             points_file,
         } = points;
-        let derived = super::sampled::check_derived(&r, &study, &base_json, &axes)?;
+        let derived = sampled::check_derived(&r, &study, &base_json, &axes)?;
         let total = axes.first().map_or(0, |a| a.values.len()) as u64;
         let cap = study.max_runs.unwrap_or(DEFAULT_MAX_RUNS);
         if total > cap.min(HARD_MAX_RUNS) && (!opts.allow_large || total > HARD_MAX_RUNS) {
@@ -900,7 +704,7 @@ impl Plan {
             Bytes(res.histories_bytes)
         );
         if self.points_file.is_some() || self.design.is_some() {
-            out += &super::sampled::describe_design(self);
+            out += &describe_design(self);
         }
         for (d, of) in &self.derived {
             out += &format!(
@@ -965,6 +769,83 @@ impl Plan {
         }
         out
     }
+}
+
+/// The resolved parameters of the study's base run as JSON; a refusal names the field under
+/// `base`.
+fn base_json(r: &Refuse, study: &Study) -> Result<Value> {
+    let base = RunParams::from_overrides(study.base.clone(), r.file).map_err(|e| match e {
+        Error::Parse { path, reason, .. } => r.at(format!("base.{path}"), reason),
+        other => other,
+    })?;
+    Ok(base.to_json())
+}
+
+/// Plan lines describing the design (or points file) of a sampled plan.
+fn describe_design(plan: &Plan) -> String {
+    let mut out = String::new();
+    if let Some(p) = &plan.points_file {
+        let _ = writeln!(out, "  points from {p}");
+    }
+    if let Some(d) = &plan.design {
+        let what = match d.method {
+            Method::Saltelli => format!(
+                "N = {} base samples ({} A/B, seed {}), {} parameters: N (d + 2) = {} runs",
+                d.samples,
+                serde_json::to_value(d.base).unwrap_or_default(),
+                d.seed,
+                d.parameters.len(),
+                d.runs()
+            ),
+            Method::Morris => format!(
+                "r = {} trajectories, {} levels (Δ = {:.4}), seed {}, {} parameters: r (d + 1) = {} runs",
+                d.samples,
+                d.levels.unwrap_or(4),
+                crate::sampling::morris_delta(d.levels.unwrap_or(4) as usize),
+                d.seed,
+                d.parameters.len(),
+                d.runs()
+            ),
+            Method::Latin | Method::Sobol => format!("{} points, seed {}", d.samples, d.seed),
+        };
+        let _ = writeln!(out, "  design {}: {what}", d.method.as_str());
+    }
+    let dists: BTreeMap<&str, &Distribution> = plan
+        .design
+        .iter()
+        .flat_map(|d| {
+            d.parameters
+                .iter()
+                .map(|p| (p.path.as_str(), &p.distribution))
+        })
+        .collect();
+    for a in &plan.axes {
+        let dist = match dists.get(a.path.as_str()) {
+            Some(Distribution::Uniform { low, high }) => format!("uniform [{low}, {high}]"),
+            Some(Distribution::LogUniform { low, high }) => format!("log_uniform [{low}, {high}]"),
+            Some(Distribution::Normal { mean, std, clip }) => format!(
+                "normal mean {mean} std {std}{}",
+                clip.map_or(String::new(), |[lo, hi]| format!(
+                    " clipped to [{lo}, {hi}]"
+                ))
+            ),
+            None => "from the points file".to_string(),
+        };
+        let _ = writeln!(
+            out,
+            "  parameter {:<32} {dist} [{}]",
+            a.path,
+            a.unit.unwrap_or("-")
+        );
+    }
+    if plan.repeated_points() > 0 {
+        let _ = writeln!(
+            out,
+            "  {} point(s) repeat an earlier point (same run id): each is run once",
+            plan.repeated_points()
+        );
+    }
+    out
 }
 
 /// `a = 1, b = 2` for the values of one point.

@@ -1,31 +1,22 @@
 //! Sampled studies and points files: `"sampling"` + `"parameters"` turned into explicit points
-//! ([`design_points`]), points read from a Parquet file ([`read_points`]) and written by
-//! `sample` ([`write_points`]), and `"derived"` fields ([`check_derived`]).
+//! ([`design_info`], [`design_points`]), the values of a points file (read by
+//! [`crate::store::read_points_table`]) taken as points ([`table_points`]), and `"derived"`
+//! fields ([`check_derived`]).
 //!
 //! A sampled study has no grid: its parameters are drawn jointly by the design, so mixing
 //! `axes` (or `zip`) with `sampling` is refused. Each point is then resolved and validated like
 //! a grid point, and run ids are computed the same way.
 
-use std::collections::{BTreeMap, BTreeSet};
-use std::fmt::Write as _;
-use std::path::Path;
-use std::sync::Arc;
+use std::collections::BTreeSet;
 
-use arrow::array::{Array, ArrayRef, AsArray, RecordBatch, StringArray};
-use arrow::datatypes::{
-    ArrowPrimitiveType, DataType, Field, Float64Type, Int64Type, Schema, UInt64Type,
-};
 use serde_json::Value;
 
-use super::plan::{
-    kind_name, lookup, unit_of_path, Axis, AxisKind, AxisValue, Plan, Points, Refuse,
-};
+use super::axis::{kind_name, lookup, unit_of_path, Axis, AxisKind, AxisValue, Points, Refuse};
 use super::spec::{DerivedSpec, DistributionName, ParameterSpec, Study};
-use super::table::{plan_metadata, point_columns};
 use crate::error::{Error, Result};
 use crate::sampling::{sobol, DesignInfo, DesignLabel, Distribution, Method, Parameter};
 use crate::sensitivity::file::DESIGN_KEY;
-use crate::store;
+use crate::store::{ColumnFault, PointValues, PointsColumn, PointsTable};
 
 /// Columns of a points file that are not parameters.
 const DESIGN_COLUMNS: [&str; 3] = ["design_block", "design_index", "design_step"];
@@ -99,7 +90,7 @@ fn real_field(r: &Refuse, what: String, base: &Value, path: &str) -> Result<()> 
 }
 
 /// The design of a sampled study, checked.
-fn design_info(r: &Refuse, study: &Study, base: &Value) -> Result<DesignInfo> {
+pub(super) fn design_info(r: &Refuse, study: &Study, base: &Value) -> Result<DesignInfo> {
     let Some(s) = &study.sampling else {
         return Err(r.at(
             "parameters",
@@ -258,18 +249,7 @@ fn design_info(r: &Refuse, study: &Study, base: &Value) -> Result<DesignInfo> {
 
 /// The points of a sampled study: the design generated in the unit hypercube and mapped
 /// through each parameter's distribution.
-pub(super) fn design_points(r: &Refuse, study: &Study, base: &Value) -> Result<Points> {
-    let design = design_info(r, study, base)?;
-    let runs = design.runs();
-    if runs > super::plan::HARD_MAX_RUNS {
-        return Err(r.at(
-            "sampling",
-            format!(
-                "the design has {runs} runs; the engine plans at most {}",
-                super::plan::HARD_MAX_RUNS
-            ),
-        ));
-    }
+pub(super) fn design_points(design: DesignInfo) -> Points {
     let sample = design.generate();
     let axes = design
         .parameters
@@ -286,12 +266,12 @@ pub(super) fn design_points(r: &Refuse, study: &Study, base: &Value) -> Result<P
             unit: unit_of_path(&p.path),
         })
         .collect();
-    Ok(Points {
+    Points {
         axes,
         labels: sample.labels,
         design: Some(design),
         points_file: None,
-    })
+    }
 }
 
 /// The study's derived fields, checked against the axes: each sets a real-valued field that is
@@ -343,191 +323,27 @@ pub(super) fn check_derived(
         .collect()
 }
 
-/// Plan lines describing the design (or points file) of a sampled plan.
-pub(super) fn describe_design(plan: &Plan) -> String {
-    let mut out = String::new();
-    if let Some(p) = &plan.points_file {
-        let _ = writeln!(out, "  points from {p}");
+/// The refusal naming the file, the column `what`, the row (counted from the file's first row)
+/// and what to change.
+fn refuse(fault: ColumnFault, r: &Refuse, what: &str) -> Error {
+    match fault {
+        ColumnFault::Row(i, why) => r.at(format!("{what} row {i}"), why),
+        ColumnFault::Type(why) => r.at(what, why),
     }
-    if let Some(d) = &plan.design {
-        let what = match d.method {
-            Method::Saltelli => format!(
-                "N = {} base samples ({} A/B, seed {}), {} parameters: N (d + 2) = {} runs",
-                d.samples,
-                serde_json::to_value(d.base).unwrap_or_default(),
-                d.seed,
-                d.parameters.len(),
-                d.runs()
-            ),
-            Method::Morris => format!(
-                "r = {} trajectories, {} levels (Δ = {:.4}), seed {}, {} parameters: r (d + 1) = {} runs",
-                d.samples,
-                d.levels.unwrap_or(4),
-                crate::sampling::morris_delta(d.levels.unwrap_or(4) as usize),
-                d.seed,
-                d.parameters.len(),
-                d.runs()
-            ),
-            Method::Latin | Method::Sobol => format!("{} points, seed {}", d.samples, d.seed),
-        };
-        let _ = writeln!(out, "  design {}: {what}", d.method.as_str());
-    }
-    let dists: BTreeMap<&str, &Distribution> = plan
-        .design
-        .iter()
-        .flat_map(|d| {
-            d.parameters
-                .iter()
-                .map(|p| (p.path.as_str(), &p.distribution))
-        })
-        .collect();
-    for a in &plan.axes {
-        let dist = match dists.get(a.path.as_str()) {
-            Some(Distribution::Uniform { low, high }) => format!("uniform [{low}, {high}]"),
-            Some(Distribution::LogUniform { low, high }) => format!("log_uniform [{low}, {high}]"),
-            Some(Distribution::Normal { mean, std, clip }) => format!(
-                "normal mean {mean} std {std}{}",
-                clip.map_or(String::new(), |[lo, hi]| format!(
-                    " clipped to [{lo}, {hi}]"
-                ))
-            ),
-            None => "from the points file".to_string(),
-        };
-        let _ = writeln!(
-            out,
-            "  parameter {:<32} {dist} [{}]",
-            a.path,
-            a.unit.unwrap_or("-")
-        );
-    }
-    if plan.repeated_points() > 0 {
-        let _ = writeln!(
-            out,
-            "  {} point(s) repeat an earlier point (same run id): each is run once",
-            plan.repeated_points()
-        );
-    }
-    out
-}
-
-/// Writes the points of a sampled plan for external evaluation: one column per parameter,
-/// the `design_*` columns, and `run_id`; the design in the schema metadata (`design`).
-pub fn write_points(plan: &Plan, path: &Path) -> Result<()> {
-    let indices: Vec<u64> = plan.runs.iter().map(|r| r.index).collect();
-    let (mut fields, mut columns) = point_columns(plan, &indices);
-    fields.push(Field::new("run_id", DataType::Utf8, false));
-    columns.push(Arc::new(StringArray::from_iter_values(
-        plan.runs.iter().map(|r| r.run_id.as_str()),
-    )));
-    let schema = Arc::new(Schema::new(fields).with_metadata(plan_metadata(plan)));
-    let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| Error::Store {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    store::write_parquet_atomic(path, schema, &[batch])
-}
-
-/// Why a points-file column cannot be taken as its field's values: a value at a row (0-based
-/// within the batch), or the column's type.
-#[derive(Debug)]
-enum Unfit {
-    Row(usize, String),
-    Type(String),
-}
-
-impl Unfit {
-    /// The refusal naming the file, the column `what`, the row (counted from the file's first
-    /// row: the batch starts at `row0`) and what to change.
-    fn refuse(self, r: &Refuse, what: &str, row0: usize) -> Error {
-        match self {
-            Unfit::Row(i, why) => r.at(format!("{what} row {}", row0 + i), why),
-            Unfit::Type(why) => r.at(what, why),
-        }
-    }
-}
-
-/// A column's values in the widest type of their kind, read exactly: every signed or unsigned
-/// integer width as `i128`, every float width as `f64` (widening a float is exact), every
-/// string layout (`Utf8`, `LargeUtf8`, `Utf8View`, dictionary-encoded) as `String`.
-enum Values {
-    Ints(Vec<i128>),
-    Floats(Vec<f64>),
-    Strs(Vec<String>),
-}
-
-/// Reads a column as [`Values`]; refuses nulls and types that are neither numbers nor strings.
-fn decode(col: &ArrayRef) -> std::result::Result<Values, Unfit> {
-    if let Some(i) = (0..col.len()).find(|&i| col.is_null(i)) {
-        return Err(Unfit::Row(
-            i,
-            "null value; every point needs a value".into(),
-        ));
-    }
-    let dt = col.data_type();
-    let cast = |to: &DataType| {
-        arrow::compute::cast(col.as_ref(), to).map_err(|e| Unfit::Type(format!("is {dt}: {e}")))
-    };
-    Ok(match dt {
-        t if t.is_signed_integer() => Values::Ints(widen::<Int64Type>(&cast(&DataType::Int64)?)),
-        t if t.is_unsigned_integer() => {
-            Values::Ints(widen::<UInt64Type>(&cast(&DataType::UInt64)?))
-        }
-        t if t.is_floating() => Values::Floats(
-            cast(&DataType::Float64)?
-                .as_primitive::<Float64Type>()
-                .values()
-                .to_vec(),
-        ),
-        t if is_string(t) => Values::Strs(strs(&cast(&DataType::Utf8)?)),
-        _ => {
-            return Err(Unfit::Type(format!(
-                "is {dt}, neither a number nor a string column"
-            )))
-        }
-    })
-}
-
-/// Whether a column type holds strings: any string layout, or a dictionary of strings.
-fn is_string(t: &DataType) -> bool {
-    match t {
-        DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => true,
-        DataType::Dictionary(_, v) => is_string(v),
-        _ => false,
-    }
-}
-
-/// The values of an integer array as `i128` (exact for every integer width).
-fn widen<T: ArrowPrimitiveType>(a: &ArrayRef) -> Vec<i128>
-where
-    T::Native: Into<i128>,
-{
-    a.as_primitive::<T>()
-        .values()
-        .iter()
-        .map(|&n| n.into())
-        .collect()
-}
-
-/// The values of a Utf8 array (nulls were refused by [`decode`]).
-fn strs(a: &ArrayRef) -> Vec<String> {
-    a.as_string::<i32>()
-        .iter()
-        .map(|s| s.unwrap_or_default().to_string())
-        .collect()
 }
 
 /// A column for a real-valued field: any float width, or integers that have an exact `f64`
 /// (|n| ≤ 2^53, or larger ones that happen to be representable).
-fn floats(col: &ArrayRef) -> std::result::Result<Vec<f64>, Unfit> {
-    let xs = match decode(col)? {
-        Values::Floats(xs) => xs,
-        Values::Ints(ns) => ns
+fn floats(col: &PointsColumn) -> std::result::Result<Vec<f64>, ColumnFault> {
+    let xs = match col.values.clone()? {
+        PointValues::Floats(xs) => xs,
+        PointValues::Ints(ns) => ns
             .into_iter()
             .enumerate()
             .map(|(i, n)| {
                 let x = n as f64;
                 (x as i128 == n).then_some(x).ok_or_else(|| {
-                    Unfit::Row(
+                    ColumnFault::Row(
                         i,
                         format!(
                             "{n} has no exact float64 (beyond 2^53); write the column as floats"
@@ -536,15 +352,15 @@ fn floats(col: &ArrayRef) -> std::result::Result<Vec<f64>, Unfit> {
                 })
             })
             .collect::<std::result::Result<_, _>>()?,
-        Values::Strs(_) => {
-            return Err(Unfit::Type(format!(
+        PointValues::Strs(_) => {
+            return Err(ColumnFault::Type(format!(
             "is {}, a string column; the field takes a number (write any integer or float column)",
-            col.data_type()
+            col.data_type
         )))
         }
     };
     match xs.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(Unfit::Row(
+        Some(i) => Err(ColumnFault::Row(
             i,
             format!(
                 "{}: not a finite number; every point needs a finite value",
@@ -561,56 +377,54 @@ const TWO_POW_64: f64 = 18_446_744_073_709_551_616.0;
 /// A column for a whole-number field: any integer width with values from 0 to 2^64 − 1, or
 /// floats that are all whole numbers in that range (as pandas writes an integer column that
 /// once held a missing value).
-fn whole_numbers(col: &ArrayRef) -> std::result::Result<Vec<u64>, Unfit> {
-    match decode(col)? {
-        Values::Ints(ns) => ns
+fn whole_numbers(col: &PointsColumn) -> std::result::Result<Vec<u64>, ColumnFault> {
+    match col.values.clone()? {
+        PointValues::Ints(ns) => ns
             .into_iter()
             .enumerate()
             .map(|(i, n)| {
                 u64::try_from(n).map_err(|_| {
-                    Unfit::Row(i, format!("{n}: the field takes whole numbers from 0 to 2^64 - 1"))
+                    ColumnFault::Row(i, format!("{n}: the field takes whole numbers from 0 to 2^64 - 1"))
                 })
             })
             .collect(),
-        Values::Floats(xs) => xs
+        PointValues::Floats(xs) => xs
             .into_iter()
             .enumerate()
             .map(|(i, x)| {
                 let n = x as u64;
                 ((0.0..TWO_POW_64).contains(&x) && n as f64 == x).then_some(n).ok_or_else(|| {
-                    Unfit::Row(i, format!("{x} is not a whole number from 0 to 2^64 - 1; the field takes whole numbers (round the column or write it as integers)"))
+                    ColumnFault::Row(i, format!("{x} is not a whole number from 0 to 2^64 - 1; the field takes whole numbers (round the column or write it as integers)"))
                 })
             })
             .collect(),
-        Values::Strs(_) => Err(Unfit::Type(format!("is {}, a string column; the field takes a whole number (write an integer column)", col.data_type()))),
+        PointValues::Strs(_) => Err(ColumnFault::Type(format!("is {}, a string column; the field takes a whole number (write an integer column)", col.data_type))),
     }
 }
 
 /// A column for a name-valued field: any string layout.
-fn strings(col: &ArrayRef) -> std::result::Result<Vec<String>, Unfit> {
-    match decode(col)? {
-        Values::Strs(ss) => Ok(ss),
-        _ => Err(Unfit::Type(format!(
+fn strings(col: &PointsColumn) -> std::result::Result<Vec<String>, ColumnFault> {
+    match col.values.clone()? {
+        PointValues::Strs(ss) => Ok(ss),
+        _ => Err(ColumnFault::Type(format!(
             "is {}, a number column; the field takes a name (write a string column)",
-            col.data_type()
+            col.data_type
         ))),
     }
 }
 
-/// Reads a points file as pandas, polars, DuckDB or pyarrow write it (any compression the
-/// engine is built with: uncompressed, snappy, gzip, lz4, zstd): every column except `run_id`,
-/// `plan_index` and the `design_*` columns names a parameter, with no nulls. A real-valued
-/// field takes any integer or float width whose values convert exactly; a whole-number field
-/// any integer width (or whole floats) from 0 to 2^64 − 1; a name any string layout. The
-/// `design_*` columns (all three or none) and a `design` metadata entry are kept.
-pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
-    let file = path.display().to_string();
-    let r = Refuse { file: &file };
-    let (schema, batches) = store::read_parquet_with_schema(path)?;
-    let names: Vec<&str> = schema
-        .fields()
+/// The points of a points file `file` (its values as [`crate::store::read_points_table`] read
+/// them): every column except `run_id`, `plan_index` and the `design_*` columns names a
+/// parameter, with no nulls. A real-valued field takes any integer or float width whose values
+/// convert exactly; a whole-number field any integer width (or whole floats) from 0 to
+/// 2^64 − 1; a name any string layout. The `design_*` columns (all three or none) and a
+/// `design` metadata entry are kept.
+pub(super) fn table_points(file: &str, table: &PointsTable, base: &Value) -> Result<Points> {
+    let r = Refuse { file };
+    let names: Vec<&str> = table
+        .columns
         .iter()
-        .map(|f| f.name().as_str())
+        .map(|c| c.name.as_str())
         .filter(|n| !IGNORED_COLUMNS.contains(n) && !DESIGN_COLUMNS.contains(n))
         .collect();
     if names.is_empty() {
@@ -619,12 +433,6 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
             "no parameter column: give one column per parameter path",
         ));
     }
-    let concat = |name: &str| -> Vec<ArrayRef> {
-        batches
-            .iter()
-            .filter_map(|b| b.column_by_name(name).cloned())
-            .collect()
-    };
     let mut axes = Vec::new();
     for name in &names {
         let what = format!("column '{name}'");
@@ -638,22 +446,24 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
                 return Err(r.at(what, format!("`{name}` is {} in the run parameters; a parameter column must name a number or string field", kind_name(other))))
             }
         };
-        let mut values = Vec::new();
-        for col in concat(name) {
-            let taken = match field_kind {
+        let col = table.column(name).expect("a column of the table");
+        // A file without rows has no values to take (and is refused below).
+        let values: Vec<AxisValue> = if table.rows == 0 {
+            Vec::new()
+        } else {
+            match field_kind {
                 AxisKind::Float => {
-                    floats(&col).map(|xs| xs.into_iter().map(AxisValue::Float).collect())
+                    floats(col).map(|xs| xs.into_iter().map(AxisValue::Float).collect())
                 }
                 AxisKind::UInt => {
-                    whole_numbers(&col).map(|ns| ns.into_iter().map(AxisValue::UInt).collect())
+                    whole_numbers(col).map(|ns| ns.into_iter().map(AxisValue::UInt).collect())
                 }
                 AxisKind::Str => {
-                    strings(&col).map(|ss| ss.into_iter().map(AxisValue::Str).collect())
+                    strings(col).map(|ss| ss.into_iter().map(AxisValue::Str).collect())
                 }
-            };
-            let taken: Vec<AxisValue> = taken.map_err(|e| e.refuse(&r, &what, values.len()))?;
-            values.extend(taken);
-        }
+            }
+            .map_err(|e| refuse(e, &r, &what))?
+        };
         axes.push(Axis {
             path: name.to_string(),
             kind: field_kind,
@@ -671,30 +481,22 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
     let present: Vec<&str> = DESIGN_COLUMNS
         .iter()
         .copied()
-        .filter(|c| schema.column_with_name(c).is_some())
+        .filter(|c| table.column(c).is_some())
         .collect();
     let labels = match present.len() {
         0 => Vec::new(),
         3 => {
-            let mut labels = Vec::new();
-            for b in &batches {
-                let col = |name: &str| b.column_by_name(name).expect("present");
-                let row0 = labels.len();
-                let refuse = |name: &str, e: Unfit| e.refuse(&r, &format!("column '{name}'"), row0);
-                let block = strings(col("design_block")).map_err(|e| refuse("design_block", e))?;
-                let index =
-                    whole_numbers(col("design_index")).map_err(|e| refuse("design_index", e))?;
-                let step =
-                    whole_numbers(col("design_step")).map_err(|e| refuse("design_step", e))?;
-                labels.extend(
-                    block
-                        .into_iter()
-                        .zip(index)
-                        .zip(step)
-                        .map(|((block, index), step)| DesignLabel { block, index, step }),
-                );
-            }
-            labels
+            let col = |name: &str| table.column(name).expect("present");
+            let fault = |name: &str, e: ColumnFault| refuse(e, &r, &format!("column '{name}'"));
+            let block = strings(col("design_block")).map_err(|e| fault("design_block", e))?;
+            let index = whole_numbers(col("design_index")).map_err(|e| fault("design_index", e))?;
+            let step = whole_numbers(col("design_step")).map_err(|e| fault("design_step", e))?;
+            block
+                .into_iter()
+                .zip(index)
+                .zip(step)
+                .map(|((block, index), step)| DesignLabel { block, index, step })
+                .collect()
         }
         _ => {
             return Err(r.at(
@@ -703,7 +505,7 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
             ))
         }
     };
-    let design = match schema.metadata().get(DESIGN_KEY) {
+    let design = match table.metadata.get(DESIGN_KEY) {
         None => None,
         Some(text) => {
             let d: DesignInfo = serde_json::from_str(text)
@@ -725,6 +527,6 @@ pub(super) fn read_points(path: &Path, base: &Value) -> Result<Points> {
         axes,
         labels,
         design,
-        points_file: Some(file),
+        points_file: Some(file.to_string()),
     })
 }

@@ -6,6 +6,8 @@
 //! `design_block`, `design_index`, `design_step` after the axes (role `design`) and its design
 //! as the `design` schema metadata (JSON). Units are in the field
 //! metadata (`unit`); every field also says its `role` (`id`, `axis`, `run`, `metric`).
+//!
+//! The points file `sample` writes ([`write_points`]) has the same axis and design columns.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -14,7 +16,8 @@ use std::sync::Arc;
 use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow::datatypes::{DataType, Field, Schema};
 
-use super::plan::{AxisKind, AxisValue, Plan};
+use super::axis::{AxisKind, AxisValue};
+use super::plan::Plan;
 use crate::error::{Error, Result};
 use crate::solve::Histories;
 use crate::ENGINE_VERSION;
@@ -71,8 +74,8 @@ pub const RUN_COLUMNS: [&str; 7] = [
     "params_json",
 ];
 
-/// Units of the metrics of a run (docs/model.md §10): a channel's statistics carry the channel's unit;
-/// the contact-force factors are dimensionless (`1`), `contact_loss_steps` counts steps.
+/// Units of the metrics of a run (docs/model.md §10): a channel's statistics carry the channel's
+/// unit; the contact-force factors are dimensionless (`1`), `contact_loss_steps` counts steps.
 pub fn metric_units(metrics: &BTreeMap<String, f64>, histories: &Histories) -> Units {
     let mut units = Units::new();
     for c in &histories.channels {
@@ -172,6 +175,23 @@ pub fn plan_metadata(plan: &Plan) -> BTreeMap<String, String> {
         meta.insert("points_file".to_string(), p.clone());
     }
     meta
+}
+
+/// Writes the points of a sampled plan for external evaluation: one column per parameter,
+/// the `design_*` columns, and `run_id`; the design in the schema metadata (`design`).
+pub fn write_points(plan: &Plan, path: &Path) -> Result<()> {
+    let indices: Vec<u64> = plan.runs.iter().map(|r| r.index).collect();
+    let (mut fields, mut columns) = point_columns(plan, &indices);
+    fields.push(Field::new("run_id", DataType::Utf8, false));
+    columns.push(Arc::new(StringArray::from_iter_values(
+        plan.runs.iter().map(|r| r.run_id.as_str()),
+    )));
+    let schema = Arc::new(Schema::new(fields).with_metadata(plan_metadata(plan)));
+    let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| Error::Store {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    crate::store::write_parquet_atomic(path, schema, &[batch])
 }
 
 /// The record batch of `rows` (metric columns: the union over the rows, sorted).
