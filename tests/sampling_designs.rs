@@ -319,3 +319,23 @@ fn bad_sampled_studies_are_refused_naming_file_parameter_and_value() {
         "{err}"
     );
 }
+
+/// A design above its cap is refused in one sentence naming the cap and the three ways out
+/// (the message once carried a lost line continuation's 22 spaces).
+#[test]
+fn a_design_above_its_cap_is_refused_in_one_readable_sentence() {
+    let mut study = sampled(
+        json!([{ "path": "run.speed_kmh", "distribution": "uniform", "low": 250, "high": 350 }]),
+        json!({ "method": "latin", "samples": 4, "seed": 1 }),
+    );
+    study["max_runs"] = json!(3);
+    let e = plan(&study).unwrap_err();
+    assert!(
+        e.contains(
+            "the design has 4 runs, above the cap of 3; reduce the samples, raise `max_runs`, \
+             or pass --allow-large (at most 10000000)"
+        ),
+        "{e}"
+    );
+    assert!(!e.contains("  "), "{e}");
+}

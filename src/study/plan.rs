@@ -583,7 +583,8 @@ impl Plan {
             return Err(r.at(
                 points_file.as_deref().unwrap_or("sampling"),
                 format!(
-                    "the design has {total} runs, above the cap of {cap}; reduce the samples,                      raise `max_runs`, or pass --allow-large (at most {HARD_MAX_RUNS})"
+                    "the design has {total} runs, above the cap of {cap}; reduce the samples, \
+                     raise `max_runs`, or pass --allow-large (at most {HARD_MAX_RUNS})"
                 ),
             ));
         }
