@@ -18,8 +18,8 @@ use slabtrack::dataset::{execute, DatasetOptions, DatasetPlan, DatasetSummary};
 use slabtrack::study::PlanOptions;
 use slabtrack::RunParams;
 use study_support::{
-    column_values, f64_bits, finished_before, kill_when, read_table, scratch, strings, u64s,
-    write_study,
+    column_values, f64_bits, finished_before, kill_when, parts_in, read_table, scratch, strings,
+    u64s, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -412,21 +412,7 @@ fn a_killed_dataset_resumes_without_losing_or_duplicating_rows() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let parts = || {
-        std::fs::read_dir(out.join("parts")).map_or(0, |rd| {
-            rd.filter(|e| {
-                let n = e
-                    .as_ref()
-                    .unwrap()
-                    .file_name()
-                    .to_string_lossy()
-                    .to_string();
-                n.starts_with("part-") && n.ends_with(".parquet")
-            })
-            .count()
-        })
-    };
-    kill_when(&mut child, || parts() >= 2);
+    kill_when(&mut child, || parts_in(&out) >= 2);
     assert!(
         !out.join("runs.parquet").exists(),
         "the campaign was not interrupted"

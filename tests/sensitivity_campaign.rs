@@ -8,10 +8,11 @@ mod study_support;
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
-use study_support::{f64_bits, read_table, scratch, small_base, strings, u64s, write_study};
+use study_support::{
+    f64_bits, read_table, scratch, send_signal, small_base, strings, u64s, wait_for, write_study,
+};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
@@ -205,16 +206,10 @@ fn ctrl_c_stops_cleanly_and_a_rerun_completes_every_run_exactly_once() {
         .unwrap();
     // Wait for a few finished runs (their histories files), then interrupt.
     let hist = out.join("histories");
-    let start = Instant::now();
-    while std::fs::read_dir(&hist).map_or(0, |d| d.count()) < 3 {
-        assert!(start.elapsed() < Duration::from_secs(60), "no progress");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
+    wait_for("histories", || {
+        std::fs::read_dir(&hist).map_or(0, |d| d.count()) >= 3
+    });
+    send_signal(&child, "INT");
     let o = child.wait_with_output().unwrap();
     let err = text(&o.stderr);
     assert_eq!(o.status.code(), Some(130), "{err}");

@@ -14,8 +14,8 @@ use serde_json::{json, Value};
 use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study, Summary};
 use slabtrack::{solve, RunParams};
 use study_support::{
-    column_values, f64_bits, finished_before, irregular_study, kill_when, read_table, scratch,
-    small_base, strings, u64s, write_study,
+    column_values, f64_bits, finished_before, irregular_study, kill_when, parts_in, read_table,
+    scratch, small_base, strings, u64s, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -362,17 +362,6 @@ fn plan_command_prints_the_table_and_refusals_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{err}");
         assert!(err.contains("bad.json: axis 'run.speed_kmh'"), "{err}");
     }
-}
-
-fn parts_in(dir: &Path) -> usize {
-    std::fs::read_dir(dir.join("parts")).map_or(0, |rd| {
-        rd.filter(|e| {
-            let name = e.as_ref().unwrap().file_name();
-            let name = name.to_string_lossy();
-            name.starts_with("part-") && name.ends_with(".parquet")
-        })
-        .count()
-    })
 }
 
 #[test]

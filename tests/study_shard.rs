@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use arrow::array::{Float64Array, RecordBatch};
 use arrow::datatypes::{DataType, Field, Schema};
@@ -21,8 +21,8 @@ use slabtrack::study::{
     execute, merge, status, Plan, PlanOptions, RunOptions, Shard, Split, Study,
 };
 use study_support::{
-    column_values, finished_before, irregular_study, kill_when, read_table, scratch, small_base,
-    strings, u64s, write_study,
+    column_values, finished_before, irregular_study, kill_when, parts_in, read_table, scratch,
+    send_signal, small_base, strings, u64s, wait_for, write_study,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -561,16 +561,6 @@ fn a_killed_shard_resumes_without_duplicates() {
     let plan = plan_of(&study);
     let out = dir.join("out");
     let parts = out.join("shards/0-of-2/parts");
-    let count_parts = || {
-        std::fs::read_dir(&parts).map_or(0, |rd| {
-            rd.filter(|e| {
-                let name = e.as_ref().unwrap().file_name();
-                let name = name.to_string_lossy();
-                name.starts_with("part-") && name.ends_with(".parquet")
-            })
-            .count()
-        })
-    };
     let mut child = cli()
         .arg("run")
         .arg(&study)
@@ -580,7 +570,7 @@ fn a_killed_shard_resumes_without_duplicates() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    kill_when(&mut child, || count_parts() >= 2);
+    kill_when(&mut child, || parts_in(&out.join("shards/0-of-2")) >= 2);
     assert!(
         !out.join("shards/0-of-2/metrics.parquet").exists(),
         "not interrupted"
@@ -774,17 +764,9 @@ fn sigterm_at_a_time_limit_stops_a_shard_cleanly_and_a_rerun_completes_it() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while !own.join("parts").is_dir() {
-        assert!(t0.elapsed() < Duration::from_secs(60), "no parts appeared");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    wait_for("parts", || own.join("parts").is_dir());
     // What Slurm sends at the time limit (and scancel): SIGTERM, then SIGKILL after KillWait.
-    let killed = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
+    send_signal(&child, "TERM");
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     if o.status.code() == Some(0) {

@@ -146,19 +146,55 @@ pub fn column_values(path: &Path) -> Vec<(String, String)> {
         .collect()
 }
 
+/// Number of flushed parts (`parts/part-*.parquet`) in the results directory `dir` of a
+/// campaign (or of one shard: `out/shards/K-of-N`).
+pub fn parts_in(dir: &Path) -> usize {
+    std::fs::read_dir(dir.join("parts")).map_or(0, |rd| {
+        rd.filter(|e| {
+            let name = e.as_ref().unwrap().file_name();
+            let name = name.to_string_lossy();
+            name.starts_with("part-") && name.ends_with(".parquet")
+        })
+        .count()
+    })
+}
+
+/// Waits (polling every 2 ms) until `ready()` holds; fails naming `what` if it does not within
+/// 60 s.
+pub fn wait_for(what: &str, mut ready: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !ready() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no {what} within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
 /// Kills a running campaign `child` as soon as `ready()` holds (e.g. two flushed parts exist):
 /// the kill-and-resume tests' interruption. Fails if `ready()` does not hold within 60 s or the
 /// child finishes first (then nothing was interrupted).
 pub fn kill_when(child: &mut Child, mut ready: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !ready() {
-        assert!(t0.elapsed() < Duration::from_secs(60), "no parts appeared");
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "finished before the kill"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    wait_for("parts", || {
+        ready() || {
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "finished before the kill"
+            );
+            false
+        }
+    });
     child.kill().unwrap();
     child.wait().unwrap();
+}
+
+/// Sends `signal` (`"INT"`: Ctrl-C; `"TERM"`: Slurm's time limit and `scancel`) to a running
+/// child.
+pub fn send_signal(child: &Child, signal: &str) {
+    let sent = std::process::Command::new("kill")
+        .args([format!("-{signal}"), child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success(), "kill -{signal} {}", child.id());
 }
