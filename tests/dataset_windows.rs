@@ -1,8 +1,8 @@
-//! Windows and labels: hand-computed layouts, sample ranges and labels (a defect spanning a
-//! window edge, overlapping defects, an intact window next to a defect); every on-board sensor
-//! read over its own stretch of track (checked against the solver's histories and docs/model.md §2's
-//! wheelset offsets); wayside windows centred on the axle passages; and the extra vehicle
-//! channels against Newton's second law for the whole train.
+//! Windows and labels: hand-computed layouts, sample ranges and labels (a defect spanning a window
+//! edge, overlapping defects, an intact window next to a defect); every on-board sensor read over
+//! its own stretch of track (checked against the solver's histories and docs/model.md §2's wheelset
+//! offsets); wayside windows centred on the axle passages; and the extra vehicle channels against
+//! Newton's second law for the whole train.
 
 use slabtrack::dataset::labels::label;
 use slabtrack::dataset::sensors::{extract, onboard_instances};
@@ -266,8 +266,8 @@ fn each_onboard_sensor_is_read_over_its_own_stretch_of_track() {
     let ex = extract(&spec, run).unwrap();
     let h = &ex.output.histories;
     let (instances, rows) = ex.onboard.as_ref().unwrap();
-    // Offsets behind the leading wheelset (docs/model.md §2: a = 0, 2 l_t, 2 l_c, 2 l_c + 2 l_t with
-    // 2 l_t = 2.5 m, 2 l_c = 17.5 m); bogies at their centres, the car body at the car's.
+    // Offsets behind the leading wheelset (docs/model.md §2: a = 0, 2 l_t, 2 l_c, 2 l_c + 2 l_t
+    // with 2 l_t = 2.5 m, 2 l_c = 17.5 m); bogies at their centres, the car body at the car's.
     let names: Vec<(&str, f64)> = instances
         .iter()
         .map(|i| (i.column.as_str(), i.position_m))

@@ -1,12 +1,12 @@
-//! The documentation cannot rot: every command quoted in a ```sh block of README.md or docs/
-//! names a real `slabtrack` subcommand with options its `--help` lists and no more positional
-//! arguments than it takes; every repository path it reads (studies/…, scripts/…, results/…)
-//! exists or is written by an earlier command of the same page; and the cheap commands run, page
-//! by page in the page's order, in a scratch directory that stands in for every output path
-//! (plan, sample, simulate, plot, report, analyze, slurm, status, merge, and `run` / `dataset` on
-//! the tiny smoke studies). Expensive commands (validate, bench, `run` and `dataset` on
-//! full-size studies) are only argument-checked. Markdown links between pages must point at a file and heading that
-//! exist, and the README stays a front door (at most 12 KB, with the two set-up commands).
+//! The documentation cannot rot: every command quoted in a ```sh block of README.md or docs/ names
+//! a real `slabtrack` subcommand with options its `--help` lists and no more positional arguments
+//! than it takes; every repository path it reads (studies/…, scripts/…, results/…) exists or is
+//! written by an earlier command of the same page; and the cheap commands run, page by page in the
+//! page's order, in a scratch directory that stands in for every output path (plan, sample,
+//! simulate, plot, report, analyze, slurm, status, merge, and `run` / `dataset` on the tiny smoke
+//! studies). Expensive commands (validate, bench, `run` and `dataset` on full-size studies) are
+//! only argument-checked. Markdown links between pages must point at a file and heading that exist,
+//! and the README stays a front door (at most 12 KB, with the two set-up commands).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

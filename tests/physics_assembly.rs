@@ -1,8 +1,8 @@
-//! Track assembly (docs/model.md §5–7): the assembled K and C equal the straightforward spring-by-spring
-//! formula `K = diag(bending, subgrade) + Σ_p k_p b_p b_pᵀ`, with `b_p` the upper body's mode
-//! values minus the lower body's at each mortar point and each fastener, evaluated here point by
-//! point with no reuse between slabs. The engine assembles the fasteners block by block and
-//! reuses mode values between slabs of the same layout; this checks both against the formula on
+//! Track assembly (docs/model.md §5–7): the assembled K and C equal the straightforward
+//! spring-by-spring formula `K = diag(bending, subgrade) + Σ_p k_p b_p b_pᵀ`, with `b_p` the upper
+//! body's mode values minus the lower body's at each mortar point and each fastener, evaluated here
+//! point by point with no reuse between slabs. The engine assembles the fasteners block by block
+//! and reuses mode values between slabs of the same layout; this checks both against the formula on
 //! a track with a cut last slab, a defect across a slab joint (damping not proportional to
 //! stiffness there) and an intact slab that shares its layout with the defective ones.
 

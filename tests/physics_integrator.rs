@@ -1,6 +1,6 @@
-//! Zhai's explicit scheme (docs/model.md §9): second-order convergence on a damped oscillator against the
-//! exact solution, the undamped stability limit ωΔt = 2 (hand-derived characteristic polynomial),
-//! and Δt-halving convergence of a short full vehicle–track run.
+//! Zhai's explicit scheme (docs/model.md §9): second-order convergence on a damped oscillator
+//! against the exact solution, the undamped stability limit ωΔt = 2 (hand-derived characteristic
+//! polynomial), and Δt-halving convergence of a short full vehicle–track run.
 
 mod physics_support;
 

@@ -1,6 +1,6 @@
-//! German-spectrum irregularity (docs/model.md §8): the closed-form band variance against an independent
-//! quadrature of the density, the sampled profile's variance against ∫S dΩ within the Riemann-sum
-//! error of ΔΩ = 2π/L_p, Parseval for the FFT grid, seed determinism, and the cubic
+//! German-spectrum irregularity (docs/model.md §8): the closed-form band variance against an
+//! independent quadrature of the density, the sampled profile's variance against ∫S dΩ within the
+//! Riemann-sum error of ΔΩ = 2π/L_p, Parseval for the FFT grid, seed determinism, and the cubic
 //! interpolation between grid points against the exact cosine sum.
 
 use std::f64::consts::PI;

@@ -189,8 +189,8 @@ fn rail_modes_are_mass_normalised() {
 
 #[test]
 fn rail_and_support_frequencies_match_closed_form() {
-    // Fasteners and mortar at zero stiffness decouple the layers; then the rail modal stiffness
-    // is ω_k² = (kπ/l)⁴ EI/m and the support's ω_m² = (k_sg + E_f I_f (mπ/l)⁴)/m_f (docs/model.md §7,
+    // Fasteners and mortar at zero stiffness decouple the layers; then the rail modal stiffness is
+    // ω_k² = (kπ/l)⁴ EI/m and the support's ω_m² = (k_sg + E_f I_f (mπ/l)⁴)/m_f (docs/model.md §7,
     // the corrected eq. 14), and the whole K is diagonal. Tolerance 1e-12 relative (rounding).
     let mut t = Track {
         length_m: 20.0,
@@ -255,7 +255,8 @@ fn rail_and_support_frequencies_match_closed_form() {
 
 #[test]
 fn rigid_base_removes_support_layer() {
-    // `support.base = rigid` leaves only rail and slab coordinates (docs/model.md §6 traditional/rigid).
+    // `support.base = rigid` leaves only rail and slab coordinates (docs/model.md §6
+    // traditional/rigid).
     let mut t = Track {
         length_m: 20.0,
         ..Track::default()
@@ -272,8 +273,8 @@ fn rigid_base_removes_support_layer() {
     assert_eq!(tm.dof(), 10 + 3 * 4 + 2, "rail + slab coordinates only");
 }
 
-/// The classical 10-DOF equations written out by hand (Zhai's vehicle model, docs/model.md §2) with the
-/// engine's DOF order [Z_c, β_c, Z_t1, β_t1, Z_t2, β_t2, Z_w1..Z_w4], point displacement Z + eβ
+/// The classical 10-DOF equations written out by hand (Zhai's vehicle model, docs/model.md §2) with
+/// the engine's DOF order [Z_c, β_c, Z_t1, β_t1, Z_t2, β_t2, Z_w1..Z_w4], point displacement Z + eβ
 /// (e positive forward), bogie 1 at +l_c, wheelsets front to rear at +l_t, −l_t of each bogie.
 fn hand_matrix(ks: f64, kp: f64, lc: f64, lt: f64) -> DMatrix<f64> {
     let mut k = DMatrix::zeros(10, 10);
@@ -281,7 +282,8 @@ fn hand_matrix(ks: f64, kp: f64, lc: f64, lt: f64) -> DMatrix<f64> {
     k[(0, 0)] = 4.0 * ks;
     k[(0, 2)] = -2.0 * ks;
     k[(0, 4)] = -2.0 * ks;
-    // Pitch: 2k_s l_c [(Z_c + l_c β_c − Z_t1) − (Z_c − l_c β_c − Z_t2)] = 4 k_s l_c² β_c − 2 k_s l_c (Z_t1 − Z_t2).
+    // Pitch: 2k_s l_c [(Z_c + l_c β_c − Z_t1) − (Z_c − l_c β_c − Z_t2)] = 4 k_s l_c² β_c − 2 k_s
+    // l_c (Z_t1 − Z_t2).
     k[(1, 1)] = 4.0 * ks * lc * lc;
     k[(1, 2)] = -2.0 * ks * lc;
     k[(1, 4)] = 2.0 * ks * lc;
@@ -364,8 +366,8 @@ fn vehicle_matrices_match_closed_form_10_dof() {
             "gravity[{i}]"
         );
     }
-    // Wheel offsets behind the leading wheelset: a = (0, 2l_t, 2l_c, 2l_c + 2l_t) (docs/model.md §2),
-    // wheel dofs 6..9 front to rear. 1e-12 m: sums of two lengths.
+    // Wheel offsets behind the leading wheelset: a = (0, 2l_t, 2l_c, 2l_c + 2l_t)
+    // (docs/model.md §2), wheel dofs 6..9 front to rear. 1e-12 m: sums of two lengths.
     let want_a = [0.0, 2.0 * lt, 2.0 * lc, 2.0 * lc + 2.0 * lt];
     for (j, w) in vm.wheels.iter().enumerate() {
         assert_eq!(w.dof, 6 + j, "wheel {j} dof");

@@ -1,5 +1,5 @@
-//! CA mortar treatments (docs/model.md §6): `discrete` → `continuous` as Δl → 0 (rate 2 intact by the
-//! midpoint rule, rate 1 when a defect edge cuts a unit) on the assembled stiffness and on a
+//! CA mortar treatments (docs/model.md §6): `discrete` → `continuous` as Δl → 0 (rate 2 intact by
+//! the midpoint rule, rate 1 when a defect edge cuts a unit) on the assembled stiffness and on a
 //! static deflection; zero-length and factor-1 defects equal the intact track; the continuous
 //! quadrature is converged; `discrete`/`continuous` on a rigid base equal `traditional`.
 

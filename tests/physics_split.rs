@@ -87,10 +87,10 @@ fn constant_force_is_exact_on_the_exact_branch_for_any_step() {
 
 #[test]
 fn far_above_two_over_omega_statics_are_exact_and_the_response_bounded() {
-    // ωΔt = 5, 50, 500 (trapezoidal branch, above `Split::XI_EXACT`). Exact statics: started at x = F/ω² the mode stays
-    // there to rounding (1e-13). Started from rest, the undamped response is the trapezoid's
-    // x* (1 − cos(n θ)) with θ = 2 atan(ωΔt/2) (to 1e-10), so it stays in [0, 2x*], and the
-    // damped one (ζ = 0.5) settles on x* at the rate its roots give.
+    // ωΔt = 5, 50, 500 (trapezoidal branch, above `Split::XI_EXACT`). Exact statics: started at x =
+    // F/ω² the mode stays there to rounding (1e-13). Started from rest, the undamped response is
+    // the trapezoid's x* (1 − cos(n θ)) with θ = 2 atan(ωΔt/2) (to 1e-10), so it stays in [0, 2x*],
+    // and the damped one (ζ = 0.5) settles on x* at the rate its roots give.
     let omega = 2.0 * PI * 50.0;
     let force = 3.0;
     let xs_exact = force / (omega * omega);

@@ -1,5 +1,5 @@
-//! Stability analysis (docs/model.md §9): Lanczos ω_max against dense eigenvalues (track alone and the
-//! coupled vehicle–track system rebuilt here by hand), refusal of a Δt above the limit with the
+//! Stability analysis (docs/model.md §9): Lanczos ω_max against dense eigenvalues (track alone and
+//! the coupled vehicle–track system rebuilt here by hand), refusal of a Δt above the limit with the
 //! largest stable Δt in the message, and `dt_s: "auto"`.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
@@ -75,8 +75,9 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     // Rebuild the linearised vehicle–track system from its physics: the vehicle (M_v, K_v), the
     // whole track = two identical half tracks (2 M_t, 2 K_t), and at each wheelset two Hertz
     // springs of tangent stiffness k_H = dP/dδ = 1.5 P^{1/3}/G between the wheelset and the rail
-    // under it, taken at P = CONTACT_LOAD_MARGIN (2) × the static load (the limit leaves room
-    // for the contact's stiffening under dynamic load). Dense eigenvalues of M^{-1/2} K M^{-1/2}; the engine's Lanczos must agree to 1e-8.
+    // under it, taken at P = CONTACT_LOAD_MARGIN (2) × the static load (the limit leaves room for
+    // the contact's stiffening under dynamic load). Dense eigenvalues of M^{-1/2} K M^{-1/2}; the
+    // engine's Lanczos must agree to 1e-8.
     let mut p = small_params();
     p.run.dt_s = Auto::Auto;
     let pr = prepare(&p).expect("prepare");

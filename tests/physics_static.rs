@@ -1,6 +1,7 @@
-//! Static start (docs/model.md §9, docs/validation.md §4): vehicle force balance, equal wheel loads of the statically
-//! determinate car, force and moment balance of every free–free slab, and the static rail
-//! deflection against an exact discretely supported beam and the beam on elastic foundation.
+//! Static start (docs/model.md §9, docs/validation.md §4): vehicle force balance, equal wheel loads
+//! of the statically determinate car, force and moment balance of every free–free slab, and the
+//! static rail deflection against an exact discretely supported beam and the beam on elastic
+//! foundation.
 
 use nalgebra::{DMatrix, DVector};
 use slabtrack::model::track::{Layer, TrackModel};

@@ -196,7 +196,8 @@ fn morris_recovers_the_coefficients_of_a_linear_function_exactly() {
 fn incomplete_groups_are_dropped_and_reported_never_silently() {
     let f = |x: &[f64]| x[0] + 2.0 * x[1];
     let d = design(Method::Saltelli, 16, &[(0.0, 1.0); 2]);
-    // Points 5 (B of row 1; 4 points per row) and 30 (AB1 of row 7) fail; row 3's AB1 has no row at all.
+    // Points 5 (B of row 1; 4 points per row) and 30 (AB1 of row 7) fail; row 3's AB1 has no row at
+    // all.
     let mut obs = observe(&d, f, |k| k == 5 || k == 30);
     obs.retain(|o| !(o.label.index == 3 && o.label.block == "AB1"));
     let an = analyze(&d, &obs, "lin", &Bootstrap::default(), "m.parquet").unwrap();

@@ -1,5 +1,5 @@
-//! Simply supported Euler–Bernoulli beams in mass-normalised sine modes: the rail (docs/model.md §4), the
-//! support layer (docs/model.md §7).
+//! Simply supported Euler–Bernoulli beams in mass-normalised sine modes: the rail
+//! (docs/model.md §4), the support layer (docs/model.md §7).
 
 use std::f64::consts::PI;
 

@@ -1,4 +1,5 @@
-//! Hertz wheel–rail contact (docs/model.md §3): `P = (δ/G)^{3/2}` for δ > 0, else 0 (loss of contact).
+//! Hertz wheel–rail contact (docs/model.md §3): `P = (δ/G)^{3/2}` for δ > 0, else 0 (loss of
+//! contact).
 
 /// Hertz contact law of one wheel on one rail.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,5 +1,5 @@
-//! Vertical rail irregularity (docs/model.md §8): German low/high-disturbance spectra sampled from a seed,
-//! a smooth rail, or a user profile.
+//! Vertical rail irregularity (docs/model.md §8): German low/high-disturbance spectra sampled from
+//! a seed, a smooth rail, or a user profile.
 //!
 //! A sampled profile is `Z_0(x) = Σ_k sqrt(2 S(Ω_k) ΔΩ) cos(Ω_k x + φ_k)` over the frequencies
 //! `Ω_k = k ΔΩ` inside the wavelength band, `ΔΩ = 2π / L_p`, with phases from ChaCha8 seeded by

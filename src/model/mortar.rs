@@ -1,4 +1,5 @@
-//! CA mortar under one slab (docs/model.md §6): the distributed spring–damper turned into weighted points.
+//! CA mortar under one slab (docs/model.md §6): the distributed spring–damper turned into weighted
+//! points.
 //!
 //! Both the paper's discretised springs and the exact continuous integral are quadratures of the
 //! same distributed layer, `∫ k(x) (Z_s − Z_f) φ dx ≈ Σ_p w_p k(x_p) (Z_s − Z_f)(x_p) φ(x_p)`:

@@ -1,5 +1,5 @@
-//! Free–free Euler beam modes of one track slab (docs/model.md §5), evaluated in a numerically stable
-//! form, normalised so that `∫_0^L X_n² dx = L`.
+//! Free–free Euler beam modes of one track slab (docs/model.md §5), evaluated in a numerically
+//! stable form, normalised so that `∫_0^L X_n² dx = L`.
 
 /// `β_j L` of the j-th elastic free–free mode (j = 1, 2, …): the j-th positive root of
 /// `cos x cosh x = 1` (4.7300, 7.8532, 10.9956, …), solved by Newton on the well-conditioned

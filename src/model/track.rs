@@ -213,8 +213,8 @@ impl ModalSpring {
     }
 }
 
-/// Lays out the slabs of the track (docs/model.md §5): full slabs from x = 0 and a last slab cut to fit
-/// with `2 + round((NMS − 2) L/L_s)` modes.
+/// Lays out the slabs of the track (docs/model.md §5): full slabs from x = 0 and a last slab cut to
+/// fit with `2 + round((NMS − 2) L/L_s)` modes.
 pub fn lay_slabs(track: &Track, nms: usize) -> Vec<(f64, f64, usize)> {
     let (l, ls) = (track.length_m, track.slab.length_m);
     let full = (l / ls + 1e-9).floor() as usize;
@@ -633,8 +633,8 @@ pub fn mortar_bytes(total: f64, per_slab: f64, slab_modes: usize, support_modes:
     32.0 * total + 8.0 * per_slab * (slab_modes + 2 * support_modes) as f64
 }
 
-/// Adds the mortar under every slab (docs/model.md §6): the slab–slab and slab–support blocks, and the
-/// point forces' cosine sums that give the support–support block.
+/// Adds the mortar under every slab (docs/model.md §6): the slab–slab and slab–support blocks, and
+/// the point forces' cosine sums that give the support–support block.
 ///
 /// Slabs with the same layout (length, mode count and point offsets from the slab start: all full
 /// slabs) share their mode values at the points, and those that also share the point weights (all

@@ -1,5 +1,5 @@
-//! The multibody vehicle (docs/model.md §2), assembled from spring–damper elements between rigid bodies so
-//! that the same code serves one car or a train of several.
+//! The multibody vehicle (docs/model.md §2), assembled from spring–damper elements between rigid
+//! bodies so that the same code serves one car or a train of several.
 //!
 //! Degrees of freedom per car, in order: car body bounce `Z_c` (m) and pitch `β_c` (rad), bogie 1
 //! (front) bounce and pitch, bogie 2 bounce and pitch, wheelsets 1–4 bounce (front to rear).
@@ -34,7 +34,8 @@ pub struct VehicleModel {
     pub gravity: DVector<f64>,
     /// Wheel contacts, leading first.
     pub wheels: Vec<Wheel>,
-    /// Each wheelset stands on two rails; the half-track rail carries one of them (docs/model.md §1).
+    /// Each wheelset stands on two rails; the half-track rail carries one of them
+    /// (docs/model.md §1).
     pub rails_per_wheelset: f64,
 }
 

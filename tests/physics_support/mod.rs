@@ -43,8 +43,8 @@ pub fn bare_rail(
 /// Fryba's series for the mass-normalised modes Y_k = A sin(kπx/l), A = sqrt(2/(m l)), of the
 /// rail of `p` under a force `force` moving at `speed` from x = 0 at t = 0:
 /// q̈_k + ω_k² q_k = F A sin(Ω_k t), q(0) = q̇(0) = 0 ⇒
-/// q_k = F A/(ω_k² − Ω_k²) [sin Ω_k t − (Ω_k/ω_k) sin ω_k t], Ω_k = kπv/l, ω_k = (kπ/l)² sqrt(EI/m);
-/// the displacement at x and t summed over `modes` terms.
+/// q_k = F A/(ω_k² − Ω_k²) [sin Ω_k t − (Ω_k/ω_k) sin ω_k t],
+/// Ω_k = kπv/l, ω_k = (kπ/l)² sqrt(EI/m); the displacement at x and t summed over `modes` terms.
 pub fn fryba(p: &RunParams, modes: usize, force: f64, speed: f64, x: f64, t: f64) -> f64 {
     let (r, l) = (&p.track.rail, p.track.length_m);
     let (ei, m) = (r.youngs_modulus_pa * r.second_moment_m4, r.mass_per_m_kg);
