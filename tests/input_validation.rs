@@ -1,6 +1,7 @@
 //! Bad input is refused with an error (never a panic) whose message names the offending field
 //! path, in the library (`from_json_str`, `validate`, `prepare`) and through the CLI (`simulate`
-//! exits with code 2 and names the file and the field on stderr).
+//! exits with code 2 and names the file and the field on stderr); and every field path that
+//! `src/params.rs` writes into its refusals by hand is a real field of the serialised parameters.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -395,4 +396,143 @@ fn writing_into_a_missing_folder_names_the_folder_not_the_temporary_file() {
         "{stderr}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every string literal of `src` (line comments skipped, escapes kept escaped), with the line's
+/// indentation and number.
+fn string_literals(src: &str) -> Vec<(usize, usize, String)> {
+    let mut out = Vec::new();
+    for (n, line) in src.lines().enumerate() {
+        let indent = line.len() - line.trim_start().len();
+        let mut chars = line.chars().peekable();
+        let mut lit: Option<String> = None;
+        while let Some(c) = chars.next() {
+            match (&mut lit, c) {
+                (None, '/') if chars.peek() == Some(&'/') => break,
+                (None, '"') => lit = Some(String::new()),
+                (Some(s), '\\') => {
+                    s.push(c);
+                    s.extend(chars.next());
+                }
+                (Some(s), '"') => {
+                    out.push((n + 1, indent, std::mem::take(s)));
+                    lit = None;
+                }
+                (Some(s), c) => s.push(c),
+                (None, _) => {}
+            }
+        }
+    }
+    out
+}
+
+/// Whether the dotted `path` exists in `v`: a `{…}` segment stands for every element of an
+/// array (which must not be empty) or any field of an object.
+fn path_exists(v: &serde_json::Value, segments: &[&str]) -> Result<(), String> {
+    use serde_json::Value;
+    let Some((seg, rest)) = segments.split_first() else {
+        return Ok(());
+    };
+    match (v, seg.starts_with('{')) {
+        (Value::Array(items), true) if !items.is_empty() => {
+            items.iter().try_for_each(|x| path_exists(x, rest))
+        }
+        (Value::Object(map), true) if rest.is_empty() && !map.is_empty() => Ok(()),
+        (Value::Array(items), false) => {
+            match seg.parse::<usize>().ok().and_then(|i| items.get(i)) {
+                Some(x) => path_exists(x, rest),
+                None => Err(format!("no element `{seg}`")),
+            }
+        }
+        (Value::Object(map), false) => match map.get(*seg) {
+            Some(x) => path_exists(x, rest),
+            None => Err(format!("no field `{seg}`")),
+        },
+        (other, _) => Err(format!("`{seg}` under {other}")),
+    }
+}
+
+/// The field paths `src/params.rs` writes into its refusals by hand (`"track.slab.mass_kg"`,
+/// `format!("track.defects.{i}.{f}")` with the `f`s it is given) all exist in the serialised
+/// parameters (with every optional list and section filled in), so a renamed field cannot leave
+/// a refusal that names a field the user cannot find. The paths are read from the source text,
+/// independently of the code that uses them.
+#[test]
+fn every_field_path_named_in_a_refusal_is_a_real_field() {
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/params.rs"))
+        .expect("src/params.rs");
+    let full = RunParams::from_json_str(
+        &small_with(
+            r#"{
+              "track": { "defects": [{ "start_m": 10, "length_m": 1 }],
+                         "voids": [{ "start_m": 20, "length_m": 1, "gap_mm": 0.1 }],
+                         "joint_defects": [{ "joint": 1 }] },
+              "run": { "integrator": "split" },
+              "load": { "kind": "moving_force", "force_n": 1e5 }
+            }"#,
+        ),
+        "full",
+    )
+    .unwrap()
+    .to_json();
+    let is_path = |s: &str| {
+        s.contains('.')
+            && s.split('.').all(|seg| {
+                !seg.is_empty()
+                    && seg
+                        .chars()
+                        .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || "_{}".contains(c))
+            })
+    };
+    let is_leaf = |s: &str| {
+        s.starts_with(|c: char| c.is_ascii_lowercase())
+            && s.chars()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+    };
+    // `let p = |f: &str| format!("prefix.{f}")` opens a scope, to the end of its block (the
+    // first line indented less), whose bare names (`p("joint")`, `("stiffness_factor", …)`) are
+    // fields under the prefix.
+    let lines: Vec<&str> = src.lines().collect();
+    let indent = |l: &str| l.len() - l.trim_start().len();
+    let mut scopes: Vec<(std::ops::Range<usize>, String)> = Vec::new();
+    for (n, indent_at, lit) in string_literals(&src) {
+        if lit.ends_with(".{f}") && lines[n - 1].contains("|f: &str|") {
+            let end = (n..lines.len())
+                .find(|&k| !lines[k].trim().is_empty() && indent(lines[k]) < indent_at)
+                .unwrap_or(lines.len());
+            scopes.push((n..end + 1, lit));
+        }
+    }
+    let mut checked = Vec::new();
+    let mut errors = Vec::new();
+    for (n, _, lit) in string_literals(&src) {
+        if is_path(&lit) {
+            checked.push((n, lit));
+        } else if let Some((_, prefix)) = scopes.iter().find(|(r, _)| r.contains(&n)) {
+            if is_leaf(&lit) {
+                checked.push((n, prefix.replace("{f}", &lit)));
+            }
+        }
+    }
+    for (n, path) in &checked {
+        let segments: Vec<&str> = path.split('.').collect();
+        if let Err(why) = path_exists(&full, &segments) {
+            errors.push(format!("src/params.rs:{n}: `{path}`: {why}"));
+        }
+    }
+    assert!(errors.is_empty(), "{}", errors.join("\n"));
+    // The scan found the hand-written paths (about 35 in `validate`, more elsewhere) and the
+    // fields of every `p(…)` scope.
+    assert!(checked.len() >= 60, "{checked:?}");
+    for want in [
+        "track.defects.{i}.stiffness_factor",
+        "track.joint_defects.{i}.joint",
+        "track.voids.{i}.gap_mm",
+        "load.force_n",
+    ] {
+        assert!(
+            checked.iter().any(|(_, p)| p == want),
+            "{want} not found: {checked:?}"
+        );
+    }
 }
