@@ -19,6 +19,7 @@
 //! 0.72× (tests/physics_split.rs). So on the paper's track the implicit contacts make the run
 //! stable at the steps the limit allows, rather than raising the limit.
 
+use nalgebra::linalg::{gauss_step, gauss_step_swap};
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
@@ -35,6 +36,14 @@ pub struct ImplicitContacts {
     wheels: Vec<(usize, f64)>,
     /// Work space: ½ P_k Y_k(x_j) for every wheel j.
     weighted: Vec<Vec<f64>>,
+    /// Work space of the Newton solve, sized once for the wheels: `W`, the compressions, the
+    /// residual (then the Newton step), the Jacobian (then its LU factors) and the LU's row
+    /// swaps.
+    wmat: DMatrix<f64>,
+    delta: Vec<f64>,
+    resid: DVector<f64>,
+    jac: DMatrix<f64>,
+    swaps: Vec<usize>,
 }
 
 impl ImplicitContacts {
@@ -48,6 +57,11 @@ impl ImplicitContacts {
                 .map(|&(d, p, m)| (d, 0.5 * p * rails / m))
                 .collect(),
             weighted: vec![vec![0.0; p_rail.len()]; wheels.len()],
+            wmat: DMatrix::zeros(wheels.len(), wheels.len()),
+            delta: vec![0.0; wheels.len()],
+            resid: DVector::zeros(wheels.len()),
+            jac: DMatrix::zeros(wheels.len(), wheels.len()),
+            swaps: vec![0; wheels.len()],
         }
     }
 
@@ -96,7 +110,7 @@ impl ImplicitContacts {
                 *w = hp * s[l];
             }
         }
-        let mut wmat = DMatrix::zeros(nw, nw);
+        let wmat = &mut self.wmat;
         for j in 0..nw {
             for (g, sh) in shapes.iter().enumerate() {
                 let col = lanes_dot(sh, &self.weighted[j]);
@@ -108,22 +122,27 @@ impl ImplicitContacts {
             }
             wmat[(j, j)] += self.wheels[j].1;
         }
-        let mut delta = vec![0.0; nw];
+        let (delta, resid, jac) = (&mut self.delta, &mut self.resid, &mut self.jac);
         for _ in 0..50 {
             for i in 0..nw {
                 delta[i] = delta_star[i] - (0..nw).map(|j| wmat[(i, j)] * lambda[j]).sum::<f64>();
             }
-            let resid = DVector::from_fn(nw, |i, _| lambda[i] - hertz.force(delta[i]));
-            let jac = DMatrix::from_fn(nw, nw, |i, j| {
-                f64::from(u8::from(i == j)) + hertz.stiffness(delta[i]) * wmat[(i, j)]
-            });
-            let step = jac.lu().solve(&resid).ok_or_else(|| Error::Diverged {
-                time_s,
-                reason: "the implicit wheel–rail contact system is singular".into(),
-            })?;
+            for i in 0..nw {
+                resid[i] = lambda[i] - hertz.force(delta[i]);
+                for j in 0..nw {
+                    jac[(i, j)] =
+                        f64::from(u8::from(i == j)) + hertz.stiffness(delta[i]) * wmat[(i, j)];
+                }
+            }
+            if !lu_solve_in_place(jac, &mut self.swaps, resid) {
+                return Err(Error::Diverged {
+                    time_s,
+                    reason: "the implicit wheel–rail contact system is singular".into(),
+                });
+            }
             let scale = lambda.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let mut done = true;
-            for (l, s) in lambda.iter_mut().zip(step.iter()) {
+            for (l, s) in lambda.iter_mut().zip(resid.iter()) {
                 *l -= s;
                 done &= s.abs() <= (1e-12 * scale).max(1e-9);
             }
@@ -138,4 +157,33 @@ impl ImplicitContacts {
                 .into(),
         })
     }
+}
+
+/// Solves `a x = b` in place (`b` becomes x, `a` its LU factors, `swaps` the row swaps) by
+/// Gaussian elimination with partial pivoting, the same operations in the same order as
+/// `nalgebra`'s `LU::new(a).solve(b)`, without its allocations. False if `a` is singular.
+fn lu_solve_in_place(a: &mut DMatrix<f64>, swaps: &mut [usize], b: &mut DVector<f64>) -> bool {
+    let n = a.nrows();
+    for i in 0..n {
+        let piv = a.view_range(i.., i).icamax() + i;
+        let diag = a[(piv, i)];
+        // A zero column: nothing to eliminate and no swap recorded (as nalgebra).
+        swaps[i] = if diag == 0.0 { i } else { piv };
+        if diag == 0.0 {
+            continue;
+        }
+        if piv != i {
+            a.columns_range_mut(..i).swap_rows(i, piv);
+            gauss_step_swap(a, diag, i, piv);
+        } else {
+            gauss_step(a, diag, i);
+        }
+    }
+    for (i, &piv) in swaps.iter().enumerate() {
+        if piv != i {
+            b.swap_rows(i, piv);
+        }
+    }
+    let _ = a.solve_lower_triangular_with_diag_mut(b, 1.0);
+    a.solve_upper_triangular_mut(b)
 }
