@@ -16,7 +16,7 @@
 //! (linearised at [`super::system::CONTACT_LOAD_MARGIN`] times the static load) with the
 //! explicit part: without them it came out 1.11× the observed blow-up Δt of a vehicle run
 //! (the coupled modes of contact and rail are outside the scalar bound); with them it is
-//! 0.72× (tests/physics_split.rs). So on the paper's track the implicit contacts make the run
+//! 0.68× (tests/physics_split.rs). So on the paper's track the implicit contacts make the run
 //! stable at the steps the limit allows, rather than raising the limit.
 
 use nalgebra::linalg::{gauss_step, gauss_step_swap};

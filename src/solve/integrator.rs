@@ -23,10 +23,36 @@
 //!   unit acceleration held over the step, so the static response is exact for every Δt.
 //!   `Q0 = E22 P / E12` removes the `g_{n−1}` term from the two-step form
 //!   `x_{n+1} − tr E x_n + det E x_{n−1} = a g_n` (with it the coupled scheme's
-//!   `det` exceeds one and every coupled mode grows). `g_{n+1}` depends on the velocity through
-//!   the coupling damping; it is evaluated at the predicted velocity `v⁻ + Q1 g_n` (an O(Δt²)
-//!   error in the velocity, so the scheme stays second order). With ω = c = 0 (vehicle
-//!   coordinates) the step is velocity Verlet.
+//!   `det` exceeds one and every coupled mode grows). With ω = c = 0 (vehicle coordinates)
+//!   the step is velocity Verlet.
+//!
+//!   **The velocity the coupling damping sees.** `g_{n+1}` depends on the velocity through
+//!   the coupling damping. The scheme's own velocity is consistent with its positions only
+//!   where the step resolves the mode: the position update fixes
+//!   `v_n = (x_{n+1} − E11 x_n − P g_n)/E12`, and for a mode driven far below its frequency
+//!   (a stiff mode following its load quasi-statically) that divides the held load's lag by
+//!   `E12`, which is `Δt/(1 + ξ²/4)` on the trapezoid. Its forced velocity comes out about
+//!   `1 + ξ²/4` times too large (26× at ξ = 10, already 1.19× on the exact branch at ξ = 1:
+//!   discrete transfer function at ΩΔt = 0.08), and the predicted velocity `v⁻ + Q1 g_n` is
+//!   as far off (2.25× the amplitude at ξ = 3, 225× at ξ = 30, tests/physics_split.rs). Those
+//!   modes carry the rail's fastener-scale motion, on which the fasteners' damping acts, and
+//!   at 300 km/h that damping force is as large as the pads' spring force at the
+//!   fastener-passing frequency (c_f Ω / k_f ≈ 1 at 128 Hz): evaluated at the predicted
+//!   velocity it took 25 % off the slab's 100–200 Hz acceleration at NM = 400, Δt = 1e-4
+//!   (with the fastener damping off, split and Zhai agreed). So the track's coupling damping
+//!   is evaluated at the positions' second-order backward difference
+//!   `w_n = (3 x_n − 4 x_{n−1} + x_{n−2})/(2Δt)` ([`BackwardVelocity`]): the velocity at t_n
+//!   to O(Δt²) whatever ξ, because it never divides by the mode's dynamics. The scheme stays
+//!   second order. On a free coordinate its explicit damping limit is cΔt ≤ 1, as the
+//!   predicted velocity's (the same characteristic polynomial). The vehicle's coordinates
+//!   keep the predicted velocity (velocity Verlet's), which is accurate there.
+//!
+//!   **The acceleration read-out.** For the same reason the equation's residual
+//!   `M⁻¹(f − K u − C u̇)` at a step is not the acceleration a stiff mode makes: its lag leaves
+//!   a residual of order Δt ġ against a true acceleration g̈/ω² (a spurious 128 Hz rail
+//!   acceleration 4.3× the true peak at NM = 400, Δt = 1e-4). The split scheme's track
+//!   accelerations are therefore the second differences of the recorded positions, the
+//!   acceleration the positions make (`second_difference` in `system.rs`).
 //!
 //!   **Why not the exact propagator for every mode.** For an undamped mode with ξ = ωΔt and an
 //!   explicit coupling of stiffness κ (per unit mass), the two-step form is
@@ -43,9 +69,8 @@
 //!   (Cayley) propagator, which also has exact statics and `r = 4` for every ξ (no resonance:
 //!   `c = (1 − ξ²/4)/(1 + ξ²/4)`, `ψ = 1/(1 + ξ²/4)`). The trapezoid gives the modes above
 //!   ξ = 1 the exact static response but a frequency error in their free oscillation
-//!   (ω̃ = (2/Δt) atan(ωΔt/2)): what those modes carry dynamically — the rail's and, through
-//!   the fasteners, the slab's acceleration peaks — needs ωΔt ≤ 1 to be right, as with any
-//!   scheme at a given Δt. A second reason to stop the exact propagator at ξ = 1: the
+//!   (ω̃ = (2/Δt) atan(ωΔt/2)); on the paper's track that costs the peaks less than the
+//!   rail's spatial resolution does (docs/validation.md §5). A second reason to stop the exact propagator at ξ = 1: the
 //!   explicit coupling damping (fasteners, mortar), evaluated at the predicted velocity, is
 //!   anti-damping on an exact propagator wherever sin ξ < 0 (spectral radius
 //!   1 + 0.1 c_cΔt at ξ = 2π − 1, [`Split::spectral_radius`]), so the exact propagator
@@ -58,10 +83,12 @@
 //!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
 //!   ω_c (undamped); with damping, [`SplitStability`] bisects the spectral radius of the
 //!   scheme on a scalar mode carrying a diagonal part at ξ ∈ {0, ½, 1} (exact) and ξ = 3
-//!   (trapezoid) besides the explicit (ω_c, c_c), and takes the worst of the four. At high
-//!   NM the explicit damping sets it: the fasteners' damping on the rail's motion localised
-//!   at a fastener grows like NM (about 2/Δt at NM = 800 on the paper's track: limit
-//!   7.7e-5 s there, 1.67e-4 s at NM = 400).
+//!   (trapezoid) besides the explicit (ω_c, c_c), with the damping at the backward-difference
+//!   velocity, and takes the worst of the four. At high NM the explicit damping sets it: the
+//!   fasteners' damping on the rail's motion localised at a fastener grows like NM. On the
+//!   paper's track with its vehicle the limit is 1.05e-4 s at NM = 400, 9.4e-5 s at 500,
+//!   8.0e-5 s at 600 and 6.6e-5 s at 800 (observed blow-up 1.11–1.46× the reported limit,
+//!   tests/physics_split.rs).
 
 /// Zhai's method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -306,20 +333,54 @@ impl Split {
     }
 
     /// Spectral radius of one step on a scalar mode with diagonal part `ẍ + c_d ẋ + ω_d² x`
-    /// (`xi_d` = ω_d Δt, `cd_dt` = c_d Δt) and the explicit coupling `g = −ω_c² x − c_c v̂`
-    /// (`wc_dt` = ω_c Δt, `cc_dt` = c_c Δt), on the dimensionless state `(x, Δt v, Δt² g)`.
-    pub fn spectral_radius(xi_d: f64, cd_dt: f64, wc_dt: f64, cc_dt: f64) -> f64 {
+    /// (`xi_d` = ω_d Δt, `cd_dt` = c_d Δt) and the explicit coupling `g = −ω_c² x − c_c w`
+    /// (`wc_dt` = ω_c Δt, `cc_dt` = c_c Δt), with the coupling damping evaluated at `velocity`.
+    /// Built on the dimensionless state `(x_n, Δt v_n, Δt² g_n)` (predicted velocity) or
+    /// `(x_n, Δt v⁻_n, x_{n−1})` (backward difference; `v⁻` the partial velocity).
+    pub fn spectral_radius(
+        xi_d: f64,
+        cd_dt: f64,
+        wc_dt: f64,
+        cc_dt: f64,
+        velocity: CouplingVelocity,
+    ) -> f64 {
         // Δt = 1 in the dimensionless variables.
         let s = ModalStep::new(xi_d * xi_d, cd_dt, 1.0);
-        let map = |x: f64, v: f64, g: f64| {
-            let x1 = s.e[0][0] * x + s.e[0][1] * v + s.p * g;
-            let vp = s.e[1][0] * x + s.e[1][1] * v + s.q[0] * g;
-            let vh = vp + s.q[1] * g;
-            let g1 = -wc_dt * wc_dt * x1 - cc_dt * vh;
-            [x1, vp + s.q[1] * g1, g1]
+        // Columns: the images of the unit states (x_n, Δt v_n, Δt² g_n) (predicted) or
+        // (x_n, Δt v⁻_n, x_{n−1}, x_{n−2}) (differences), zero-padded to four.
+        let cols: [[f64; 4]; 4] = match velocity {
+            CouplingVelocity::Predicted => {
+                let map = |x: f64, v: f64, g: f64| {
+                    let x1 = s.e[0][0] * x + s.e[0][1] * v + s.p * g;
+                    let vp = s.e[1][0] * x + s.e[1][1] * v + s.q[0] * g;
+                    let vh = vp + s.q[1] * g;
+                    let g1 = -wc_dt * wc_dt * x1 - cc_dt * vh;
+                    [x1, vp + s.q[1] * g1, g1, 0.0]
+                };
+                [
+                    map(1.0, 0.0, 0.0),
+                    map(0.0, 1.0, 0.0),
+                    map(0.0, 0.0, 1.0),
+                    [0.0; 4],
+                ]
+            }
+            CouplingVelocity::Backward => {
+                let map = |x: f64, vp: f64, x0: f64, x00: f64| {
+                    let w = 0.5 * (3.0 * x - 4.0 * x0 + x00);
+                    let g = -wc_dt * wc_dt * x - cc_dt * w;
+                    let v = vp + s.q[1] * g;
+                    let x1 = s.e[0][0] * x + s.e[0][1] * v + s.p * g;
+                    [x1, s.e[1][0] * x + s.e[1][1] * v + s.q[0] * g, x, x0]
+                };
+                [
+                    map(1.0, 0.0, 0.0, 0.0),
+                    map(0.0, 1.0, 0.0, 0.0),
+                    map(0.0, 0.0, 1.0, 0.0),
+                    map(0.0, 0.0, 0.0, 1.0),
+                ]
+            }
         };
-        let cols = [map(1.0, 0.0, 0.0), map(0.0, 1.0, 0.0), map(0.0, 0.0, 1.0)];
-        let m = nalgebra::Matrix3::from_fn(|i, j| cols[j][i]);
+        let m = nalgebra::Matrix4::from_fn(|i, j| cols[j][i]);
         m.complex_eigenvalues()
             .iter()
             .map(|z| z.norm())
@@ -329,6 +390,64 @@ impl Split {
     /// The diagonal parts ξ = ω_d Δt the stability limit is checked at: exact propagator at
     /// 0, ½ and 1 (its worst case, `r` falls with ξ), trapezoidal at 3.
     pub const XI_CHECKED: [f64; 4] = [0.0, 0.5, 1.0, 3.0];
+}
+
+/// The velocity an explicit coupling damping is evaluated at in the split scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CouplingVelocity {
+    /// `v⁻ + Q1 g_n`: the step's velocity with the coupling at its start (the vehicle's
+    /// coordinates, where it is velocity Verlet's).
+    Predicted,
+    /// `(3 x_n − 4 x_{n−1} + x_{n−2})/(2Δt)`: the positions' second-order backward difference
+    /// (the track's coordinates; see the module doc for why).
+    Backward,
+}
+
+/// The velocity [`CouplingVelocity::Backward`] the split scheme evaluates the track's coupling
+/// damping at: `w_n = (3 x_n − 4 x_{n−1} + x_{n−2})/(2Δt)`, the velocity at t_n to O(Δt²)
+/// whatever the mode's ωΔt; `(x_1 − x_0)/Δt` on the first step (the run starts at rest).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BackwardVelocity {
+    dt: f64,
+    /// x_{n−1} and x_{n−2} while step n is taken.
+    prev: Vec<f64>,
+    prev2: Vec<f64>,
+    /// Steps remembered so far (the first velocity has one earlier position only).
+    count: usize,
+}
+
+impl BackwardVelocity {
+    /// For `n` coordinates and steps of `dt` (s).
+    pub fn new(n: usize, dt: f64) -> Self {
+        BackwardVelocity {
+            dt,
+            prev: vec![0.0; n],
+            prev2: vec![0.0; n],
+            count: 0,
+        }
+    }
+
+    /// Keeps the positions `x` at the step's start.
+    pub fn remember(&mut self, x: &[f64]) {
+        std::mem::swap(&mut self.prev, &mut self.prev2);
+        self.prev.copy_from_slice(x);
+        self.count += 1;
+    }
+
+    /// The velocity `w` (per coordinate unit and second) at the positions `x` the step
+    /// reached.
+    pub fn velocity(&self, x: &[f64], w: &mut [f64]) {
+        let h = self.dt;
+        if self.count < 2 {
+            for ((w, x), p) in w.iter_mut().zip(x).zip(&self.prev) {
+                *w = (x - p) / h;
+            }
+            return;
+        }
+        for ((w, x), (p, p2)) in w.iter_mut().zip(x).zip(self.prev.iter().zip(&self.prev2)) {
+            *w = (3.0 * x - 4.0 * p + p2) / (2.0 * h);
+        }
+    }
 }
 
 /// The split scheme's stability limit (it depends on no coefficient of a particular run).
@@ -343,7 +462,9 @@ impl StableStep for SplitStability {
         largest_stable(omega.max(c), |h| {
             Split::XI_CHECKED
                 .iter()
-                .map(|&xi| Split::spectral_radius(xi, 0.0, omega * h, c * h))
+                .map(|&xi| {
+                    Split::spectral_radius(xi, 0.0, omega * h, c * h, CouplingVelocity::Backward)
+                })
                 .fold(0.0, f64::max)
         })
     }

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use super::equilibrium::{static_equilibrium, StaticState};
 use super::implicit_contact::ImplicitContacts;
-use super::integrator::{Split, SplitStability, StableStep, Zhai};
+use super::integrator::{BackwardVelocity, Split, SplitStability, StableStep, Zhai};
 use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::track_operator::TrackForces;
@@ -661,14 +661,16 @@ impl Prepared {
         let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));
         let (mut at, mut at_prev) = (DVector::zeros(nt), DVector::zeros(nt));
         // The split scheme: each coordinate's diagonal (per unit mass) and its steps; `vt`
-        // and `vv` then hold the predicted velocities the forces are evaluated at, and
-        // `at_prev`, `av_prev` the partial velocities (see `Split::step`).
+        // and `vv` then hold the velocities the forces are evaluated at (the track's: the
+        // positions' backward difference; the vehicle's: predicted), and `at_prev`, `av_prev`
+        // the partial velocities (see `Split::step`).
         let split = (self.params.run.integrator == Integrator::Split).then(|| {
             let (k, c) = track.modal_diagonal();
             let w2: Vec<f64> = k.iter().zip(&inv_mass).map(|(k, im)| k * im).collect();
             let cm: Vec<f64> = c.iter().zip(&inv_mass).map(|(c, im)| c * im).collect();
             Split::new(&w2, &cm, dt)
         });
+        let mut backward = BackwardVelocity::new(nt, dt);
 
         let veh = self.vehicle.as_ref();
         let nv = veh.map_or(0, |v| v.dof());
@@ -862,9 +864,15 @@ impl Prepared {
                     });
                 }
             }
+            // The split scheme's track accelerations are the positions' second differences,
+            // taken after the loop (see `second_difference`): record positions.
             for (c, (probe, acc)) in channels[n_vehicle_channels..].iter_mut().zip(&probes) {
-                c.values
-                    .push(probe.read(if *acc { at.as_slice() } else { xt.as_slice() }));
+                let residual = *acc && split.is_none();
+                c.values.push(probe.read(if residual {
+                    at.as_slice()
+                } else {
+                    xt.as_slice()
+                }));
             }
             if n % 64 == 0 {
                 let bad = xt
@@ -886,6 +894,7 @@ impl Prepared {
             }
             let first = n == 0;
             if let Some(steps) = &split {
+                backward.remember(xt.as_slice());
                 steps.step(
                     first,
                     xt.as_mut_slice(),
@@ -917,6 +926,7 @@ impl Prepared {
                     ic.solve(&self.hertz, &delta_star, &next_shapes, &mut forces, t1)?;
                     ic.shift(1.0, &forces, &next_shapes, xr, xvs);
                 }
+                backward.velocity(xt.as_slice(), vt.as_mut_slice());
                 continue;
             }
             zhai.step(
@@ -937,6 +947,14 @@ impl Prepared {
             );
             std::mem::swap(&mut at, &mut at_prev);
             std::mem::swap(&mut av, &mut av_prev);
+        }
+
+        if split.is_some() {
+            for (c, (_, acc)) in channels[n_vehicle_channels..].iter_mut().zip(&probes) {
+                if *acc {
+                    second_difference(&mut c.values, dt);
+                }
+            }
         }
 
         let [w0, w1] = self.params.run.window_front_wheel_m;
@@ -983,6 +1001,30 @@ impl Prepared {
             info,
         })
     }
+}
+
+/// Replaces the positions `x` (one per step of `dt` s) by their accelerations: the central
+/// second difference `(x_{n+1} − 2 x_n + x_{n−1})/Δt²` inside, extrapolated linearly to the
+/// first and last step (second order everywhere).
+///
+/// This is the split scheme's acceleration read-out, the acceleration its positions make
+/// (module doc of [`super::integrator`]): the equation's residual `M⁻¹(f − K u − C u̇)` at one
+/// step is not, for a stiff mode that follows its load quasi-statically with the scheme's lag.
+fn second_difference(x: &mut [f64], dt: f64) {
+    let n = x.len();
+    if n < 4 {
+        x.iter_mut().for_each(|v| *v = 0.0);
+        return;
+    }
+    let h2 = dt * dt;
+    let (mut before, mut here) = (x[0], x[1]);
+    for i in 1..n - 1 {
+        let next = x[i + 1];
+        x[i] = (next - 2.0 * here + before) / h2;
+        (before, here) = (here, next);
+    }
+    x[0] = 2.0 * x[1] - x[2];
+    x[n - 1] = 2.0 * x[n - 2] - x[n - 3];
 }
 
 /// Whether a run has a support layer (for callers that label channels).
