@@ -795,9 +795,15 @@ impl Prepared {
         // Mortar voids with a gap: unilateral contact forces, added to K u + C u̇ each step.
         let mut voids = crate::model::void::VoidContacts::new(&track.voids);
 
+        // Whether `shapes` already holds this step's mode values (the implicit contact solve
+        // of the step before evaluated them at the same wheel positions).
+        let mut shapes_ready = false;
         for n in 0..steps {
             let (t, front, fade) = wheels_at(n, &mut wheel_x);
-            rail_shapes(&wheel_x, &mut shapes);
+            if !shapes_ready {
+                rail_shapes(&wheel_x, &mut shapes);
+            }
+            shapes_ready = false;
             if veh.is_some() {
                 for (sh, zr) in shapes.iter().zip(&mut rail_under) {
                     *zr = lanes_dot(sh, &xt.as_slice()[..nr]);
@@ -925,6 +931,8 @@ impl Prepared {
                     }
                     ic.solve(&self.hertz, &delta_star, &next_shapes, &mut forces, t1)?;
                     ic.shift(1.0, &forces, &next_shapes, xr, xvs);
+                    std::mem::swap(&mut shapes, &mut next_shapes);
+                    shapes_ready = true;
                 }
                 backward.velocity(xt.as_slice(), vt.as_mut_slice());
                 continue;
