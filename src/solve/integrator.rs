@@ -292,11 +292,13 @@ impl Split {
     }
 
     /// One step, fused: with `g` the coupling acceleration at this step (the total
-    /// acceleration plus the diagonal part, `a + ω² x + c v̂`), completes this step's velocity
-    /// from the partial `v_part` (`v = v_part + Q1 g`; `first`: the initial velocity `v_hat`
-    /// is exact, nothing to complete), then advances `x` to the next step, leaves the next
-    /// partial velocity in `v_part` and the predicted velocity the next coupling is evaluated
-    /// at in `v_hat`.
+    /// acceleration plus the diagonal part, `a + ω² x + c v̂`, where `v_hat` is the velocity
+    /// `a` was evaluated at), completes this step's velocity from the partial `v_part`
+    /// (`v = v_part + Q1 g`; `first`: the initial velocity `v_hat` is exact, nothing to
+    /// complete), then advances `x` to the next step, leaves the next partial velocity in
+    /// `v_part` and the predicted velocity ([`CouplingVelocity::Predicted`]) in `v_hat`. A
+    /// caller that evaluates the coupling at the backward difference overwrites `v_hat` with
+    /// [`BackwardVelocity::velocity`] after the step.
     #[inline]
     pub fn step(
         &self,
