@@ -317,7 +317,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     };
     progress("paper numerics against the split integrator and the as-built options");
     type Variant = (&'static str, fn(&mut RunParams));
-    let variants: [Variant; 6] = [
+    let variants: [Variant; 7] = [
         ("zhai, NM 200, dt 1e-4 (paper)", |_| {}),
         ("split, NM 200, dt 1e-4", |p| {
             p.run.integrator = Integrator::Split;
@@ -325,6 +325,11 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         ("split, NM 400, dt 1e-4", |p| {
             p.run.integrator = Integrator::Split;
             p.run.modes.rail = Auto::Value(400);
+        }),
+        ("split, NM 500, dt 9e-5", |p| {
+            p.run.integrator = Integrator::Split;
+            p.run.modes.rail = Auto::Value(500);
+            p.run.dt_s = Auto::Value(9e-5);
         }),
         ("split, NM 800, dt auto", |p| {
             p.run.integrator = Integrator::Split;

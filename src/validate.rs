@@ -578,7 +578,8 @@ impl Convergence {
 
 /// Mode-convergence study on the improved paper baseline: each of NM, NMS, NMSS doubled (and
 /// NM quadrupled) with the time step each model needs (`dt = "auto"` below the limit), and the
-/// split integrator at NM 400 (Δt 1e-4) and NM 800 (Δt auto); every row compared with the
+/// split integrator at NM 400 (Δt 1e-4), NM 500 (Δt 9e-5: every peak within 2 % of a converged
+/// run, docs/validation.md §5) and NM 800 (Δt auto); every row compared with the
 /// NM x 4 row.
 pub fn convergence() -> Result<Convergence> {
     let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
@@ -590,6 +591,10 @@ pub fn convergence() -> Result<Convergence> {
         if auto {
             p.run.dt_s = Auto::Auto;
         }
+        p
+    };
+    let set_dt = |mut p: RunParams, dt_s: f64| {
+        p.run.dt_s = Auto::Value(dt_s);
         p
     };
     // The split integrator (closed-form diagonal, explicit couplings, implicit contacts).
@@ -612,6 +617,10 @@ pub fn convergence() -> Result<Convergence> {
         (
             "split: NM 400, dt 1e-4".to_string(),
             split(set(400, 10, 200, false)),
+        ),
+        (
+            "split: NM 500, dt 9e-5".to_string(),
+            split(set_dt(set(500, 10, 200, false), 9e-5)),
         ),
         (
             "split: NM 800, dt auto".to_string(),
