@@ -1,5 +1,6 @@
-//! Campaign hardening (issue 18): one writer per directory (an atomic lock that never follows a
-//! symbolic link and does not trust a lease from the far future), nothing half-written left for
+//! Campaign hardening (issue 18): one writer per directory (an atomic lock, exclusive between
+//! processes and between threads of one process, that never follows a symbolic link and does
+//! not trust a lease from the far future), nothing half-written left for
 //! readers (stale temporaries removed on resume, failed writes clean up), metrics kept when only
 //! the histories cannot be written, sbatch scripts and printed commands that run no injected
 //! text, and a duplicate check that stays fast on huge axes.
@@ -8,11 +9,13 @@ mod study_support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::Barrier;
 use std::time::{Duration, SystemTime};
 
+use indicatif::ProgressBar;
 use serde_json::{json, Value};
-use slabtrack::study::results::Lock;
-use slabtrack::study::{Plan, PlanOptions, Study};
+use slabtrack::study::results::{lock_holder, Lock};
+use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study};
 use study_support::{column_values, read_table, scratch, small_base, strings, write_study};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -251,6 +254,107 @@ fn a_lease_from_the_far_future_is_stale_a_slightly_skewed_one_is_live() {
     );
     drop(taken);
     assert!(!lock.exists());
+}
+
+/// Each of `n` threads, started together, takes `DIR/.lock` and holds a won lock for 0.3 s
+/// (far longer than the others need to try): `Ok(())` for a won lock, else the refusal.
+fn take_from_threads(dir: &Path, n: usize) -> Vec<Result<(), String>> {
+    let start = Barrier::new(n);
+    std::thread::scope(|s| {
+        let threads: Vec<_> = (0..n)
+            .map(|_| {
+                s.spawn(|| {
+                    start.wait();
+                    let lock = Lock::take_dir(dir).map_err(|e| e.to_string())?;
+                    std::thread::sleep(Duration::from_millis(300));
+                    drop(lock);
+                    Ok(())
+                })
+            })
+            .collect();
+        threads.into_iter().map(|t| t.join().unwrap()).collect()
+    })
+}
+
+#[test]
+fn threads_of_one_process_exclude_each_other_and_a_dead_namesake_is_stale() {
+    // A lock naming this process's pid used to count as stale (so that a file left by an
+    // earlier process of the same pid cannot block), so every thread of one process took it
+    // in turn. 6 threads start at once, 5 times over.
+    for trial in 0..5 {
+        let dir = scratch(&format!("lock-threads-{trial}"));
+        let results = take_from_threads(&dir, 6);
+        let won = results.iter().filter(|r| r.is_ok()).count();
+        let refused = results
+            .iter()
+            .filter(|r| {
+                r.as_ref().is_err_and(|e| {
+                    e.contains("another slabtrack process")
+                        && e.contains(&format!("pid {} on ", std::process::id()))
+                        && e.contains("another thread of this process")
+                })
+            })
+            .count();
+        assert_eq!((won, refused), (1, 5), "trial {trial}: {results:#?}");
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
+        assert!(left.is_empty(), "no lock files left: {left:?}");
+    }
+    // A lock of this pid and host whose token this process does not hold (or without a token,
+    // as older versions wrote it) was left by an earlier process that had the same pid: stale.
+    let dir = scratch("lock-namesake");
+    let lock = dir.join(".lock");
+    let me = format!("{} {}", std::process::id(), slabtrack::store::host_name());
+    for record in [format!("{me} 18f2a3b4c5d6e7f8-0\n"), format!("{me}\n")] {
+        std::fs::write(&lock, &record).unwrap();
+        assert_eq!(lock_holder(&lock), None, "{record}");
+        let taken = Lock::take_dir(&dir).expect("stale lock taken over");
+        let text = std::fs::read_to_string(&lock).unwrap();
+        assert!(text.starts_with(&me) && text != record, "{text}");
+        assert!(lock_holder(&lock).is_some(), "held by this thread: live");
+        drop(taken);
+        assert!(!lock.exists());
+    }
+}
+
+#[test]
+fn two_campaigns_from_threads_of_one_process_run_the_study_once() {
+    // What two Python threads calling `slabtrack.run_study` at once do: two `execute` calls on
+    // one directory. 20 runs of ~50 ms on one worker each: the winner needs about a second,
+    // the other thread's claim comes within milliseconds.
+    let dir = scratch("lock-thread-campaigns");
+    let path = write_study(
+        &dir,
+        "threads.json",
+        &study_support::irregular_study("threads", 5),
+    );
+    let plan = Plan::from_file(&path, PlanOptions::default()).unwrap();
+    let out = dir.join("out");
+    let opts = RunOptions {
+        jobs: Some(1),
+        ..Default::default()
+    };
+    let start = Barrier::new(2);
+    let outcomes: Vec<Result<usize, String>> = std::thread::scope(|s| {
+        let threads: Vec<_> = (0..2)
+            .map(|_| {
+                s.spawn(|| {
+                    start.wait();
+                    execute(&plan, &out, &opts, &ProgressBar::hidden())
+                        .map(|summary| summary.ran)
+                        .map_err(|e| e.to_string())
+                })
+            })
+            .collect();
+        threads.into_iter().map(|t| t.join().unwrap()).collect()
+    });
+    let ran: Vec<_> = outcomes.iter().filter_map(|o| o.as_ref().ok()).collect();
+    let refused = outcomes
+        .iter()
+        .filter(|o| o.as_ref().is_err_and(|e| e.contains("another thread")))
+        .count();
+    assert_eq!((ran, refused), (vec![&20], 1), "{outcomes:#?}");
+    let (_, _, rows) = read_table(&out.join("metrics.parquet"));
+    assert_eq!(rows, 20);
 }
 
 #[test]

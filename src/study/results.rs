@@ -66,10 +66,12 @@ fn lock_path(dir: &Path, shard: Option<Shard>) -> PathBuf {
     }
 }
 
-/// A lock file: one process per directory (whole plan) or per shard. It records the holder's
-/// pid and host; a holder on this host is alive while its pid is, one on another host while
-/// it refreshes the file within [`LOCK_LEASE`]. Also the lock of a dataset directory
-/// ([`crate::dataset`]).
+/// A lock file: one writer per directory (whole plan) or per shard. It records the holder's
+/// pid, host and a token unique to the acquisition; a holder on this host is alive while its
+/// pid is, one on another host while it refreshes the file within [`LOCK_LEASE`], and one in
+/// this very process while the lock with that token is held (see [`HELD`]), so two campaigns
+/// started from threads of one process (the library, the Python front) exclude each other as
+/// two processes do. Also the lock of a dataset directory ([`crate::dataset`]).
 ///
 /// Taken atomically, also on NFS: the holder's record is written to a file of a unique name,
 /// hard-linked to the lock's name (which fails when the lock exists), and the link count of the
@@ -81,12 +83,39 @@ pub struct Lock {
     path: PathBuf,
     file: std::fs::File,
     refreshed: std::time::Instant,
+    token: String,
+}
+
+/// The tokens of the locks this process holds. A lock file naming this process's pid is live
+/// only while its token is here: the pid alone cannot tell another thread's lock (live) from
+/// one an earlier process of the same pid left behind (stale; pids are reused, in containers
+/// soon), so the token decides.
+static HELD: std::sync::Mutex<std::collections::BTreeSet<String>> =
+    std::sync::Mutex::new(std::collections::BTreeSet::new());
+
+/// Whether this process holds the lock of token `token`.
+fn held_here(token: &str) -> bool {
+    HELD.lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .contains(token)
+}
+
+/// Marks `token` held (`true`) or released by this process.
+fn set_held(token: &str, held: bool) {
+    let mut set = HELD.lock().unwrap_or_else(|e| e.into_inner());
+    if held {
+        set.insert(token.to_string());
+    } else {
+        set.remove(token);
+    }
 }
 
 /// Who holds a lock, if a live process does: `pid <pid> on <host>`. A holder on another host
 /// is live while the lock's modification time is less than [`LOCK_LEASE`] old; a time up to
 /// [`LOCK_LEASE`] in the future (the holder's clock ahead of ours) counts as fresh, a time
-/// further ahead as stale, so that a skewed clock cannot block the directory forever.
+/// further ahead as stale, so that a skewed clock cannot block the directory forever. A holder
+/// of this process's pid is live only while this process holds the lock's token (another
+/// thread's campaign); without it the file is an earlier process's, stale.
 pub fn lock_holder(path: &Path) -> Option<String> {
     let meta = std::fs::symlink_metadata(path).ok()?;
     if !meta.is_file() {
@@ -96,13 +125,20 @@ pub fn lock_holder(path: &Path) -> Option<String> {
     let mut words = text.split_whitespace();
     let pid = words.next().unwrap_or_default().to_string();
     let host = words.next().map(str::to_string);
+    let token = words.next();
     let here = store::host_name();
+    let mine = pid == std::process::id().to_string();
     let alive = match &host {
-        None => pid != std::process::id().to_string() && process_alive(&pid),
-        Some(h) if *h == here => pid != std::process::id().to_string() && process_alive(&pid),
-        Some(_) => meta.modified().ok().is_some_and(lease_fresh),
+        Some(h) if *h != here => meta.modified().ok().is_some_and(lease_fresh),
+        _ if mine => token.is_some_and(held_here),
+        _ => process_alive(&pid),
     };
-    alive.then(|| format!("pid {pid} on {}", host.unwrap_or(here)))
+    let which = if mine {
+        ", a campaign in another thread of this process"
+    } else {
+        ""
+    };
+    alive.then(|| format!("pid {pid} on {}{which}", host.unwrap_or(here)))
 }
 
 /// Whether a lease last refreshed at `refreshed` (by the holder's clock) is still live.
@@ -133,9 +169,15 @@ impl Lock {
             ),
             path,
         };
-        let record = format!("{} {}\n", std::process::id(), store::host_name());
+        // Unique to this acquisition: the clock (so that a later process reusing the pid
+        // does not repeat it) and a counter (so that threads of one process never share it).
+        let clock = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
         for _ in 0..8 {
             let n = NONCE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let token = format!("{clock:x}-{n}");
+            let record = format!("{} {} {token}\n", std::process::id(), store::host_name());
             let unique = path.with_file_name(format!(
                 ".lock-{}-{}-{n}",
                 store::host_name(),
@@ -157,6 +199,8 @@ impl Lock {
                     source,
                 });
             }
+            // Held before the record can be seen, so that a thread reading it finds it live.
+            set_held(&token, true);
             let linked = std::fs::hard_link(&unique, &path);
             let mut won = file.metadata().is_ok_and(|m| m.nlink() == 2);
             if !won {
@@ -176,6 +220,7 @@ impl Lock {
                                 path,
                                 file: own,
                                 refreshed: std::time::Instant::now(),
+                                token,
                             });
                         }
                     }
@@ -192,8 +237,10 @@ impl Lock {
                     path,
                     file,
                     refreshed: std::time::Instant::now(),
+                    token,
                 });
             }
+            set_held(&token, false);
             match std::fs::symlink_metadata(&path) {
                 Err(_) => continue, // released in the meantime: try again
                 Ok(m) if !m.is_file() => {
@@ -254,6 +301,7 @@ impl Drop for Lock {
         if mine.is_some() && mine == there {
             let _ = std::fs::remove_file(&self.path);
         }
+        set_held(&self.token, false);
     }
 }
 
