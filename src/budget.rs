@@ -10,10 +10,16 @@
 //! The estimate counts what the engine allocates: the track's dense stiffness and damping
 //! matrices and their working copies (`n²` each for `n` generalised coordinates), the mortar
 //! points with the slab and support mode values of a slab's points, a sampled irregularity's
-//! grid, and the recorded histories (`steps + 1` samples of every channel plus time and
-//! position). Its work is the static solve (`n³/3`) plus, per step, one
+//! grid with its FFT's scratch and plan, and the recorded histories (`steps + 1` samples of
+//! every channel plus time and position) with what writing them as Parquet holds (their Arrow
+//! copy, the encoded and the compressed pages, and each column's writer, also those of the
+//! run's metrics columns). Its work is the static solve (`n³/3`) plus, per step, one
 //! pass over the coordinates, the mortar points (times the slab modes), the fasteners and the
 //! observation points (times the modes they read).
+//!
+//! `tests/run_budget.rs` runs differently shaped runs in a child process and checks the
+//! estimate against the child's measured peak resident memory: an upper bound of it once the
+//! process's fixed footprint is added, and not more than twice what the run adds to it.
 
 use std::f64::consts::PI;
 use std::fmt;
@@ -32,6 +38,27 @@ pub const DENSE_COPIES: f64 = 6.0;
 
 /// Gauss–Legendre points per panel of the continuous mortar (as assembled).
 const GAUSS_POINTS: f64 = crate::model::mortar::GAUSS_POINTS as f64;
+
+/// Bytes per grid point of a sampled irregularity at its peak: the complex grid (16), the
+/// FFT's scratch of the same length (16) and its plan's twiddle factors (at most 16, kept by
+/// the process's planner); the real profile (8) is made after the scratch is freed.
+const PROFILE_BYTES_PER_POINT: f64 = 48.0;
+
+/// Copies of the recorded histories that writing them as Parquet holds at once (beside the
+/// recorded values): the Arrow arrays, the encoded pages, and the compressed pages kept until
+/// the row group closes (zstd hardly shrinks noisy floats, so counted at full size).
+pub const WRITE_COPIES: f64 = 3.0;
+
+/// State of one column's Parquet writer (encoders, statistics, page and index builders); about
+/// 3.4 KB measured per histories column and 6.6 KB per metrics-table column.
+const COLUMN_BYTES: f64 = 8192.0;
+
+/// Metrics-table columns per recorded channel (max, min, peak, rms, std).
+const METRICS_PER_CHANNEL: f64 = 5.0;
+
+/// The allocator's share on top of the counted bytes (size classes, fragmentation): measured
+/// peaks exceed the counted allocations by up to 2 %, so 5 % keeps the estimate an upper bound.
+const ALLOCATOR_MARGIN: f64 = 1.05;
 
 /// The most memory (bytes) and work (operations) one run may take.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -95,6 +122,10 @@ pub struct Estimate {
     /// Bytes of the recorded histories: `(steps + 1) × (channels + 2) × 8` (also about the
     /// size of the run's `--histories` file before compression).
     pub histories_bytes: f64,
+    /// Memory of the recorded histories and of writing them and the run's metrics: the
+    /// histories and [`WRITE_COPIES`] more, and a writer state per column of the histories
+    /// file and of the metrics table.
+    pub output_bytes: f64,
     /// Memory (bytes).
     pub bytes: f64,
     /// Work (operations).
@@ -220,7 +251,10 @@ impl Estimate {
         let vehicle_channels = if vehicle_dof > 0.0 { 4.0 } else { 0.0 };
         let channels = vehicle_channels + per_point * points;
         let histories_bytes = (steps + 1.0) * (channels + 2.0) * 8.0;
-        // A sampled irregularity: one inverse FFT of complex values on its grid, kept as reals.
+        let columns = (channels + 2.0) + METRICS_PER_CHANNEL * channels;
+        let output_bytes = (1.0 + WRITE_COPIES) * histories_bytes + COLUMN_BYTES * columns;
+        // A sampled irregularity: one inverse FFT of complex values on its grid, kept as reals
+        // (see PROFILE_BYTES_PER_POINT).
         let irr = &p.irregularity;
         let profile_points = match irr.source {
             IrregularitySource::GermanLow | IrregularitySource::GermanHigh => {
@@ -233,11 +267,12 @@ impl Estimate {
         let mortar_memory =
             mortar_bytes(mortar_points, points_per_slab, nms as usize, nmss as usize);
         let n = track_dof + vehicle_dof;
-        let bytes = 8.0 * DENSE_COPIES * n * n
-            + mortar_memory
-            + 16.0 * fasteners
-            + 24.0 * profile_points
-            + histories_bytes;
+        let bytes = ALLOCATOR_MARGIN
+            * (8.0 * DENSE_COPIES * n * n
+                + mortar_memory
+                + 16.0 * fasteners
+                + PROFILE_BYTES_PER_POINT * profile_points
+                + output_bytes);
         // Each observation point reads the rail, slab and support mode values twice a step.
         let probes = 2.0 * points * (nm + nms + nmss);
         let work = n * n * n / 3.0 + steps * (n + mortar_points * nms + fasteners + probes);
@@ -252,6 +287,7 @@ impl Estimate {
             steps,
             channels,
             histories_bytes,
+            output_bytes,
             bytes,
             work,
             profile_points,
@@ -267,57 +303,58 @@ impl Estimate {
         let n = self.track_dof + self.vehicle_dof;
         let dense = 8.0 * DENSE_COPIES * n * n;
         let mortar = self.mortar_bytes;
-        let profile = 24.0 * self.profile_points;
-        let (path, value, advice): (&str, String, &str) =
-            if profile > dense.max(mortar).max(self.histories_bytes) {
+        let profile = PROFILE_BYTES_PER_POINT * self.profile_points;
+        let output = self.output_bytes;
+        let (path, value, advice): (&str, String, &str) = if profile > dense.max(mortar).max(output)
+        {
+            (
+                "irregularity.min_wavelength_m",
+                format!("{}", Shown(p.irregularity.min_wavelength_m)),
+                "sample a narrower wavelength band (its grid has period/spacing points)",
+            )
+        } else if output >= dense && output >= mortar {
+            if self.channels > 50.0 {
                 (
-                    "irregularity.min_wavelength_m",
-                    format!("{}", Shown(p.irregularity.min_wavelength_m)),
-                    "sample a narrower wavelength band (its grid has period/spacing points)",
-                )
-            } else if self.histories_bytes >= dense && self.histories_bytes >= mortar {
-                if self.channels > 50.0 {
-                    (
-                        "run.observe_at_m",
-                        format!("({} points)", (self.channels / 5.0).round()),
-                        "observe fewer points",
-                    )
-                } else {
-                    (
-                        "run.dt_s",
-                        format!("{}", Shown(self.dt_s)),
-                        "raise the time step or shorten the run",
-                    )
-                }
-            } else if mortar > dense {
-                match (p.track.mortar.unit_length_m, p.track.mortar.model) {
-                    (Auto::Value(dl), MortarModel::Discrete) => (
-                        "track.mortar.unit_length_m",
-                        format!("{}", Shown(dl)),
-                        "raise the mortar unit length",
-                    ),
-                    _ => (
-                        "run.dt_s",
-                        format!("{}", Shown(self.dt_s)),
-                        "raise the time step (the mortar unit is v·dt) or give a fixed \
-                     track.mortar.unit_length_m",
-                    ),
-                }
-            } else if self.vehicle_dof > self.track_dof {
-                ("vehicle.cars", p.vehicle.cars.to_string(), "run fewer cars")
-            } else if p.track.length_m / p.track.slab.length_m > 1000.0 {
-                (
-                    "track.length_m",
-                    format!("{}", Shown(p.track.length_m)),
-                    "compute a shorter track",
+                    "run.observe_at_m",
+                    format!("({} points)", (self.channels / 5.0).round()),
+                    "observe fewer points",
                 )
             } else {
                 (
-                    "run.modes",
-                    format!("({} coordinates)", Shown(self.track_dof)),
-                    "use fewer modes (or a lower run.modes.auto_cutoff_hz)",
+                    "run.dt_s",
+                    format!("{}", Shown(self.dt_s)),
+                    "raise the time step or shorten the run",
                 )
-            };
+            }
+        } else if mortar > dense {
+            match (p.track.mortar.unit_length_m, p.track.mortar.model) {
+                (Auto::Value(dl), MortarModel::Discrete) => (
+                    "track.mortar.unit_length_m",
+                    format!("{}", Shown(dl)),
+                    "raise the mortar unit length",
+                ),
+                _ => (
+                    "run.dt_s",
+                    format!("{}", Shown(self.dt_s)),
+                    "raise the time step (the mortar unit is v·dt) or give a fixed \
+                     track.mortar.unit_length_m",
+                ),
+            }
+        } else if self.vehicle_dof > self.track_dof {
+            ("vehicle.cars", p.vehicle.cars.to_string(), "run fewer cars")
+        } else if p.track.length_m / p.track.slab.length_m > 1000.0 {
+            (
+                "track.length_m",
+                format!("{}", Shown(p.track.length_m)),
+                "compute a shorter track",
+            )
+        } else {
+            (
+                "run.modes",
+                format!("({} coordinates)", Shown(self.track_dof)),
+                "use fewer modes (or a lower run.modes.auto_cutoff_hz)",
+            )
+        };
         let large = if *budget == Budget::HARD {
             "no run may exceed it".to_string()
         } else {

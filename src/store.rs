@@ -17,12 +17,16 @@ use parquet::file::properties::WriterProperties;
 use crate::error::{Error, Result};
 use crate::solve::Histories;
 
-/// Writer settings shared by every Parquet file of the engine (zstd level 3).
+/// Writer settings shared by every Parquet file of the engine: zstd level 3, no dictionary
+/// encoding (the columns are floats that hardly ever repeat, and a dictionary encoder holds a
+/// hash table of each column's values: writing 1 000 histories columns took 84 KB per column
+/// and 5–7 times the data with it, 3–3.5 times without, and the files came out 17 % smaller).
 pub fn writer_properties() -> WriterProperties {
     WriterProperties::builder()
         .set_compression(Compression::ZSTD(
             ZstdLevel::try_new(3).expect("valid zstd level"),
         ))
+        .set_dictionary_enabled(false)
         .build()
 }
 

@@ -109,8 +109,9 @@ fn auto_time_step_estimate_is_an_upper_bound_of_the_engines_choice() {
 fn paper_baseline_fits_the_default_budget_with_room() {
     let p = RunParams::preset("paper").unwrap();
     let e = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap();
-    // 100× headroom on both, so that ordinary studies never meet the budget.
-    assert!(e.bytes * 100.0 < Budget::DEFAULT.bytes, "{e:?}");
+    // 50× headroom on memory (about 26 MB) and 100× on work, so that ordinary studies never
+    // meet the budget.
+    assert!(e.bytes * 50.0 < Budget::DEFAULT.bytes, "{e:?}");
     assert!(e.work * 100.0 < Budget::DEFAULT.work, "{e:?}");
 }
 
@@ -164,9 +165,11 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
     slabtrack::budget::check(&p, &Budget::HARD).unwrap();
 }
 
-/// 200 000 observation points inside the paper's 100 m track: about 57 GB of histories.
+/// 20 000 observation points inside the paper's 100 m track: about 5.7 GB of histories, 29 GB
+/// with what writing them takes (200 000 points, which used to abort the process, are now
+/// beyond even the hard limit).
 fn many_points() -> Vec<f64> {
-    (1..=200_000).map(|i| i as f64 * 4e-4 + 5.0).collect()
+    (1..=20_000).map(|i| i as f64 * 4e-3 + 5.0).collect()
 }
 
 fn study_file(dir: &Path, study: &Value) -> std::path::PathBuf {
@@ -342,4 +345,148 @@ fn an_automatic_mortar_unit_below_what_any_run_may_hold_fails_the_run_instead_of
     let err = err.to_string();
     assert!(err.contains("track.mortar.unit_length_m"), "{err}");
     assert!(err.contains("points"), "{err}");
+}
+
+/// Environment variable that turns this test binary into the parent of one measured
+/// `slabtrack` child: its arguments, separated by the unit separator (0x1f).
+const RSS_CHILD_ARGS: &str = "SLABTRACK_TEST_RSS_CHILD_ARGS";
+
+#[test]
+#[ignore = "the measuring parent of the peak memory test, run by it"]
+fn peak_rss_child() {
+    let Ok(args) = std::env::var(RSS_CHILD_ARGS) else {
+        return;
+    };
+    let child = Command::new(BIN)
+        .args(args.split('\u{1f}'))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id() as libc::pid_t;
+    let mut status = 0;
+    // SAFETY: a zeroed `rusage` is a valid value for wait4 to fill; wait4 reaps the child,
+    // whose `Child` handle is not waited on afterwards.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let reaped = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
+    let ok = libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0;
+    println!("PEAK-RSS-KIB {} {ok}", usage.ru_maxrss);
+}
+
+/// Peak resident memory (bytes) of `slabtrack ARGS`: `wait4`'s `ru_maxrss` (KiB on Linux) of
+/// the child, measured by a fresh process of this test binary ([`peak_rss_child`]). Not from
+/// this process: a child spawned with a shared address space until its exec starts its peak
+/// at its parent's, which the other tests of this binary raise. Panics unless it succeeds.
+fn peak_rss(args: &[&std::ffi::OsStr]) -> f64 {
+    let joined: Vec<&str> = args.iter().map(|a| a.to_str().unwrap()).collect();
+    let out = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "peak_rss_child", "--nocapture", "--ignored"])
+        .env(RSS_CHILD_ARGS, joined.join("\u{1f}"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix("PEAK-RSS-KIB "))
+        .unwrap_or_else(|| panic!("no measurement: {text}"));
+    let (kib, ok) = line.split_once(' ').unwrap();
+    assert_eq!(ok, "true", "slabtrack {joined:?} failed");
+    kib.parse::<f64>().unwrap() * 1024.0
+}
+
+/// Peak resident memory (bytes) of `simulate` and of a one-run `run --histories` (which also
+/// writes the metrics table) of `p`, written under `dir` as `name`.
+fn measured(dir: &Path, name: &str, p: &RunParams) -> [f64; 2] {
+    let run = dir.join(format!("{name}.json"));
+    std::fs::write(&run, p.to_json().to_string()).unwrap();
+    let study = study_file(
+        &dir.join(name),
+        &json!({ "name": name, "base": p.to_json(),
+                 "axes": [{ "path": "run.speed_kmh", "values": [p.run.speed_kmh] }] }),
+    );
+    let (sim, camp) = (dir.join(name).join("simulate"), dir.join(name).join("run"));
+    [
+        peak_rss(&[
+            "simulate".as_ref(),
+            run.as_os_str(),
+            "--out".as_ref(),
+            sim.as_os_str(),
+        ]),
+        peak_rss(&[
+            "run".as_ref(),
+            study.as_os_str(),
+            "--out".as_ref(),
+            camp.as_os_str(),
+            "--histories".as_ref(),
+            "-j".as_ref(),
+            "1".as_ref(),
+        ]),
+    ]
+}
+
+#[test]
+fn estimate_bounds_the_measured_peak_memory_within_a_factor_of_two() {
+    // Each case is dominated (≥ 60 MB) by one term of the estimate, so that each is measured
+    // against the process's fixed footprint (binary, runtime, thread pool: the small run's
+    // peak, about 12 MB). The estimate must bound the peak once that footprint is added, and
+    // must not exceed twice what the run adds to it: it counts six dense matrices where the
+    // preparation holds four to six at once, three copies of the histories for writing where
+    // the Parquet writer holds two to three, and every column's writer state for the
+    // metrics table that `simulate` does not write.
+    let dir = scratch("rss");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cases: Vec<(&str, RunParams)> = Vec::new();
+    let mut dense = small();
+    dense.run.modes.rail = Auto::Value(600);
+    dense.run.modes.support = Auto::Value(600);
+    dense.run.dt_s = Auto::Auto; // the rail's 600th mode needs about 1.5 µs
+    dense.track.mortar.unit_length_m = Auto::Value(0.05);
+    dense.run.end_front_wheel_m = 24.7;
+    dense.run.window_front_wheel_m = [24.0, 24.7];
+    cases.push(("dense matrices", dense));
+    let mut mortar = small();
+    mortar.track.mortar.unit_length_m = Auto::Value(2e-5);
+    cases.push(("mortar points", mortar));
+    let mut histories = small();
+    histories.run.dt_s = Auto::Value(5e-6);
+    histories.track.mortar.unit_length_m = Auto::Value(0.05);
+    histories.run.observe_at_m = Some((0..200).map(|i| 5.0 + 0.1 * i as f64).collect());
+    cases.push(("histories of 200 points", histories));
+    let mut profile = small();
+    profile.irregularity.source = slabtrack::params::IrregularitySource::GermanLow;
+    profile.irregularity.min_wavelength_m = 0.02;
+    cases.push(("irregularity grid", profile));
+    let base = measured(&dir, "small", &small());
+    let small_estimate = Estimate::of(&small()).bytes;
+    for (b, what) in base.iter().zip(["simulate", "run"]) {
+        assert!(*b < 64e6, "{what}: fixed footprint {b:e} B");
+    }
+    let mut wrong = Vec::new();
+    for (i, (what, p)) in cases.iter().enumerate() {
+        p.validate().unwrap();
+        let e = Estimate::of(p);
+        let peaks = measured(&dir, &format!("case{i}"), p);
+        for ((peak, b), cmd) in peaks.iter().zip(&base).zip(["simulate", "run --histories"]) {
+            let added = peak - (b - small_estimate);
+            eprintln!(
+                "{what}, {cmd}: peak {:.1} MB, fixed {:.1} MB, estimate {:.1} MB ({e})",
+                peak / 1e6,
+                b / 1e6,
+                e.bytes / 1e6
+            );
+            assert!(e.bytes > 6e7, "{what}: a large case");
+            if added > e.bytes {
+                wrong.push(format!(
+                    "{what}, {cmd}: the run added {added:e} B, above the estimate"
+                ));
+            }
+            if e.bytes > 2.0 * added {
+                wrong.push(format!(
+                    "{what}, {cmd}: the estimate is over twice the {added:e} B added"
+                ));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "{wrong:#?}");
 }

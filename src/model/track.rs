@@ -627,10 +627,12 @@ pub fn same_mortar_layout(
 }
 
 /// Memory (bytes) the assembly holds for a mortar of `total` points, at most `per_slab` under
-/// one slab: the points themselves and, for a slab's layout, the values of its `slab_modes` and
-/// of the `support_modes` (cosine and sine) at its points.
+/// one slab: the points themselves and, for a slab's layout, the values of its `slab_modes` at
+/// its points and their weighted copy while its blocks are formed, the `support_modes`' cosines
+/// and sines there, and the points' angles.
 pub fn mortar_bytes(total: f64, per_slab: f64, slab_modes: usize, support_modes: usize) -> f64 {
-    32.0 * total + 8.0 * per_slab * (slab_modes + 2 * support_modes) as f64
+    std::mem::size_of::<MortarPoint>() as f64 * total
+        + 8.0 * per_slab * (2 * slab_modes + 2 * support_modes + 1) as f64
 }
 
 /// Adds the mortar under every slab (docs/model.md §6): the slab–slab and slab–support blocks, and the
