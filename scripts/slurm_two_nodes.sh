@@ -4,13 +4,15 @@
 # network and UTS namespace (own hostname, own address 10.231.0.11/.12 on a bridge to the
 # controller's 10.231.0.1; ports 16827/16828; private state under $SLABTRACK_SLURM_STATE, default
 # /var/tmp/slabtrack-slurm-2nodes), one CPU each, sharing one results directory. Then:
-#   1. a 12-run study (studies/smoke.json's model on a 150 m track) runs as a 4-task array;
-#   2. while n2 runs a task and tasks are still waiting, every process of n2 (its slurmd, the
-#      task's slurmstepd, shell and slabtrack) is SIGKILLed: the shard is left incomplete, its
-#      lock (host n2) stays, `status` exits 3;
+#   1. a 36-run study (studies/smoke.json's model on a 150 m track) runs as a 4-task array of
+#      9 runs (about 5 s) each;
+#   2. once a task on n2 has flushed rows (a part file, every 2 s) but not finished, while other
+#      tasks still run or wait, every process of n2 (its slurmd, the task's slurmstepd, shell
+#      and slabtrack) is SIGKILLed: the shard is left incomplete, its lock (host n2) stays,
+#      `status` exits 3;
 #   3. slurmctld marks n2 DOWN and requeues the task (JobRequeue, Slurm's default); the requeued
 #      task waits cred_expire (121 s by default) before it starts, on n1, by when the dead
-#      task's 120 s lock lease has expired, and resumes the shard;
+#      task's 120 s lock lease has expired, and resumes the shard, keeping the flushed rows;
 #   4. every task completed, the killed one with Restarts=1 on n1; `status` exits 0; `merge`;
 #      scripts/check_parquet.py checks the merged table (12 rows) equals a single-machine
 #      `slabtrack run` bit for bit (every column but wall_time_s; floats as bit patterns).
@@ -79,6 +81,7 @@ done
 say "writing slurm.conf (2 nodes of 1 CPU, n2 DOWN 10 s after it stops answering)"
 write_conf "localhost($net.1)" <<EOF
 SlurmdTimeout=10
+SchedulerParameters=bf_interval=5
 NodeName=n1 NodeAddr=$net.11 CPUs=1 RealMemory=1024 State=UNKNOWN
 NodeName=n2 NodeAddr=$net.12 CPUs=1 RealMemory=1024 State=UNKNOWN
 PartitionName=debug Nodes=n1,n2 Default=YES MaxTime=INFINITE State=UP
@@ -93,22 +96,22 @@ done
 wait_idle 2
 build_slabtrack
 
-say "the study: smoke's model on a 150 m track, 4 speeds x 3 defects = 12 runs"
+say "the study: smoke's model on a 150 m track, 12 speeds x 3 defects = 36 runs"
 study="$work/two-nodes.json"
 python3 - "$repo/studies/smoke.json" "$study" <<'EOF'
 import json, sys
 s = json.load(open(sys.argv[1]))
 s["name"] = "two-nodes"
-s["description"] = "studies/smoke.json on a 150 m track with 200 rail and support modes (runs of about 0.3 s), 4 speeds"
+s["description"] = "studies/smoke.json on a 150 m track with 200 rail and support modes (runs of about 0.3 s), 12 speeds"
 base = s["base"]
 base["track"]["length_m"] = 150
 base["run"]["end_front_wheel_m"] = 145
 base["run"]["window_front_wheel_m"] = [21.5, 145]
 base["run"]["modes"].update(rail=200, support=200)
-s["axes"][0]["values"] = [200, 250, 300, 350]
+s["axes"][0] = {"path": "run.speed_kmh", "range": {"from": 160, "to": 380, "step": 20}}
 json.dump(s, open(sys.argv[2], "w"), indent=2)
 EOF
-runs=12
+runs=36
 "$bin" slurm "$study" --out "$work/sharded" --shards "$shards" --cpus-per-task 1 \
   --time 00:10:00 --mem 500M
 script="$work/sharded/slurm/two-nodes.sbatch"
@@ -125,26 +128,33 @@ slabtrack_on() {
   return 0
 }
 
-# Wait until n2 runs a task (slabtrack started) while other tasks still wait, then kill n2.
+# Whether shard $1 has flushed rows (a part file) but not completed (no compacted table).
+flushed_not_done() {
+  local d="$work/sharded/shards/$1-of-$shards"
+  [ ! -e "$d/metrics.parquet" ] && compgen -G "$d/parts/part-*.parquet" >/dev/null
+}
+
+# Wait until a task on n2 has flushed rows but not finished, while other tasks of the array still
+# run or wait, then kill n2.
 victim=""
 deadline=$(($(date +%s) + 120))
 while [ -z "$victim" ]; do
-  [ "$(date +%s)" -le "$deadline" ] || fail "n2 ran no task within 120 s"
+  [ "$(date +%s)" -le "$deadline" ] || fail "no task on n2 was caught mid-run within 120 s"
   task=$(squeue -h -j "$job" -t R -w n2 -o '%K' 2>/dev/null | head -n 1 || true)
-  pending=$(squeue -h -j "$job" -t PD -o '%K' 2>/dev/null || true)
-  if [ -n "$task" ] && [ -n "$pending" ] && [ -n "$(slabtrack_on n2)" ]; then
+  others=$(squeue -h -j "$job" -o '%K %T %N' 2>/dev/null | grep -v "^$task " || true)
+  if [ -n "$task" ] && [ -n "$others" ] && [ -n "$(slabtrack_on n2)" ] && flushed_not_done "$task"; then
     victim=$task
   else
     sleep 0.1
   fi
 done
-say "n2 runs task $victim (shard $victim/$shards), tasks $pending wait: SIGKILL to every process of n2"
+say "n2 runs task $victim (shard $victim/$shards) with rows flushed; the others: $(echo "$others" | tr '\n' ';') SIGKILL to every process of n2"
 kill_namespace n2
 for _ in $(seq 50); do [ -z "$(ip netns pids slabtrack-n2)" ] && break; sleep 0.1; done
 [ -z "$(ip netns pids slabtrack-n2)" ] || fail "processes of n2 survived SIGKILL"
 killed="$work/sharded/shards/$victim-of-$shards"
 [ ! -e "$killed/metrics.parquet" ] || fail "shard $victim had completed before the kill"
-echo "shard $victim after the kill: lock '$(cat "$killed/.lock" 2>/dev/null || true)', $(find "$killed" -name '*.parquet*' | wc -l) part file(s)"
+echo "shard $victim after the kill: lock '$(cat "$killed/.lock" 2>/dev/null || true)', parts: $(ls "$killed/parts" | tr '\n' ' ')"
 set +e
 "$bin" status "$work/sharded"
 code=$?
@@ -158,7 +168,7 @@ until scontrol -o show job "${job}_$victim" | grep -q 'Restarts=1'; do
   sleep 1
 done
 sinfo -N -o '%N %t %E'
-scontrol -o show job "${job}_$victim" | grep -o 'JobState=[A-Z]* Reason=[^ ]*\|BeginTime=[^ ]*\|Restarts=[0-9]*' | tr '\n' ' '
+scontrol -o show job "${job}_$victim" | grep -o 'JobState=[A-Z]* Reason=[^ ]*\|EligibleTime=[^ ]*\|Restarts=[0-9]*' | tr '\n' ' '
 echo
 
 say "waiting for the array to finish (the requeued task starts after cred_expire)"
@@ -167,10 +177,14 @@ line=$(scontrol -o show job "${job}_$victim")
 echo "$line" | grep -q 'Restarts=1' || fail "task $victim: no restart recorded"
 echo "$line" | grep -q 'BatchHost=n1 ' || fail "task $victim did not end on n1: $line"
 for k in $(seq 0 $((shards - 1))); do
-  grep -q "shard $k/$shards: 3 runs" "$work/sharded/slurm/logs/${job}_$k.out" \
+  grep -q "shard $k/$shards: 9 runs" "$work/sharded/slurm/logs/${job}_$k.out" \
     || fail "task $k did not run shard $k/$shards"
 done
-echo "task $victim's log: $(tail -n 1 "$work/sharded/slurm/logs/${job}_$victim.out")"
+resumed=$(grep -o "shard $victim/$shards: 9 runs ([0-9]* run now, [0-9]* already finished)" \
+  "$work/sharded/slurm/logs/${job}_$victim.out" || true)
+echo "requeued task $victim: $resumed"
+[[ "$resumed" =~ \(([0-9]+)\ run\ now,\ ([1-9][0-9]*)\ already ]] && [ $((BASH_REMATCH[1] + BASH_REMATCH[2])) -eq 9 ] \
+  || fail "the requeued task did not resume shard $victim from the rows flushed before the kill"
 "$bin" status "$work/sharded"
 
 say "merging, and a single-machine run for comparison"
