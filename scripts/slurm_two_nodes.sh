@@ -16,6 +16,9 @@
 #   4. every task completed, the killed one with Restarts=1 on n1; `status` exits 0; `merge`;
 #      scripts/check_parquet.py checks the merged table (12 rows) equals a single-machine
 #      `slabtrack run` bit for bit (every column but wall_time_s; floats as bit patterns).
+# Namespaces rather than Slurm's multiple-slurmd mode (which Debian's build has): there every
+# slurmd shares the host's name and address, here a node is a host of its own, so its shard locks
+# are another machine's and its address goes silent when it dies.
 # Needs root on Debian 12 (apt-get, daemons, namespaces). Cleans up what an earlier killed run
 # left, and stops its daemons and removes its namespaces and bridge on exit (also on SIGINT,
 # SIGTERM, SIGHUP). About 3 minutes, most of it Slurm's requeue delay (docs/guide/cluster.md,

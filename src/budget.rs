@@ -70,8 +70,8 @@ pub struct Budget {
 }
 
 impl Budget {
-    /// Without `--allow-large`: 2 GiB and 10¹² operations per run (the paper's baseline takes
-    /// about 15 MB and 10⁸).
+    /// Without `--allow-large`: 2 GiB and 10¹² operations per run (the paper's baseline is
+    /// estimated at 26 MB, 20 MB measured at its peak, and 9 × 10⁸ operations).
     pub const DEFAULT: Budget = Budget {
         bytes: 2.0 * GIB,
         work: 1e12,

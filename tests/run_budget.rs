@@ -353,6 +353,7 @@ const RSS_CHILD_ARGS: &str = "SLABTRACK_TEST_RSS_CHILD_ARGS";
 
 #[test]
 #[ignore = "the measuring parent of the peak memory test, run by it"]
+#[allow(clippy::zombie_processes)] // the child is reaped by wait4, not by `Child::wait`
 fn peak_rss_child() {
     let Ok(args) = std::env::var(RSS_CHILD_ARGS) else {
         return;
