@@ -176,10 +176,10 @@ show_logs() {
   echo "---- slurmctld.log (tail)"
   tail -n 30 "$state/slurmctld.log" 2>/dev/null || true
   for f in "$state"/slurmd-*.log; do
-    [ -e "$f" ] && { echo "---- $(basename "$f") (tail)"; tail -n 30 "$f"; }
+    if [ -e "$f" ]; then echo "---- $(basename "$f") (tail)"; tail -n 30 "$f"; fi
   done
   for f in "$work"/sharded/slurm/logs/*.out; do
-    [ -e "$f" ] && { echo "---- $f"; cat "$f"; }
+    if [ -e "$f" ]; then echo "---- $f"; cat "$f"; fi
   done
 }
 
@@ -188,6 +188,7 @@ show_logs() {
 on_exit() {
   local status=$?
   trap - EXIT INT TERM HUP
+  set +e # clean up whatever fails on the way
   if [ "$status" -ne 0 ]; then
     echo "$test_name: FAILED (exit $status) after $(($(date +%s) - t0)) s"
     show_logs
