@@ -15,7 +15,7 @@ use std::time::{Duration, SystemTime};
 use indicatif::ProgressBar;
 use serde_json::{json, Value};
 use slabtrack::study::results::{lock_holder, Lock};
-use slabtrack::study::{execute, Plan, PlanOptions, RunOptions, Study};
+use slabtrack::study::{execute, CampaignOptions, Plan, PlanOptions, RunOptions, Study};
 use study_support::{column_values, read_table, scratch, small_base, strings, write_study};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
@@ -330,7 +330,10 @@ fn two_campaigns_from_threads_of_one_process_run_the_study_once() {
     let plan = Plan::from_file(&path, PlanOptions::default()).unwrap();
     let out = dir.join("out");
     let opts = RunOptions {
-        jobs: Some(1),
+        campaign: CampaignOptions {
+            jobs: Some(1),
+            ..Default::default()
+        },
         ..Default::default()
     };
     let start = Barrier::new(2);
