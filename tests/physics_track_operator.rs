@@ -115,3 +115,61 @@ fn support_mortar_block_is_identity_plus_low_rank() {
     let c = c.expect("damping not proportional with unequal factors");
     assert!(c > 0 && c < n / 2, "defect: damping rank {c} of {n}");
 }
+
+/// Above 512 support modes the structured path finds the mortar's low-rank part on a random
+/// subspace instead of decomposing the whole support block: its forces must still equal the
+/// dense matrices' `K u + C v` (held to 1e-9 of the largest force, the operator's stated
+/// equality; rounding is ~1e-13), on a track whose defect gives the block a real correction.
+#[test]
+fn structured_forces_match_dense_with_many_support_modes() {
+    use slabtrack::model::track::{ModeCounts, TrackModel};
+    use slabtrack::solve::track_operator::TrackForces;
+    let mut p = params(
+        TrackOperator::Structured,
+        "discrete",
+        "support_layer",
+        (0.3, 0.6),
+    );
+    p.track.length_m = 60.0;
+    let counts = ModeCounts {
+        rail: 120,
+        slab: 6,
+        support: 600,
+    };
+    let track = &TrackModel::assemble(&p.track, counts, 0.05).expect("assembled");
+    let mut structured =
+        TrackForces::new(TrackOperator::Structured, track).expect("structured operator");
+    let TrackForces::Structured(s) = &structured else {
+        unreachable!("asked for the structured operator")
+    };
+    let (k, c, n) = s.support_mortar_rank();
+    eprintln!("support mortar rank: {k}, {c:?} of {n}");
+    assert_eq!(n, 600);
+    assert!(k > 0 && k < n / 4, "stiffness correction rank {k}");
+    assert!(c.is_some_and(|c| c > 0 && c < n / 4), "damping rank {c:?}");
+    let mut dense = TrackForces::new(TrackOperator::Dense, track).expect("dense operator");
+    let n = track.dof();
+    let u: Vec<f64> = (0..n)
+        .map(|i| 1e-4 * (((i * 37) % 101) as f64 - 50.0) / 50.0)
+        .collect();
+    let v: Vec<f64> = (0..n)
+        .map(|i| 1e-2 * (((i * 53) % 97) as f64 - 48.0) / 48.0)
+        .collect();
+    let (mut a, mut b, mut scratch) = (vec![0.0; n], vec![0.0; n], vec![0.0; 3 * n]);
+    structured.apply(&u, &v, &mut a, &mut scratch);
+    dense.apply(&u, &v, &mut b, &mut scratch);
+    let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    eprintln!(
+        "structured vs dense, 600 support modes: {:.3e}",
+        worst / scale
+    );
+    assert!(
+        worst <= 1e-9 * scale,
+        "differ by {:e} of the largest force",
+        worst / scale
+    );
+}

@@ -23,6 +23,8 @@
 //! three decades inside the 1e-9 the benchmark and the tests hold it to.
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
+use rand_chacha::rand_core::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
@@ -130,22 +132,92 @@ impl ShiftedLowRank {
         }
         // Symmetrise the rounding of the assembly before the eigen-decomposition.
         let sym = (&m + m.transpose()) * 0.5;
+        if n > Self::DENSE_MAX {
+            if let Some(low) = Self::from_subspace(&sym, sigma) {
+                return low;
+            }
+        }
         let eig = sym.symmetric_eigen();
-        let mut sorted: Vec<f64> = eig.eigenvalues.iter().copied().collect();
+        Self::keeping(eig.eigenvalues.as_slice(), &eig.eigenvectors)
+    }
+
+    /// Support mode counts up to which the mortar part is decomposed in full (dense symmetric
+    /// eigen-solver, O(n³): 0.01 s at n = 200, 9 s at n = 1600); above, on a subspace
+    /// ([`from_subspace`](Self::from_subspace), O(n² r)). The paper's tracks (n ≤ 400) keep
+    /// the full decomposition and its bits.
+    const DENSE_MAX: usize = 512;
+
+    /// The rule of [`new`](Self::new) on eigenpairs (`values[i]`, column i of `vectors`) that
+    /// hold all of the matrix's eigenvalues away from their median: σ is that median, and the
+    /// pairs farther than 1e-13 of the largest magnitude from it are kept.
+    fn keeping(values: &[f64], vectors: &DMatrix<f64>) -> Self {
+        let n = vectors.nrows();
+        let mut sorted = values.to_vec();
         sorted.sort_by(f64::total_cmp);
-        let shift = sorted[n / 2];
+        let shift = sorted[sorted.len() / 2];
         let scale = sorted.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        let keep: Vec<usize> = (0..n)
-            .filter(|&i| (eig.eigenvalues[i] - shift).abs() > 1e-13 * scale)
+        let keep: Vec<usize> = (0..values.len())
+            .filter(|&i| (values[i] - shift).abs() > 1e-13 * scale)
             .collect();
-        let vectors = Block::from_fn(keep.len(), n, |r, j| eig.eigenvectors[(j, keep[r])]);
-        let weights: Vec<f64> = keep.iter().map(|&i| eig.eigenvalues[i] - shift).collect();
+        let vectors = Block::from_fn(keep.len(), n, |r, j| vectors[(j, keep[r])]);
+        let weights: Vec<f64> = keep.iter().map(|&i| values[i] - shift).collect();
         ShiftedLowRank {
             shift,
             vectors,
             proj: vec![0.0; weights.len()],
             weights,
         }
+    }
+
+    /// [`new`](Self::new) for `a = σ I + E` with E of low rank r, without the O(n³)
+    /// eigen-solver: Rayleigh–Ritz on S = span(Ω, (a − σ₀ I) Ω) for a seeded random n × b
+    /// block Ω (σ₀: the median diagonal entry, which only spares the rounding of σ Ω). Once
+    /// b ≥ r, S contains the range of E and is invariant under `a`, so its 2b Ritz pairs are
+    /// eigenpairs of `a`: the r away from σ and b or more at σ, whose median is then σ; the
+    /// pairs of `a` outside S are all at σ. Then [`keeping`](Self::keeping) gives the same
+    /// operator as the full decomposition to its rounding. Accepted when eight fresh random
+    /// probes p give `‖(a − σ I − V W Vᵀ) p‖ ≤ 1e-12 · scale · ‖p‖` (the truncation itself
+    /// leaves at most 1e-13 of scale); otherwise b doubles from 16. `None` when b would pass
+    /// n/4, where the full decomposition costs about as much.
+    fn from_subspace(a: &DMatrix<f64>, sigma0: f64) -> Option<Self> {
+        let n = a.nrows();
+        let mut rng = ChaCha8Rng::seed_from_u64(0x5ec7);
+        let mut random = |cols: usize| {
+            DMatrix::from_fn(n, cols, |_, _| {
+                (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+        };
+        let probes = random(8);
+        let a_probes = a * &probes;
+        let mut b = 16;
+        while b <= n / 4 {
+            let omega = random(b);
+            let mut basis = DMatrix::zeros(n, 2 * b);
+            basis.columns_mut(0, b).copy_from(&omega);
+            let shifted = a * &omega - &omega * sigma0;
+            basis.columns_mut(b, b).copy_from(&shifted);
+            let q = basis.qr().q();
+            let t = q.transpose() * (a * &q);
+            let eig = ((&t + t.transpose()) * 0.5).symmetric_eigen();
+            let ritz = &q * &eig.eigenvectors;
+            let low = Self::keeping(eig.eigenvalues.as_slice(), &ritz);
+            let scale = eig.eigenvalues.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let worst = (0..probes.ncols())
+                .map(|c| {
+                    let p = probes.column(c);
+                    let mut y: Vec<f64> = a_probes.column(c).iter().map(|v| -v).collect();
+                    let mut low = low.clone();
+                    low.mul_add(p.as_slice(), &mut y);
+                    let err = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    err / p.norm()
+                })
+                .fold(0.0f64, f64::max);
+            if worst <= 1e-12 * scale {
+                return Some(low);
+            }
+            b *= 2;
+        }
+        None
     }
 
     /// `y += (σ I + V diag(w) Vᵀ) x`.
@@ -719,5 +791,76 @@ impl TrackForces {
             }
             TrackForces::Direct(d) => d.apply(u, v, out),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `σ I + U diag(d) Uᵀ` with U the orthonormal columns of a seeded random n × r block, and
+    /// its exact product with x (from U and d, not from the matrix).
+    fn shifted(n: usize, d: &[f64], sigma: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let g = DMatrix::from_fn(n, d.len(), |_, _| {
+            (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        });
+        let u = g.qr().q();
+        let a = DMatrix::identity(n, n) * sigma
+            + &u * DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(d)) * u.transpose();
+        (a, u)
+    }
+
+    #[test]
+    fn subspace_decomposition_reproduces_identity_plus_low_rank() {
+        // n = 600 > DENSE_MAX, rank 40 with outliers on both sides of σ over nine decades
+        // (down to 1e-9 σ, four decades above the 1e-13 truncation): the subspace must find
+        // exactly the 40 (its doubling reaches b = 64 ≥ 40) and the products must match the
+        // exact ones (built from U and d) to 1e-12 of the scale, the acceptance bound; the
+        // rounding of the products themselves is ~√n ε ≈ 5e-15.
+        let (n, sigma) = (600, 3.0e7);
+        let d: Vec<f64> = (0..40)
+            .map(|i| {
+                let m = sigma * 10f64.powf(-(i as f64) * 9.0 / 39.0);
+                if i % 3 == 0 {
+                    -0.5 * m
+                } else {
+                    m
+                }
+            })
+            .collect();
+        let (a, u) = shifted(n, &d, sigma);
+        let mut low = ShiftedLowRank::from_subspace(&a, a[(0, 0)]).expect("rank 40 < n/4");
+        assert_eq!(low.rank(), 40, "every outlier kept, none of the σ cluster");
+        assert!(
+            (low.shift - sigma).abs() <= 1e-13 * sigma,
+            "σ = {}",
+            low.shift
+        );
+        let scale = sigma * 1.5;
+        for k in 0..3 {
+            let x: Vec<f64> = (0..n).map(|i| ((i * (7 + k)) % 13) as f64 - 6.0).collect();
+            let xv = nalgebra::DVector::from_column_slice(&x);
+            let ut_x = u.transpose() * &xv;
+            let exact =
+                &xv * sigma + &u * ut_x.component_mul(&nalgebra::DVector::from_column_slice(&d));
+            let mut got = vec![0.0; n];
+            low.mul_add(&x, &mut got);
+            let err = (nalgebra::DVector::from_vec(got) - exact).norm();
+            assert!(err <= 1e-12 * scale * xv.norm(), "probe {k}: {err:e}");
+        }
+        // The full decomposition keeps the same pairs.
+        assert_eq!(ShiftedLowRank::new(a).rank(), 40);
+    }
+
+    #[test]
+    fn subspace_decomposition_gives_up_above_a_quarter_rank() {
+        // Rank 200 of n = 600: past n/4 the subspace would cost as much as the full
+        // decomposition, so it declines and `new` decomposes in full (and keeps all 200).
+        let (n, sigma) = (600, 1.0);
+        let d: Vec<f64> = (0..200).map(|i| 0.1 + i as f64 * 1e-3).collect();
+        let (a, _) = shifted(n, &d, sigma);
+        assert!(ShiftedLowRank::from_subspace(&a, sigma).is_none());
+        assert_eq!(ShiftedLowRank::new(a).rank(), 200);
     }
 }
