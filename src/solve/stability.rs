@@ -130,6 +130,13 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
     }
 }
 
+/// A seeded stream of numbers uniform on [−½, ½) (53-bit), the same on every machine: the
+/// random start vectors and probes of the Krylov and subspace iterations.
+pub(crate) fn seeded_uniform(seed: u64) -> impl FnMut() -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+}
+
 /// The largest eigenvalue of the symmetric operator `apply` (n × n, positive semi-definite) and
 /// its top twelve Ritz pairs (eigenvalue ≥ 0, unit vector), those converged to 1e-6 of the
 /// largest: Lanczos with full re-orthogonalisation from a seeded random start, the basis
@@ -138,10 +145,8 @@ fn top_ritz_pairs(
     n: usize,
     mut apply: impl FnMut(&[f64], &mut [f64]),
 ) -> (f64, Vec<(f64, Vec<f64>)>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(0x51ab);
-    let mut q0: Vec<f64> = (0..n)
-        .map(|_| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
-        .collect();
+    let mut uniform = seeded_uniform(0x51ab);
+    let mut q0: Vec<f64> = (0..n).map(|_| uniform()).collect();
     let norm = dot(&q0, &q0).sqrt();
     q0.iter_mut().for_each(|x| *x /= norm);
 

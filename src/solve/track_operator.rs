@@ -23,11 +23,10 @@
 //! three decades inside the 1e-9 the benchmark and the tests hold it to.
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
-use rand_chacha::rand_core::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use super::sine_grid::{GridRows, SineGrid};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
+use super::stability::seeded_uniform;
 use crate::kernels::row_block;
 
 use crate::error::{Error, Result};
@@ -181,12 +180,8 @@ impl ShiftedLowRank {
     /// n/4, where the full decomposition costs about as much.
     fn from_subspace(a: &DMatrix<f64>, sigma0: f64) -> Option<Self> {
         let n = a.nrows();
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5ec7);
-        let mut random = |cols: usize| {
-            DMatrix::from_fn(n, cols, |_, _| {
-                (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-        };
+        let mut uniform = seeded_uniform(0x5ec7);
+        let mut random = |cols: usize| DMatrix::from_fn(n, cols, |_, _| uniform());
         let probes = random(8);
         let a_probes = a * &probes;
         let mut b = 16;
@@ -801,10 +796,8 @@ mod tests {
     /// `σ I + U diag(d) Uᵀ` with U the orthonormal columns of a seeded random n × r block, and
     /// its exact product with x (from U and d, not from the matrix).
     fn shifted(n: usize, d: &[f64], sigma: f64) -> (DMatrix<f64>, DMatrix<f64>) {
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let g = DMatrix::from_fn(n, d.len(), |_, _| {
-            (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        });
+        let mut uniform = seeded_uniform(7);
+        let g = DMatrix::from_fn(n, d.len(), |_, _| uniform());
         let u = g.qr().q();
         let a = DMatrix::identity(n, n) * sigma
             + &u * DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(d)) * u.transpose();
