@@ -606,25 +606,9 @@ unsafe fn dst_unfold_avx(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4])
     k
 }
 
-/// Row chunk of [`slab_lanes`]: its products run as this many independent multiply-add
+/// Row chunk of [`Kernels::slab_lanes`]: its products run as this many independent multiply-add
 /// chains (enough to hide the FMA latency). Block sizes must be multiples of it.
 pub const SLAB_CHUNK: usize = 5;
-
-/// [`Kernels::slab_lanes`] on the active path.
-#[allow(clippy::too_many_arguments)] // the blocks and vectors of one product chain
-#[inline]
-pub fn slab_lanes<const SHARE: bool, const REACT: bool>(
-    m: usize,
-    p: usize,
-    blocks: [&[[f64; 4]]; 4],
-    comb: &[[f64; 4]],
-    u: &[[f64; 4]],
-    v: &[[f64; 4]],
-    f: &mut [[f64; 4]],
-    out: &mut [[f64; 4]],
-) {
-    Kernels::active().slab_lanes::<SHARE, REACT>(m, p, blocks, comb, u, v, f, out)
-}
 
 impl Kernels {
     /// The per-slab products of four slabs at once, every value a 4-lane vector (one lane per

@@ -11,10 +11,10 @@
 //! units' throughput. Slabs with fewer modes or fasteners (a cut last slab) are padded with
 //! zeros, which changes no sum.
 
-use crate::kernels::{slab_lanes, SLAB_CHUNK};
+use crate::kernels::{Kernels, SLAB_CHUNK};
 
 /// The blocks of up to four slabs, interleaved by slab and stored column by column (see
-/// [`slab_lanes`]).
+/// [`Kernels::slab_lanes`]).
 #[derive(Debug, Clone)]
 struct Group {
     /// Per lane: (first coordinate, modes, first fastener, fasteners); `None` for a padding
@@ -137,7 +137,16 @@ impl SlabBlocks {
                 }
             }
             let [st, ..] = &g.blocks;
-            slab_lanes::<true, false>(m, p, [st, &[], &[], &[]], cb, &[], &[], ff, &mut []);
+            Kernels::active().slab_lanes::<true, false>(
+                m,
+                p,
+                [st, &[], &[], &[]],
+                cb,
+                &[],
+                &[],
+                ff,
+                &mut [],
+            );
             for lane in g.lanes.iter().enumerate() {
                 let (l, Some((_, _, f0, nf))) = lane else {
                     continue;
@@ -175,7 +184,16 @@ impl SlabBlocks {
                 }
             }
             let [_, sr, kt, ct] = &g.blocks;
-            slab_lanes::<false, true>(m, p, [&[], sr, kt, ct], &[], ww, vv, ff, oo);
+            Kernels::active().slab_lanes::<false, true>(
+                m,
+                p,
+                [&[], sr, kt, ct],
+                &[],
+                ww,
+                vv,
+                ff,
+                oo,
+            );
             for lane in g.lanes.iter().enumerate() {
                 let (l, Some((d0, ns, _, _))) = lane else {
                     continue;
