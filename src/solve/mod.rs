@@ -8,6 +8,7 @@ pub mod sine_grid;
 pub mod slab_blocks;
 pub mod stability;
 pub mod system;
+mod taps;
 pub mod track_operator;
 
 pub use system::{

@@ -15,6 +15,7 @@ use super::implicit_contact::ImplicitContacts;
 use super::integrator::{BackwardVelocity, Split, SplitStability, StableStep, Zhai};
 use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
+use super::taps::{Recorder, StepState};
 use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
 use crate::kernels::{lanes_combine, lanes_dot};
@@ -22,8 +23,8 @@ use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSample};
 use crate::model::slab::FreeFreeModes;
-use crate::model::track::{Layer, ModeCounts, Probe, TrackModel};
-use crate::model::vehicle::{VehicleModel, DOF_PER_CAR};
+use crate::model::track::{ModeCounts, TrackModel};
+use crate::model::vehicle::VehicleModel;
 use crate::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RunParams};
 
 /// A run ready to integrate: every setting resolved, the model assembled, the static state
@@ -626,13 +627,6 @@ pub struct Observe {
     pub every_body: bool,
 }
 
-/// Where an extra vehicle channel reads from: a vehicle acceleration DOF or a wheel's force.
-#[derive(Debug, Clone, Copy)]
-enum BodyTap {
-    Acc(usize),
-    Force(usize),
-}
-
 impl Prepared {
     /// Integrates the run from the static state and returns histories and metrics.
     pub fn run(&self) -> Result<RunOutput> {
@@ -738,57 +732,7 @@ impl Prepared {
 
         // Observation.
         let steps = self.n_steps + 1;
-        let mut channels: Vec<Channel> = Vec::new();
-        let mut new_channel = |name: String, unit: &'static str, vehicle: bool| {
-            channels.push(Channel {
-                name,
-                unit,
-                values: Vec::with_capacity(steps),
-                vehicle,
-            });
-        };
-        if veh.is_some() {
-            new_channel("car_body_acc".into(), "m/s^2", true);
-            new_channel("bogie_acc".into(), "m/s^2", true);
-            new_channel("wheelset_acc".into(), "m/s^2", true);
-            new_channel("contact_force".into(), "N", true);
-        }
-        let mut taps: Vec<BodyTap> = Vec::new();
-        if let Some(vm) = veh.filter(|_| observe.every_body) {
-            let cars = vm.dof() / DOF_PER_CAR;
-            for c in 0..cars {
-                new_channel(format!("car_body{}_acc", c + 1), "m/s^2", true);
-                taps.push(BodyTap::Acc(c * DOF_PER_CAR));
-            }
-            for b in 0..2 * cars {
-                new_channel(format!("bogie{}_acc", b + 1), "m/s^2", true);
-                taps.push(BodyTap::Acc((b / 2) * DOF_PER_CAR + 2 + 2 * (b % 2)));
-            }
-            for (j, w) in vm.wheels.iter().enumerate() {
-                new_channel(format!("wheelset{}_acc", j + 1), "m/s^2", true);
-                taps.push(BodyTap::Acc(w.dof));
-                new_channel(format!("contact_force{}", j + 1), "N", true);
-                taps.push(BodyTap::Force(j));
-            }
-        }
-        let mut probes: Vec<(Probe, bool)> = Vec::new(); // (probe, acceleration?)
-        for (lab, x) in &self.observation_points {
-            let x = *x;
-            let mut layers = vec![(Layer::Rail, "rail"), (Layer::Slab, "slab")];
-            if track.support.is_some() {
-                layers.push((Layer::Support, "support"));
-            }
-            for (layer, name) in layers {
-                let probe = track.probe(layer, x);
-                new_channel(format!("{name}_disp_at_{lab}"), "m", false);
-                probes.push((probe.clone(), false));
-                if layer != Layer::Support {
-                    new_channel(format!("{name}_acc_at_{lab}"), "m/s^2", false);
-                    probes.push((probe, true));
-                }
-            }
-        }
-        let n_vehicle_channels = if veh.is_some() { 4 + taps.len() } else { 0 };
+        let mut recorder = Recorder::new(veh, track, &self.observation_points, observe, steps);
         let mut time_s = Vec::with_capacity(steps);
         let mut front_m = Vec::with_capacity(steps);
         let mut contact_loss_steps = 0usize;
@@ -858,28 +802,18 @@ impl Prepared {
             // Record.
             time_s.push(t);
             front_m.push(front);
-            if veh.is_some() {
-                channels[0].values.push(av[0]);
-                channels[1].values.push(av[2]);
-                channels[2].values.push(av[6]);
-                channels[3].values.push(forces[0]);
-                for (c, tap) in channels[4..n_vehicle_channels].iter_mut().zip(&taps) {
-                    c.values.push(match *tap {
-                        BodyTap::Acc(d) => av[d],
-                        BodyTap::Force(j) => forces[j],
-                    });
-                }
-            }
             // The split scheme's track accelerations are the positions' second differences,
-            // taken after the loop (see `second_difference`): record positions.
-            for (c, (probe, acc)) in channels[n_vehicle_channels..].iter_mut().zip(&probes) {
-                let residual = *acc && split.is_none();
-                c.values.push(probe.read(if residual {
-                    at.as_slice()
-                } else {
+            // taken after the loop (see `Recorder::finish`): record positions.
+            recorder.record(&StepState {
+                vehicle_acc: av.as_slice(),
+                contact_forces: &forces,
+                track_disp: xt.as_slice(),
+                track_acc: if split.is_some() {
                     xt.as_slice()
-                }));
-            }
+                } else {
+                    at.as_slice()
+                },
+            });
             if n % 64 == 0 {
                 let bad = xt
                     .iter()
@@ -957,14 +891,7 @@ impl Prepared {
             std::mem::swap(&mut av, &mut av_prev);
         }
 
-        if split.is_some() {
-            for (c, (_, acc)) in channels[n_vehicle_channels..].iter_mut().zip(&probes) {
-                if *acc {
-                    second_difference(&mut c.values, dt);
-                }
-            }
-        }
-
+        let channels = recorder.finish(split.is_some(), dt);
         let [w0, w1] = self.params.run.window_front_wheel_m;
         let ds = v * dt;
         let i0 = (((w0 - self.front_start_m) / ds - 1e-9).ceil().max(0.0) as usize).min(steps - 1);
@@ -1009,30 +936,6 @@ impl Prepared {
             info,
         })
     }
-}
-
-/// Replaces the positions `x` (one per step of `dt` s) by their accelerations: the central
-/// second difference `(x_{n+1} − 2 x_n + x_{n−1})/Δt²` inside, extrapolated linearly to the
-/// first and last step (second order everywhere).
-///
-/// This is the split scheme's acceleration read-out, the acceleration its positions make
-/// (module doc of [`super::integrator`]): the equation's residual `M⁻¹(f − K u − C u̇)` at one
-/// step is not, for a stiff mode that follows its load quasi-statically with the scheme's lag.
-fn second_difference(x: &mut [f64], dt: f64) {
-    let n = x.len();
-    if n < 4 {
-        x.iter_mut().for_each(|v| *v = 0.0);
-        return;
-    }
-    let h2 = dt * dt;
-    let (mut before, mut here) = (x[0], x[1]);
-    for i in 1..n - 1 {
-        let next = x[i + 1];
-        x[i] = (next - 2.0 * here + before) / h2;
-        (before, here) = (here, next);
-    }
-    x[0] = 2.0 * x[1] - x[2];
-    x[n - 1] = 2.0 * x[n - 2] - x[n - 3];
 }
 
 /// Whether a run has a support layer (for callers that label channels).
