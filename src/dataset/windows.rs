@@ -6,7 +6,8 @@
 //! `x_1(t) − e`. Sample m of a record is taken at `t_m = m Δ`. An on-board window `[a, b)` of a
 //! sensor holds the samples with `a ≤ x_1(t_m) − e < b`; a wayside window `[t_0, t_1)` the
 //! samples with `t_0 ≤ t_m < t_1` (both with a 1e-9-sample tolerance at the edges, so a sample
-//! that lies on an edge up to rounding is in the window that starts there).
+//! that lies on an edge up to rounding is in the window that starts there). The motion and the
+//! rounding are the solver's own, [`Kinematics`], so the windows pick the very steps it recorded.
 //!
 //! Partial windows are never used: a window is kept only when every sample it needs, for every
 //! sensor of its table, lies inside the *valid* time range (see [`valid_samples`]); the others
@@ -15,6 +16,7 @@
 use std::ops::Range;
 
 use super::spec::{Passage, Placement, TrackWindows};
+use crate::solve::kinematics::{first_index_at_or_after, last_index_at_or_before, Kinematics};
 
 /// A stretch of track `[start_m, end_m)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,7 +49,7 @@ pub fn track_windows(
     let on_track = |a: f64, b: f64| a >= -1e-9 && b <= track_length_m + 1e-9;
     match spec.placement {
         Placement::Tiled => {
-            let first = (-spec.start_m / len - 1e-9).ceil() as i64;
+            let first = first_index_at_or_after(-spec.start_m / len) as i64;
             (first..)
                 .map(|k| {
                     let a = spec.start_m + k as f64 * len;
@@ -80,22 +82,25 @@ pub fn track_windows(
 
 /// Sample indices `[lo, hi)` of a sensor at `x0_m + speed t_m` with `a ≤ x < b`.
 pub fn moving_samples(a: f64, b: f64, x0_m: f64, speed_m_s: f64, dt_s: f64) -> (i64, i64) {
-    let ds = speed_m_s * dt_s;
-    let at = |x: f64| ((x - x0_m) / ds - 1e-9).ceil() as i64;
-    (at(a), at(b))
+    let k = Kinematics {
+        start_m: x0_m,
+        speed_m_s,
+        dt_s,
+    };
+    (k.first_sample_at_or_after(a), k.first_sample_at_or_after(b))
 }
 
 /// Sample indices `[lo, hi)` with `t0 ≤ t_m < t1`.
 pub fn time_samples(t0_s: f64, t1_s: f64, dt_s: f64) -> (i64, i64) {
-    let at = |t: f64| (t / dt_s - 1e-9).ceil() as i64;
+    let at = |t: f64| first_index_at_or_after(t / dt_s) as i64;
     (at(t0_s), at(t1_s))
 }
 
 /// The first and last sample (inclusive) with time inside `[lo_s, hi_s]`, of a record of
 /// `samples` samples every `dt_s`; `None` when the range holds no sample.
 pub fn valid_samples(lo_s: f64, hi_s: f64, dt_s: f64, samples: usize) -> Option<(usize, usize)> {
-    let first = (lo_s / dt_s - 1e-9).ceil().max(0.0) as usize;
-    let last = ((hi_s / dt_s + 1e-9).floor().max(-1.0) as i64).min(samples as i64 - 1);
+    let first = first_index_at_or_after(lo_s / dt_s).max(0.0) as usize;
+    let last = (last_index_at_or_before(hi_s / dt_s).max(-1.0) as i64).min(samples as i64 - 1);
     (last >= first as i64).then_some((first, last as usize))
 }
 
@@ -116,13 +121,22 @@ pub fn onboard_windows(
     dt_s: f64,
     valid: (usize, usize),
 ) -> Vec<(TrackWindow, Vec<Range<usize>>)> {
+    let front = Kinematics {
+        start_m: front_start_m,
+        speed_m_s,
+        dt_s,
+    };
     candidates
         .iter()
         .filter_map(|w| {
             let ranges = offsets_m
                 .iter()
-                .map(|e| {
-                    let r = moving_samples(w.start_m, w.end_m, front_start_m - e, speed_m_s, dt_s);
+                .map(|&e| {
+                    let k = front.behind(e);
+                    let r = (
+                        k.first_sample_at_or_after(w.start_m),
+                        k.first_sample_at_or_after(w.end_m),
+                    );
                     inside(r, valid)
                 })
                 .collect::<Option<Vec<_>>>()?;
@@ -160,7 +174,12 @@ pub fn passage_windows(
     dt_s: f64,
     valid: (usize, usize),
 ) -> Vec<PassageWindow> {
-    let pass = |e: f64| (sensor_m - (front_start_m - e)) / speed_m_s;
+    let front = Kinematics {
+        start_m: front_start_m,
+        speed_m_s,
+        dt_s,
+    };
+    let pass = |e: f64| front.behind(e).time_when_at(sensor_m);
     let half = margin_m / speed_m_s;
     let spans: Vec<(u64, f64, f64, f64)> = match per {
         Passage::Axle => wheel_offsets_m

@@ -3,6 +3,7 @@
 pub mod equilibrium;
 pub mod implicit_contact;
 pub mod integrator;
+pub mod kinematics;
 pub mod metrics;
 pub mod sine_grid;
 pub mod slab_blocks;
@@ -11,6 +12,7 @@ pub mod system;
 mod taps;
 pub mod track_operator;
 
+pub use kinematics::Kinematics;
 pub use system::{
     preparation_key, prepare, prepare_reusing, Channel, Histories, Observe, Prepared, RunInfo,
     RunOutput,

@@ -13,6 +13,7 @@ use serde::Serialize;
 use super::equilibrium::{static_equilibrium, StaticState};
 use super::implicit_contact::ImplicitContacts;
 use super::integrator::{BackwardVelocity, Split, SplitStability, StableStep, Zhai};
+use super::kinematics::Kinematics;
 use super::metrics::Stats;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::taps::{Recorder, StepState};
@@ -628,6 +629,15 @@ pub struct Observe {
 }
 
 impl Prepared {
+    /// The leading wheel's motion: at step n (t = n Δt) it is at `front_start_m + v t`.
+    pub fn kinematics(&self) -> Kinematics {
+        Kinematics {
+            start_m: self.front_start_m,
+            speed_m_s: self.speed_m_s,
+            dt_s: self.dt_s,
+        }
+    }
+
     /// Integrates the run from the static state and returns histories and metrics.
     pub fn run(&self) -> Result<RunOutput> {
         self.run_observing(Observe::default())
@@ -645,7 +655,7 @@ impl Prepared {
     fn run_body(&self, observe: Observe) -> Result<RunOutput> {
         let clock = Instant::now();
         let zhai = Zhai::default();
-        let (dt, v) = (self.dt_s, self.speed_m_s);
+        let dt = self.dt_s;
         let track = &self.track;
         let nr = track.rail.count;
         let nt = track.dof();
@@ -709,9 +719,9 @@ impl Prepared {
         let mut wheel_x = vec![0.0; nw];
         let (mut next_shapes, mut delta_star) = (shapes.clone(), vec![0.0; nw]);
         // Wheel positions and the fade-in factor at step n.
+        let kinematics = self.kinematics();
         let wheels_at = |n: usize, wheel_x: &mut [f64]| {
-            let t = n as f64 * dt;
-            let front = self.front_start_m + v * t;
+            let (t, front) = kinematics.at(n);
             for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
                 *xw = front - off;
             }
@@ -893,9 +903,8 @@ impl Prepared {
 
         let channels = recorder.finish(split.is_some(), dt);
         let [w0, w1] = self.params.run.window_front_wheel_m;
-        let ds = v * dt;
-        let i0 = (((w0 - self.front_start_m) / ds - 1e-9).ceil().max(0.0) as usize).min(steps - 1);
-        let i1 = (((w1 - self.front_start_m) / ds + 1e-9).floor() as usize)
+        let i0 = (kinematics.first_sample_at_or_after(w0).max(0) as usize).min(steps - 1);
+        let i1 = (kinematics.last_sample_at_or_before(w1).max(0) as usize)
             .min(steps - 1)
             .max(i0);
         let histories = Histories {
