@@ -79,7 +79,7 @@ mod tests {
             speed_m_s: 100.0,
             dt_s: 1e-3,
         };
-        assert!(0.3 / (100.0 * 1e-3) < 3.0);
+        assert!(k.index_at(0.3) < 3.0);
         assert_eq!(k.first_sample_at_or_after(0.3), 3);
         assert_eq!(k.last_sample_at_or_before(0.3), 3);
         // Off the edge by a tenth of a sample: the neighbours.
