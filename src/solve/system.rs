@@ -60,6 +60,13 @@ pub struct Prepared {
     pub front_start_m: f64,
     /// Observation points: (label used in channel names, position in m).
     pub observation_points: Vec<(String, f64)>,
+    /// Time integration scheme.
+    pub integrator: Integrator,
+    /// Duration of the irregularity's fade-in from t = 0 (s).
+    pub fade_in_s: f64,
+    /// Leading-wheel positions [start, end] over which the vehicle channels are reduced to
+    /// metrics (m).
+    pub window_front_wheel_m: [f64; 2],
     /// Static state at t = 0.
     pub static_state: StaticState,
     /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator`; each
@@ -555,6 +562,9 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
         wheel_offsets_m: wheel_offsets,
         front_start_m: front_start,
         observation_points: p.observation_points(),
+        integrator: p.run.integrator,
+        fade_in_s: p.run.fade_in_s,
+        window_front_wheel_m: p.run.window_front_wheel_m,
         static_state: asm.static_state,
         forces: asm.forces,
         preparation_time_s: clock.elapsed().as_secs_f64(),
@@ -608,6 +618,16 @@ pub fn prepare_reusing<'a>(
     last.profile = profile;
     last.preparation_time_s = clock.elapsed().as_secs_f64();
     Ok(last)
+}
+
+/// The steps [first, last] of a run of `steps` steps at which the leading wheel (`front`) is in
+/// `[w0, w1]` (m), up to rounding, clamped to the run (one step at least).
+fn step_window(front: Kinematics, [w0, w1]: [f64; 2], steps: usize) -> (usize, usize) {
+    let i0 = (front.first_sample_at_or_after(w0).max(0) as usize).min(steps - 1);
+    let i1 = (front.last_sample_at_or_before(w1).max(0) as usize)
+        .min(steps - 1)
+        .max(i0);
+    (i0, i1)
 }
 
 fn row_scaled(m: &DMatrix<f64>, mass: &DVector<f64>) -> DMatrix<f64> {
@@ -668,7 +688,7 @@ impl Prepared {
         // and `vv` then hold the velocities the forces are evaluated at (the track's: the
         // positions' backward difference; the vehicle's: predicted), and `at_prev`, `av_prev`
         // the partial velocities (see `Split::step`).
-        let split = (self.params.run.integrator == Integrator::Split).then(|| {
+        let split = (self.integrator == Integrator::Split).then(|| {
             let (k, c) = track.modal_diagonal();
             let w2: Vec<f64> = k.iter().zip(&inv_mass).map(|(k, im)| k * im).collect();
             let cm: Vec<f64> = c.iter().zip(&inv_mass).map(|(c, im)| c * im).collect();
@@ -725,7 +745,7 @@ impl Prepared {
             for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
                 *xw = front - off;
             }
-            (t, front, fade_in(t, self.params.run.fade_in_s))
+            (t, front, fade_in(t, self.fade_in_s))
         };
         // A wheel's compression into the rail (m) from its displacement, the rail's under it,
         // the fade-in factor and its position.
@@ -902,16 +922,11 @@ impl Prepared {
         }
 
         let channels = recorder.finish(split.is_some(), dt);
-        let [w0, w1] = self.params.run.window_front_wheel_m;
-        let i0 = (kinematics.first_sample_at_or_after(w0).max(0) as usize).min(steps - 1);
-        let i1 = (kinematics.last_sample_at_or_before(w1).max(0) as usize)
-            .min(steps - 1)
-            .max(i0);
         let histories = Histories {
             time_s,
             front_wheel_m: front_m,
             channels,
-            vehicle_window: (i0, i1),
+            vehicle_window: step_window(kinematics, self.window_front_wheel_m, steps),
         };
         let mut metrics = BTreeMap::new();
         for c in &histories.channels {
