@@ -1,6 +1,10 @@
 //! Channel statistics (docs/model.md §10): max, min, peak |x|, RMS and standard deviation over a window.
 
+use std::collections::BTreeMap;
+
 use serde::Serialize;
+
+use super::system::Histories;
 
 /// Statistics of one channel over its recording window.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -64,4 +68,23 @@ impl Stats {
 pub fn std_of_difference(a: &[f64], b: &[f64]) -> f64 {
     let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
     Stats::of(&d).std
+}
+
+/// A run's channel metrics: `{channel}_{max|min|peak|rms|std}` over each channel's recording
+/// window, and for the leading wheel's `contact_force` its dynamic factor `max / P₀` and
+/// unloading rate `(P₀ − min) / P₀`, with `nominal_wheel_load_n` the static wheel load P₀ (N).
+pub fn channel_metrics(histories: &Histories, nominal_wheel_load_n: f64) -> BTreeMap<String, f64> {
+    let p0 = nominal_wheel_load_n;
+    let mut metrics = BTreeMap::new();
+    for c in &histories.channels {
+        let s = Stats::of(histories.window(c));
+        for (k, val) in s.named() {
+            metrics.insert(format!("{}_{k}", c.name), val);
+        }
+        if c.name == "contact_force" {
+            metrics.insert("contact_force_dynamic_factor".into(), s.max / p0);
+            metrics.insert("contact_force_unloading_rate".into(), (p0 - s.min) / p0);
+        }
+    }
+    metrics
 }

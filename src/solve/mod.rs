@@ -11,6 +11,7 @@ pub mod stability;
 pub mod system;
 mod taps;
 pub mod track_operator;
+mod workspace;
 
 pub use kinematics::Kinematics;
 pub use system::{

@@ -11,18 +11,17 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use super::equilibrium::{static_equilibrium, StaticState};
-use super::implicit_contact::ImplicitContacts;
-use super::integrator::{BackwardVelocity, Split, SplitStability, StableStep, Zhai};
+use super::integrator::{SplitStability, StableStep, Zhai};
 use super::kinematics::Kinematics;
-use super::metrics::Stats;
+use super::metrics::channel_metrics;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
-use super::taps::{Recorder, StepState};
+use super::taps::Recorder;
 use super::track_operator::TrackForces;
+use super::workspace::Workspace;
 use crate::error::{Error, Result};
-use crate::kernels::{lanes_combine, lanes_dot};
 use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
-use crate::model::irregularity::{fade_in, GermanSpectrum, Profile, SpectralSample};
+use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
 use crate::model::slab::FreeFreeModes;
 use crate::model::track::{ModeCounts, TrackModel};
 use crate::model::vehicle::VehicleModel;
@@ -630,14 +629,6 @@ fn step_window(front: Kinematics, [w0, w1]: [f64; 2], steps: usize) -> (usize, u
     (i0, i1)
 }
 
-fn row_scaled(m: &DMatrix<f64>, mass: &DVector<f64>) -> DMatrix<f64> {
-    let mut out = m.clone();
-    for (i, mi) in mass.iter().enumerate() {
-        out.row_mut(i).scale_mut(1.0 / mi);
-    }
-    out
-}
-
 /// What a run records besides the standard channels of docs/model.md §10.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Observe {
@@ -674,283 +665,48 @@ impl Prepared {
     #[inline(always)]
     fn run_body(&self, observe: Observe) -> Result<RunOutput> {
         let clock = Instant::now();
-        let zhai = Zhai::default();
-        let dt = self.dt_s;
-        let track = &self.track;
-        let nr = track.rail.count;
-        let nt = track.dof();
-        let mut forces_op = self.forces.clone();
-        let inv_mass: Vec<f64> = track.mass.iter().map(|m| 1.0 / m).collect();
-        let mut scratch = vec![0.0; 2 * nt];
-        let (mut xt, mut vt) = (self.static_state.track.clone(), DVector::zeros(nt));
-        let (mut at, mut at_prev) = (DVector::zeros(nt), DVector::zeros(nt));
-        // The split scheme: each coordinate's diagonal (per unit mass) and its steps; `vt`
-        // and `vv` then hold the velocities the forces are evaluated at (the track's: the
-        // positions' backward difference; the vehicle's: predicted), and `at_prev`, `av_prev`
-        // the partial velocities (see `Split::step`).
-        let split = (self.integrator == Integrator::Split).then(|| {
-            let (k, c) = track.modal_diagonal();
-            let w2: Vec<f64> = k.iter().zip(&inv_mass).map(|(k, im)| k * im).collect();
-            let cm: Vec<f64> = c.iter().zip(&inv_mass).map(|(c, im)| c * im).collect();
-            Split::new(&w2, &cm, dt)
-        });
-        let mut backward = BackwardVelocity::new(nt, dt);
-
-        let veh = self.vehicle.as_ref();
-        let nv = veh.map_or(0, |v| v.dof());
-        let vehicle_zeros = vec![0.0; nv];
-        let vehicle_split = Split::new(&vehicle_zeros, &vehicle_zeros, dt);
-        let (kv, cv, gv) = match veh {
-            Some(vm) => (
-                row_scaled(&vm.stiffness, &vm.mass),
-                row_scaled(&vm.damping, &vm.mass),
-                vm.gravity.component_div(&vm.mass),
-            ),
-            None => (
-                DMatrix::zeros(0, 0),
-                DMatrix::zeros(0, 0),
-                DVector::zeros(0),
-            ),
-        };
-        let (mut xv, mut vv) = (self.static_state.vehicle.clone(), DVector::zeros(nv));
-        let (mut av, mut av_prev) = (DVector::zeros(nv), DVector::zeros(nv));
-        let wheel_dofs: Vec<usize> =
-            veh.map_or(Vec::new(), |v| v.wheels.iter().map(|w| w.dof).collect());
-        let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
-        // The split scheme's implicit contacts (see `implicit_contact`).
-        let mut implicit = match (&split, veh) {
-            (Some(steps), Some(vm)) => {
-                let p_rail: Vec<f64> = steps.steps()[..nr].iter().map(|s| s.p).collect();
-                let wheels: Vec<(usize, f64, f64)> = wheel_dofs
-                    .iter()
-                    .map(|&d| (d, vehicle_split.steps()[d].p, vm.mass[d]))
-                    .collect();
-                Some(ImplicitContacts::new(&p_rail, &wheels, rails))
-            }
-            _ => None,
-        };
-        let fixed_forces = self.static_state.contact_forces.clone();
-        let nw = self.wheel_offsets_m.len();
-        // Rail mode values under the wheels, four wheels per group side by side (mode-major).
-        let groups = nw.div_ceil(4);
-        let mut shapes = vec![vec![[0.0; 4]; nr]; groups];
-        let mut rail_under = vec![[0.0; 4]; groups];
-        let mut forces = vec![0.0; nw];
-        let mut wheel_x = vec![0.0; nw];
-        let (mut next_shapes, mut delta_star) = (shapes.clone(), vec![0.0; nw]);
-        // Wheel positions and the fade-in factor at step n.
-        let kinematics = self.kinematics();
-        let wheels_at = |n: usize, wheel_x: &mut [f64]| {
-            let (t, front) = kinematics.at(n);
-            for (xw, off) in wheel_x.iter_mut().zip(&self.wheel_offsets_m) {
-                *xw = front - off;
-            }
-            (t, front, fade_in(t, self.fade_in_s))
-        };
-        // A wheel's compression into the rail (m) from its displacement, the rail's under it,
-        // the fade-in factor and its position.
-        let compression =
-            |wheel: f64, rail: f64, fade: f64, x: f64| wheel - rail - fade * self.profile.at(x);
-        // Rail mode values under the wheels, four per group.
-        let rail_shapes = |wheel_x: &[f64], shapes: &mut [Vec<[f64; 4]>]| {
-            for (g, sh) in shapes.iter_mut().enumerate() {
-                let x4 =
-                    std::array::from_fn(|l| wheel_x.get(4 * g + l).copied().unwrap_or(f64::NAN));
-                track.rail.eval_lanes(x4, sh);
-            }
-        };
-
-        // Observation.
         let steps = self.n_steps + 1;
-        let mut recorder = Recorder::new(veh, track, &self.observation_points, observe, steps);
+        let veh = self.vehicle.as_ref();
+        let mut recorder =
+            Recorder::new(veh, &self.track, &self.observation_points, observe, steps);
         let mut time_s = Vec::with_capacity(steps);
         let mut front_m = Vec::with_capacity(steps);
-        let mut contact_loss_steps = 0usize;
-        // Mortar voids with a gap: unilateral contact forces, added to K u + C u̇ each step.
-        let mut voids = crate::model::void::VoidContacts::new(&track.voids);
-
-        // Whether `shapes` already holds this step's mode values (the implicit contact solve
-        // of the step before evaluated them at the same wheel positions).
-        let mut shapes_ready = false;
+        let mut ws = Workspace::new(self);
         for n in 0..steps {
-            let (t, front, fade) = wheels_at(n, &mut wheel_x);
-            if !shapes_ready {
-                rail_shapes(&wheel_x, &mut shapes);
-            }
-            shapes_ready = false;
-            if veh.is_some() {
-                for (sh, zr) in shapes.iter().zip(&mut rail_under) {
-                    *zr = lanes_dot(sh, &xt.as_slice()[..nr]);
-                }
-            }
-            for j in 0..nw {
-                let x = wheel_x[j];
-                forces[j] = match veh {
-                    None => fixed_forces[j],
-                    Some(_) => {
-                        let zr = rail_under[j / 4][j % 4];
-                        if zr.is_nan() || zr.abs() >= 0.1 {
-                            return Err(Error::Diverged {
-                                time_s: t,
-                                reason: format!("rail displacement under wheel {} is {zr:e} m: the integration is unstable or the parameters are unphysical", j + 1),
-                            });
-                        }
-                        let delta = compression(xv[wheel_dofs[j]], zr, fade, x);
-                        let p = self.hertz.force(delta);
-                        if p == 0.0 {
-                            contact_loss_steps += 1;
-                        }
-                        p
-                    }
-                };
-            }
-            // Track accelerations: a = M⁻¹ (f − K u − C u̇).
-            forces_op.apply(
-                xt.as_slice(),
-                vt.as_slice(),
-                at.as_mut_slice(),
-                &mut scratch,
-            );
-            voids.add_forces(xt.as_slice(), vt.as_slice(), at.as_mut_slice());
-            for (g, sh) in shapes.iter().enumerate() {
-                let f4 = std::array::from_fn(|l| -forces.get(4 * g + l).copied().unwrap_or(0.0));
-                lanes_combine(sh, f4, &mut at.as_mut_slice()[..nr]);
-            }
-            for (a, im) in at.as_mut_slice().iter_mut().zip(&inv_mass) {
-                *a *= -im;
-            }
-            // Vehicle accelerations.
-            if let Some(vm) = veh {
-                av.copy_from(&gv);
-                av.gemv(-1.0, &kv, &xv, 1.0);
-                av.gemv(-1.0, &cv, &vv, 1.0);
-                for j in 0..nw {
-                    let d = wheel_dofs[j];
-                    av[d] -= rails * forces[j] / vm.mass[d];
-                }
-            }
-            // Record.
+            let (t, front) = ws.contact_forces(n)?;
+            ws.track_accelerations();
+            ws.vehicle_accelerations();
             time_s.push(t);
             front_m.push(front);
-            // The split scheme's track accelerations are the positions' second differences,
-            // taken after the loop (see `Recorder::finish`): record positions.
-            recorder.record(&StepState {
-                vehicle_acc: av.as_slice(),
-                contact_forces: &forces,
-                track_disp: xt.as_slice(),
-                track_acc: if split.is_some() {
-                    xt.as_slice()
-                } else {
-                    at.as_slice()
-                },
-            });
+            recorder.record(&ws.step_state());
             if n % 64 == 0 {
-                let bad = xt
-                    .iter()
-                    .chain(vt.iter())
-                    .chain(xv.iter())
-                    .chain(vv.iter())
-                    .any(|x| !x.is_finite())
-                    || at.iter().any(|x| !x.is_finite());
-                if bad {
-                    return Err(Error::Diverged {
-                        time_s: t,
-                        reason: "non-finite state (NaN or infinity)".into(),
-                    });
-                }
+                ws.check_finite(t)?;
             }
             if n + 1 == steps {
                 break;
             }
-            let first = n == 0;
-            if let Some(steps) = &split {
-                backward.remember(xt.as_slice());
-                steps.step(
-                    first,
-                    xt.as_mut_slice(),
-                    at_prev.as_mut_slice(),
-                    vt.as_mut_slice(),
-                    at.as_slice(),
-                );
-                vehicle_split.step(
-                    first,
-                    xv.as_mut_slice(),
-                    av_prev.as_mut_slice(),
-                    vv.as_mut_slice(),
-                    av.as_slice(),
-                );
-                if let Some(ic) = &mut implicit {
-                    // Trade the contact forces' share at t_n in the position update for the
-                    // average of those at t_n and t_{n+1}, solved for.
-                    let (xr, xvs) = (&mut xt.as_mut_slice()[..nr], xv.as_mut_slice());
-                    ic.shift(-1.0, &forces, &shapes, xr, xvs);
-                    let (t1, _, fade1) = wheels_at(n + 1, &mut wheel_x);
-                    rail_shapes(&wheel_x, &mut next_shapes);
-                    for (g, sh) in next_shapes.iter().enumerate() {
-                        let zr = lanes_dot(sh, xr);
-                        for (l, z) in zr.iter().enumerate().filter(|(l, _)| 4 * g + l < nw) {
-                            let j = 4 * g + l;
-                            delta_star[j] = compression(xvs[wheel_dofs[j]], *z, fade1, wheel_x[j]);
-                        }
-                    }
-                    ic.solve(&self.hertz, &delta_star, &next_shapes, &mut forces, t1)?;
-                    ic.shift(1.0, &forces, &next_shapes, xr, xvs);
-                    std::mem::swap(&mut shapes, &mut next_shapes);
-                    shapes_ready = true;
-                }
-                backward.velocity(xt.as_slice(), vt.as_mut_slice());
-                continue;
-            }
-            zhai.step(
-                dt,
-                first,
-                xt.as_mut_slice(),
-                vt.as_mut_slice(),
-                at.as_slice(),
-                at_prev.as_slice(),
-            );
-            zhai.step(
-                dt,
-                first,
-                xv.as_mut_slice(),
-                vv.as_mut_slice(),
-                av.as_slice(),
-                av_prev.as_slice(),
-            );
-            std::mem::swap(&mut at, &mut at_prev);
-            std::mem::swap(&mut av, &mut av_prev);
+            ws.advance(n)?;
         }
-
-        let channels = recorder.finish(split.is_some(), dt);
+        let channels = recorder.finish(ws.acc_from_positions(), self.dt_s);
         let histories = Histories {
             time_s,
             front_wheel_m: front_m,
             channels,
-            vehicle_window: step_window(kinematics, self.window_front_wheel_m, steps),
+            vehicle_window: step_window(self.kinematics(), self.window_front_wheel_m, steps),
         };
-        let mut metrics = BTreeMap::new();
-        for c in &histories.channels {
-            let s = Stats::of(histories.window(c));
-            for (k, val) in s.named() {
-                metrics.insert(format!("{}_{k}", c.name), val);
-            }
-            if c.name == "contact_force" {
-                let p0 = veh.map_or(f64::NAN, |v| v.nominal_wheel_load());
-                metrics.insert("contact_force_dynamic_factor".into(), s.max / p0);
-                metrics.insert("contact_force_unloading_rate".into(), (p0 - s.min) / p0);
-            }
-        }
-        metrics.insert("contact_loss_steps".into(), contact_loss_steps as f64);
-        voids.record(&mut metrics);
+        let nominal_wheel_load = veh.map_or(f64::NAN, |v| v.nominal_wheel_load());
+        let mut metrics = channel_metrics(&histories, nominal_wheel_load);
+        metrics.insert("contact_loss_steps".into(), ws.contact_loss_steps as f64);
+        ws.voids.record(&mut metrics);
         let info = RunInfo {
-            dt_s: dt,
+            dt_s: self.dt_s,
             dt_limit_s: self.stability.dt_max_s,
             omega_max_rad_s: self.stability.omega_max,
             n_steps: self.n_steps,
             modes: self.modes,
             unit_length_m: self.unit_length_m,
-            dof: nv + nt,
-            contact_loss_steps,
+            dof: veh.map_or(0, |v| v.dof()) + self.track.dof(),
+            contact_loss_steps: ws.contact_loss_steps,
             preparation_time_s: self.preparation_time_s,
             integration_time_s: clock.elapsed().as_secs_f64(),
         };
