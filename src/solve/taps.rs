@@ -65,34 +65,8 @@ impl Recorder {
                 vehicle,
             });
         };
-        if let Some(vm) = vehicle {
-            add("car_body_acc".into(), "m/s^2", Tap::VehicleAcc(0));
-            add("bogie_acc".into(), "m/s^2", Tap::VehicleAcc(bogie_dof(0)));
-            add(
-                "wheelset_acc".into(),
-                "m/s^2",
-                Tap::VehicleAcc(vm.wheels[0].dof),
-            );
-            add("contact_force".into(), "N", Tap::ContactForce(0));
-        }
-        if let Some(vm) = vehicle.filter(|_| observe.every_body) {
-            let cars = vm.dof() / DOF_PER_CAR;
-            for c in 0..cars {
-                let tap = Tap::VehicleAcc(c * DOF_PER_CAR);
-                add(format!("car_body{}_acc", c + 1), "m/s^2", tap);
-            }
-            for b in 0..2 * cars {
-                let tap = Tap::VehicleAcc(bogie_dof(b));
-                add(format!("bogie{}_acc", b + 1), "m/s^2", tap);
-            }
-            for (j, w) in vm.wheels.iter().enumerate() {
-                add(
-                    format!("wheelset{}_acc", j + 1),
-                    "m/s^2",
-                    Tap::VehicleAcc(w.dof),
-                );
-                add(format!("contact_force{}", j + 1), "N", Tap::ContactForce(j));
-            }
+        for (name, unit, tap) in vehicle.map_or(Vec::new(), |vm| vehicle_taps(vm, observe)) {
+            add(name, unit, tap);
         }
         for (lab, x) in observation_points {
             let mut layers = vec![(Layer::Rail, "rail"), (Layer::Slab, "slab")];
@@ -146,6 +120,42 @@ impl Recorder {
     }
 }
 
+/// The vehicle's channels: the standard ones (leading car body, its front bogie, the leading
+/// wheelset and its contact force), then with `observe.every_body` every car body, bogie and
+/// wheelset (numbered from 1, front to rear) with each wheelset's contact force.
+fn vehicle_taps(vm: &VehicleModel, observe: Observe) -> Vec<(String, &'static str, Tap)> {
+    let mut taps = vec![
+        ("car_body_acc".into(), "m/s^2", Tap::VehicleAcc(0)),
+        ("bogie_acc".into(), "m/s^2", Tap::VehicleAcc(bogie_dof(0))),
+        (
+            "wheelset_acc".into(),
+            "m/s^2",
+            Tap::VehicleAcc(vm.wheels[0].dof),
+        ),
+        ("contact_force".into(), "N", Tap::ContactForce(0)),
+    ];
+    if observe.every_body {
+        let cars = vm.dof() / DOF_PER_CAR;
+        for c in 0..cars {
+            let tap = Tap::VehicleAcc(c * DOF_PER_CAR);
+            taps.push((format!("car_body{}_acc", c + 1), "m/s^2", tap));
+        }
+        for b in 0..2 * cars {
+            let tap = Tap::VehicleAcc(bogie_dof(b));
+            taps.push((format!("bogie{}_acc", b + 1), "m/s^2", tap));
+        }
+        for (j, w) in vm.wheels.iter().enumerate() {
+            taps.push((
+                format!("wheelset{}_acc", j + 1),
+                "m/s^2",
+                Tap::VehicleAcc(w.dof),
+            ));
+            taps.push((format!("contact_force{}", j + 1), "N", Tap::ContactForce(j)));
+        }
+    }
+    taps
+}
+
 /// Bounce DOF of bogie `b` of the train (numbered from 0, front to rear, two per car).
 fn bogie_dof(b: usize) -> usize {
     (b / 2) * DOF_PER_CAR + 2 + 2 * (b % 2)
@@ -173,4 +183,78 @@ fn second_difference(x: &mut [f64], dt: f64) {
     }
     x[0] = 2.0 * x[1] - x[2];
     x[n - 1] = 2.0 * x[n - 2] - x[n - 3];
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Vehicle;
+
+    #[test]
+    fn vehicle_taps_read_the_bodies_they_name() {
+        // Two cars with distinct body masses: every acceleration tap must read a DOF whose
+        // mass is the named body's (the bounce DOFs; pitch DOFs carry inertias in kg m²), the
+        // standard channels the leading bodies, the forces the wheels in order.
+        let mut v = Vehicle {
+            cars: 2,
+            ..Vehicle::default()
+        };
+        (v.car_body_mass_kg, v.bogie_mass_kg, v.wheelset_mass_kg) = (41e3, 3.1e3, 2.2e3);
+        let vm = VehicleModel::assemble(&v, 9.81);
+        let taps = vehicle_taps(&vm, Observe { every_body: true });
+        let names: Vec<&str> = taps.iter().map(|(n, _, _)| n.as_str()).collect();
+        assert_eq!(names.len(), 4 + 2 + 4 + 2 * 8);
+        assert_eq!(
+            &names[..8],
+            [
+                "car_body_acc",
+                "bogie_acc",
+                "wheelset_acc",
+                "contact_force",
+                "car_body1_acc",
+                "car_body2_acc",
+                "bogie1_acc",
+                "bogie2_acc"
+            ]
+        );
+        let mut wheel = 0;
+        for (name, unit, tap) in &taps {
+            match tap {
+                Tap::VehicleAcc(d) => {
+                    assert_eq!(*unit, "m/s^2");
+                    let want = if name.starts_with("car_body") {
+                        v.car_body_mass_kg
+                    } else if name.starts_with("bogie") {
+                        v.bogie_mass_kg
+                    } else {
+                        v.wheelset_mass_kg
+                    };
+                    assert_eq!(vm.mass[*d], want, "{name} reads DOF {d}");
+                }
+                Tap::ContactForce(j) => {
+                    assert_eq!(*unit, "N");
+                    if name != "contact_force" {
+                        assert_eq!(*j, wheel, "{name}");
+                        wheel += 1;
+                    } else {
+                        assert_eq!(*j, 0);
+                    }
+                }
+                _ => panic!("{name}: a track tap among the vehicle's"),
+            }
+        }
+        assert_eq!(wheel, vm.wheels.len());
+        // The standard channels read the leading bodies: the same DOFs as the numbered ones.
+        let dof = |n: &str| match taps.iter().find(|(m, _, _)| m == n).map(|t| &t.2) {
+            Some(Tap::VehicleAcc(d)) => *d,
+            _ => panic!("{n}"),
+        };
+        assert_eq!(dof("car_body_acc"), dof("car_body1_acc"));
+        assert_eq!(dof("bogie_acc"), dof("bogie1_acc"));
+        assert_eq!(dof("wheelset_acc"), dof("wheelset1_acc"));
+        // The bogies and wheelsets of car 2 lie behind car 1's.
+        assert!(
+            dof("bogie3_acc") > dof("bogie2_acc") && dof("wheelset5_acc") > dof("wheelset4_acc")
+        );
+    }
 }
