@@ -121,22 +121,13 @@ pub fn onboard_windows(
     dt_s: f64,
     valid: (usize, usize),
 ) -> Vec<(TrackWindow, Vec<Range<usize>>)> {
-    let front = Kinematics {
-        start_m: front_start_m,
-        speed_m_s,
-        dt_s,
-    };
     candidates
         .iter()
         .filter_map(|w| {
             let ranges = offsets_m
                 .iter()
-                .map(|&e| {
-                    let k = front.behind(e);
-                    let r = (
-                        k.first_sample_at_or_after(w.start_m),
-                        k.first_sample_at_or_after(w.end_m),
-                    );
+                .map(|e| {
+                    let r = moving_samples(w.start_m, w.end_m, front_start_m - e, speed_m_s, dt_s);
                     inside(r, valid)
                 })
                 .collect::<Option<Vec<_>>>()?;
