@@ -52,7 +52,7 @@
 //!   a residual of order Δt ġ against a true acceleration g̈/ω² (a spurious 128 Hz rail
 //!   acceleration 4.3× the true peak at NM = 400, Δt = 1e-4). The split scheme's track
 //!   accelerations are therefore the second differences of the recorded positions, the
-//!   acceleration the positions make (`second_difference` in `system.rs`).
+//!   acceleration the positions make (`second_difference` in `taps.rs`).
 //!
 //!   **Why not the exact propagator for every mode.** For an undamped mode with ξ = ωΔt and an
 //!   explicit coupling of stiffness κ (per unit mass), the two-step form is
