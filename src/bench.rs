@@ -14,6 +14,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::params::{Auto, Integrator, JointModel, RailBeam, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
@@ -385,7 +386,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
                     .par_iter()
                     .map(|p| {
                         if reuse {
-                            with_prepared(p, |prepared| prepared.run().map(|_| ()))
+                            with_prepared(p, &Budget::HARD, |prepared| prepared.run().map(|_| ()))
                         } else {
                             prepare(p)?.run().map(|_| ())
                         }

@@ -432,3 +432,28 @@ impl fmt::Display for Bytes {
         write!(f, "{x:.1} {}", UNITS[u])
     }
 }
+
+/// Checks a run whose time step is `"auto"` again once the step is known (`dt_s`, s): its
+/// plan-time estimate took the largest step the rail allows, so its mortar points (Δl = vΔt)
+/// and steps may be many times more than counted. Called before the assembly at that step.
+pub fn check_resolved(p: &RunParams, dt_s: f64, budget: &Budget) -> Result<()> {
+    let mut resolved = p.clone();
+    resolved.run.dt_s = Auto::Value(dt_s);
+    Estimate::of(&resolved)
+        .check(&resolved, budget)
+        .map_err(|e| {
+            let why = match e {
+                Error::Invalid {
+                    path,
+                    value,
+                    reason,
+                } => format!("at it `{path}` = {value}: {reason}"),
+                other => other.to_string(),
+            };
+            Error::invalid(
+                "run.dt_s",
+                "\"auto\"",
+                format!("the stable time step is {dt_s:.3e} s, and {why}"),
+            )
+        })
+}

@@ -561,12 +561,13 @@ fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
 
 fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
     let params = RunParams::from_json_file(&run)?;
+    let budget = budget::Budget::new(allow_large);
     params
         .validate()
-        .and_then(|()| budget::check(&params, &budget::Budget::new(allow_large)))
+        .and_then(|()| budget::check(&params, &budget))
         .with_context(|| format!("{}: run refused", run.display()))?;
-    let prepared =
-        solve::prepare(&params).with_context(|| format!("{}: run refused", run.display()))?;
+    let prepared = solve::prepare_within(&params, &budget)
+        .with_context(|| format!("{}: run refused", run.display()))?;
     eprintln!(
         "slabtrack {ENGINE_VERSION}: {} DOF, dt = {:e} s (stable up to {:e} s), {} steps",
         prepared.track.dof() + prepared.vehicle.as_ref().map_or(0, |v| v.dof()),

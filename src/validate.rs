@@ -10,6 +10,7 @@ use std::fmt;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::budget::Budget;
 use crate::error::Result;
 use crate::params::{Auto, RunParams};
 use crate::solve::metrics::{std_of_difference, Stats};
@@ -391,7 +392,7 @@ pub fn run() -> Result<Report> {
     let t3 = table3_cases()?;
     let cases = deterioration_cases()?;
     let seeds: Vec<u64> = TABLE3_SEEDS.collect();
-    let run = |p: &RunParams| with_prepared(p, |prepared| prepared.run());
+    let run = |p: &RunParams| with_prepared(p, &Budget::HARD, |prepared| prepared.run());
     let reference: Vec<(Table3Windows, RunTimes)> = seeds
         .par_iter()
         .map(|&seed| {

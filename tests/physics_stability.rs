@@ -3,6 +3,7 @@
 //! largest stable Δt in the message, and `dt_s: "auto"`.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use slabtrack::budget::Budget;
 use slabtrack::model::track::{ModeCounts, TrackModel};
 use slabtrack::params::{Auto, IrregularitySource, Track};
 use slabtrack::solve::integrator::Zhai;
@@ -274,7 +275,7 @@ fn reused_preparation_equals_fresh_one() {
     p4.run.speed_kmh = 250.0;
 
     let mut slot = None;
-    let first = prepare_reusing(&mut slot, &p1).expect("prepare");
+    let first = prepare_reusing(&mut slot, &p1, &Budget::HARD).expect("prepare");
     let matrices = first.track.stiffness.as_ptr();
     assert_same_bits(
         &first.run().unwrap(),
@@ -282,13 +283,13 @@ fn reused_preparation_equals_fresh_one() {
         "seed 1",
     );
     for (p, what) in [(&p2, "seed 2"), (&p3, "german_high")] {
-        let reused = prepare_reusing(&mut slot, p).expect("reuse");
+        let reused = prepare_reusing(&mut slot, p, &Budget::HARD).expect("reuse");
         assert_eq!(reused.track.stiffness.as_ptr(), matrices, "{what}: reused");
         assert_eq!(&reused.params, p);
         let fresh = prepare(p).unwrap();
         assert_same_bits(&reused.run().unwrap(), &fresh.run().unwrap(), what);
     }
-    let other = prepare_reusing(&mut slot, &p4).expect("prepare");
+    let other = prepare_reusing(&mut slot, &p4, &Budget::HARD).expect("prepare");
     let fresh = prepare(&p4).unwrap();
     assert_eq!(other.n_steps, fresh.n_steps);
     assert_ne!(

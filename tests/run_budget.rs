@@ -9,7 +9,7 @@ use std::process::Command;
 use serde_json::{json, Value};
 use slabtrack::budget::{Budget, Estimate};
 use slabtrack::params::{Auto, Load, MortarModel};
-use slabtrack::solve::{prepare, Observe};
+use slabtrack::solve::{prepare, prepare_within, Observe};
 use slabtrack::study::{Plan, PlanOptions, Study};
 use slabtrack::{Error, RunParams};
 
@@ -103,6 +103,48 @@ fn auto_time_step_estimate_is_an_upper_bound_of_the_engines_choice() {
         );
         assert!(e.steps <= prepared.n_steps as f64);
     }
+}
+
+/// A run with `"dt_s": "auto"` was counted at plan time with the largest step the rail allows;
+/// its mortar (Δl = vΔt) and its steps grow as the stable step shrinks, so the engine checks it
+/// again at that step, before assembling there: a budget between the two estimates passes the
+/// plan and refuses the preparation, naming the time step, instead of letting the run take
+/// more than the budget.
+#[test]
+fn an_auto_time_step_is_checked_against_the_budget_again_once_known() {
+    let mut p = small();
+    p.run.dt_s = Auto::Auto;
+    p.track.mortar.model = MortarModel::Discrete;
+    p.track.mortar.unit_length_m = Auto::Auto;
+    let planned = Estimate::of(&p);
+    let stable = prepare(&p).unwrap().dt_s;
+    let mut at_stable = p.clone();
+    at_stable.run.dt_s = Auto::Value(stable);
+    let resolved = Estimate::of(&at_stable);
+    assert!(
+        resolved.bytes > 1.05 * planned.bytes,
+        "the case must need more at its stable step: {} B planned, {} B at {stable} s",
+        planned.bytes,
+        resolved.bytes
+    );
+    let between = Budget {
+        bytes: 0.5 * (planned.bytes + resolved.bytes),
+        work: Budget::HARD.work,
+    };
+    slabtrack::budget::check(&p, &between).expect("the plan-time check passes");
+    let Err(refused) = prepare_within(&p, &between) else {
+        panic!("refused at the stable step");
+    };
+    let text = refused.to_string();
+    assert!(
+        text.contains("run.dt_s") && text.contains("stable time step"),
+        "{text}"
+    );
+    let enough = Budget {
+        bytes: resolved.bytes,
+        work: Budget::HARD.work,
+    };
+    assert_eq!(prepare_within(&p, &enough).unwrap().dt_s, stable);
 }
 
 #[test]

@@ -134,7 +134,9 @@ fn too_short(field: &str, value: f64, n: usize, speed: f64, dt: f64) -> Error {
 /// Runs one planned point and cuts, labels and describes its windows.
 pub fn extract(spec: &DatasetSpec, run: &PlannedRun) -> Result<Extracted> {
     let p: &RunParams = &run.params;
-    crate::study::execute::with_prepared(p, |prepared| extract_from(spec, run, prepared))
+    crate::study::execute::with_prepared(p, &run.budget, |prepared| {
+        extract_from(spec, run, prepared)
+    })
 }
 
 fn extract_from(

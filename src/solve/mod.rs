@@ -15,6 +15,6 @@ mod workspace;
 
 pub use kinematics::Kinematics;
 pub use system::{
-    preparation_key, prepare, prepare_reusing, Channel, Histories, Observe, Prepared, RunInfo,
-    RunOutput,
+    preparation_key, prepare, prepare_reusing, prepare_within, Channel, Histories, Observe,
+    Prepared, RunInfo, RunOutput,
 };

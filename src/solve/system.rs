@@ -20,6 +20,7 @@ use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::taps::Recorder;
 use super::track_operator::TrackForces;
 use super::workspace::Workspace;
+use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
@@ -462,6 +463,13 @@ fn assemble(
 /// Validates the parameters, resolves modes, Δt and Δl, assembles the model, solves the static
 /// start and refuses a time step above the stability limit.
 pub fn prepare(params: &RunParams) -> Result<Prepared> {
+    prepare_within(params, &Budget::HARD)
+}
+
+/// [`prepare`] for a run that must fit in `budget`: a run with `"dt_s": "auto"` is checked
+/// against it again before its track is assembled at the stable step (its plan-time estimate
+/// could only bound the step from above).
+pub fn prepare_within(params: &RunParams, budget: &Budget) -> Result<Prepared> {
     let clock = Instant::now();
     params.validate()?;
     let p = params;
@@ -521,6 +529,7 @@ pub fn prepare(params: &RunParams) -> Result<Prepared> {
             for _ in 0..4 {
                 let next = p.run.dt_safety * asm.stability.dt_max_s;
                 if discrete && matches!(p.track.mortar.unit_length_m, Auto::Auto) || next != dt {
+                    crate::budget::check_resolved(p, next, budget)?;
                     dt = next;
                     asm = build(dt)?;
                 }
@@ -603,13 +612,14 @@ pub fn preparation_key(params: &RunParams) -> RunParams {
 pub fn prepare_reusing<'a>(
     slot: &'a mut Option<Prepared>,
     params: &RunParams,
+    budget: &Budget,
 ) -> Result<&'a Prepared> {
     let reusable = slot
         .as_ref()
         .is_some_and(|last| preparation_key(&last.params) == preparation_key(params));
     if !reusable {
         *slot = None;
-        return Ok(slot.insert(prepare(params)?));
+        return Ok(slot.insert(prepare_within(params, budget)?));
     }
     let clock = Instant::now();
     params.validate()?;

@@ -22,6 +22,7 @@ use super::plan::{Plan, PlannedRun};
 use super::results::{claim, io_err, Lock, Store};
 use super::shard::Shard;
 use super::table::{self, Row, Status, Units};
+use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::{solve, store, ENGINE_VERSION};
 
@@ -156,10 +157,11 @@ thread_local! {
 /// finding the slot borrowed; a panic in `f` only loses the slot's content.
 pub(crate) fn with_prepared<R>(
     params: &crate::params::RunParams,
+    budget: &Budget,
     f: impl FnOnce(&solve::Prepared) -> Result<R>,
 ) -> Result<R> {
     let mut slot = LAST_PREPARED.take();
-    let result = solve::prepare_reusing(&mut slot, params).and_then(f);
+    let result = solve::prepare_reusing(&mut slot, params, budget).and_then(f);
     LAST_PREPARED.set(slot);
     result
 }
@@ -170,7 +172,7 @@ pub(crate) fn with_prepared<R>(
 fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
     let mut unwritten: Option<Error> = None;
     let (mut row, units) = run_guarded(run, || {
-        let output = with_prepared(&run.params, |prepared| prepared.run())?;
+        let output = with_prepared(&run.params, &run.budget, |prepared| prepared.run())?;
         if let Some(path) = histories {
             unwritten =
                 write_run_histories(path, Some(&run.run_id), &run.params_json, &output).err();

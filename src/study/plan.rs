@@ -66,6 +66,9 @@ pub struct PlannedRun {
     pub params: RunParams,
     /// Canonical compact JSON of `params` (what the id hashes).
     pub params_json: String,
+    /// The budget the point was checked against; a run with `"dt_s": "auto"` is checked
+    /// against it again once its time step is known ([`crate::budget::check_resolved`]).
+    pub budget: Budget,
 }
 
 /// A validated, fully resolved study.
@@ -930,5 +933,6 @@ fn resolve_point(
         varied,
         params,
         params_json,
+        budget: *budget,
     })
 }
