@@ -91,13 +91,19 @@ fn constant_force_is_exact_on_the_exact_branch_for_any_step() {
 
 #[test]
 fn far_above_two_over_omega_statics_are_exact_and_the_response_bounded() {
-    // ωΔt = 5, 50, 500 (trapezoidal branch, above `Split::XI_EXACT`). Exact statics: started at x =
-    // F/ω² the mode stays there to rounding (1e-13). Started from rest, the undamped response is
-    // the trapezoid's x* (1 − cos(n θ)) with θ = 2 atan(ωΔt/2) (to 1e-10), so it stays in [0, 2x*],
-    // and the damped one (ζ = 0.5) settles on x* at the rate its roots give.
+    // ωΔt = 5, 50, 500 (θ-method branch, above `Split::XI_EXACT`). Exact statics: started at
+    // x = F/ω² the mode stays there to rounding (1e-13). Started from rest, the undamped
+    // response is the hand solution of the θ-method's two-step recurrence
+    // x_{n+1} − tr x_n + det x_{n−1} = const: with L = [[0, 1], [−ξ², 0]] its propagator has
+    // D = 1 + θ²ξ², tr = 2 (1 − θ(1 − θ)ξ²)/D and det = (1 + (1 − θ)²ξ²)/D, so
+    // x_n − x* = ρⁿ (A cos nφ + B sin nφ) with ρ = √det, cos φ = tr/(2ρ), A = −x* and B from
+    // the first step x_1 = P F = θΔt² F/D (to 1e-10): it decays (ρ < 1 for θ > ½), so it
+    // stays within [0, 2x*]; and the damped one (ζ = 0.5) settles on x* at the rate its roots
+    // give.
     let omega = 2.0 * PI * 50.0;
     let force = 3.0;
     let xs_exact = force / (omega * omega);
+    let th = Split::THETA;
     for wdt in [5.0, 50.0, 500.0] {
         let dt = wdt / omega;
         let (xs, _) = split_oscillator(omega, 0.0, xs_exact, |_| force, dt, 400);
@@ -106,21 +112,37 @@ fn far_above_two_over_omega_statics_are_exact_and_the_response_bounded() {
             .fold(0.0f64, |m, x| m.max((x - xs_exact).abs() / xs_exact));
         assert!(drift < 1e-13, "ωΔt = {wdt}: static state drifts {drift:e}");
         let (xs, _) = split_oscillator(omega, 0.0, 0.0, |_| force, dt, 400);
-        // Hand solution of the trapezoid: x_n = x*(1 − cos(n θ)), θ = 2 atan(ωΔt/2).
-        let theta = 2.0 * (wdt / 2.0).atan();
+        let xi2 = wdt * wdt;
+        let d = 1.0 + th * th * xi2;
+        let tr = 2.0 * (1.0 - th * (1.0 - th) * xi2) / d;
+        let rho = ((1.0 + (1.0 - th).powi(2) * xi2) / d).sqrt();
+        let phi = (tr / (2.0 * rho)).acos();
+        let e1 = th * xi2 / d * xs_exact - xs_exact;
+        let (ca, cb) = (-xs_exact, (e1 / rho + xs_exact * phi.cos()) / phi.sin());
         let worst = xs.iter().enumerate().fold(0.0f64, |m, (i, x)| {
-            m.max((x - xs_exact * (1.0 - (i as f64 * theta).cos())).abs() / xs_exact)
+            let n = i as f64;
+            let hand =
+                xs_exact + rho.powi(i as i32) * (ca * (n * phi).cos() + cb * (n * phi).sin());
+            m.max((x - hand).abs() / xs_exact)
         });
         assert!(
             worst < 1e-10,
-            "ωΔt = {wdt}: trapezoidal response off its hand solution by {worst:e}"
+            "ωΔt = {wdt}: θ-method response off its hand solution by {worst:e}"
         );
-        // Damped (c = ω): the trapezoid's roots have |z|² = (1 − ĉ/2 + ξ²/4)/(1 + ĉ/2 + ξ²/4)
-        // (hand solution of its characteristic polynomial), so x_n − x* falls like |z|^n from
-        // an initial offset x*: at most 4 x* |z|^n (the factor covers the non-normal
-        // transient) plus rounding.
+        assert!(
+            xs.iter()
+                .all(|x| *x >= -1e-12 * xs_exact && *x <= 2.0 * xs_exact),
+            "ωΔt = {wdt}: response leaves [0, 2x*]"
+        );
+        // Damped (c = ω): the θ-method's roots have
+        // |z|² = det = (1 − (1 − θ)ĉ + (1 − θ)²ξ²)/(1 + θĉ + θ²ξ²) (complex pair: the product
+        // of its characteristic polynomial's roots), so x_n − x* falls like |z|^n from an
+        // initial offset x*: at most 4 x* |z|^n (the factor covers the non-normal transient)
+        // plus rounding.
         let (xi, ch) = (wdt, wdt);
-        let z = ((1.0 - ch / 2.0 + xi * xi / 4.0) / (1.0 + ch / 2.0 + xi * xi / 4.0)).sqrt();
+        let z = ((1.0 - (1.0 - th) * ch + (1.0 - th).powi(2) * xi * xi)
+            / (1.0 + th * ch + th * th * xi * xi))
+            .sqrt();
         let (xs, _) = split_oscillator(omega, omega, 0.0, |_| force, dt, 400);
         for (n, x) in xs.iter().enumerate() {
             let off = (x - xs_exact).abs() / xs_exact;
@@ -282,13 +304,23 @@ fn stiff_mode_velocity_under_explicit_damping_is_the_closed_form() {
         };
         let n = period * 60;
         let (xs, ws, acc) = split_explicit_damping(omega, c, big, dt, n, BACKWARD);
-        let e_x = rel(amp(&xs), (xr, xim));
-        let e_w = rel(amp(&ws), (vr, vi));
-        let e_a = rel(amp(&acc[..n - 1]), (-big * big * xr, -big * big * xim));
-        eprintln!("ωΔt = {xi}: errors x {e_x:.2e}, w {e_w:.2e}, a {e_a:.2e}");
+        // On the θ branch (ξ > 1) the mode lags its load: X_θ ≈ X / (1 + i(2θ − 1)ΩΔt) far
+        // above the step (hand expansion of its two-step form, 1 − det = (2θ − 1)ξ²/D against
+        // 1 − tr + det = ξ²/D), 2.45 % at ΩΔt = 2π/128; the velocity and the acceleration
+        // must then be those of the scheme's own position, iΩX_θ and −Ω²X_θ, to 1 %.
+        let lag = if xi > Split::XI_EXACT {
+            (2.0 * Split::THETA - 1.0) * big * dt
+        } else {
+            0.0
+        };
+        let (ax, bx) = amp(&xs);
+        let e_x = rel((ax, bx), (xr, xim));
+        let e_w = rel(amp(&ws), (-big * bx, big * ax));
+        let e_a = rel(amp(&acc[..n - 1]), (-big * big * ax, -big * big * bx));
+        eprintln!("ωΔt = {xi}: errors x {e_x:.2e} (lag {lag:.2e}), w {e_w:.2e}, a {e_a:.2e}");
         assert!(
-            e_x < 1e-2 && e_w < 1e-2 && e_a < 1e-2,
-            "ωΔt = {xi}: errors x {e_x}, w {e_w}, a {e_a}"
+            (e_x - lag).abs() < 1e-2 && e_w < 1e-2 && e_a < 1e-2,
+            "ωΔt = {xi}: errors x {e_x} (lag {lag}), w {e_w}, a {e_a}"
         );
         if xi > 1.0 {
             let (_, ws, _) =
@@ -299,6 +331,78 @@ fn stiff_mode_velocity_under_explicit_damping_is_the_closed_form() {
                 e_p > 0.2,
                 "ωΔt = {xi}: predicted velocity off by only {e_p}"
             );
+        }
+    }
+}
+
+#[test]
+fn damping_cap_above_the_band_is_the_observed_blow_up_and_grows_with_xi() {
+    // The θ-method above ξ = 1 damps a stiff mode's free motion, so an explicit damping on a
+    // coordinate far above the step may exceed the exact branch's ĉ ≈ 1 (module doc). For
+    // coordinates at ξ = 1.5, 5 and 20, the cap that `damping_cap` finds from the spectral
+    // radius must be where a time-stepped run (constant unit force, from rest, 20 000 steps)
+    // turns from bounded (within 10× its static displacement) at 0.97 × the cap to growing
+    // (beyond 1e3×) at 1.03 ×: an observation independent of the eigenvalues.
+    let dt = 1e-4;
+    let mut last = 0.0;
+    for xi in [1.5, 5.0, 20.0] {
+        let cap = SplitStability::damping_cap(xi);
+        let omega = xi / dt;
+        let stat = 1.0 / (omega * omega);
+        let peak = |factor: f64| {
+            let (xs, _, _) =
+                split_explicit_damping(omega, factor * cap / dt, 0.0, dt, 20_000, BACKWARD);
+            xs.iter().fold(0.0f64, |m, x| m.max(x.abs())) / stat
+        };
+        let (inside, outside) = (peak(0.97), peak(1.03));
+        eprintln!(
+            "ξ = {xi}: cap ĉ = {cap:.4}; peak/static {inside:.3e} inside, {outside:.3e} outside"
+        );
+        assert!(
+            inside < 10.0 && (outside.is_nan() || outside >= 1e3),
+            "ξ = {xi}: cap {cap}, peak/static {inside} at 0.97×, {outside} at 1.03×"
+        );
+        assert!(cap > last, "the cap must grow with ξ: {cap} at ξ = {xi}");
+        last = cap;
+    }
+    // Far above the step it exceeds the exact branch's ĉ = 1 many times over.
+    assert!(last > 10.0, "cap {last} at ξ = 20");
+}
+
+#[test]
+fn damping_relief_is_one_on_the_exact_branch_and_falls_with_xi() {
+    // The relief is a lower bound of the cap taken at the grid point below ξ: that needs the
+    // cap to rise along the grid (checked point by point), so the relief falls with ξ; and a
+    // coordinate at ξ must count its damping at most by its own cap's ratio to the worst
+    // checked one (the reference, below one: 0.98 on a free coordinate, less at ξ = 1).
+    let reference = Split::XI_CHECKED
+        .iter()
+        .map(|&x| SplitStability::damping_cap(x))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        reference > 0.5 && reference <= 1.0,
+        "reference cap {reference}"
+    );
+    for xi in [0.0, 0.3, 1.0] {
+        assert_eq!(SplitStability::damping_relief(xi), 1.0, "ξ = {xi}");
+    }
+    let mut prev_cap = 0.0;
+    let mut prev_relief = 1.0;
+    for &g in &SplitStability::RELIEF_GRID {
+        let cap = SplitStability::damping_cap(g * (1.0 + 1e-12));
+        assert!(cap > prev_cap, "cap {cap} at ξ = {g} below {prev_cap}");
+        prev_cap = cap;
+        for xi in [g * 1.0001, g * 1.1] {
+            let r = SplitStability::damping_relief(xi);
+            assert!(
+                r <= prev_relief + 1e-15,
+                "relief {r} at ξ = {xi} above {prev_relief}"
+            );
+            assert!(
+                r * SplitStability::damping_cap(xi) >= reference * (1.0 - 1e-9),
+                "ξ = {xi}: relief {r} counts the damping below its own cap"
+            );
+            prev_relief = r;
         }
     }
 }
@@ -326,11 +430,15 @@ fn explicit_damping_limit_matches_the_hand_derivation() {
 fn scalar_stability_limit_matches_the_hand_derivation() {
     // Undamped, with the coupling κ = ω_c² explicit: the two-step form
     // x_{n+1} − 2c(ξ) x_n + x_{n−1} = −Δt² ψ(ξ) κ x_n is stable iff (ω_c Δt)² ≤ 2(1 + c)/ψ:
-    // ξ = 0 (Verlet): 4; exact propagator (ξ ≤ 1) ξ cot(ξ/2) squared; trapezoid: 4. So the
-    // limit over the checked diagonal parts is ω_c Δt = 1·cot(½) = 1.830487… (ξ = 1), to the
-    // bisection's 1e-9.
+    // ξ = 0 (Verlet): 4; exact propagator (ξ ≤ 1) ξ cot(ξ/2) squared. On the θ-method the
+    // two-step form is x_{n+1} − tr x_n + det x_{n−1} = −Δt² κ x_n / D (D = 1 + θ²ξ², tr and
+    // det as in `far_above_two_over_omega_statics_are_exact_and_the_response_bounded`), stable
+    // iff 1 + tr + det ≥ κΔt²/D: (ω_c Δt)² ≤ 4 + (2θ − 1)²ξ² (4 on the trapezoid, 6.25 at
+    // θ = ¾, ξ = 3). So the limit over the checked diagonal parts is
+    // ω_c Δt = 1·cot(½) = 1.830487… (ξ = 1), to the bisection's 1e-9.
+    let theta_limit = |xi: f64| (4.0 + (2.0 * Split::THETA - 1.0).powi(2) * xi * xi).sqrt();
     for omega in [1.0, 1e3, 6.8e3, 5e4] {
-        let wdt = SplitStability.stable_dt(omega, 0.0) * omega;
+        let wdt = SplitStability::default().stable_dt(omega, 0.0) * omega;
         let want = 1.0 / (0.5f64).tan();
         assert!(
             (wdt - want).abs() < 1e-8,
@@ -341,8 +449,8 @@ fn scalar_stability_limit_matches_the_hand_derivation() {
         (0.0, 2.0),
         (0.5, 0.5 / (0.25f64).tan()),
         (1.0, 1.0 / (0.5f64).tan()),
-        (3.0, 2.0),
-        (30.0, 2.0),
+        (3.0, theta_limit(3.0)),
+        (30.0, theta_limit(30.0)),
     ] {
         // Just inside and just outside the hand limit.
         let inside = Split::spectral_radius(xi, 0.0, want * (1.0 - 1e-6), 0.0, BACKWARD);
@@ -355,7 +463,7 @@ fn scalar_stability_limit_matches_the_hand_derivation() {
     // The exact propagator's resonance at ξ = π (why the branch switches at ξ = 1): any
     // coupling at all is unstable there.
     let r = Split::spectral_radius(PI, 0.0, 0.05, 0.0, BACKWARD);
-    assert!(r <= 1.0 + 1e-9, "ξ = π uses the trapezoid: radius {r}");
+    assert!(r <= 1.0 + 1e-9, "ξ = π uses the θ-method: radius {r}");
 }
 
 /// A short linear system: moving force on a 12 m track with fasteners, slabs, mortar and
@@ -384,15 +492,18 @@ fn small_linear(dt: Auto<f64>) -> RunParams {
 #[test]
 fn reported_limit_brackets_the_observed_blow_up() {
     // The reported limit is the scalar bound on the explicit part's top Ritz pairs, taken at
-    // the worst diagonal part (ξ = 1); coupled modes whose coordinates have smaller or larger
-    // diagonal parts allow up to 2/1.83 = 1.09× more (and damping shifts both alike). So the
-    // observed blow-up must lie in [1, 1.15] × the reported limit (measured 1.110–1.115 with
-    // the damping at the backward-difference velocity, 1.105–1.110 at the predicted one).
+    // the worst diagonal part (ξ = 1), with the damping on each coordinate relieved by its own
+    // diagonal part (the θ-method's cap above ξ = 1). On this system the damping sets it
+    // (ω_max Δt = 0.54), and the relieved count adds the damping of coordinates on both
+    // branches as if they were one, so the limit is conservative: the observed blow-up must
+    // lie in [1, 1.4] × the reported limit (measured 1.326–1.332; 1.110–1.115 with the
+    // trapezoid above ξ = 1 and no relief), so that a limit grown far too conservative fails
+    // too.
     observed_blow_up(
         &small_linear(Auto::Auto),
         "rail_disp_at_6m_peak",
         0.999,
-        1.15,
+        1.4,
     );
 }
 
@@ -441,16 +552,16 @@ fn reported_limit_holds_with_a_vehicle_on_implicit_contacts() {
     // twice the static load, in the explicit part: left out, the reported limit was 1.11×
     // the observed blow-up on this system (the contact-coupled modes are not covered by the
     // scalar bound). With them it must be conservative: bounded at 0.999×; the observed
-    // blow-up is 1.46× (printed; 1.38× with the damping at the predicted velocity), asserted
-    // within [1, 1.5]× so that a limit grown far too
-    // conservative fails too.
+    // blow-up is 1.52× (printed; 1.46× with the trapezoid above ξ = 1 and no damping relief,
+    // 1.38× with the damping at the predicted velocity), asserted within [1, 1.6]× so that a
+    // limit grown far too conservative fails too.
     let mut p = coupled(Integrator::Split, 1e-4);
     p.irregularity.source = IrregularitySource::None;
     p.run.modes.rail = Auto::Value(160);
     p.run.dt_s = Auto::Auto;
-    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
+    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.6);
     assert!(
-        lo >= 0.999 && hi <= 1.5,
+        lo >= 0.999 && hi <= 1.6,
         "blow-up in [{lo}, {hi}] × the limit"
     );
 }

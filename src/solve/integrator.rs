@@ -31,7 +31,7 @@
 //!   where the step resolves the mode: the position update fixes
 //!   `v_n = (x_{n+1} − E11 x_n − P g_n)/E12`, and for a mode driven far below its frequency
 //!   (a stiff mode following its load quasi-statically) that divides the held load's lag by
-//!   `E12`, which is `Δt/(1 + ξ²/4)` on the trapezoid. Its forced velocity comes out about
+//!   `E12`, which is `Δt/(1 + θ²ξ²)` on the θ branch (`1 + ξ²/4` on the trapezoid). Its forced velocity comes out about
 //!   `1 + ξ²/4` times too large (26× at ξ = 10, already 1.19× on the exact branch at ξ = 1:
 //!   discrete transfer function at ΩΔt = 0.08), and the predicted velocity `v⁻ + Q1 g_n` is
 //!   as far off (2.25× the amplitude at ξ = 3, 225× at ξ = 30, tests/physics_split.rs). Those
@@ -65,16 +65,30 @@
 //!   diagonal, ω_k ∝ k²) fall into those bands by the dozen at NM ≥ 400. Filtered (mollified)
 //!   variants cure the bands but change the static flexibility that the stiff modes
 //!   contribute, which is what refining NM is for. So the propagator is exact for
-//!   ξ ≤ [`Split::XI_EXACT`] = 1, where `r ≥ cot²(½) = 3.35`, and above it the trapezoidal
-//!   (Cayley) propagator, which also has exact statics and `r = 4` for every ξ (no resonance:
-//!   `c = (1 − ξ²/4)/(1 + ξ²/4)`, `ψ = 1/(1 + ξ²/4)`). The trapezoid gives the modes above
-//!   ξ = 1 the exact static response but a frequency error in their free oscillation
-//!   (ω̃ = (2/Δt) atan(ωΔt/2)); on the paper's track that costs the peaks less than the
-//!   rail's spatial resolution does (docs/validation.md §5). A second reason to stop the exact propagator at ξ = 1: the
-//!   explicit coupling damping (fasteners, mortar), evaluated at the predicted velocity, is
-//!   anti-damping on an exact propagator wherever sin ξ < 0 (spectral radius
-//!   1 + 0.1 c_cΔt at ξ = 2π − 1, [`Split::spectral_radius`]), so the exact propagator
-//!   beyond ξ = 1 is stable against both only on ξ ∈ (2jπ, 2jπ + 1].
+//!   ξ ≤ [`Split::XI_EXACT`] = 1, where `r ≥ cot²(½) = 3.35`, and above it the θ-method with
+//!   θ = [`Split::THETA`] = ¾, which also has exact statics and `r ≥ 4` for every ξ (no
+//!   resonance; θ = ½ is the trapezoid, `r = 4`). It gives the modes above ξ = 1 the exact
+//!   static response but a frequency error in their free oscillation, and it damps that free
+//!   oscillation (amplification → −(1 − θ)/θ = −⅓ as ξ → ∞), at the price of first-order
+//!   accuracy in those modes' own dynamics (as Δt → 0 every mode falls on the exact branch, so
+//!   the scheme converges at second order: tests/physics_split.rs). On the paper's track
+//!   that costs the peaks less than the rail's spatial resolution does (docs/validation.md §5).
+//!
+//!   **Why θ > ½ above the band.** The explicit coupling damping at the backward difference
+//!   is limited to about c_cΔt ≤ 1 on a coordinate of the exact branch, and on the trapezoid
+//!   *for every ξ*: far above the step the trapezoid maps the mode's free motion onto the
+//!   undamped alternation x_{n+1} = −x_n, whose backward difference is 4x_n/Δt, and both its
+//!   restoring and the damping's feedback fall like 1/ξ², so their ratio stays. The rail's
+//!   motion localised at a fastener is made of modes far above the step, and the fasteners'
+//!   damping on it grows like NM: that capped the trapezoid's step at 9.4e-5 s at NM = 500
+//!   (observed blow-up 1.05–1.2e-4 s). With θ = ¾ the free alternation is damped and the
+//!   damping cap on a coordinate grows with its ξ (1.07 just above ξ = 1, 1.56 at 3, 2.6
+//!   at 5, 7.4 at 10, 57 at 30; [`SplitStability::damping_cap`]); the stability
+//!   limit counts each coordinate's damping relieved by that cap. A second reason to stop the
+//!   exact propagator at ξ = 1: the explicit coupling damping (fasteners, mortar), evaluated
+//!   at the predicted velocity, is anti-damping on an exact propagator wherever sin ξ < 0
+//!   (spectral radius 1 + 0.1 c_cΔt at ξ = 2π − 1, [`Split::spectral_radius`]), so the exact
+//!   propagator beyond ξ = 1 is stable against both only on ξ ∈ (2jπ, 2jπ + 1].
 //!
 //!   The wheel–rail contacts are not part of the explicit coupling: they are solved
 //!   implicitly each step ([`super::implicit_contact`]), because against the rail's point
@@ -83,12 +97,17 @@
 //!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
 //!   ω_c (undamped); with damping, [`SplitStability`] bisects the spectral radius of the
 //!   scheme on a scalar mode carrying a diagonal part at ξ ∈ {0, ½, 1} (exact) and ξ = 3
-//!   (trapezoid) besides the explicit (ω_c, c_c), with the damping at the backward-difference
-//!   velocity, and takes the worst of the four. At high NM the explicit damping sets it: the
-//!   fasteners' damping on the rail's motion localised at a fastener grows like NM. On the
-//!   paper's track with its vehicle the limit is 1.05e-4 s at NM = 400, 9.4e-5 s at 500,
-//!   8.0e-5 s at 600 and 6.6e-5 s at 800 (observed blow-up 1.11–1.46× the reported limit,
-//!   tests/physics_split.rs).
+//!   (θ-method) besides the explicit (ω_c, c_c), with the damping at the backward-difference
+//!   velocity, and takes the worst of the four. The explicit damping counts as `W C W`, W² the
+//!   relief of each coordinate's own diagonal part at the step
+//!   ([`SplitStability::damping_relief`]: its damping cap's ratio to the worst checked one,
+//!   one on the exact branch; see `stability_limit` for how the step and its weights are made
+//!   consistent). At high NM the explicit damping still sets the limit: the fasteners' damping
+//!   on the rail's modes near and below ξ = 1. On the paper's track with its vehicle the
+//!   limit is 1.12e-4 s at NM = 500 (9.4e-5 s with the trapezoid and no relief; observed
+//!   blow-up between 1.7e-4 and 1.85e-4 s intact, 1.8e-4 and 1.9e-4 s with the 1.95 m
+//!   defect), and the observed blow-up of the test systems is 1.11–1.46× the reported limit
+//!   (tests/physics_split.rs).
 
 /// Zhai's method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -169,6 +188,14 @@ pub trait StableStep {
     /// Largest stable step (s) for a mode of natural frequency `omega` (rad/s) and damping
     /// `c` (1/s), both treated explicitly.
     fn stable_dt(&self, omega: f64, c: f64) -> f64;
+
+    /// Per coordinate of the explicit operator, the square root of the factor by which the
+    /// scheme's own treatment of that coordinate relieves an explicit damping on it at the
+    /// step `dt` (s): the damping `C` counts as `W C W` in the limit. `None`: no relief (every
+    /// factor one).
+    fn damping_weights(&self, _dt: f64) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 impl StableStep for Zhai {
@@ -223,7 +250,7 @@ pub struct ModalStep {
 
 impl ModalStep {
     /// Coefficients for `ẍ + c ẋ + ω² x = g` (`omega2` = ω² in rad²/s², `c` in 1/s): the exact
-    /// propagator for ωΔt ≤ [`Split::XI_EXACT`], the trapezoidal one above. Built on the
+    /// propagator for ωΔt ≤ [`Split::XI_EXACT`], the θ-method ([`Split::THETA`]) above. Built on the
     /// dimensionless state `(x, Δt v, Δt² g)` so that every entry is of order one.
     pub fn new(omega2: f64, c: f64, dt: f64) -> Self {
         let (xi2, ch) = (omega2 * dt * dt, c * dt);
@@ -236,14 +263,16 @@ impl ModalStep {
                 [ex[(0, 2)], ex[(1, 2)]],
             )
         } else {
-            // (I − L/2)⁻¹ (I + L/2) and (I − L/2)⁻¹ [0, 1] for L = [[0, 1], [−ξ², −ĉ]].
-            let det = 1.0 + 0.5 * ch + 0.25 * xi2;
-            let inv = [[1.0 + 0.5 * ch, 0.5], [-0.5 * xi2, 1.0]];
-            let b = [[1.0, 0.5], [-0.5 * xi2, 1.0 - 0.5 * ch]];
+            // The θ-method: (I − θL)⁻¹ (I + (1 − θ)L) and (I − θL)⁻¹ [0, 1] for
+            // L = [[0, 1], [−ξ², −ĉ]].
+            let th = Split::THETA;
+            let det = 1.0 + th * ch + th * th * xi2;
+            let inv = [[1.0 + th * ch, th], [-th * xi2, 1.0]];
+            let b = [[1.0, 1.0 - th], [-(1.0 - th) * xi2, 1.0 - (1.0 - th) * ch]];
             let m = |i: usize, j: usize| (inv[i][0] * b[0][j] + inv[i][1] * b[1][j]) / det;
             (
                 [[m(0, 0), m(0, 1)], [m(1, 0), m(1, 1)]],
-                [0.5 / det, 1.0 / det],
+                [th / det, 1.0 / det],
             )
         };
         let e = [[n[0][0], dt * n[0][1]], [n[1][0] / dt, n[1][1]]];
@@ -269,8 +298,14 @@ pub struct Split {
 }
 
 impl Split {
-    /// ωΔt up to which a coordinate's propagator is exact (above: trapezoidal).
+    /// ωΔt up to which a coordinate's propagator is exact (above: the θ-method).
     pub const XI_EXACT: f64 = 1.0;
+
+    /// θ of the propagator above [`XI_EXACT`](Self::XI_EXACT): `x_{n+1} − x_n = Δt (θ ẋ_{n+1}
+    /// + (1 − θ) ẋ_n)` on the diagonal part (½ is the trapezoid). Above ½ it damps the modes
+    /// far above the step (ωΔt → ∞: amplification −(1 − θ)/θ = −⅓ instead of −1), which lifts
+    /// the explicit coupling damping's limit on them (module doc).
+    pub const THETA: f64 = 0.75;
 
     /// The scheme for coordinates with diagonal `omega2` (ω², rad²/s²) and `damping`
     /// (c, 1/s): stiffness and damping per unit mass.
@@ -390,7 +425,7 @@ impl Split {
     }
 
     /// The diagonal parts ξ = ω_d Δt the stability limit is checked at: exact propagator at
-    /// 0, ½ and 1 (its worst case, `r` falls with ξ), trapezoidal at 3.
+    /// 0, ½ and 1 (its worst case, `r` falls with ξ), the θ-method at 3.
     pub const XI_CHECKED: [f64; 4] = [0.0, 0.5, 1.0, 3.0];
 }
 
@@ -452,9 +487,70 @@ impl BackwardVelocity {
     }
 }
 
-/// The split scheme's stability limit (it depends on no coefficient of a particular run).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct SplitStability;
+/// The split scheme's stability limit on an operator whose coordinates carry the diagonal
+/// frequencies `omega_d` (rad/s; the part the scheme propagates in closed form, zero for a
+/// coordinate without one): the scalar bound of [`Split::spectral_radius`] at the worst checked
+/// diagonal part ([`Split::XI_CHECKED`]), with the explicit damping on each coordinate
+/// relieved by its own diagonal part ([`damping_relief`](Self::damping_relief)).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SplitStability {
+    omega_d: Vec<f64>,
+}
+
+impl SplitStability {
+    /// For coordinates with diagonal frequencies `omega_d` (rad/s).
+    pub fn new(omega_d: Vec<f64>) -> Self {
+        SplitStability { omega_d }
+    }
+
+    /// Largest explicit damping ĉ = c_c Δt (backward-difference velocity, no coupling
+    /// stiffness) with which the scheme is stable on a coordinate whose diagonal part is at
+    /// ξ = ω_d Δt (undamped diagonal); [`largest_stable`] on ĉ.
+    pub fn damping_cap(xi: f64) -> f64 {
+        largest_stable(1.0, |c| {
+            Split::spectral_radius(xi, 0.0, 0.0, c, CouplingVelocity::Backward)
+        })
+    }
+
+    /// The factor (in (0, 1]) by which an explicit damping on a coordinate at ξ = ω_d Δt
+    /// counts in the limit: the worst checked diagonal part's cap over this coordinate's,
+    /// `min_ξc cap(ξc) / cap(ξ)` ([`damping_cap`](Self::damping_cap); ξc in
+    /// [`Split::XI_CHECKED`]), so that a damping acting on that coordinate alone is
+    /// limited exactly by its own cap. One on the exact branch (ξ ≤ [`Split::XI_EXACT`]);
+    /// above it the θ-method's cap grows with ξ (57 at ξ = 30: the mode follows its
+    /// load quasi-statically and its free motion is damped), taken at the grid point of
+    /// [`RELIEF_GRID`](Self::RELIEF_GRID) just below ξ (cap increases with ξ: a lower bound).
+    pub fn damping_relief(xi: f64) -> f64 {
+        static TABLE: std::sync::OnceLock<(f64, Vec<f64>)> = std::sync::OnceLock::new();
+        let (reference, caps) = TABLE.get_or_init(|| {
+            let reference = Split::XI_CHECKED
+                .iter()
+                .map(|&x| Self::damping_cap(x))
+                .fold(f64::INFINITY, f64::min);
+            let caps = Self::RELIEF_GRID
+                .iter()
+                .map(|&x| Self::damping_cap(x * (1.0 + 1e-12)))
+                .collect();
+            (reference, caps)
+        });
+        if xi.is_nan() || xi <= Split::XI_EXACT {
+            return 1.0;
+        }
+        let below = Self::RELIEF_GRID
+            .iter()
+            .rposition(|&g| g <= xi)
+            .unwrap_or(0);
+        (reference / caps[below]).min(1.0)
+    }
+
+    /// The ξ at which the θ-method's damping cap is tabulated for
+    /// [`damping_relief`](Self::damping_relief) (the first is [`Split::XI_EXACT`], taken just
+    /// above it, on the θ branch).
+    pub const RELIEF_GRID: [f64; 21] = [
+        1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 13.0, 16.0, 20.0, 25.0, 32.0,
+        40.0, 50.0, 65.0, 80.0, 100.0,
+    ];
+}
 
 impl StableStep for SplitStability {
     /// Largest Δt with the split scheme stable for the explicit (ω_c = `omega`, c_c = `c`) on
@@ -468,6 +564,15 @@ impl StableStep for SplitStability {
                     Split::spectral_radius(xi, 0.0, omega * h, c * h, CouplingVelocity::Backward)
                 })
                 .fold(0.0, f64::max)
+        })
+    }
+
+    fn damping_weights(&self, dt: f64) -> Option<Vec<f64>> {
+        (!self.omega_d.is_empty()).then(|| {
+            self.omega_d
+                .iter()
+                .map(|w| Self::damping_relief(w * dt).sqrt())
+                .collect()
         })
     }
 }

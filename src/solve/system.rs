@@ -445,10 +445,15 @@ fn assemble(
         &static_state,
         diagonal.as_ref(),
     );
-    let scheme: &dyn StableStep = if split {
-        &SplitStability
-    } else {
-        &Zhai::default()
+    // The split scheme's diagonal frequency of each coordinate of `lin` (vehicle first: none).
+    let split_stability = diagonal.as_ref().map(|(k, _)| {
+        let nv = vehicle.map_or(0, |v| v.dof());
+        let track_omega = k.iter().zip(track.mass.iter()).map(|(k, m)| (k / m).sqrt());
+        SplitStability::new(std::iter::repeat_n(0.0, nv).chain(track_omega).collect())
+    });
+    let scheme: &dyn StableStep = match &split_stability {
+        Some(s) => s,
+        None => &Zhai::default(),
     };
     let stability = stability_limit(&lin, scheme);
     drop(lin);
