@@ -343,18 +343,35 @@ impl Split {
         v_hat: &mut [f64],
         a: &[f64],
     ) {
-        for i in 0..x.len() {
-            let s = &self.steps[i];
-            let g = a[i] + self.omega2[i] * x[i] + self.damping[i] * v_hat[i];
-            let v = if first {
-                v_hat[i]
-            } else {
-                v_part[i] + s.q[1] * g
-            };
-            let x0 = x[i];
-            x[i] = s.e[0][0] * x0 + s.e[0][1] * v + s.p * g;
-            v_part[i] = s.e[1][0] * x0 + s.e[1][1] * v + s.q[0] * g;
-            v_hat[i] = v_part[i] + s.q[1] * g;
+        // One pass per case, so that the loop body has no branch (the same operations).
+        if first {
+            self.pass::<true>(x, v_part, v_hat, a);
+        } else {
+            self.pass::<false>(x, v_part, v_hat, a);
+        }
+    }
+
+    /// [`step`](Self::step)'s pass over the coordinates, `FIRST` its `first`.
+    #[inline(always)]
+    fn pass<const FIRST: bool>(
+        &self,
+        x: &mut [f64],
+        v_part: &mut [f64],
+        v_hat: &mut [f64],
+        a: &[f64],
+    ) {
+        let coords = x.iter_mut().zip(v_part.iter_mut()).zip(v_hat.iter_mut());
+        let coefficients = a
+            .iter()
+            .zip(&self.steps)
+            .zip(self.omega2.iter().zip(&self.damping));
+        for (((x, vp), vh), ((a, s), (w2, c))) in coords.zip(coefficients) {
+            let g = a + w2 * *x + c * *vh;
+            let v = if FIRST { *vh } else { *vp + s.q[1] * g };
+            let x0 = *x;
+            *x = s.e[0][0] * x0 + s.e[0][1] * v + s.p * g;
+            *vp = s.e[1][0] * x0 + s.e[1][1] * v + s.q[0] * g;
+            *vh = *vp + s.q[1] * g;
         }
     }
 
