@@ -301,10 +301,11 @@ impl Split {
     /// ωΔt up to which a coordinate's propagator is exact (above: the θ-method).
     pub const XI_EXACT: f64 = 1.0;
 
-    /// θ of the propagator above [`XI_EXACT`](Self::XI_EXACT): `x_{n+1} − x_n = Δt (θ ẋ_{n+1}
-    /// + (1 − θ) ẋ_n)` on the diagonal part (½ is the trapezoid). Above ½ it damps the modes
-    /// far above the step (ωΔt → ∞: amplification −(1 − θ)/θ = −⅓ instead of −1), which lifts
-    /// the explicit coupling damping's limit on them (module doc).
+    /// θ of the propagator above [`XI_EXACT`](Self::XI_EXACT): on the diagonal part,
+    /// `x_{n+1} − x_n = Δt (θ ẋ_{n+1} + (1 − θ) ẋ_n)` and the same for the velocity (½ is
+    /// the trapezoid). Above ½ it damps the modes far above the step (ωΔt → ∞: amplification
+    /// −(1 − θ)/θ = −⅓ instead of −1), which lifts the explicit coupling damping's limit on
+    /// them (module doc).
     pub const THETA: f64 = 0.75;
 
     /// The scheme for coordinates with diagonal `omega2` (ω², rad²/s²) and `damping`
