@@ -641,26 +641,78 @@ impl Default for Irregularity {
     }
 }
 
-/// Modal truncation. Each count may be `"auto"`: all modes whose uncoupled natural frequency is
-/// at most `auto_cutoff_hz`.
+/// Rail modes per fastener spacing of the default resolution: the rail's shortest modal
+/// half-wavelength l/NM is then d/3.25 (0.2 m at the paper's d = 0.65 m, i.e. 5 modes per metre,
+/// NM = 500 on 100 m). Fastener passing (v/d) is what shakes the slab, and the rail's flexibility
+/// between two fasteners is what the modes must resolve: at 2.6 modes per spacing (NM 400 on
+/// 100 m) the rail acceleration over the 1.95 m defect is still 3.5–3.9 % from a converged run
+/// with either scheme, at 3.25 every peak is within 2 % of it (docs/validation.md §5).
+pub const RAIL_MODES_PER_FASTENER_SPACING: f64 = 3.25;
+
+/// Support-layer modes per metre of track of the default resolution (NMSS = 200 on 100 m, the
+/// paper's count): doubling it moves no peak by more than 0.4 % (docs/validation.md §5).
+pub const SUPPORT_MODES_PER_M: f64 = 2.0;
+
+/// Modes per full slab of the default resolution (the paper's NMS): doubling it moves no peak
+/// by more than 0.4 % (docs/validation.md §5). A count per slab, so independent of the track
+/// length.
+pub const SLAB_MODES: usize = 10;
+
+/// Modal truncation. Each count may be a number, or `"auto"`: all modes whose uncoupled natural
+/// frequency is at most `auto_cutoff_hz`. A run file that leaves a count out gets the default
+/// resolution of its own track ([`Modes::resolving`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Modes {
-    /// Rail modes NM. Default 200.
+    /// Rail modes NM. Default: [`RAIL_MODES_PER_FASTENER_SPACING`] per fastener spacing over
+    /// the track, rounded up (500 on the default 100 m track).
     pub rail: Auto<usize>,
-    /// Modes per full slab NMS, rigid modes included (≥ 2). Default 10.
+    /// Modes per full slab NMS, rigid modes included (≥ 2). Default [`SLAB_MODES`] (10).
     pub slab: Auto<usize>,
-    /// Support-layer modes NMSS. Default 200.
+    /// Support-layer modes NMSS. Default: [`SUPPORT_MODES_PER_M`] per metre of track, rounded
+    /// up (200 on the default 100 m track).
     pub support: Auto<usize>,
-    /// Frequency cutoff for `"auto"` counts (Hz). Default 2 500.
+    /// Frequency cutoff for `"auto"` counts (Hz). Default 2 500 (for the rail that is 2.2
+    /// modes per metre, coarser than the default resolution; for the slab about 18 modes).
     pub auto_cutoff_hz: f64,
 }
 
-impl Default for Modes {
-    fn default() -> Self {
+impl Modes {
+    /// The default resolution of `track`: rail modes by fastener resolution
+    /// ([`RAIL_MODES_PER_FASTENER_SPACING`] per spacing d over the length l), support-layer
+    /// modes by density ([`SUPPORT_MODES_PER_M`]), [`SLAB_MODES`] per slab; counts rounded up
+    /// (so that a whole number of modes per metre gives that number times l exactly, despite
+    /// rounding in l/d) and kept within the accepted 1–5000.
+    pub fn resolving(track: &Track) -> Modes {
+        let count = |x: f64| ((x * (1.0 - 1e-12)).ceil() as usize).clamp(1, 5000);
+        let l = track.length_m;
+        Modes {
+            rail: Auto::Value(count(
+                RAIL_MODES_PER_FASTENER_SPACING * l / track.fastener.spacing_m,
+            )),
+            slab: Auto::Value(SLAB_MODES),
+            support: Auto::Value(count(SUPPORT_MODES_PER_M * l)),
+            ..Modes::default()
+        }
+    }
+
+    /// The paper's truncation: NM = 200, NMS = 10, NMSS = 200 on its 100 m track.
+    pub fn paper() -> Modes {
         Modes {
             rail: Auto::Value(200),
             slab: Auto::Value(10),
+            support: Auto::Value(200),
+            ..Modes::default()
+        }
+    }
+}
+
+impl Default for Modes {
+    /// The default resolution of the default 100 m track: 500/10/200.
+    fn default() -> Self {
+        Modes {
+            rail: Auto::Value(500),
+            slab: Auto::Value(SLAB_MODES),
             support: Auto::Value(200),
             auto_cutoff_hz: 2_500.0,
         }
@@ -681,24 +733,30 @@ pub enum TrackOperator {
     Direct,
 }
 
-/// The time-integration scheme.
+/// The time-integration scheme. A run file may also say `"auto"` (or leave it out): the split
+/// scheme, or Zhai's where the split scheme cannot run ([`Integrator::for_rail`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Integrator {
     /// Zhai's explicit two-step method (the paper's): its step is capped by the system's
     /// highest frequency, which the rail's bending modes raise as NM².
-    #[default]
     Zhai,
     /// Each coordinate's own bending, subgrade and slab stiffness and damping propagated in
     /// closed form over the step, the couplings (fasteners, mortar, vehicle, contacts)
-    /// explicit: the step is capped by the couplings alone.
+    /// explicit: the step is capped by the couplings alone. The default.
+    #[default]
     Split,
 }
 
 impl Integrator {
-    /// Whether this is the default scheme.
-    pub fn is_default(&self) -> bool {
-        *self == Integrator::default()
+    /// The default scheme for a rail of beam theory `beam`: the split scheme propagates the
+    /// Euler rail's diagonal bending stiffness EI (kπ/l)⁴ in closed form, which the Timoshenko
+    /// rail's coupled 2 × 2 modal blocks are not, so that rail runs with Zhai's method.
+    pub fn for_rail(beam: RailBeam) -> Integrator {
+        match beam {
+            RailBeam::Euler => Integrator::Split,
+            RailBeam::Timoshenko => Integrator::Zhai,
+        }
     }
 }
 
@@ -708,12 +766,16 @@ impl Integrator {
 pub struct RunControl {
     /// Vehicle speed (km/h). Default 300.
     pub speed_kmh: f64,
-    /// Time step Δt (s), or `"auto"` = `dt_safety` × the stability limit. Default 1e-4.
+    /// Time step Δt (s), or `"auto"` = `dt_safety` × the stability limit of the scheme
+    /// (default; the paper's step is 1e-4).
     #[serde(alias = "dt")]
     pub dt_s: Auto<f64>,
-    /// Fraction of the stability limit used by `dt_s = "auto"`, in (0, 1]. Default 0.8.
+    /// Fraction of the stability limit used by `dt_s = "auto"`, in (0, 1]. Default 0.8: the
+    /// limits are computed with the contacts linearised at twice the static wheel load, and the
+    /// split scheme's observed blow-up lies 1.11–1.46 × above its reported limit, so 0.8 keeps
+    /// at least 1.39 × between the step and the observed blow-up for both schemes.
     pub dt_safety: f64,
-    /// Modal truncation.
+    /// Modal truncation. Default: the resolution of [`Modes::resolving`] for the track.
     pub modes: Modes,
     /// Position of the trailing wheelset at t = 0 (m). Default 1.
     pub start_rear_wheel_m: f64,
@@ -731,9 +793,8 @@ pub struct RunControl {
     pub gravity_m_s2: f64,
     /// Evaluation of the track forces. Default `structured`.
     pub track_operator: TrackOperator,
-    /// Time-integration scheme. Default `zhai`. Left out of the written parameters when it is
-    /// the default, so that run records made before the choice existed keep their form.
-    #[serde(skip_serializing_if = "Integrator::is_default")]
+    /// Time-integration scheme. Default: [`Integrator::for_rail`] of the track's rail (`split`
+    /// for the Euler rail). Always written, so that every record says which scheme ran.
     pub integrator: Integrator,
 }
 
@@ -741,7 +802,7 @@ impl Default for RunControl {
     fn default() -> Self {
         RunControl {
             speed_kmh: 300.0,
-            dt_s: Auto::Value(1e-4),
+            dt_s: Auto::Auto,
             dt_safety: 0.8,
             modes: Modes::default(),
             start_rear_wheel_m: 1.0,
@@ -751,7 +812,7 @@ impl Default for RunControl {
             observe_at_m: None,
             gravity_m_s2: 9.81,
             track_operator: TrackOperator::Structured,
-            integrator: Integrator::Zhai,
+            integrator: Integrator::Split,
         }
     }
 }
@@ -787,6 +848,34 @@ impl Default for RunParams {
             track: Track::default(),
             irregularity: Irregularity::default(),
             run: RunControl::default(),
+        }
+    }
+}
+
+/// Which numerics a run file states itself (the others take the default resolution of its
+/// track).
+#[derive(Debug, Clone, Copy, Default)]
+struct StatedNumerics {
+    integrator: bool,
+    /// `run.modes.rail`, `.slab`, `.support`.
+    modes: [bool; 3],
+}
+
+impl StatedNumerics {
+    /// What the run-file object `value` states; `"integrator": "auto"` counts as not stated and
+    /// is taken out of `value` (the scheme field holds a resolved scheme only).
+    fn of(value: &mut Value) -> StatedNumerics {
+        let Some(run) = value.get_mut("run").and_then(Value::as_object_mut) else {
+            return StatedNumerics::default();
+        };
+        if run.get("integrator").and_then(Value::as_str) == Some("auto") {
+            run.remove("integrator");
+        }
+        let modes = run.get("modes");
+        let has = |k: &str| modes.and_then(|m| m.get(k)).is_some();
+        StatedNumerics {
+            integrator: run.contains_key("integrator"),
+            modes: [has("rail"), has("slab"), has("support")],
         }
     }
 }
@@ -865,9 +954,47 @@ impl RunParams {
             path: "preset".into(),
             reason: e.to_string(),
         })?;
+        let stated = StatedNumerics::of(&mut value);
         let mut merged = serde_json::to_value(&base).expect("parameters serialise");
         merge_json(&mut merged, value);
-        Self::from_resolved_value(merged, origin)
+        let mut p = Self::from_resolved_value(merged, origin)?;
+        p.resolve_default_numerics(stated);
+        Ok(p)
+    }
+
+    /// Gives the numerics a run file left to the engine their values for this run's track:
+    /// the scheme by the rail ([`Integrator::for_rail`]) and the mode counts by
+    /// [`Modes::resolving`]; `dt_s` stays `"auto"` unless given (the run records the step it
+    /// resolves to). What is resolved here is what every output records.
+    fn resolve_default_numerics(&mut self, stated: StatedNumerics) {
+        let default = Modes::resolving(&self.track);
+        let r = &mut self.run;
+        if !stated.integrator {
+            r.integrator = Integrator::for_rail(self.track.rail.beam);
+        }
+        let [rail, slab, support] = stated.modes;
+        if !rail {
+            r.modes.rail = default.rail;
+        }
+        if !slab {
+            r.modes.slab = default.slab;
+        }
+        if !support {
+            r.modes.support = default.support;
+        }
+    }
+
+    /// Sets the paper's numerics: Zhai's method, NM/NMS/NMSS = 200/10/200, Δt = 1e-4 s (the run
+    /// file's `"run": {"integrator": "zhai", "dt_s": 1e-4, "modes": {"rail": 200, "slab": 10,
+    /// "support": 200}}`). They give the paper's results, not converged ones
+    /// (docs/validation.md §5).
+    pub fn set_paper_numerics(&mut self) {
+        self.run.integrator = Integrator::Zhai;
+        self.run.dt_s = Auto::Value(1e-4);
+        self.run.modes = Modes {
+            auto_cutoff_hz: self.run.modes.auto_cutoff_hz,
+            ..Modes::paper()
+        };
     }
 
     /// Deserialises a complete parameter object, reporting the path of the first bad field.

@@ -171,15 +171,25 @@ pub fn lookup<'a>(root: &'a Value, path: &str) -> std::result::Result<&'a Value,
     Ok(here)
 }
 
-/// Sets the value at a dotted path that [`lookup`] found.
-pub(super) fn set_at(root: &mut Value, path: &str, new: Value) {
-    let mut here = root;
+/// Sets `new` at the dotted `path` of the run-file object `file`, whose resolved parameters
+/// `resolved` hold the path ([`lookup`] checked it there): object members the file
+/// leaves out are created, anything else it leaves out (a list of defaults) is copied from
+/// `resolved` first.
+pub(super) fn set_in_file(file: &mut Value, resolved: &Value, path: &str, new: Value) {
+    let mut here = file;
+    let mut there = resolved;
     for seg in path.split('.') {
+        there = match there {
+            Value::Array(items) => &items[seg.parse::<usize>().expect("path checked by lookup")],
+            other => &other[seg],
+        };
         here = match here {
-            Value::Object(map) => map.get_mut(seg).expect("path checked by lookup"),
+            Value::Object(map) => map.entry(seg).or_insert_with(|| match there {
+                Value::Object(_) => Value::Object(Default::default()),
+                other => other.clone(),
+            }),
             Value::Array(items) => {
-                let i: usize = seg.parse().expect("path checked by lookup");
-                &mut items[i]
+                &mut items[seg.parse::<usize>().expect("path checked by lookup")]
             }
             _ => unreachable!("path checked by lookup"),
         };

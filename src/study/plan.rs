@@ -14,7 +14,7 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use super::axis::{
-    kind_name, lookup, set_at, unit_of_path, Axis, AxisKind, AxisValue, Points, Refuse,
+    kind_name, lookup, set_in_file, unit_of_path, Axis, AxisKind, AxisValue, Points, Refuse,
 };
 use super::sampled;
 use super::spec::{AxisSpec, DerivedSpec, RangeSpec, Study};
@@ -517,7 +517,16 @@ impl Plan {
                     varied[i] = axes[i].values[d].clone();
                 }
             }
-            let run = resolve_point(&r, &base_json, &axes, &derived, index, varied, &budget)?;
+            let run = resolve_point(
+                &r,
+                &study.base,
+                &base_json,
+                &axes,
+                &derived,
+                index,
+                varied,
+                &budget,
+            )?;
             if let Some(other) = ids.insert(run.run_id.clone(), index) {
                 return Err(r.at(
                     format!("runs {other} and {index}"),
@@ -598,7 +607,16 @@ impl Plan {
                     .iter()
                     .map(|a| a.values[index as usize].clone())
                     .collect();
-                resolve_point(&r, &base_json, &axes, &derived, index, varied, &budget)
+                resolve_point(
+                    &r,
+                    &study.base,
+                    &base_json,
+                    &axes,
+                    &derived,
+                    index,
+                    varied,
+                    &budget,
+                )
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Plan {
@@ -863,9 +881,13 @@ fn describe(axes: &[Axis], varied: &[AxisValue]) -> String {
 
 /// Resolves and validates one point and checks it against the run budget; a refusal names the
 /// axis whose value is refused (or, when the refused field is not an axis, every varied value
-/// of the point).
+/// of the point). The point is the study's base run file with the point's values set, read as
+/// any run file is: the numerics it leaves to the engine get the default resolution of the
+/// point's own track (a track-length axis scales the mode counts).
+#[allow(clippy::too_many_arguments)]
 fn resolve_point(
     r: &Refuse,
+    base: &Value,
     base_json: &Value,
     axes: &[Axis],
     derived: &[(DerivedSpec, usize)],
@@ -873,14 +895,15 @@ fn resolve_point(
     varied: Vec<AxisValue>,
     budget: &Budget,
 ) -> Result<PlannedRun> {
-    let mut value = base_json.clone();
+    let mut value = base.clone();
     for (a, v) in axes.iter().zip(&varied) {
-        set_at(&mut value, &a.path, v.to_json());
+        set_in_file(&mut value, base_json, &a.path, v.to_json());
     }
     for (d, of) in derived {
         if let AxisValue::Float(x) = varied[*of] {
-            set_at(
+            set_in_file(
                 &mut value,
+                base_json,
                 &d.path,
                 Value::from(tidy(d.offset + d.scale * x)),
             );
@@ -911,7 +934,7 @@ fn resolve_point(
             ),
         }
     };
-    let params = RunParams::from_resolved_value(value, r.file).map_err(|e| match e {
+    let params = RunParams::from_overrides(value, r.file).map_err(|e| match e {
         Error::Parse { path, reason, .. } => refuse(&path, format!("`{path}`"), reason),
         other => other,
     })?;
