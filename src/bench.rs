@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use crate::budget::Budget;
 use crate::error::{Error, Result};
-use crate::params::{Auto, Integrator, JointModel, RailBeam, RunParams, TrackOperator};
+use crate::params::{Auto, Integrator, JointModel, Modes, RailBeam, RunParams, TrackOperator};
 use crate::solve::track_operator::TrackForces;
 use crate::solve::{prepare, RunOutput};
 use crate::study::execute::{with_prepared, worker_pool};
@@ -27,7 +27,8 @@ use crate::validate::{bundled, convergence_peaks, PAPER_IMPROVED};
 pub struct BenchOptions {
     /// Repetitions of the timed structured run (best is reported).
     pub repeats: usize,
-    /// Skip the slow per-spring reference (minutes) and compare with the dense path only.
+    /// Skip the slow references: the per-spring evaluation (minutes; the operators are then
+    /// compared with the dense path only) and the converged run (about a minute).
     pub skip_direct: bool,
     /// Runs per thread count in the throughput test.
     pub campaign_runs: usize,
@@ -125,8 +126,9 @@ pub struct BenchReport {
     pub mode_scaling: Vec<Scaling>,
     /// Fitted exponent of cost per step against track length.
     pub length_exponent: f64,
-    /// The paper's numerics against the split integrator at finer resolutions and the
-    /// as-built options (connected slabs, Timoshenko rail), each a whole fresh run.
+    /// The old default (the paper's numerics), the new default, the split scheme at other NM,
+    /// the as-built options (connected slabs, Timoshenko rail) and a converged run, each a
+    /// whole fresh run.
     pub schemes: Vec<SchemeRun>,
 }
 
@@ -265,9 +267,20 @@ fn scaled(base: &RunParams, length: f64, nm: usize, nmss: usize) -> RunParams {
     p
 }
 
+/// Label of the paper's numerics among the scheme rows (the defaults before converged ones).
+const OLD_DEFAULT: &str = "old default: zhai, NM 200, dt 1e-4 (paper)";
+/// Label of the default numerics among the scheme rows.
+const NEW_DEFAULT: &str = "new default: split, NM 500, dt auto";
+/// Label of the converged reference among the scheme rows: Zhai's method at NM 1600 and its
+/// own stable step (docs/validation.md §5), about a minute; skipped with the slow references.
+const CONVERGED: &str = "converged: zhai, NM 1600, dt auto";
+
 /// Runs the benchmark; `progress` is told what is being measured.
 pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> {
-    let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    // The run file as bundled takes the default numerics; sections 1–4 measure the paper's.
+    let default = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
+    let mut base = default.clone();
+    base.set_paper_numerics();
     progress("paper baseline, structured track operator");
     let (s_out, s_time, prepare_s, steps, _) = timed_run(&base, opts.repeats)?;
     let peak_rss_mib = peak_rss_mib();
@@ -316,43 +329,37 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         length_exponent: f64::NAN,
         schemes: Vec::new(),
     };
-    progress("paper numerics against the split integrator and the as-built options");
+    progress("old default (paper numerics), new default and a converged run; as-built options");
     type Variant = (&'static str, fn(&mut RunParams));
-    let variants: [Variant; 7] = [
-        ("zhai, NM 200, dt 1e-4 (paper)", |_| {}),
-        ("split, NM 200, dt 1e-4", |p| {
-            p.run.integrator = Integrator::Split;
-        }),
-        ("split, NM 400, dt 1e-4", |p| {
-            p.run.integrator = Integrator::Split;
-            p.run.modes.rail = Auto::Value(400);
-        }),
-        ("split, NM 500, dt 9e-5", |p| {
-            p.run.integrator = Integrator::Split;
-            p.run.modes.rail = Auto::Value(500);
-            p.run.dt_s = Auto::Value(9e-5);
+    let mut variants: Vec<Variant> = vec![
+        (OLD_DEFAULT, RunParams::set_paper_numerics),
+        (NEW_DEFAULT, |_| {}),
+        ("split, NM 400, dt auto", |p| {
+            p.run.modes.rail = Auto::Value(400)
         }),
         ("split, NM 800, dt auto", |p| {
-            p.run.integrator = Integrator::Split;
-            p.run.modes.rail = Auto::Value(800);
-            p.run.dt_s = Auto::Auto;
+            p.run.modes.rail = Auto::Value(800)
         }),
         // The as-built options' cost: connected slabs lower the stable step; the Timoshenko
-        // rail runs only on the dense operator.
-        ("connected slabs, dt auto", |p| {
+        // rail runs with Zhai's method at its default NM 200, only on the dense operator.
+        ("connected slabs (default numerics)", |p| {
             p.track.slab.joints.model = JointModel::Connected;
-            p.run.dt_s = Auto::Auto;
         }),
-        ("timoshenko rail, dense, dt auto", |p| {
+        ("timoshenko rail, zhai, NM 200, dense, dt auto", |p| {
             p.track.rail.beam = RailBeam::Timoshenko;
+            p.run.integrator = Integrator::for_rail(RailBeam::Timoshenko);
+            p.run.modes.rail = Modes::resolving(&p.track).rail;
             p.run.track_operator = TrackOperator::Dense;
-            p.run.dt_s = Auto::Auto;
         }),
     ];
+    if !opts.skip_direct {
+        variants.push((CONVERGED, |p| {
+            p.run.integrator = Integrator::Zhai;
+            p.run.modes.rail = Auto::Value(1600);
+        }));
+    }
     for (label, vary) in variants {
-        let mut p = base.clone();
-        p.run.modes.rail = Auto::Value(200);
-        p.run.dt_s = Auto::Value(1e-4);
+        let mut p = default.clone();
         vary(&mut p);
         let (o, t, prep_s, _, _) = timed_run(&p, 1)?;
         report.schemes.push(SchemeRun {
@@ -506,27 +513,48 @@ impl fmt::Display for BenchReport {
              largest error against the exact point sums: fasteners {:.1e}, slab-support {:.1e}",
             g.intervals, g.window_nodes, g.fastener_error, g.coupling_error
         )?;
-        if let Some(paper) = r.schemes.first() {
+        if !r.schemes.is_empty() {
+            let find = |label: &str| r.schemes.iter().find(|row| row.label == label);
+            let reference = find(CONVERGED);
             writeln!(
                 f,
-                "paper numerics against the split integrator and the as-built options (peaks \
-                 relative to the paper row):"
+                "old default, new default and a converged run; as-built options (whole fresh run, \
+                 one core; peaks against the converged run{}):",
+                if reference.is_none() {
+                    ": skipped with --skip-direct"
+                } else {
+                    ""
+                }
             )?;
             for row in &r.schemes {
-                let rel: Vec<String> = row
-                    .peaks
-                    .iter()
-                    .zip(&paper.peaks)
-                    .map(|((name, v), (_, p))| format!("{} {:+.1}%", name, (v / p - 1.0) * 100.0))
-                    .collect();
+                let rel: Vec<String> = reference.map_or_else(Vec::new, |c| {
+                    row.peaks
+                        .iter()
+                        .zip(&c.peaks)
+                        .map(|((name, v), (_, p))| {
+                            format!("{} {:+.1}%", name, (v / p - 1.0) * 100.0)
+                        })
+                        .collect()
+                });
                 writeln!(
                     f,
-                    "  {:<32} dt {:.2e} s  prepare {:.3} s  integrate {:.3} s  {}",
+                    "  {:<46} dt {:.2e} s  prepare {:.3} s  integrate {:.3} s  {}",
                     row.label,
                     row.dt_s,
                     row.prepare_s,
                     row.integrate_s,
                     rel.join(", ")
+                )?;
+            }
+            if let (Some(old), Some(new)) = (find(OLD_DEFAULT), find(NEW_DEFAULT)) {
+                let whole = |row: &SchemeRun| row.prepare_s + row.integrate_s;
+                writeln!(
+                    f,
+                    "new default / old default: whole run x{:.2} ({:.3} s / {:.3} s), steps x{:.2}",
+                    whole(new) / whole(old),
+                    whole(new),
+                    whole(old),
+                    old.dt_s / new.dt_s
                 )?;
             }
         }

@@ -649,6 +649,13 @@ impl Default for Irregularity {
 /// with either scheme, at 3.25 every peak is within 2 % of it (docs/validation.md §5).
 pub const RAIL_MODES_PER_FASTENER_SPACING: f64 = 3.25;
 
+/// Rail modes per metre of track of the default resolution of the Timoshenko rail: the paper's
+/// density (NM = 200 on 100 m). That rail runs with Zhai's method on the dense operator, where
+/// the fastener-resolving 500 modes cost 150 s per 100 m run against 17 s at 200 (Δt auto
+/// 1.8e-5 s and 3.5e-5 s); its accelerations then carry the paper resolution's error (the slab
+/// acceleration about 40 % low on the intact track, docs/validation.md §5).
+pub const TIMOSHENKO_RAIL_MODES_PER_M: f64 = 2.0;
+
 /// Support-layer modes per metre of track of the default resolution (NMSS = 200 on 100 m, the
 /// paper's count): doubling it moves no peak by more than 0.4 % (docs/validation.md §5).
 pub const SUPPORT_MODES_PER_M: f64 = 2.0;
@@ -665,7 +672,8 @@ pub const SLAB_MODES: usize = 10;
 #[serde(deny_unknown_fields, default)]
 pub struct Modes {
     /// Rail modes NM. Default: [`RAIL_MODES_PER_FASTENER_SPACING`] per fastener spacing over
-    /// the track, rounded up (500 on the default 100 m track).
+    /// the track, rounded up (500 on the default 100 m track; the Timoshenko rail
+    /// [`TIMOSHENKO_RAIL_MODES_PER_M`] per metre, 200).
     pub rail: Auto<usize>,
     /// Modes per full slab NMS, rigid modes included (≥ 2). Default [`SLAB_MODES`] (10).
     pub slab: Auto<usize>,
@@ -679,17 +687,20 @@ pub struct Modes {
 
 impl Modes {
     /// The default resolution of `track`: rail modes by fastener resolution
-    /// ([`RAIL_MODES_PER_FASTENER_SPACING`] per spacing d over the length l), support-layer
+    /// ([`RAIL_MODES_PER_FASTENER_SPACING`] per spacing d over the length l; the Timoshenko rail
+    /// [`TIMOSHENKO_RAIL_MODES_PER_M`] per metre), support-layer
     /// modes by density ([`SUPPORT_MODES_PER_M`]), [`SLAB_MODES`] per slab; counts rounded up
     /// (so that a whole number of modes per metre gives that number times l exactly, despite
     /// rounding in l/d) and kept within the accepted 1–5000.
     pub fn resolving(track: &Track) -> Modes {
         let count = |x: f64| ((x * (1.0 - 1e-12)).ceil() as usize).clamp(1, 5000);
         let l = track.length_m;
+        let rail = match track.rail.beam {
+            RailBeam::Euler => RAIL_MODES_PER_FASTENER_SPACING * l / track.fastener.spacing_m,
+            RailBeam::Timoshenko => TIMOSHENKO_RAIL_MODES_PER_M * l,
+        };
         Modes {
-            rail: Auto::Value(count(
-                RAIL_MODES_PER_FASTENER_SPACING * l / track.fastener.spacing_m,
-            )),
+            rail: Auto::Value(count(rail)),
             slab: Auto::Value(SLAB_MODES),
             support: Auto::Value(count(SUPPORT_MODES_PER_M * l)),
             ..Modes::default()
@@ -1265,7 +1276,8 @@ impl RunParams {
                 "run.integrator",
                 "split",
                 "the split scheme needs the Euler rail; with track.rail.beam = \"timoshenko\" \
-                 use run.integrator = \"zhai\"",
+                 use run.integrator = \"zhai\" (or leave run.integrator out or \"auto\": that \
+                 rail's default is zhai)",
             ));
         }
         let irr = &self.irregularity;

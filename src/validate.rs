@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use crate::budget::Budget;
 use crate::error::Result;
-use crate::params::{Auto, RunParams};
+use crate::params::{Auto, Modes, RunParams};
 use crate::solve::metrics::{std_of_difference, Stats};
 use crate::solve::{prepare, RunOutput};
 use crate::study::execute::with_prepared;
@@ -210,10 +210,7 @@ pub fn deterioration_cases() -> Result<Vec<(String, RunParams, RunParams)>> {
         }),
         pair("NMS = 4", &|p| p.run.modes.slab = Auto::Value(4)),
         pair("NMS = 6", &|p| p.run.modes.slab = Auto::Value(6)),
-        pair("NMS = 20 (dt auto)", &|p| {
-            p.run.modes.slab = Auto::Value(20);
-            p.run.dt_s = Auto::Auto;
-        }),
+        pair("NMS = 20", &|p| p.run.modes.slab = Auto::Value(20)),
         pair("irregularity band 5-120 m", &|p| {
             p.irregularity.min_wavelength_m = 5.0
         }),
@@ -246,14 +243,13 @@ type Pair<'a> = &'a dyn Fn(&str, &dyn Fn(&mut RunParams)) -> Case;
 
 /// CRTS II as built, each beside the paper's model: slab damping, connected slabs (with the
 /// joint next to the defect cracked or opened), the Timoshenko rail, and the defect as a void
-/// whose gap closes. Connected slabs and the Timoshenko rail raise ω_max, so they run at
-/// `dt_s = "auto"`; the Timoshenko rail needs the dense operator.
+/// whose gap closes. Every case runs at the default numerics (`dt_s = "auto"`, so the stiffer
+/// connected slabs get their own step); the Timoshenko rail gets that rail's default scheme and
+/// rail modes (Zhai's method at the paper's NM, [`Modes::resolving`]) and needs the dense
+/// operator.
 fn as_built_cases(pair: Pair) -> Vec<Case> {
-    use crate::params::{GapVoid, JointDefect, JointModel, RailBeam, TrackOperator};
-    let connected = |p: &mut RunParams| {
-        p.track.slab.joints.model = JointModel::Connected;
-        p.run.dt_s = Auto::Auto;
-    };
+    use crate::params::{GapVoid, Integrator, JointDefect, JointModel, RailBeam, TrackOperator};
+    let connected = |p: &mut RunParams| p.track.slab.joints.model = JointModel::Connected;
     // The joint at the right end of the defect's slab (x = 8 L_s = 51.6 m).
     let joint = |factor: f64| {
         move |p: &mut RunParams| {
@@ -283,13 +279,14 @@ fn as_built_cases(pair: Pair) -> Vec<Case> {
         pair("slab damping ratio 0.02", &|p| {
             p.track.slab.damping_ratio = 0.02
         }),
-        pair("connected slabs (dt auto)", &connected),
+        pair("connected slabs", &connected),
         pair("connected, joint 8 cracked (x 0.1)", &joint(0.1)),
         pair("connected, joint 8 opened", &joint(0.0)),
-        pair("Timoshenko rail (dense, dt auto)", &|p| {
+        pair("Timoshenko rail (zhai, NM 200, dense)", &|p| {
             p.track.rail.beam = RailBeam::Timoshenko;
+            p.run.integrator = Integrator::for_rail(RailBeam::Timoshenko);
+            p.run.modes.rail = Modes::resolving(&p.track).rail;
             p.run.track_operator = TrackOperator::Dense;
-            p.run.dt_s = Auto::Auto;
         }),
         pair("void with a 0.5 mm gap", &void(0.5)),
         pair("void with a 1.5 mm gap", &void(1.5)),
