@@ -112,8 +112,11 @@ pub struct Estimate {
     /// Fasteners.
     pub fasteners: f64,
     /// Time step (s): the given one, or for `"auto"` `dt_safety × 2/ω` of the highest rail
-    /// mode, an upper bound of the engine's choice (the system's highest frequency is at least
-    /// that mode's), so the steps below are then a lower bound.
+    /// mode: for Zhai's method an upper bound of the engine's choice (the system's highest
+    /// frequency is at least that mode's), so the steps below are then a lower bound. The
+    /// split scheme's step is not capped by the rail modes and is larger (7.5e-5 s against
+    /// this 2.1e-5 s at NM 500 on 100 m), so for it the steps are overcounted; every auto run
+    /// is checked again at its resolved step.
     pub dt_s: f64,
     /// Integration steps.
     pub steps: f64,
@@ -352,7 +355,8 @@ impl Estimate {
             (
                 "run.modes",
                 format!("({} coordinates)", Shown(self.track_dof)),
-                "use fewer modes (or a lower run.modes.auto_cutoff_hz)",
+                "state fewer run.modes.rail and .support (default 5 and 2 per metre of \
+                 track) or compute a shorter track",
             )
         };
         let large = if *budget == Budget::HARD {

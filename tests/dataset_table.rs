@@ -24,7 +24,8 @@ use study_support::{
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
-/// 90 m track, 60/4/60 modes, German irregularity, a 1.3 m void across the joint at 38.7 m;
+/// 90 m track, 60/4/60 modes at a fixed Δt = 1e-4 s (the 2 kHz chain is designed at plan time
+/// for a known step; an automatic one is only bounded there), German irregularity, a 1.3 m void across the joint at 38.7 m;
 /// on-board sensors and two wayside sensors; realistic measurement (the band-pass needs 0.1 s
 /// of record at either end). Runs of ~0.15 s.
 fn study(speeds: &[f64], seeds: u64) -> Value {
@@ -34,7 +35,7 @@ fn study(speeds: &[f64], seeds: u64) -> Value {
             "preset": "paper",
             "track": { "length_m": 90, "defects": [{ "start_m": 38, "length_m": 1.3 }] },
             "irregularity": { "source": "german_low" },
-            "run": { "end_front_wheel_m": 86, "window_front_wheel_m": [30, 86],
+            "run": { "end_front_wheel_m": 86, "window_front_wheel_m": [30, 86], "dt_s": 1e-4,
                      "modes": { "rail": 60, "slab": 4, "support": 60 } }
         },
         "axes": [

@@ -244,8 +244,16 @@ fn continuous_quadrature_is_converged() {
 }
 
 /// Short full run on a rigid base (no support layer).
+/// A short run on a rigid base with Zhai's method at Δt = 1e-4 s pinned: the mortar models'
+/// equality is checked on the same discrete operator (the split scheme propagates the
+/// traditional model's diagonal mortar in closed form but integrates the continuous model's
+/// mortar block as a coupling, so there the two differ by that scheme's splitting error,
+/// about 2e-5 of a peak, not by rounding).
 fn rigid_params(model: MortarModel, base: Base) -> RunParams {
     let mut p = RunParams::default();
+    p.run.integrator = slabtrack::params::Integrator::Zhai;
+    p.run.dt_s = Auto::Value(1e-4);
+    p.run.modes.support = Auto::Value(200);
     p.track.length_m = 40.0;
     p.track.mortar.model = model;
     p.track.support.base = base;

@@ -2,10 +2,12 @@
 //! the coupled vehicle–track system rebuilt here by hand), refusal of a Δt above the limit with the
 //! largest stable Δt in the message, and `dt_s: "auto"`.
 
+mod physics_support;
+
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use slabtrack::budget::Budget;
 use slabtrack::model::track::{ModeCounts, TrackModel};
-use slabtrack::params::{Auto, IrregularitySource, Track};
+use slabtrack::params::{Auto, Integrator, IrregularitySource, Track};
 use slabtrack::solve::integrator::Zhai;
 use slabtrack::solve::stability::{omega_max_dense, stability_limit};
 use slabtrack::solve::system::CONTACT_LOAD_MARGIN;
@@ -55,20 +57,10 @@ fn lanczos_omega_max_equals_dense_on_track() {
     }
 }
 
-/// A short vehicle run small enough for dense eigenvalues of the coupled system.
+/// The smallest coupled run with the paper's scheme and step pinned (Zhai's method, 1e-4 s):
+/// these are its limits.
 fn small_params() -> RunParams {
-    let mut p = RunParams::default();
-    p.track.length_m = 30.0;
-    p.track.mortar.unit_length_m = Auto::Value(0.05);
-    p.irregularity.source = IrregularitySource::None;
-    p.run.modes.rail = Auto::Value(40);
-    p.run.modes.slab = Auto::Value(4);
-    p.run.modes.support = Auto::Value(30);
-    p.run.start_rear_wheel_m = 4.0;
-    p.run.end_front_wheel_m = 26.0;
-    p.run.window_front_wheel_m = [24.0, 26.0];
-    p.run.observe_at_m = Some(vec![15.0]);
-    p
+    physics_support::SMALL_COUPLED.params(Auto::Value(1e-4))
 }
 
 #[test]
@@ -211,6 +203,7 @@ fn undamped_track_limit_is_two_over_omega_max() {
     p.run.modes.rail = Auto::Value(30);
     p.run.modes.slab = Auto::Value(2);
     p.run.speed_kmh = 108.0;
+    p.run.integrator = Integrator::Zhai; // Zhai's limit 2/ω_max is what is checked
     p.run.dt_s = Auto::Auto;
     p.run.start_rear_wheel_m = 0.0;
     p.run.end_front_wheel_m = 19.9;

@@ -15,9 +15,18 @@ use slabtrack::{Error, RunParams};
 
 const BIN: &str = env!("CARGO_BIN_EXE_slabtrack");
 
+/// The paper preset at the paper's numerics (Zhai, 200/10/200, Δt = 1e-4 s): the estimates
+/// below are checked on the runs they were derived for; what the default numerics change is
+/// the step, which `auto_time_step_estimate_is_an_upper_bound_of_the_engines_choice` covers.
+fn paper() -> RunParams {
+    let mut p = RunParams::preset("paper").unwrap();
+    p.set_paper_numerics();
+    p
+}
+
 /// A small run (30 m track, few modes) the cases vary.
 fn small() -> RunParams {
-    let mut p = RunParams::preset("paper").unwrap();
+    let mut p = paper();
     p.track.length_m = 30.0;
     p.irregularity.source = slabtrack::params::IrregularitySource::None;
     p.run.end_front_wheel_m = 26.0;
@@ -149,7 +158,7 @@ fn an_auto_time_step_is_checked_against_the_budget_again_once_known() {
 
 #[test]
 fn paper_baseline_fits_the_default_budget_with_room() {
-    let p = RunParams::preset("paper").unwrap();
+    let p = paper();
     let e = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap();
     // 50× headroom on memory (about 26 MB) and 100× on work, so that ordinary studies never
     // meet the budget.
@@ -167,7 +176,6 @@ fn refused(p: &RunParams) -> (String, String) {
 
 #[test]
 fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
-    let paper = || RunParams::preset("paper").unwrap();
     let mut cases: Vec<(&str, RunParams, &str)> = Vec::new();
     let mut p = paper();
     p.run.dt_s = Auto::Value(1e-30); // used to panic: capacity overflow in the mortar
@@ -195,7 +203,7 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
         assert!(reason.len() < 400, "{what}: a short message: {reason}");
     }
     // Below the hard limit but above the default: refused at plan time unless --allow-large.
-    let mut p = RunParams::preset("paper").unwrap();
+    let mut p = paper();
     p.run.observe_at_m = Some(many_points());
     p.validate().unwrap();
     let err = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap_err();
@@ -269,7 +277,8 @@ fn simulate_refuses_above_the_default_budget_and_names_the_flag() {
     std::fs::create_dir_all(&dir).unwrap();
     let run = dir.join("run.json");
     // Under a 4 GB memory limit this run used to abort the process.
-    let text = json!({ "run": { "observe_at_m": many_points() } });
+    let text = json!({ "run": { "observe_at_m": many_points(), "integrator": "zhai", "dt_s": 1e-4,
+        "modes": { "rail": 200, "slab": 10, "support": 200 } } });
     std::fs::write(&run, text.to_string()).unwrap();
     let o = Command::new(BIN)
         .arg("simulate")
@@ -314,7 +323,7 @@ fn plan_prints_the_largest_run_and_the_histories_size() {
 #[test]
 fn a_sampled_irregularity_counts_its_grid_and_an_absurd_band_is_refused() {
     use slabtrack::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
-    let p = RunParams::preset("paper").unwrap();
+    let p = paper();
     let irr = &p.irregularity;
     let profile = SpectralSample::german(
         &GermanSpectrum::LOW,
@@ -377,7 +386,7 @@ fn an_automatic_mortar_unit_below_what_any_run_may_hold_fails_the_run_instead_of
     // With dt "auto" the unit length v·dt is known only from the assembled model's stability
     // limit, after validation: a stiff fastener (1e19 N/m, below the magnitude cap) gives a step
     // of nanoseconds and a unit of 0.1 µm (10^9 points), which used to abort on allocation.
-    let mut p = RunParams::preset("paper").unwrap();
+    let mut p = paper();
     p.run.dt_s = Auto::Auto;
     p.track.fastener.stiffness_n_per_m = 1e19;
     p.validate().unwrap();

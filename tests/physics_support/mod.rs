@@ -4,12 +4,13 @@
 
 use std::f64::consts::PI;
 
-use slabtrack::params::{Auto, Base, IrregularitySource, Load, MortarModel};
+use slabtrack::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel};
 use slabtrack::RunParams;
 
 /// A moving constant force `force` (N) at `speed` (m/s) on a simply supported, undamped rail
 /// of `length` (m) with `modes` modes: fasteners off (so the slab is disconnected), traditional
-/// mortar on a rigid base, from x = 0 to `x_end`, observed at `x_obs`, fixed step `dt`.
+/// mortar on a rigid base, from x = 0 to `x_end`, observed at `x_obs`, fixed step `dt`, Zhai's
+/// method (the tests of the split scheme set it).
 pub fn bare_rail(
     length: f64,
     modes: usize,
@@ -33,6 +34,7 @@ pub fn bare_rail(
     p.run.modes.slab = Auto::Value(2);
     p.run.speed_kmh = speed * 3.6;
     p.run.dt_s = Auto::Value(dt);
+    p.run.integrator = Integrator::Zhai;
     p.run.start_rear_wheel_m = 0.0;
     p.run.end_front_wheel_m = x_end;
     p.run.window_front_wheel_m = [0.0, x_end];
@@ -60,21 +62,70 @@ pub fn fryba(p: &RunParams, modes: usize, force: f64, speed: f64, x: f64, t: f64
         .sum()
 }
 
-/// A short full run: 40 m track, car from 5 m (trailing) to 35 m (leading), German low
-/// irregularity, modest mode counts (80/6/60), fixed mortar unit length (so Δl does not change
-/// with Δt), observed at 20 m, vehicle window [27, 35] m.
+/// A short full vehicle–track run, with the paper's scheme (Zhai's method) pinned: the tests
+/// that use it are about that scheme (its convergence order, its stability limit) or compare
+/// schemes and set `run.integrator` themselves. The mortar unit length is fixed (so Δl does not
+/// change with Δt) and the rail, slab and support channels are observed at mid-track.
+#[derive(Debug, Clone, Copy)]
+pub struct ShortRun {
+    /// Track length (m).
+    pub length_m: f64,
+    /// NM, NMS, NMSS.
+    pub modes: [usize; 3],
+    /// Trailing wheelset at t = 0 (m).
+    pub start_m: f64,
+    /// Leading wheelset at the end (m), also the end of the vehicle window.
+    pub end_m: f64,
+    /// Start of the vehicle window (m).
+    pub window_from_m: f64,
+    /// Irregularity source.
+    pub irregularity: IrregularitySource,
+}
+
+/// 40 m track, car from 5 m (trailing) to 35 m (leading), German low irregularity, modest mode
+/// counts (80/6/60), vehicle window [27, 35] m.
+pub const SHORT_COUPLED: ShortRun = ShortRun {
+    length_m: 40.0,
+    modes: [80, 6, 60],
+    start_m: 5.0,
+    end_m: 35.0,
+    window_from_m: 27.0,
+    irregularity: IrregularitySource::GermanLow,
+};
+
+/// 30 m track, smooth rail, few modes (40/4/30), car from 4 m to 26 m, window [24, 26] m: the
+/// smallest coupled system, for dense eigenvalue checks.
+pub const SMALL_COUPLED: ShortRun = ShortRun {
+    length_m: 30.0,
+    modes: [40, 4, 30],
+    start_m: 4.0,
+    end_m: 26.0,
+    window_from_m: 24.0,
+    irregularity: IrregularitySource::None,
+};
+
+impl ShortRun {
+    /// The run with time step `dt` (s, or `"auto"`).
+    pub fn params(&self, dt: Auto<f64>) -> RunParams {
+        let mut p = RunParams::default();
+        p.track.length_m = self.length_m;
+        p.track.mortar.unit_length_m = Auto::Value(0.05);
+        p.irregularity.source = self.irregularity;
+        p.run.integrator = Integrator::Zhai;
+        let [nm, nms, nmss] = self.modes;
+        p.run.modes.rail = Auto::Value(nm);
+        p.run.modes.slab = Auto::Value(nms);
+        p.run.modes.support = Auto::Value(nmss);
+        p.run.dt_s = dt;
+        p.run.start_rear_wheel_m = self.start_m;
+        p.run.end_front_wheel_m = self.end_m;
+        p.run.window_front_wheel_m = [self.window_from_m, self.end_m];
+        p.run.observe_at_m = Some(vec![0.5 * self.length_m]);
+        p
+    }
+}
+
+/// [`SHORT_COUPLED`] at the fixed step `dt` (s).
 pub fn short_coupled(dt: f64) -> RunParams {
-    let mut p = RunParams::default();
-    p.track.length_m = 40.0;
-    p.track.mortar.unit_length_m = Auto::Value(0.05);
-    p.irregularity.source = IrregularitySource::GermanLow;
-    p.run.modes.rail = Auto::Value(80);
-    p.run.modes.slab = Auto::Value(6);
-    p.run.modes.support = Auto::Value(60);
-    p.run.dt_s = Auto::Value(dt);
-    p.run.start_rear_wheel_m = 5.0;
-    p.run.end_front_wheel_m = 35.0;
-    p.run.window_front_wheel_m = [27.0, 35.0];
-    p.run.observe_at_m = Some(vec![20.0]);
-    p
+    SHORT_COUPLED.params(Auto::Value(dt))
 }
