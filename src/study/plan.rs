@@ -501,6 +501,10 @@ impl Plan {
         }
 
         let budget = Budget::new(opts.allow_large);
+        let base = PointBase {
+            file: &study.base,
+            resolved: &base_json,
+        };
         let mut runs: Vec<PlannedRun> = Vec::with_capacity(total as usize);
         let mut ids: BTreeMap<String, u64> = BTreeMap::new();
         let mut digits = vec![0usize; groups.len()];
@@ -517,16 +521,7 @@ impl Plan {
                     varied[i] = axes[i].values[d].clone();
                 }
             }
-            let run = resolve_point(
-                &r,
-                &study.base,
-                &base_json,
-                &axes,
-                &derived,
-                index,
-                varied,
-                &budget,
-            )?;
+            let run = resolve_point(&r, &base, &axes, &derived, index, varied, &budget)?;
             if let Some(other) = ids.insert(run.run_id.clone(), index) {
                 return Err(r.at(
                     format!("runs {other} and {index}"),
@@ -601,22 +596,17 @@ impl Plan {
             ));
         }
         let budget = Budget::new(opts.allow_large);
+        let base = PointBase {
+            file: &study.base,
+            resolved: &base_json,
+        };
         let runs = (0..total)
             .map(|index| {
                 let varied = axes
                     .iter()
                     .map(|a| a.values[index as usize].clone())
                     .collect();
-                resolve_point(
-                    &r,
-                    &study.base,
-                    &base_json,
-                    &axes,
-                    &derived,
-                    index,
-                    varied,
-                    &budget,
-                )
+                resolve_point(&r, &base, &axes, &derived, index, varied, &budget)
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Plan {
@@ -879,22 +869,32 @@ fn describe(axes: &[Axis], varied: &[AxisValue]) -> String {
         .join(", ")
 }
 
+/// The study's base run: as the file gives it (what a point's values are set in) and resolved
+/// (where an axis path was checked).
+#[derive(Clone, Copy)]
+struct PointBase<'a> {
+    file: &'a Value,
+    resolved: &'a Value,
+}
+
 /// Resolves and validates one point and checks it against the run budget; a refusal names the
 /// axis whose value is refused (or, when the refused field is not an axis, every varied value
 /// of the point). The point is the study's base run file with the point's values set, read as
 /// any run file is: the numerics it leaves to the engine get the default resolution of the
 /// point's own track (a track-length axis scales the mode counts).
-#[allow(clippy::too_many_arguments)]
 fn resolve_point(
     r: &Refuse,
-    base: &Value,
-    base_json: &Value,
+    base: &PointBase,
     axes: &[Axis],
     derived: &[(DerivedSpec, usize)],
     index: u64,
     varied: Vec<AxisValue>,
     budget: &Budget,
 ) -> Result<PlannedRun> {
+    let PointBase {
+        file: base,
+        resolved: base_json,
+    } = *base;
     let mut value = base.clone();
     for (a, v) in axes.iter().zip(&varied) {
         set_in_file(&mut value, base_json, &a.path, v.to_json());
