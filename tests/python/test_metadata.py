@@ -112,6 +112,7 @@ def test_dataset_table_metadata(tmp_path):
                     "run": {
                         "end_front_wheel_m": 86,
                         "window_front_wheel_m": [30, 86],
+                        "dt_s": 1e-4,
                         "modes": {"rail": 60, "slab": 4, "support": 60},
                     },
                 },
