@@ -14,7 +14,7 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 
 use super::axis::{
-    kind_name, lookup, set_at, unit_of_path, Axis, AxisKind, AxisValue, Points, Refuse,
+    kind_name, lookup, set_in_file, unit_of_path, Axis, AxisKind, AxisValue, Points, Refuse,
 };
 use super::sampled;
 use super::spec::{AxisSpec, DerivedSpec, RangeSpec, Study};
@@ -501,6 +501,10 @@ impl Plan {
         }
 
         let budget = Budget::new(opts.allow_large);
+        let base = PointBase {
+            file: &study.base,
+            resolved: &base_json,
+        };
         let mut runs: Vec<PlannedRun> = Vec::with_capacity(total as usize);
         let mut ids: BTreeMap<String, u64> = BTreeMap::new();
         let mut digits = vec![0usize; groups.len()];
@@ -517,7 +521,7 @@ impl Plan {
                     varied[i] = axes[i].values[d].clone();
                 }
             }
-            let run = resolve_point(&r, &base_json, &axes, &derived, index, varied, &budget)?;
+            let run = resolve_point(&r, &base, &axes, &derived, index, varied, &budget)?;
             if let Some(other) = ids.insert(run.run_id.clone(), index) {
                 return Err(r.at(
                     format!("runs {other} and {index}"),
@@ -592,13 +596,17 @@ impl Plan {
             ));
         }
         let budget = Budget::new(opts.allow_large);
+        let base = PointBase {
+            file: &study.base,
+            resolved: &base_json,
+        };
         let runs = (0..total)
             .map(|index| {
                 let varied = axes
                     .iter()
                     .map(|a| a.values[index as usize].clone())
                     .collect();
-                resolve_point(&r, &base_json, &axes, &derived, index, varied, &budget)
+                resolve_point(&r, &base, &axes, &derived, index, varied, &budget)
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Plan {
@@ -861,26 +869,41 @@ fn describe(axes: &[Axis], varied: &[AxisValue]) -> String {
         .join(", ")
 }
 
+/// The study's base run: as the file gives it (what a point's values are set in) and resolved
+/// (where an axis path was checked).
+#[derive(Clone, Copy)]
+struct PointBase<'a> {
+    file: &'a Value,
+    resolved: &'a Value,
+}
+
 /// Resolves and validates one point and checks it against the run budget; a refusal names the
 /// axis whose value is refused (or, when the refused field is not an axis, every varied value
-/// of the point).
+/// of the point). The point is the study's base run file with the point's values set, read as
+/// any run file is: the numerics it leaves to the engine get the default resolution of the
+/// point's own track (a track-length axis scales the mode counts).
 fn resolve_point(
     r: &Refuse,
-    base_json: &Value,
+    base: &PointBase,
     axes: &[Axis],
     derived: &[(DerivedSpec, usize)],
     index: u64,
     varied: Vec<AxisValue>,
     budget: &Budget,
 ) -> Result<PlannedRun> {
-    let mut value = base_json.clone();
+    let PointBase {
+        file: base,
+        resolved: base_json,
+    } = *base;
+    let mut value = base.clone();
     for (a, v) in axes.iter().zip(&varied) {
-        set_at(&mut value, &a.path, v.to_json());
+        set_in_file(&mut value, base_json, &a.path, v.to_json());
     }
     for (d, of) in derived {
         if let AxisValue::Float(x) = varied[*of] {
-            set_at(
+            set_in_file(
                 &mut value,
+                base_json,
                 &d.path,
                 Value::from(tidy(d.offset + d.scale * x)),
             );
@@ -911,7 +934,7 @@ fn resolve_point(
             ),
         }
     };
-    let params = RunParams::from_resolved_value(value, r.file).map_err(|e| match e {
+    let params = RunParams::from_overrides(value, r.file).map_err(|e| match e {
         Error::Parse { path, reason, .. } => refuse(&path, format!("`{path}`"), reason),
         other => other,
     })?;
