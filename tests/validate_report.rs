@@ -1,12 +1,14 @@
 //! What `slabtrack validate` prints, on known inputs computed by hand: Table 3 aggregated over
 //! irregularity seeds (median and range of each seed's |σa/σb − 1|, σa/σb and
 //! std(a−b)/std(b)), the seed count and seeds named in the printed table, and the convergence
-//! study's errors against its reference with the reference's estimated remaining error.
+//! study's errors against its refined reference, the reference's last change, and whether it
+//! says it converged.
 //! No run is made: the report types are filled with hand-chosen numbers.
 
+use slabtrack::params::Integrator;
 use slabtrack::validate::{
-    table3_set, Convergence, ConvergenceRow, RunTimes, Spread, Table3Row, Table3Sample,
-    TABLE3_SEEDS,
+    table3_set, CaseStudy, ConvergenceRow, Reference, Refinement, RunTimes, Spread, Table3Row,
+    Table3Sample, TABLE3_SEEDS,
 };
 
 /// The decimal inputs below are not exact in binary, and each ratio, difference from 1 and
@@ -149,6 +151,7 @@ fn the_documented_seed_set() {
 fn row(setting: &str, peaks: [f64; 2], seconds: f64) -> ConvergenceRow {
     ConvergenceRow {
         setting: setting.into(),
+        integrator: Integrator::Split,
         modes: (200, 10, 200),
         dt_s: 1e-4,
         dt_limit_s: 1.3e-4,
@@ -163,34 +166,43 @@ fn row(setting: &str, peaks: [f64; 2], seconds: f64) -> ConvergenceRow {
     }
 }
 
+fn case(converged: bool) -> CaseStudy {
+    CaseStudy {
+        case: "intact".into(),
+        reference: Reference {
+            refinement: Refinement::STUDY,
+            levels: vec![
+                row("level 0", [40.5, 3.2], 2.0),
+                row("level 1", [40.0, 4.0], 8.0),
+            ],
+            converged,
+        },
+        rows: vec![row("coarse", [39.0, 2.0], 1.0)],
+    }
+}
+
 #[test]
-fn convergence_errors_against_the_stated_reference() {
-    let study = Convergence {
-        rows: vec![
-            row("coarse", [39.0, 2.0], 1.0),
-            row("next", [40.5, 3.2], 2.0),
-            row("finest", [40.0, 4.0], 8.0),
-        ],
-        reference: 2,
-        next_finest: 1,
-    };
-    // coarse / finest − 1 = 39/40 − 1 = −0.025 and 2/4 − 1 = −0.5.
-    let e = study.errors(&study.rows[0]);
+fn convergence_errors_against_the_refined_reference() {
+    let study = case(true);
+    let reference = &study.reference;
+    assert_eq!(reference.row().setting, "level 1");
+    // coarse / reference − 1 = 39/40 − 1 = −0.025 and 2/4 − 1 = −0.5.
+    let e = reference.errors(&study.rows[0]);
     assert!(close(e[0], -0.025) && close(e[1], -0.5), "{e:?}");
-    assert_eq!(study.errors(&study.rows[2]), [0.0, 0.0]);
-    // Remaining error of the reference: |40/40.5 − 1| = 1/81 and |4/3.2 − 1| = 0.25.
-    let r = study.reference_error();
+    assert_eq!(reference.errors(reference.row()), [0.0, 0.0]);
+    // Last change of the reference: 40/40.5 − 1 = −1/81 and 4/3.2 − 1 = 0.25.
+    let c = reference.last_change();
     assert!(
-        (r[0] - 1.0 / 81.0).abs() < 1e-15 && (r[1] - 0.25).abs() < 1e-15,
-        "{r:?}"
+        (c[0] + 1.0 / 81.0).abs() < 1e-15 && (c[1] - 0.25).abs() < 1e-15,
+        "{c:?}"
     );
+    // A channel the reference lacks is NaN, not another channel's value.
+    let mut other = study.rows[0].clone();
+    other.peaks.reverse();
+    other.peaks[0].0 = "bogie_acc_peak".into();
+    let e = reference.errors(&other);
+    assert!(e[0].is_nan() && close(e[1], -0.025), "{e:?}");
     let text = study.to_string();
-    // The printed table names the reference, its resolution and step, and the next level.
-    assert!(
-        text.contains("Error against the reference, %: \"finest\" (Zhai's method, NM/NMS/NMSS 200/10/200, dt 1.00e-4 s)"),
-        "{text}"
-    );
-    assert!(text.contains("next-finest level, \"next\""), "{text}");
     let line = |start: &str| -> Vec<String> {
         text.lines()
             .rfind(|l| l.starts_with(start))
@@ -200,10 +212,27 @@ fn convergence_errors_against_the_stated_reference() {
             .map(String::from)
             .collect()
     };
-    // Each row's errors in % and its cost (preparation + integration, s).
-    assert_eq!(line("coarse"), ["-2.50", "-50.00", "1.0"]);
+    // Each row: scheme, modes, dt, dt limit, its errors in % and its cost (preparation +
+    // integration, s).
     assert_eq!(
-        line("reference's estimated remaining error"),
-        ["1.23", "25.00"]
+        line("coarse"),
+        [
+            "split",
+            "200/10/200",
+            "1.00e-4",
+            "1.30e-4",
+            "-2.50",
+            "-50.00",
+            "1.00"
+        ]
+    );
+    assert_eq!(line("reference's last change, %"), ["-1.235", "+25.000"]);
+    assert!(text.contains("reference: level 1: converged"), "{text}");
+    assert!(!text.contains("NOT CONVERGED"), "{text}");
+    // Stopped by the cap, the reference says so.
+    let text = case(false).to_string();
+    assert!(
+        text.contains("reference: level 1: NOT CONVERGED: the cap of NM 3200"),
+        "{text}"
     );
 }

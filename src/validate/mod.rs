@@ -1,9 +1,9 @@
 //! The paper's comparisons (docs/validation.md §2–3): improved vs traditional model (Table 3,
 //! as median and range over the irregularity seeds [`TABLE3_SEEDS`]) and the effect of a 1.95 m
 //! mortar defect, with its dependence on slab flexibility, defect position and irregularity
-//! band; and the mode-convergence study against a stated reference. The cases are the bundled
-//! `studies/paper-*.json` run files. The report types format themselves as `validate` prints
-//! them (`Display`).
+//! band; and the convergence study against a reference the engine refines until it converges
+//! ([`convergence`]). The cases are the bundled `studies/paper-*.json` run files. The report
+//! types format themselves as `validate` prints them (`Display`).
 
 use std::fmt;
 
@@ -17,12 +17,18 @@ use crate::solve::metrics::{std_of_difference, Stats};
 use crate::solve::{prepare, RunOutput};
 use crate::study::execute::with_prepared;
 
+pub mod convergence;
+pub use convergence::{
+    convergence, convergence_peaks, refine, CaseStudy, Convergence, ConvergenceRow, Reference,
+    Refinement, CONVERGENCE_METRICS,
+};
+
 /// Bundled run file of the improved (three-layer, discrete mortar) baseline.
-pub const PAPER_IMPROVED: &str = include_str!("../studies/paper-improved.json");
+pub const PAPER_IMPROVED: &str = include_str!("../../studies/paper-improved.json");
 /// Bundled run file of the traditional (Zhai–Sun) baseline.
-pub const PAPER_TRADITIONAL: &str = include_str!("../studies/paper-traditional.json");
+pub const PAPER_TRADITIONAL: &str = include_str!("../../studies/paper-traditional.json");
 /// Bundled run file of the 1.95 m defect centred at mid-track.
-pub const PAPER_DEFECT: &str = include_str!("../studies/paper-defect.json");
+pub const PAPER_DEFECT: &str = include_str!("../../studies/paper-defect.json");
 
 /// Irregularity seeds over which Table 3 is computed. One sample of the irregularity is noise
 /// for differences of a few per cent (|σa/σb − 1| of the wheelset ranges 0.0003–0.04 over these
@@ -483,23 +489,6 @@ pub fn run() -> Result<Report> {
     })
 }
 
-/// One setting of the mode-convergence study.
-#[derive(Debug, Clone, Serialize)]
-pub struct ConvergenceRow {
-    /// What was changed from the paper baseline.
-    pub setting: String,
-    /// Resolved modes (NM, NMS, NMSS).
-    pub modes: (usize, usize, usize),
-    /// Time step used (s).
-    pub dt_s: f64,
-    /// Largest stable time step of that model (s).
-    pub dt_limit_s: f64,
-    /// Peak |x| of the main channels, by metric name.
-    pub peaks: Vec<(String, f64)>,
-    /// Wall times of the run (s).
-    pub times_s: RunTimes,
-}
-
 /// Wall times of one run (s).
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct RunTimes {
@@ -516,138 +505,6 @@ impl RunTimes {
             integration: info.integration_time_s,
         }
     }
-}
-
-/// Channels reported by the convergence study.
-pub const CONVERGENCE_METRICS: [&str; 7] = [
-    "wheelset_acc_peak",
-    "contact_force_std",
-    "rail_disp_at_mid_peak",
-    "rail_acc_at_mid_peak",
-    "slab_disp_at_mid_peak",
-    "slab_acc_at_mid_peak",
-    "support_disp_at_mid_peak",
-];
-
-/// The peaks (or std) of [`CONVERGENCE_METRICS`] in a run's metrics, by name (NaN where
-/// missing).
-pub fn convergence_peaks(metrics: &std::collections::BTreeMap<String, f64>) -> Vec<(String, f64)> {
-    CONVERGENCE_METRICS
-        .iter()
-        .map(|m| (m.to_string(), metrics.get(*m).copied().unwrap_or(f64::NAN)))
-        .collect()
-}
-
-/// The mode-convergence study: its rows and the reference they are compared with.
-#[derive(Debug, Clone, Serialize)]
-pub struct Convergence {
-    /// One row per setting.
-    pub rows: Vec<ConvergenceRow>,
-    /// Index of the reference row: the finest resolution of the paper's scheme computed
-    /// (Zhai's method, NM x 4 at the Δt it needs). Not a converged solution: refining further
-    /// is too costly to run here.
-    pub reference: usize,
-    /// Index of the next-finest row of the same refinement (NM x 2): the reference's difference
-    /// from it estimates the reference's own remaining error.
-    pub next_finest: usize,
-}
-
-impl Convergence {
-    /// `(v / reference − 1)` of each of `row`'s peaks (empty without a reference row).
-    pub fn errors(&self, row: &ConvergenceRow) -> Vec<f64> {
-        let Some(reference) = self.rows.get(self.reference) else {
-            return Vec::new();
-        };
-        row.peaks
-            .iter()
-            .zip(&reference.peaks)
-            .map(|((_, v), (_, r))| v / r - 1.0)
-            .collect()
-    }
-
-    /// The reference's estimated remaining error per channel: |reference / next-finest − 1|.
-    pub fn reference_error(&self) -> Vec<f64> {
-        let Some(next) = self.rows.get(self.next_finest) else {
-            return Vec::new();
-        };
-        self.errors(next)
-            .iter()
-            .map(|e| (1.0 / (1.0 + e) - 1.0).abs())
-            .collect()
-    }
-}
-
-/// Mode-convergence study on the improved paper baseline: each of NM, NMS, NMSS doubled (and
-/// NM quadrupled) with the time step each model needs (`dt = "auto"` below the limit), and the
-/// split integrator at NM 400 (Δt 1e-4), NM 500 (Δt 9e-5: every peak within 2 % of a converged
-/// run, docs/validation.md §5) and NM 800 (Δt auto); every row compared with the
-/// NM x 4 row.
-pub fn convergence() -> Result<Convergence> {
-    let base = bundled(PAPER_IMPROVED, "studies/paper-improved.json")?;
-    let set = |nm: usize, nms: usize, nmss: usize, auto: bool| {
-        let mut p = base.clone();
-        p.run.modes.rail = Auto::Value(nm);
-        p.run.modes.slab = Auto::Value(nms);
-        p.run.modes.support = Auto::Value(nmss);
-        if auto {
-            p.run.dt_s = Auto::Auto;
-        }
-        p
-    };
-    let set_dt = |mut p: RunParams, dt_s: f64| {
-        p.run.dt_s = Auto::Value(dt_s);
-        p
-    };
-    // The split integrator (closed-form diagonal, explicit couplings, implicit contacts).
-    let split = |mut p: RunParams| {
-        p.run.integrator = crate::params::Integrator::Split;
-        p
-    };
-    let (next_finest, reference) = (2, 3);
-    let cases = vec![
-        (
-            "paper: NM 200, NMS 10, NMSS 200, dt 1e-4".to_string(),
-            set(200, 10, 200, false),
-        ),
-        ("same, dt auto".to_string(), set(200, 10, 200, true)),
-        ("NM x 2".to_string(), set(400, 10, 200, true)),
-        ("NM x 4".to_string(), set(800, 10, 200, true)),
-        ("NMS x 2".to_string(), set(200, 20, 200, true)),
-        ("NMSS x 2".to_string(), set(200, 10, 400, true)),
-        ("all x 2".to_string(), set(400, 20, 400, true)),
-        (
-            "split: NM 400, dt 1e-4".to_string(),
-            split(set(400, 10, 200, false)),
-        ),
-        (
-            "split: NM 500, dt 9e-5".to_string(),
-            split(set_dt(set(500, 10, 200, false), 9e-5)),
-        ),
-        (
-            "split: NM 800, dt auto".to_string(),
-            split(set(800, 10, 200, true)),
-        ),
-    ];
-    let rows = cases
-        .par_iter()
-        .map(|(label, p)| {
-            let prep = prepare(p)?;
-            let out = prep.run()?;
-            Ok(ConvergenceRow {
-                setting: label.clone(),
-                modes: (prep.modes.rail, prep.modes.slab, prep.modes.support),
-                dt_s: prep.dt_s,
-                dt_limit_s: prep.stability.dt_max_s,
-                peaks: convergence_peaks(&out.metrics),
-                times_s: RunTimes::of(&out.info),
-            })
-        })
-        .collect::<Result<_>>()?;
-    Ok(Convergence {
-        rows,
-        reference,
-        next_finest,
-    })
 }
 
 /// The runs behind the paper's Figures 4 and 5, each with its parameters. The improved run is
@@ -772,83 +629,5 @@ impl fmt::Display for Report {
             total(|t| t.preparation),
             total(|t| t.integration)
         )
-    }
-}
-
-/// A convergence channel's short name (`slab_acc` for `slab_acc_at_mid_peak`).
-fn short_name(metric: &str) -> &str {
-    metric.trim_end_matches("_peak").trim_end_matches("_at_mid")
-}
-
-impl fmt::Display for Convergence {
-    /// The rows' peaks with their numerics and wall time, then each row's error against the
-    /// reference, and the reference's estimated remaining error.
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let modes = |r: &ConvergenceRow| format!("{}/{}/{}", r.modes.0, r.modes.1, r.modes.2);
-        let wall = |r: &ConvergenceRow| r.times_s.preparation + r.times_s.integration;
-        writeln!(
-            f,
-            "\nMode convergence (paper baseline, improved model), peak |x| or std"
-        )?;
-        let names: Vec<&str> = self.rows.first().map_or(Vec::new(), |r| {
-            r.peaks.iter().map(|(m, _)| short_name(m)).collect()
-        });
-        write!(
-            f,
-            "{:<44} {:>15} {:>9} {:>9}",
-            "setting", "NM/NMS/NMSS", "dt", "dt_max"
-        )?;
-        for m in &names {
-            write!(f, " {:>12}", m)?;
-        }
-        writeln!(f, " {:>8}", "wall s")?;
-        for r in &self.rows {
-            write!(
-                f,
-                "{:<44} {:>15} {:>9.2e} {:>9.2e}",
-                r.setting,
-                modes(r),
-                r.dt_s,
-                r.dt_limit_s
-            )?;
-            for (_, v) in &r.peaks {
-                write!(f, " {:>12.4e}", v)?;
-            }
-            writeln!(f, " {:>8.1}", wall(r))?;
-        }
-        let (Some(reference), Some(next)) = (
-            self.rows.get(self.reference),
-            self.rows.get(self.next_finest),
-        ) else {
-            return Ok(());
-        };
-        writeln!(
-            f,
-            "\nError against the reference, %: \"{}\" (Zhai's method, NM/NMS/NMSS {}, dt {:.2e} \
-             s), the finest resolution computed here, not a converged solution; its remaining \
-             error is estimated by its difference from the next-finest level, \"{}\" ({})",
-            reference.setting,
-            modes(reference),
-            reference.dt_s,
-            next.setting,
-            modes(next)
-        )?;
-        write!(f, "{:<44}", "setting")?;
-        for m in &names {
-            write!(f, " {:>12}", m)?;
-        }
-        writeln!(f, " {:>8}", "wall s")?;
-        for r in &self.rows {
-            write!(f, "{:<44}", r.setting)?;
-            for e in self.errors(r) {
-                write!(f, " {:>+12.2}", 100.0 * e)?;
-            }
-            writeln!(f, " {:>8.1}", wall(r))?;
-        }
-        write!(f, "{:<44}", "reference's estimated remaining error")?;
-        for e in self.reference_error() {
-            write!(f, " {:>12.2}", 100.0 * e)?;
-        }
-        writeln!(f)
     }
 }
