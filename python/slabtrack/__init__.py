@@ -1,7 +1,7 @@
 """slabtrack from Python: the vehicle – CRTS II slab-track dynamics engine of the command line,
 with the same results bit for bit and the same error messages.
 
-- ``simulate(run)``: one run (a run-file dict, or the path of a run file) → its time histories
+- ``simulate(run, allow_large=False)``: one run (a run-file dict, or the path of a run file) → its time histories
   as a pandas DataFrame, SI units in ``df.attrs["units"]``; metrics, run info and resolved
   parameters in ``df.attrs`` too.
 - ``run_study(study, out, jobs=None, ...)``: ``slabtrack run`` (resumable: finished runs are
@@ -40,7 +40,7 @@ def _run_text(run):
     raise TypeError(f"run must be a dict of run parameters or a run-file path, not {type(run).__name__}")
 
 
-def simulate(run, as_frame=True):
+def simulate(run, as_frame=True, allow_large=False):
     """Runs one simulation, as ``slabtrack simulate``.
 
     ``run``: a run-file dict (``{"preset": "paper", "run": {"speed_kmh": 300}}``) or the path of
@@ -48,10 +48,12 @@ def simulate(run, as_frame=True):
     ``front_wheel_m`` and every channel, float64, bit-identical to histories.parquet) and in
     ``attrs``: ``units`` (column → SI unit), ``metrics``, ``run_info``, ``params`` (the resolved
     parameters) and ``engine_version``. ``as_frame=False`` returns a dict of numpy arrays and
-    the same ``attrs`` as a second value.
+    the same ``attrs`` as a second value. A run above the default budget (2 GiB of memory,
+    1e12 operations by its estimate) raises ``SlabtrackError`` before anything is prepared,
+    unless ``allow_large=True`` (as ``--allow-large``: up to 64 GiB and 1e14 operations).
     """
     text, origin = _run_text(run)
-    columns, metrics, info, params = _simulate(text, origin)
+    columns, metrics, info, params = _simulate(text, origin, allow_large)
     arrays = {name: np.frombuffer(data, dtype=np.float64) for name, _, data in columns}
     attrs = {
         "units": {name: unit for name, unit, _ in columns},

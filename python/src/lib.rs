@@ -12,7 +12,8 @@ use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
-use slabtrack::{solve, study, RunParams, ENGINE_VERSION};
+use slabtrack::budget::Budget;
+use slabtrack::{study, RunParams, ENGINE_VERSION};
 
 create_exception!(
     _native,
@@ -45,13 +46,22 @@ type Simulated<'py> = (
 /// Runs one simulation from run parameters as JSON text (`origin` names them in errors, as the
 /// run file does on the command line). Returns the history columns (`time_s`, `front_wheel_m`,
 /// then every channel) and, as JSON text, the metrics, the run info and the resolved
-/// parameters: what `slabtrack simulate` writes to histories.parquet and metrics.json.
+/// parameters: what `slabtrack simulate` writes to histories.parquet and metrics.json. Without
+/// `allow_large` a run above the default budget is refused, as `simulate` without
+/// `--allow-large` refuses it: before anything is prepared.
 #[pyfunction]
-fn simulate<'py>(py: Python<'py>, run_json: &str, origin: &str) -> PyResult<Simulated<'py>> {
+#[pyo3(signature = (run_json, origin, allow_large=false))]
+fn simulate<'py>(
+    py: Python<'py>,
+    run_json: &str,
+    origin: &str,
+    allow_large: bool,
+) -> PyResult<Simulated<'py>> {
     let (columns, metrics, info, params) = py.detach(|| {
         let params = RunParams::from_json_str(run_json, origin).map_err(refused)?;
-        let prepared =
-            solve::prepare(&params).map_err(|e| refused(format!("{origin}: run refused: {e}")))?;
+        let budget = Budget::new(allow_large);
+        let prepared = study::prepare_single(&params, &budget)
+            .map_err(|e| refused(format!("{origin}: run refused: {e}")))?;
         let output = prepared
             .run()
             .map_err(|e| refused(format!("{origin}: run failed: {e}")))?;
@@ -114,10 +124,11 @@ fn run_study(
         ..Default::default()
     };
     let worker = std::thread::spawn(move || -> slabtrack::Result<study::Summary> {
-        let plan = study::Plan::load(
+        let (plan, _) = study::Plan::for_campaign(
             &study_file,
             points.as_deref(),
             study::PlanOptions { allow_large },
+            histories,
         )?;
         let bar = study::progress_bar(plan.runs.len() as u64);
         let summary = study::execute(&plan, &out, &opts, &bar)?;

@@ -7,6 +7,7 @@
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
+use std::fmt;
 use std::hash::{Hash, Hasher};
 use std::io::IsTerminal;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -21,9 +22,11 @@ use rayon::prelude::*;
 use super::plan::{Plan, PlannedRun};
 use super::results::{claim, io_err, Lock, Store};
 use super::shard::Shard;
+use super::slurm::shell_word;
 use super::table::{self, Row, Status, Units};
 use crate::budget::Budget;
 use crate::error::{Error, Result};
+use crate::params::RunParams;
 use crate::{solve, store, ENGINE_VERSION};
 
 /// What every campaign (`run` and `dataset`) is driven by: worker threads, whether failed runs
@@ -97,6 +100,119 @@ pub struct Summary {
     pub interrupted: bool,
 }
 
+/// The first failed runs of a campaign (plan index, run id, reason) and the table where all of
+/// them are recorded, as `run` and `dataset` print them after their summary line; nothing when
+/// none failed.
+pub struct Failures<'a> {
+    /// Failed runs in all.
+    pub failed: usize,
+    /// The first of them.
+    pub first: &'a [(u64, String, String)],
+    /// The table that records every run's status and reason.
+    pub table: &'a Path,
+}
+
+impl fmt::Display for Failures<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.failed == 0 {
+            return Ok(());
+        }
+        for (index, id, reason) in self.first {
+            writeln!(f, "  failed: run {index} ({id}): {reason}")?;
+        }
+        writeln!(
+            f,
+            "{} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
+             --retry-failed to try them again)",
+            self.failed,
+            self.table.display()
+        )
+    }
+}
+
+/// What `run` prints when its campaign returns: how to resume an interrupted one, or the counts
+/// and the table written, how to follow a shard, the failures and the ok runs whose histories
+/// could not be written.
+pub struct RunReport<'a> {
+    /// The study file, as the user named it.
+    pub study: &'a Path,
+    /// The results directory.
+    pub out: &'a Path,
+    /// What the campaign did.
+    pub summary: &'a Summary,
+}
+
+impl fmt::Display for RunReport<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = self.summary;
+        let (what, scope) = match s.shard {
+            Some(shard) => (
+                format!("{} shard {shard}", self.study.display()),
+                super::results::shard_dir(self.out, shard),
+            ),
+            None => (self.study.display().to_string(), self.out.to_path_buf()),
+        };
+        if s.interrupted {
+            return writeln!(
+                f,
+                "interrupted: {} of {} runs finished ({} now); their rows are in {}/parts. Rerun \
+                 the same command to resume.",
+                s.skipped + s.ran,
+                s.total,
+                s.ran,
+                scope.display()
+            );
+        }
+        if s.unchanged {
+            writeln!(
+                f,
+                "{what}: all {} runs already finished; {} unchanged",
+                s.total,
+                s.metrics_path.display()
+            )?;
+        } else {
+            writeln!(
+                f,
+                "{what}: {} runs ({} run now, {} already finished): {} ok, {} failed; wrote {}",
+                s.total,
+                s.ran,
+                s.skipped,
+                s.ok,
+                s.failed,
+                s.metrics_path.display()
+            )?;
+        }
+        if s.shard.is_some() {
+            writeln!(
+                f,
+                "`slabtrack status {0}` shows every shard; `slabtrack merge {0}` merges them when \
+                 all are complete",
+                shell_word(&self.out.display().to_string())
+            )?;
+        }
+        write!(
+            f,
+            "{}",
+            Failures {
+                failed: s.failed,
+                first: &s.failures,
+                table: &s.metrics_path,
+            }
+        )?;
+        if s.histories_missing > 0 {
+            writeln!(
+                f,
+                "{} ok run(s) have no histories file: it could not be written (the `reason` \
+                 column of {} says why); their metrics are kept. Free the space and rerun the \
+                 same command to write them.",
+                s.histories_missing,
+                s.metrics_path.display()
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// A progress bar for `total` runs on stderr, hidden when stderr is not a terminal.
 pub fn progress_bar(total: u64) -> ProgressBar {
     let target = if std::io::stderr().is_terminal() {
@@ -156,7 +272,7 @@ thread_local! {
 /// runs, so a nested call (or rayon work stolen onto this thread) prepares afresh instead of
 /// finding the slot borrowed; a panic in `f` only loses the slot's content.
 pub(crate) fn with_prepared<R>(
-    params: &crate::params::RunParams,
+    params: &RunParams,
     budget: &Budget,
     f: impl FnOnce(&solve::Prepared) -> Result<R>,
 ) -> Result<R> {
@@ -164,6 +280,15 @@ pub(crate) fn with_prepared<R>(
     let result = solve::prepare_reusing(&mut slot, params, budget).and_then(f);
     LAST_PREPARED.set(slot);
     result
+}
+
+/// Prepares one stand-alone run, as `simulate` makes it on the command line and in Python:
+/// refused by its plan-time estimate above `budget` (before anything is assembled), then, for
+/// `dt_s = "auto"`, checked again at its stable step before its track is assembled there.
+pub fn prepare_single(params: &RunParams, budget: &Budget) -> Result<solve::Prepared> {
+    params.validate()?;
+    crate::budget::check(params, budget)?;
+    solve::prepare_within(params, budget)
 }
 
 /// Runs one point; never fails: a refused or diverging run becomes a `failed` row. When only
