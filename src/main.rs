@@ -8,9 +8,8 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use slabtrack::study::slurm::shell_word;
 use slabtrack::{
-    budget, dataset, plot, sensitivity, solve, store, study, validate, RunParams, ENGINE_VERSION,
+    budget, dataset, plot, sensitivity, store, study, validate, RunParams, ENGINE_VERSION,
 };
 
 #[derive(Parser)]
@@ -62,7 +61,8 @@ enum Command {
         /// Also write the report as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// Also run the mode-convergence study (NM, NMS, NMSS doubled; about 15 s more).
+        /// Also run the convergence study: the paper's and other numerics against a reference
+        /// refined until its peaks move by less than 0.1 % (a few minutes more).
         #[arg(long)]
         convergence: bool,
         /// Also write the paper's Figure 4 and 5 and the irregularity PSD as PNGs into DIR.
@@ -325,15 +325,6 @@ fn analyze(dir: &Path, metrics: &[String], boot: sensitivity::Bootstrap) -> Resu
     Ok(())
 }
 
-/// The plan of a study file, or of its base run at the points of a points file.
-fn load_plan(path: &Path, points: Option<&Path>, allow_large: bool) -> Result<study::Plan> {
-    Ok(study::Plan::load(
-        path,
-        points,
-        study::PlanOptions { allow_large },
-    )?)
-}
-
 fn run_study(
     path: &Path,
     out: &Path,
@@ -341,9 +332,13 @@ fn run_study(
     opts: study::RunOptions,
     allow_large: bool,
 ) -> Result<u8> {
-    let plan = load_plan(path, points, allow_large)?;
-    if opts.histories {
-        let bytes = plan.check_histories(allow_large)?;
+    let (plan, histories_bytes) = study::Plan::for_campaign(
+        path,
+        points,
+        study::PlanOptions { allow_large },
+        opts.histories,
+    )?;
+    if let Some(bytes) = histories_bytes {
         eprintln!(
             "{}: --histories writes about {} (before compression)",
             path.display(),
@@ -353,78 +348,21 @@ fn run_study(
     let bar = study::progress_bar(plan.runs.len() as u64);
     let summary = study::execute(&plan, out, &opts, &bar)?;
     bar.finish_and_clear();
-    let s = &summary;
-    let (what, scope) = match s.shard {
-        Some(shard) => (
-            format!("{} shard {shard}", path.display()),
-            study::results::shard_dir(out, shard),
-        ),
-        None => (path.display().to_string(), out.to_path_buf()),
-    };
-    if s.interrupted {
-        eprintln!(
-            "interrupted: {} of {} runs finished ({} now); their rows are in {}/parts. Rerun the \
-             same command to resume.",
-            s.skipped + s.ran,
-            s.total,
-            s.ran,
-            scope.display()
-        );
-        return Ok(EXIT_INTERRUPTED);
-    }
-    if s.unchanged {
-        eprintln!(
-            "{what}: all {} runs already finished; {} unchanged",
-            s.total,
-            s.metrics_path.display()
-        );
-    } else {
-        eprintln!(
-            "{what}: {} runs ({} run now, {} already finished): {} ok, {} failed; wrote {}",
-            s.total,
-            s.ran,
-            s.skipped,
-            s.ok,
-            s.failed,
-            s.metrics_path.display()
-        );
-    }
-    if s.shard.is_some() {
-        eprintln!(
-            "`slabtrack status {0}` shows every shard; `slabtrack merge {0}` merges them when all \
-             are complete",
-            shell_word(&out.display().to_string())
-        );
-    }
-    let code = report_failures(s.failed, &s.failures, &s.metrics_path);
-    if s.histories_missing > 0 {
-        eprintln!(
-            "{} ok run(s) have no histories file: it could not be written (the `reason` column \
-             of {} says why); their metrics are kept. Free the space and rerun the same \
-             command to write them.",
-            s.histories_missing,
-            s.metrics_path.display()
-        );
-        return Ok(code.max(EXIT_RUNS_FAILED));
-    }
-    Ok(code)
-}
-
-/// Lists a campaign's first failed runs (plan index, run id, reason) and where all `failed` of
-/// them are recorded (`table`); the exit code: 0 when none failed.
-fn report_failures(failed: usize, failures: &[(u64, String, String)], table: &Path) -> u8 {
-    if failed == 0 {
-        return 0;
-    }
-    for (index, id, reason) in failures {
-        eprintln!("  failed: run {index} ({id}): {reason}");
-    }
-    eprintln!(
-        "{failed} run(s) failed; see the `status` and `reason` columns of {} (rerun with \
-         --retry-failed to try them again)",
-        table.display()
+    eprint!(
+        "{}",
+        study::execute::RunReport {
+            study: path,
+            out,
+            summary: &summary,
+        }
     );
-    EXIT_RUNS_FAILED
+    Ok(if summary.interrupted {
+        EXIT_INTERRUPTED
+    } else if summary.failed > 0 || summary.histories_missing > 0 {
+        EXIT_RUNS_FAILED
+    } else {
+        0
+    })
 }
 
 fn slurm_script(
@@ -441,32 +379,18 @@ fn slurm_script(
     opts.program = std::env::current_exe().context("cannot find the slabtrack binary")?;
     opts.study = absolute(path)?;
     opts.points = points.map(absolute).transpose()?;
-    let plan = load_plan(&opts.study, opts.points.as_deref(), opts.allow_large)?;
-    if opts.histories {
-        plan.check_histories(opts.allow_large)?;
-    }
-    let s = study::slurm::write_sbatch(&plan, out, &opts)?;
-    let dir = s.dir.display();
-    eprintln!(
-        "{}: wrote {}: {} runs in {} array tasks of {} runs ({} CPU(s), {} and {} each)",
-        path.display(),
-        s.path.display(),
-        s.runs,
-        opts.shards,
-        match s.shard_sizes {
-            (a, b) if a == b => a.to_string(),
-            (a, b) => format!("{a} to {b}"),
+    let (plan, _) = study::Plan::for_campaign(
+        &opts.study,
+        opts.points.as_deref(),
+        study::PlanOptions {
+            allow_large: opts.allow_large,
         },
-        opts.cpus_per_task,
-        opts.time,
-        opts.mem
-    );
-    println!("sbatch {}", shell_word(&s.path.display().to_string()));
-    let word = shell_word(&dir.to_string());
-    eprintln!(
-        "then: `slabtrack status {word}` for progress (logs in {dir}/slurm/logs), `slabtrack \
-         merge {word}` when complete"
-    );
+        opts.histories,
+    )?;
+    let s = study::slurm::write_sbatch(&plan, out, &opts)?;
+    eprintln!("{}", s.written(path, &opts));
+    println!("{}", s.submit_command());
+    eprintln!("{}", s.next_steps());
     Ok(())
 }
 
@@ -484,26 +408,7 @@ fn campaign_status(dir: &Path) -> Result<u8> {
 
 fn merge(dir: &Path) -> Result<u8> {
     let m = study::merge(dir)?;
-    let from = match m.shards {
-        0 => String::new(),
-        n => format!(" from {n} shards"),
-    };
-    if m.unchanged {
-        eprintln!(
-            "{}: already merged, every planned run once ({} ok, {} failed); unchanged",
-            m.path.display(),
-            m.ok,
-            m.failed
-        );
-    } else {
-        eprintln!(
-            "wrote {}: every planned run once, {} rows{from} ({} ok, {} failed)",
-            m.path.display(),
-            m.total,
-            m.ok,
-            m.failed
-        );
-    }
+    eprint!("{m}");
     Ok(if m.failed > 0 { EXIT_RUNS_FAILED } else { 0 })
 }
 
@@ -517,29 +422,21 @@ fn build_dataset(
     let bar = study::progress_bar(ds.plan.runs.len() as u64);
     let s = dataset::execute(&ds, out, &opts, &bar)?;
     bar.finish_and_clear();
-    if s.interrupted {
-        eprintln!(
-            "interrupted: {} of {} runs finished ({} now); rerun the same command to resume.",
-            s.skipped + s.ran,
-            s.total,
-            s.ran
-        );
-        return Ok(EXIT_INTERRUPTED);
-    }
-    eprintln!(
-        "{}: {} runs ({} run now, {} already finished): {} ok, {} failed; tables in {}",
-        path.display(),
-        s.total,
-        s.ran,
-        s.skipped,
-        s.ok,
-        s.failed,
-        out.display()
+    eprint!(
+        "{}",
+        dataset::execute::DatasetReport {
+            study: path,
+            out,
+            summary: &s,
+        }
     );
-    for line in s.balance_lines() {
-        eprintln!("  {line}");
-    }
-    Ok(report_failures(s.failed, &s.failures, &s.runs_path))
+    Ok(if s.interrupted {
+        EXIT_INTERRUPTED
+    } else if s.failed > 0 {
+        EXIT_RUNS_FAILED
+    } else {
+        0
+    })
 }
 
 /// A flag set by the first Ctrl-C, SIGTERM or SIGHUP (workers finish their runs, rows are
@@ -561,12 +458,7 @@ fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
 
 fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
     let params = RunParams::from_json_file(&run)?;
-    let budget = budget::Budget::new(allow_large);
-    params
-        .validate()
-        .and_then(|()| budget::check(&params, &budget))
-        .with_context(|| format!("{}: run refused", run.display()))?;
-    let prepared = solve::prepare_within(&params, &budget)
+    let prepared = study::prepare_single(&params, &budget::Budget::new(allow_large))
         .with_context(|| format!("{}: run refused", run.display()))?;
     eprintln!(
         "slabtrack {ENGINE_VERSION}: {} DOF, dt = {:e} s (stable up to {:e} s), {} steps",

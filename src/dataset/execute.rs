@@ -32,7 +32,7 @@ use super::sensors::extract;
 use super::spec::DatasetPlan;
 use super::table::{onboard_batch, run_file, wayside_batch, TABLES};
 use crate::error::{Error, Result};
-use crate::study::execute::{run_guarded, run_pool, CampaignOptions};
+use crate::study::execute::{run_guarded, run_pool, CampaignOptions, Failures};
 use crate::study::results::{Lock, Store};
 use crate::study::table::{metric_units, Row, Status, Units};
 use crate::study::PlannedRun;
@@ -76,6 +76,55 @@ pub struct DatasetSummary {
     pub runs_path: PathBuf,
     /// Class balance of each table.
     pub balance: Vec<Balance>,
+}
+
+/// What `dataset` prints when its campaign returns: how to resume an interrupted one, or the
+/// counts, where the tables are, each table's class balance and the failures.
+pub struct DatasetReport<'a> {
+    /// The study file, as the user named it.
+    pub study: &'a Path,
+    /// The output directory.
+    pub out: &'a Path,
+    /// What the campaign did.
+    pub summary: &'a DatasetSummary,
+}
+
+impl std::fmt::Display for DatasetReport<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = self.summary;
+        if s.interrupted {
+            return writeln!(
+                f,
+                "interrupted: {} of {} runs finished ({} now); rerun the same command to resume.",
+                s.skipped + s.ran,
+                s.total,
+                s.ran
+            );
+        }
+        writeln!(
+            f,
+            "{}: {} runs ({} run now, {} already finished): {} ok, {} failed; tables in {}",
+            self.study.display(),
+            s.total,
+            s.ran,
+            s.skipped,
+            s.ok,
+            s.failed,
+            self.out.display()
+        )?;
+        for line in s.balance_lines() {
+            writeln!(f, "  {line}")?;
+        }
+        write!(
+            f,
+            "{}",
+            Failures {
+                failed: s.failed,
+                first: &s.failures,
+                table: &s.runs_path,
+            }
+        )
+    }
 }
 
 impl DatasetSummary {

@@ -615,6 +615,24 @@ impl Plan {
         })
     }
 
+    /// The plan of a campaign about to run (`run`, `slurm`, Python's `run_study`): [`Plan::load`],
+    /// and with `histories` the check of the time histories it would write
+    /// ([`Plan::check_histories`]). Returns the plan and that size (bytes, before compression;
+    /// `None` without histories).
+    pub fn for_campaign(
+        path: &Path,
+        points: Option<&Path>,
+        opts: PlanOptions,
+        histories: bool,
+    ) -> Result<(Plan, Option<f64>)> {
+        let plan = Plan::load(path, points, opts)?;
+        let bytes = match histories {
+            true => Some(plan.check_histories(opts.allow_large)?),
+            false => None,
+        };
+        Ok((plan, bytes))
+    }
+
     /// Number of runs that repeat an earlier point of the plan (sampled designs only).
     pub fn repeated_points(&self) -> usize {
         let ids: BTreeSet<&str> = self.runs.iter().map(|r| r.run_id.as_str()).collect();

@@ -56,6 +56,42 @@ pub struct Sbatch {
     pub shard_sizes: (usize, usize),
 }
 
+impl Sbatch {
+    /// What `slurm` reports first: the script written for `study` (as the user named it) and
+    /// how its runs are split over the array tasks of `o`.
+    pub fn written(&self, study: &Path, o: &SbatchOptions) -> String {
+        format!(
+            "{}: wrote {}: {} runs in {} array tasks of {} runs ({} CPU(s), {} and {} each)",
+            study.display(),
+            self.path.display(),
+            self.runs,
+            o.shards,
+            match self.shard_sizes {
+                (a, b) if a == b => a.to_string(),
+                (a, b) => format!("{a} to {b}"),
+            },
+            o.cpus_per_task,
+            o.time,
+            o.mem
+        )
+    }
+
+    /// The command that submits the script.
+    pub fn submit_command(&self) -> String {
+        format!("sbatch {}", shell_word(&self.path.display().to_string()))
+    }
+
+    /// What to do once it is submitted: follow the tasks, then merge their shards.
+    pub fn next_steps(&self) -> String {
+        let dir = self.dir.display();
+        let word = shell_word(&dir.to_string());
+        format!(
+            "then: `slabtrack status {word}` for progress (logs in {dir}/slurm/logs), \
+             `slabtrack merge {word}` when complete"
+        )
+    }
+}
+
 fn refuse(option: &str, value: &str, reason: &str) -> Error {
     Error::invalid(option, value, reason)
 }

@@ -318,6 +318,33 @@ pub struct Merged {
     pub unchanged: bool,
 }
 
+impl fmt::Display for Merged {
+    /// What `merge` prints: the table written (or found merged already) and its counts.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.unchanged {
+            return writeln!(
+                f,
+                "{}: already merged, every planned run once ({} ok, {} failed); unchanged",
+                self.path.display(),
+                self.ok,
+                self.failed
+            );
+        }
+        let from = match self.shards {
+            0 => String::new(),
+            n => format!(" from {n} shards"),
+        };
+        writeln!(
+            f,
+            "wrote {}: every planned run once, {} rows{from} ({} ok, {} failed)",
+            self.path.display(),
+            self.total,
+            self.ok,
+            self.failed
+        )
+    }
+}
+
 /// Merges every row in `dir` — shards, parts, an earlier `metrics.parquet` — into
 /// `dir/metrics.parquet`, in plan order, exactly as a single-machine `run` writes it, then removes
 /// the shard files. Refuses (with [`Error::Incomplete`], naming the shards to run) unless every
