@@ -62,7 +62,7 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
         /// Also run the convergence study: the paper's and other numerics against a reference
-        /// refined until its peaks move by less than 0.1 % (a few minutes more).
+        /// refined until its peaks move by less than 0.1 % (about a minute more on 2 cores).
         #[arg(long)]
         convergence: bool,
         /// Also write the paper's Figure 4 and 5 and the irregularity PSD as PNGs into DIR.

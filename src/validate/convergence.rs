@@ -121,9 +121,8 @@ impl Refinement {
     /// NM = 3200, until the peaks move by less than 0.1 %. Slab modes are refined with the
     /// rail because they matter at that level (NMS 10 → 20 moves the slab acceleration by
     /// 0.2 %), support modes too (NMSS 200 → 400 moves the support displacement by 0.08 %),
-    /// up to NMS 40 and NMSS 800: doubling every count from 1600/40/800 moves no peak but the
-    /// rail acceleration by more than 0.06 %, and the mortar's cost per step grows as
-    /// NMS / Δt (its unit is v·Δt), so a fourth doubling would cost minutes per run.
+    /// up to NMS 40 and NMSS 800: at NM 3200, 80/1600 instead of 40/800 moves no peak by more
+    /// than 0.043 % and makes the run 20 times as costly (about 400 s instead of 19 s).
     pub const STUDY: Refinement = Refinement {
         modes: (400, 10, 200),
         dt_s: 1e-4,
