@@ -45,6 +45,15 @@ fn largest_change(a: &ConvergenceRow, b: &ConvergenceRow) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The study of a reference with no rows.
+fn alone(reference: Reference) -> CaseStudy {
+    CaseStudy {
+        case: "tiny".into(),
+        reference,
+        rows: Vec::new(),
+    }
+}
+
 #[test]
 fn refinement_stops_at_the_tolerance_or_at_the_cap() {
     let base = tiny();
@@ -98,6 +107,13 @@ fn refinement_stops_at_the_tolerance_or_at_the_cap() {
     // A cap below the second level: one level, not converged, no last change.
     let one = refine(&base, &refinement(30, 1.0)).unwrap();
     assert!(!one.converged && one.levels.len() == 1 && one.last_change().is_empty());
+    let single = alone(one);
+    assert!(
+        single
+            .to_string()
+            .contains("reference: level 0: NOT CONVERGED: the cap of NM 30 allows no refinement"),
+        "{single}"
+    );
     // The reference's last change is finest / next-finest − 1, channel by channel.
     let change = capped.last_change();
     let [.., a, b] = capped.levels.as_slice() else {
@@ -106,11 +122,7 @@ fn refinement_stops_at_the_tolerance_or_at_the_cap() {
     for (k, c) in change.iter().enumerate() {
         assert_eq!(*c, b.peaks[k].1 / a.peaks[k].1 - 1.0);
     }
-    let study = CaseStudy {
-        case: "tiny".into(),
-        reference: capped,
-        rows: Vec::new(),
-    };
+    let study = alone(capped);
     assert!(
         study
             .to_string()

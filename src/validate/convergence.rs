@@ -382,6 +382,17 @@ fn columns(
     writeln!(f, " {tail}")
 }
 
+/// Writes one run's line: its numerics, `values` in the channel columns, then its cost (s).
+fn run_line(
+    f: &mut fmt::Formatter<'_>,
+    names: &[&str],
+    r: &ConvergenceRow,
+    values: impl Iterator<Item = String>,
+) -> fmt::Result {
+    numerics(f, r)?;
+    columns(f, names, values, &format!("{:.2}", r.cost_s()))
+}
+
 impl fmt::Display for CaseStudy {
     /// The reference's levels with their peaks, whether it converged and its last change per
     /// channel, then each row's error against it, in %, with the row's cost.
@@ -418,13 +429,11 @@ impl fmt::Display for CaseStudy {
         )?;
         header(f, "level")?;
         for l in &reference.levels {
-            numerics(f, l)?;
-            let cost = format!("{:.2}", l.cost_s());
-            columns(
+            run_line(
                 f,
                 &names,
+                l,
                 l.peaks.iter().map(|(_, v)| format!("{v:.4e}")),
-                &cost,
             )?;
         }
         let last = reference.row();
@@ -438,6 +447,12 @@ impl fmt::Display for CaseStudy {
                 last.setting,
                 100.0 * r.tolerance,
                 100.0 * worst
+            )?;
+        } else if change.is_empty() {
+            writeln!(
+                f,
+                "reference: {}: NOT CONVERGED: the cap of NM {} allows no refinement",
+                last.setting, r.max_rail_modes
             )?;
         } else {
             writeln!(
@@ -461,16 +476,12 @@ impl fmt::Display for CaseStudy {
         writeln!(f, "\n{}: error against the reference, %", self.case)?;
         header(f, "setting")?;
         for row in &self.rows {
-            numerics(f, row)?;
-            let cost = format!("{:.2}", row.cost_s());
-            columns(
+            let errors = reference.errors(row);
+            run_line(
                 f,
                 &names,
-                reference
-                    .errors(row)
-                    .iter()
-                    .map(|e| format!("{:+.2}", 100.0 * e)),
-                &cost,
+                row,
+                errors.iter().map(|e| format!("{:+.2}", 100.0 * e)),
             )?;
         }
         Ok(())
