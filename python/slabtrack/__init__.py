@@ -77,7 +77,8 @@ def run_study(study, out, jobs=None, points=None, histories=False, retry_failed=
     reason and do not raise). ``points``: a points file (``run --points``). Returns the summary
     dict (``total``, ``ran``, ``skipped``, ``ok``, ``failed``, ``failures``, ``metrics_path``,
     ``unchanged``, ``interrupted``). A KeyboardInterrupt finishes the runs in progress, keeps
-    their rows and is raised again; the same call then resumes.
+    their rows and is raised again; the same call then resumes. ``histories=True`` above 20 GiB
+    of histories, like a run above the default budget, is refused unless ``allow_large=True``.
     """
     return _run_study(
         os.fspath(study),
