@@ -122,7 +122,7 @@ impl Refinement {
     /// rail because they matter at that level (NMS 10 → 20 moves the slab acceleration by
     /// 0.2 %), support modes too (NMSS 200 → 400 moves the support displacement by 0.08 %),
     /// up to NMS 40 and NMSS 800: at NM 3200, 80/1600 instead of 40/800 moves no peak by more
-    /// than 0.043 % and makes the run 20 times as costly (about 400 s instead of 19 s).
+    /// than 0.043 % and makes the run about 20 times as costly (400 s against 19 s).
     pub const STUDY: Refinement = Refinement {
         modes: (400, 10, 200),
         dt_s: 1e-4,
