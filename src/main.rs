@@ -31,7 +31,8 @@ enum Command {
         /// Repetitions of the timed baseline run (best is reported).
         #[arg(long, default_value_t = 5)]
         repeats: usize,
-        /// Skip the slow per-spring reference path.
+        /// Skip the slow reference runs: the per-spring track operator, and the converged run
+        /// (Zhai, NM 1600) that the default numerics are compared with.
         #[arg(long)]
         skip_direct: bool,
         /// Runs per thread count in the throughput test.

@@ -106,7 +106,7 @@
 //!   on the rail's modes near and below ξ = 1. On the paper's track with its vehicle the
 //!   limit is 1.12e-4 s at NM = 500 (9.4e-5 s with the trapezoid and no relief; observed
 //!   blow-up between 1.7e-4 and 1.85e-4 s intact, 1.8e-4 and 1.9e-4 s with the 1.95 m
-//!   defect), and the observed blow-up of the test systems is 1.11–1.46× the reported limit
+//!   defect), and the observed blow-up of the test systems is 1.33–1.52× the reported limit
 //!   (tests/physics_split.rs).
 
 /// Zhai's method parameters.

@@ -285,8 +285,8 @@ fn rows_of(base: &RunParams, default: RunParams) -> Vec<(String, RunParams)> {
             at(Split, (400, 10, 200), Auto::Value(1e-4)),
         ),
         (
-            "split, dt auto".to_string(),
-            at(Split, (500, 10, 200), Auto::Auto),
+            "split, dt 1.1e-4".to_string(),
+            at(Split, (500, 10, 200), Auto::Value(1.1e-4)),
         ),
         ("the default (none given)".to_string(), default),
     ]
