@@ -147,6 +147,18 @@ fn structured_forces_match_dense_with_many_support_modes() {
     assert_eq!(n, 600);
     assert!(k > 0 && k < n / 4, "stiffness correction rank {k}");
     assert!(c.is_some_and(|c| c > 0 && c < n / 4), "damping rank {c:?}");
+    let worst = structured_vs_dense(&mut structured, track);
+    eprintln!("structured vs dense, 600 support modes: {worst:.3e}");
+    assert!(worst <= 1e-9, "differ by {worst:e} of the largest force");
+}
+
+/// Largest |difference| of one evaluation of `K u + C v` by `structured` and by the dense
+/// matrices of `track`, relative to the largest force, at a fixed spread-out state.
+fn structured_vs_dense(
+    structured: &mut slabtrack::solve::track_operator::TrackForces,
+    track: &slabtrack::model::track::TrackModel,
+) -> f64 {
+    use slabtrack::solve::track_operator::TrackForces;
     let mut dense = TrackForces::new(TrackOperator::Dense, track).expect("dense operator");
     let n = track.dof();
     let u: Vec<f64> = (0..n)
@@ -163,13 +175,49 @@ fn structured_forces_match_dense_with_many_support_modes() {
         .iter()
         .zip(&b)
         .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    worst / scale
+}
+
+/// A long, finely resolved rail: at the smallest oversampling the sine grid's maps miss the
+/// 1e-10 the operator requires on such a track (1.7e-10 with 1 000 rail modes on 200 m, against
+/// 3.7e-11 with 1 600 on 60 m: the error grows with the grid's size, not the mode count alone). The operator must then take a larger oversampling, reproduce
+/// the exact point sums to 1e-10, and give the dense matrices' forces to 1e-9 of the largest
+/// (the operator's stated equality), instead of refusing the track (the default numerics give a
+/// 200 m track 1 000 rail modes).
+#[test]
+fn structured_operator_takes_a_finer_grid_for_many_rail_modes() {
+    use slabtrack::model::track::{ModeCounts, TrackModel};
+    use slabtrack::solve::track_operator::TrackForces;
+    let mut p = params(
+        TrackOperator::Structured,
+        "discrete",
+        "support_layer",
+        (0.3, 0.6),
+    );
+    p.track.length_m = 200.0;
+    let counts = ModeCounts {
+        rail: 1000,
+        slab: 4,
+        support: 120,
+    };
+    let track = &TrackModel::assemble(&p.track, counts, 0.05).expect("assembled");
+    let mut structured =
+        TrackForces::new(TrackOperator::Structured, track).expect("structured operator");
+    let TrackForces::Structured(s) = &structured else {
+        unreachable!("asked for the structured operator")
+    };
+    let (intervals, width) = s.grid_shape();
+    let (fasteners, coupling) = s.grid_error();
     eprintln!(
-        "structured vs dense, 600 support modes: {:.3e}",
-        worst / scale
+        "1 000 rail modes: {intervals} intervals, {width} nodes per window; grid error \
+         {fasteners:.2e} (fasteners), {coupling:.2e} (slab-support)"
     );
+    assert!(fasteners <= 1e-10 && coupling <= 1e-10);
     assert!(
-        worst <= 1e-9 * scale,
-        "differ by {:e} of the largest force",
-        worst / scale
+        intervals >= 2 * 1000,
+        "the grid kept the smallest oversampling ({intervals} intervals for 1 000 modes)"
     );
+    let worst = structured_vs_dense(&mut structured, track);
+    eprintln!("structured vs dense, 1 000 rail modes: {worst:.3e}");
+    assert!(worst <= 1e-9, "differ by {worst:e} of the largest force");
 }

@@ -38,9 +38,9 @@ use rustfft::Fft;
 use crate::kernels::{dst_fold, dst_unfold, row_block};
 use crate::model::mortar::gauss_legendre;
 
-/// Smallest oversampling `n / modes`: the grid's FFT stays short (512 points for 200 modes)
-/// at the price of a wider window.
-const MIN_OVERSAMPLING: f64 = 1.25;
+/// Smallest oversampling `n / modes` tried first: the grid's FFT stays short (512 points for
+/// 200 modes) at the price of a wider window.
+pub const MIN_OVERSAMPLING: f64 = 1.25;
 
 /// Aliasing error the window width is chosen for, relative to the series' scale. The window
 /// also amplifies rounding by `ψ̂(0)/ψ̂(k_max)` (about 7e3 at σ = 1.28 with 20 nodes), so a
@@ -307,9 +307,20 @@ impl SineGrid {
     /// A grid for two series on a beam of length `length_m`, given as (amplitude a, modes) each
     /// (a series with 0 modes is unused).
     pub fn new(length_m: f64, series: [(f64, usize); 2]) -> Self {
+        Self::with_oversampling(length_m, series, MIN_OVERSAMPLING)
+    }
+
+    /// As [`new`](Self::new) with an oversampling `n / modes` of at least `min_oversampling`
+    /// (> 1). A larger one shortens the window and lowers its rounding amplification
+    /// `ψ̂(0)/ψ̂(k_max)`, at the price of a longer FFT.
+    pub fn with_oversampling(
+        length_m: f64,
+        series: [(f64, usize); 2],
+        min_oversampling: f64,
+    ) -> Self {
         let modes = series[0].1.max(series[1].1).max(1);
         // An even n (the DSTs take an FFT of n points).
-        let least = ((MIN_OVERSAMPLING * modes as f64).ceil() as usize).max(modes + 1);
+        let least = ((min_oversampling * modes as f64).ceil() as usize).max(modes + 1);
         let n = 2 * smooth_length(least.div_ceil(2));
         let sigma = n as f64 / modes as f64;
         let decay = PI * (1.0 - 1.0 / sigma).sqrt();

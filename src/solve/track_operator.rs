@@ -24,7 +24,7 @@
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
-use super::sine_grid::{GridRows, SineGrid};
+use super::sine_grid::{GridRows, SineGrid, MIN_OVERSAMPLING};
 use super::slab_blocks::{SlabBlock, SlabBlocks};
 use super::stability::seeded_uniform;
 use crate::kernels::row_block;
@@ -32,6 +32,11 @@ use crate::kernels::row_block;
 use crate::error::{Error, Result};
 use crate::model::track::{same_mortar_layout, ModalSpring, TrackModel};
 use crate::params::TrackOperator;
+
+/// Largest accepted difference of the sine grid's maps from the exact point sums (relative to
+/// the rail mode amplitude, and to the largest slab–support entry): two decades inside the
+/// 1e-9 of the forces the structured operator is held to against the dense one.
+const GRID_TOLERANCE: f64 = 1e-10;
 
 /// A dense block stored row-major.
 #[derive(Debug, Clone)]
@@ -368,17 +373,11 @@ impl StructuredTrack {
             );
             s.amplitude()
         });
-        let mut grid = SineGrid::new(
-            t.rail.length_m,
-            [(t.rail.amplitude(), nr), (sup_amplitude, nsup)],
-        );
         let fastener_x: Vec<f64> = t.fasteners.iter().map(|f| f.x_m).collect();
         assert!(
             fastener_x.windows(2).all(|p| p[0] <= p[1]),
             "the track model lays fasteners in order along the track"
         );
-        // Eight fasteners to a band: their windows span about 32 nodes together.
-        let fasteners = GridRows::points(&grid, &fastener_x, 8);
         let all_points = t.mortar_points.iter().flatten();
         let mortar_alpha =
             proportional_ratio(all_points.map(|p| (p.stiffness_n_per_m, p.damping_n_s_per_m)));
@@ -430,68 +429,93 @@ impl StructuredTrack {
         // Slab–support coupling on the grid: row (slab coordinate) i of slab s gets
         // −Σ_p k_p φ_i(ξ_p) ψ(x_p − x_m) over the slab's mortar points p (K = Σ k b bᵀ with
         // b = slab modes minus support modes).
-        let mortar_rows = |weight: &dyn Fn(&crate::model::mortar::MortarPoint) -> f64| {
-            let mut rows = GridRows::default();
-            if nsup == 0 {
-                return rows;
-            }
-            // Slab mode values at the points, kept while consecutive slabs share the layout
-            // (slab length, mode count, point offsets: every full slab), as in the assembly.
-            let mut cached: Option<(usize, Vec<f64>)> = None;
-            for (si, (s, points)) in t.slabs.iter().zip(&t.mortar_points).enumerate() {
-                let (Some(lo), Some(hi)) = (points.first(), points.last()) else {
-                    continue;
-                };
-                let ns = s.modes.count();
-                let same_layout = |c: usize| {
-                    same_mortar_layout((&t.slabs[c].modes, &t.mortar_points[c]), (&s.modes, points))
-                };
-                if !cached.as_ref().is_some_and(|(c, _)| same_layout(*c)) {
-                    let mut values = vec![0.0; ns * points.len()];
-                    for (p, v) in points.iter().zip(values.chunks_mut(ns)) {
-                        s.modes.eval_into(p.offset_m, v);
-                    }
-                    cached = Some((si, values));
+        let mortar_rows =
+            |grid: &SineGrid, weight: &dyn Fn(&crate::model::mortar::MortarPoint) -> f64| {
+                let mut rows = GridRows::default();
+                if nsup == 0 {
+                    return rows;
                 }
-                let values = &cached.as_ref().expect("filled above").1;
-                let band = rows.add_band(&grid, s.dof0 - nr, ns, lo.x_m, hi.x_m);
-                rows.add_points(&grid, band, points.len(), |i, phi| {
-                    let (p, v) = (&points[i], &values[i * ns..(i + 1) * ns]);
-                    let kp = weight(p);
-                    for (f, x) in phi.iter_mut().zip(v) {
-                        *f = -kp * x;
+                // Slab mode values at the points, kept while consecutive slabs share the layout
+                // (slab length, mode count, point offsets: every full slab), as in the assembly.
+                let mut cached: Option<(usize, Vec<f64>)> = None;
+                for (si, (s, points)) in t.slabs.iter().zip(&t.mortar_points).enumerate() {
+                    let (Some(lo), Some(hi)) = (points.first(), points.last()) else {
+                        continue;
+                    };
+                    let ns = s.modes.count();
+                    let same_layout = |c: usize| {
+                        same_mortar_layout(
+                            (&t.slabs[c].modes, &t.mortar_points[c]),
+                            (&s.modes, points),
+                        )
+                    };
+                    if !cached.as_ref().is_some_and(|(c, _)| same_layout(*c)) {
+                        let mut values = vec![0.0; ns * points.len()];
+                        for (p, v) in points.iter().zip(values.chunks_mut(ns)) {
+                            s.modes.eval_into(p.offset_m, v);
+                        }
+                        cached = Some((si, values));
                     }
-                    p.x_m
-                });
+                    let values = &cached.as_ref().expect("filled above").1;
+                    let band = rows.add_band(grid, s.dof0 - nr, ns, lo.x_m, hi.x_m);
+                    rows.add_points(grid, band, points.len(), |i, phi| {
+                        let (p, v) = (&points[i], &values[i * ns..(i + 1) * ns]);
+                        let kp = weight(p);
+                        for (f, x) in phi.iter_mut().zip(v) {
+                            *f = -kp * x;
+                        }
+                        p.x_m
+                    });
+                }
+                rows
+            };
+        // The grid and everything read through it, at the smallest oversampling whose maps
+        // reproduce the exact point sums: the operator is held to 1e-9 of the forces, and the
+        // maps measure ~1e-11 at the smallest oversampling on the paper's track, but more on a
+        // long, finely resolved one (1.7e-10 with 1 000 rail modes on 200 m, the default
+        // numerics there), which a larger oversampling (a shorter window) brings back down.
+        let build = |oversampling: f64| {
+            let mut grid = SineGrid::with_oversampling(
+                t.rail.length_m,
+                [(t.rail.amplitude(), nr), (sup_amplitude, nsup)],
+                oversampling,
+            );
+            // Eight fasteners to a band: their windows span about 32 nodes together.
+            let fasteners = GridRows::points(&grid, &fastener_x, 8);
+            let mortar_k = mortar_rows(&grid, &|p| p.stiffness_n_per_m);
+            let mortar_c = match mortar_alpha {
+                Some(_) => None,
+                None => Some(mortar_rows(&grid, &|p| p.damping_n_s_per_m)),
+            };
+            let grid_error = (
+                fastener_error(&mut grid, &fasteners, t),
+                [Some(&mortar_k), mortar_c.as_ref()]
+                    .into_iter()
+                    .flatten()
+                    .zip([k0, c0])
+                    .map(|(rows, m)| coupling_error(&mut grid, rows, m, nr, sd))
+                    .fold(0.0, f64::max),
+            );
+            (grid, fasteners, mortar_k, mortar_c, grid_error)
+        };
+        let represented = |e: (f64, f64)| e.0 <= GRID_TOLERANCE && e.1 <= GRID_TOLERANCE;
+        let mut built = build(MIN_OVERSAMPLING);
+        for oversampling in [2.0, 4.0] {
+            if represented(built.4) {
+                break;
             }
-            rows
-        };
-        let mortar_k = mortar_rows(&|p| p.stiffness_n_per_m);
-        let mortar_c = match mortar_alpha {
-            Some(_) => None,
-            None => Some(mortar_rows(&|p| p.damping_n_s_per_m)),
-        };
-        let grid_error = (
-            fastener_error(&mut grid, &fasteners, t),
-            [Some(&mortar_k), mortar_c.as_ref()]
-                .into_iter()
-                .flatten()
-                .zip([k0, c0])
-                .map(|(rows, m)| coupling_error(&mut grid, rows, m, nr, sd))
-                .fold(0.0, f64::max),
-        );
-        // The operator is held to 1e-9 of the forces; the grid's maps measure ~1e-11 for any
-        // mode count (the window is chosen for the oversampling, tested from 1 to 400 modes),
-        // so this is not expected to fail; if it does, the exact paths still work.
-        let worst = grid_error.0.max(grid_error.1);
-        if worst.is_nan() || worst > 1e-10 {
+            built = build(oversampling);
+        }
+        let (grid, fasteners, mortar_k, mortar_c, grid_error) = built;
+        if !represented(grid_error) {
+            let worst = grid_error.0.max(grid_error.1);
             return Err(Error::invalid(
                 "run.track_operator",
                 "structured",
                 format!(
                     "the structured operator's sine grid reproduces this track's point sums only \
-                     to {worst:.1e} (1e-10 is required): run it with \"dense\" (or \"direct\"), \
-                     and please report the track"
+                     to {worst:.1e} ({GRID_TOLERANCE:.0e} is required) even at an oversampling \
+                     of 4: run it with \"dense\" (or \"direct\"), and please report the track"
                 ),
             ));
         }
