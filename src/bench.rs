@@ -176,7 +176,7 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
-/// The structured path's sine grid (see `solve::sine_grid`): its size and how closely its maps
+/// The structured path's sine grid (see `numerics::sine_grid`): its size and how closely its maps
 /// reproduce the exact point sums, measured when it is built.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct GridReport {

@@ -1,7 +1,7 @@
 //! Regression guard of the paper baseline: the three pinned paper runs (`tests/golden/*.json`:
 //! the improved model intact and with the 1.95 m mortar defect, and the traditional model;
 //! 200/10/200 modes, Δt = 1e-4 s) must give metrics whose hash is pinned here, one hash per
-//! run and kernel path (`slabtrack::kernels::Kernels`: portable, and AVX2 + FMA).
+//! run and kernel path (`slabtrack::numerics::kernels::Kernels`: portable, and AVX2 + FMA).
 //!
 //! This is a guard against unintended change, not a check of the physics: the hashes are
 //! re-minted only by a change meant to alter results, with the reason in its commit message.
@@ -24,7 +24,7 @@ use std::process::Command;
 
 use serde_json::Value;
 use sha2::{Digest, Sha256};
-use slabtrack::kernels::{Kernels, KERNELS_ENV};
+use slabtrack::numerics::kernels::{Kernels, KERNELS_ENV};
 use slabtrack::RunParams;
 
 const CASES: [&str; 3] = ["improved", "defect", "traditional"];

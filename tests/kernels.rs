@@ -5,7 +5,7 @@
 //! each other. The path switch (`SLABTRACK_KERNELS`) is parsed here; the paper baseline on
 //! each forced path is `tests/golden.rs`.
 
-use slabtrack::kernels::{Kernels, KERNELS_ENV, SLAB_CHUNK};
+use slabtrack::numerics::kernels::{Kernels, KERNELS_ENV, SLAB_CHUNK};
 
 /// Values of order one with no pattern the kernels could exploit.
 fn data(n: usize, seed: f64) -> Vec<f64> {

@@ -160,7 +160,7 @@ impl SpectralSample {
         for &(k, a, p) in &self.components {
             buf[k % n] += Complex::from_polar(a, p);
         }
-        crate::kernels::inverse_fft(n).process(&mut buf);
+        crate::numerics::kernels::inverse_fft(n).process(&mut buf);
         Profile::Grid {
             dx: self.dx_m,
             values: buf.iter().map(|c| c.re).collect(),

@@ -78,7 +78,7 @@ pub struct Probe {
 impl Probe {
     /// The read-out of a coordinate vector (displacement, velocity or acceleration).
     pub fn read(&self, u: &[f64]) -> f64 {
-        crate::kernels::dot(
+        crate::numerics::kernels::dot(
             &self.weights,
             &u[self.offset..self.offset + self.weights.len()],
         )
@@ -151,7 +151,7 @@ pub struct ModalSpring {
 impl ModalSpring {
     /// Adds the spring's force to `out`: `out += b (k bᵀu + c bᵀv)`.
     pub fn apply(&self, u: &[f64], v: &[f64], out: &mut [f64]) {
-        use crate::kernels::{axpy, dot};
+        use crate::numerics::kernels::{axpy, dot};
         let (o, w) = &self.upper;
         let (mut rel, mut relv) = (dot(w, &u[*o..*o + w.len()]), dot(w, &v[*o..*o + w.len()]));
         if let Some((ol, wl)) = &self.lower {
@@ -169,7 +169,7 @@ impl ModalSpring {
     /// `bᵀu` exceeds `gap` (m): `out += b (k (bᵀu − gap) + c bᵀv)` if closed; says whether it
     /// was.
     pub fn apply_beyond(&self, gap: f64, u: &[f64], v: &[f64], out: &mut [f64]) -> bool {
-        use crate::kernels::{axpy, dot};
+        use crate::numerics::kernels::{axpy, dot};
         let (o, w) = &self.upper;
         let mut rel = dot(w, &u[*o..*o + w.len()]);
         if let Some((ol, wl)) = &self.lower {

@@ -6,10 +6,10 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
-use crate::kernels::{axpy, dot};
 use crate::model::contact::Hertz;
 use crate::model::track::TrackModel;
 use crate::model::vehicle::VehicleModel;
+use crate::numerics::kernels::{axpy, dot};
 
 /// The static state.
 #[derive(Debug, Clone)]

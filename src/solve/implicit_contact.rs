@@ -23,8 +23,8 @@ use nalgebra::linalg::{gauss_step, gauss_step_swap};
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
-use crate::kernels::lanes_dot;
 use crate::model::contact::Hertz;
+use crate::numerics::kernels::lanes_dot;
 
 /// What the implicit contact solve needs of the step: each rail mode's and each wheel's share
 /// of a contact force in the position update.

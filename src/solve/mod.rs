@@ -5,8 +5,6 @@ pub mod implicit_contact;
 pub mod integrator;
 pub mod kinematics;
 pub mod metrics;
-pub mod sine_grid;
-pub mod slab_blocks;
 pub mod stability;
 pub mod system;
 mod taps;

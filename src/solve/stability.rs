@@ -10,7 +10,7 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::integrator::StableStep;
-use crate::kernels::{axpy, dot};
+use crate::numerics::kernels::{axpy, dot};
 
 /// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
 /// matrix-vector products.

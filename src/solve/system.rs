@@ -673,7 +673,7 @@ impl Prepared {
 
     /// [`Prepared::run`] with extra channels as `observe` asks.
     pub fn run_observing(&self, observe: Observe) -> Result<RunOutput> {
-        crate::kernels::wide(
+        crate::numerics::kernels::wide(
             #[inline(always)]
             || self.run_body(observe),
         )

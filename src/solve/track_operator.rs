@@ -24,10 +24,10 @@
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
-use super::sine_grid::{GridRows, SineGrid, MIN_OVERSAMPLING};
-use super::slab_blocks::{SlabBlock, SlabBlocks};
 use super::stability::seeded_uniform;
-use crate::kernels::row_block;
+use crate::numerics::kernels::row_block;
+use crate::numerics::sine_grid::{GridRows, SineGrid, MIN_OVERSAMPLING};
+use crate::numerics::slab_blocks::{SlabBlock, SlabBlocks};
 
 use crate::error::{Error, Result};
 use crate::model::track::{same_mortar_layout, ModalSpring, TrackModel};
@@ -587,7 +587,7 @@ impl StructuredTrack {
 
     /// `out = K u + C v`. `scratch` must hold at least `2 n` values.
     pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
-        crate::kernels::wide(
+        crate::numerics::kernels::wide(
             #[inline(always)]
             || self.apply_body(u, v, out, scratch),
         )

@@ -12,9 +12,9 @@ use super::system::Prepared;
 use super::taps::StepState;
 use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
-use crate::kernels::{lanes_combine, lanes_dot};
 use crate::model::irregularity::fade_in;
 use crate::model::void::VoidContacts;
+use crate::numerics::kernels::{lanes_combine, lanes_dot};
 use crate::params::Integrator;
 
 /// The split scheme's per-run parts: each coordinate's diagonal steps (track and vehicle), the

@@ -447,7 +447,7 @@ pub fn dst_fold(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]) {
 
 impl Kernels {
     /// First pass of two DST-I's of length n − 1 by one complex FFT of n points
-    /// (`solve::sine_grid`): for j = 1..n/2,
+    /// (`numerics::sine_grid`): for j = 1..n/2,
     /// `P = s_j (x_j + x_{n−j})`, `Q = ½ (x_j − x_{n−j})`, `buf[j] = P + Q` and
     /// `buf[n−j] = P − Q`, x = `a` in the real and `b` in the imaginary parts
     /// (`s_j = sines[j]`); `buf[0] = 0`. Multiplies and adds only, in the same order on every
@@ -612,7 +612,7 @@ pub const SLAB_CHUNK: usize = 5;
 
 impl Kernels {
     /// The per-slab products of four slabs at once, every value a 4-lane vector (one lane per
-    /// slab; see `solve::slab_blocks`), in two phases around the rail's part of the fastener
+    /// slab; see `numerics::slab_blocks`), in two phases around the rail's part of the fastener
     /// forces. With `S` (fasteners `p` × modes `m`) and the mortar blocks `K`, `C` (`m` × `m`),
     /// given column by column (`st[j][k] = S[k][j]`, `s[k][i] = S[k][i]`, `kt[j][i] = K[i][j]`,
     /// `ct` likewise) so that every pass runs down contiguous columns:

@@ -35,8 +35,8 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex;
 use rustfft::Fft;
 
-use crate::kernels::{dst_fold, dst_unfold, row_block};
 use crate::model::mortar::gauss_legendre;
+use crate::numerics::kernels::{dst_fold, dst_unfold, row_block};
 
 /// Smallest oversampling `n / modes` tried first: the grid's FFT stays short (512 points for
 /// 200 modes) at the price of a wider window.
@@ -187,7 +187,7 @@ impl Clone for Dst {
 impl Dst {
     fn new(n: usize) -> Self {
         assert!(n >= 2 && n.is_multiple_of(2), "an even transform length");
-        let fft = crate::kernels::inverse_fft(n);
+        let fft = crate::numerics::kernels::inverse_fft(n);
         Dst {
             n,
             sines: (0..=n / 2)
@@ -417,7 +417,7 @@ impl SineGrid {
     /// nodes are done side by side in vector lanes, with [`exp_nonpositive`] in place of the
     /// library's scalar `exp`.
     pub fn window(&self, x_m: f64, weights: &mut [f64]) -> usize {
-        crate::kernels::wide(
+        crate::numerics::kernels::wide(
             #[inline(always)]
             || self.window_body(x_m, weights),
         )
@@ -441,7 +441,7 @@ impl SineGrid {
     /// Node values of both series: `g[s][m + pad] = Σ_j c[s][j−1] (a_s h/ψ̂(k_j)) sin(k_j x_m)`
     /// (one FFT). A series may be given fewer coefficients than its modes (the rest are zero).
     pub fn node_values(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
-        crate::kernels::wide(
+        crate::numerics::kernels::wide(
             #[inline(always)]
             || self.node_values_body(c, g),
         )
@@ -482,7 +482,7 @@ impl SineGrid {
     /// The transpose of [`node_values`](Self::node_values): `y[s][j−1] += (a_s h/ψ̂(k_j)) Σ_m
     /// acc[s][m + pad] sin(k_j x_m)` over every padded node (one FFT).
     pub fn project_add(&mut self, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
-        crate::kernels::wide(
+        crate::numerics::kernels::wide(
             #[inline(always)]
             || self.project_add_body(acc, y),
         )
@@ -622,7 +622,7 @@ impl GridRows {
         let band = &mut self.bands[b];
         let width = grid.width();
         let (mut coeffs, mut w) = (vec![0.0; band.rows], vec![0.0; width]);
-        crate::kernels::wide(
+        crate::numerics::kernels::wide(
             #[inline(always)]
             || {
                 for p in 0..count {
@@ -677,7 +677,7 @@ impl GridRows {
 
     /// `y_rows[row] += Σ_m W[row, m] g[m]` and `acc[m] += Σ_row W[row, m] x_rows[row]` in one
     /// pass over the rows, four at a time (see [`row_block`]). Inlined into the caller's
-    /// [`wide`](crate::kernels::wide) build.
+    /// [`wide`](crate::numerics::kernels::wide) build.
     #[inline(always)]
     pub fn sweep(&self, g: &[f64], y_rows: &mut [f64], x_rows: &[f64], acc: &mut [f64]) {
         self.pass::<true, true>(g, y_rows, x_rows, acc);

@@ -11,7 +11,7 @@
 //! units' throughput. Slabs with fewer modes or fasteners (a cut last slab) are padded with
 //! zeros, which changes no sum.
 
-use crate::kernels::{Kernels, SLAB_CHUNK};
+use crate::numerics::kernels::{Kernels, SLAB_CHUNK};
 
 /// The blocks of up to four slabs, interleaved by slab and stored column by column (see
 /// [`Kernels::slab_lanes`]).
