@@ -122,23 +122,9 @@ fn support_mortar_block_is_identity_plus_low_rank() {
 /// equality; rounding is ~1e-13), on a track whose defect gives the block a real correction.
 #[test]
 fn structured_forces_match_dense_with_many_support_modes() {
-    use slabtrack::model::track::{ModeCounts, TrackModel};
     use slabtrack::solve::track_operator::TrackForces;
-    let mut p = params(
-        TrackOperator::Structured,
-        "discrete",
-        "support_layer",
-        (0.3, 0.6),
-    );
-    p.track.length_m = 60.0;
-    let counts = ModeCounts {
-        rail: 120,
-        slab: 6,
-        support: 600,
-    };
-    let track = &TrackModel::assemble(&p.track, counts, 0.05).expect("assembled");
-    let mut structured =
-        TrackForces::new(TrackOperator::Structured, track).expect("structured operator");
+    let (track, mut structured) = structured_track(60.0, (120, 6, 600));
+    let track = &track;
     let TrackForces::Structured(s) = &structured else {
         unreachable!("asked for the structured operator")
     };
@@ -150,6 +136,35 @@ fn structured_forces_match_dense_with_many_support_modes() {
     let worst = structured_vs_dense(&mut structured, track);
     eprintln!("structured vs dense, 600 support modes: {worst:.3e}");
     assert!(worst <= 1e-9, "differ by {worst:e} of the largest force");
+}
+
+/// The defect track of [`params`] at `length_m` with (rail, slab, support) mode counts, discrete
+/// mortar at 5 cm, and its structured track operator.
+fn structured_track(
+    length_m: f64,
+    (rail, slab, support): (usize, usize, usize),
+) -> (
+    slabtrack::model::track::TrackModel,
+    slabtrack::solve::track_operator::TrackForces,
+) {
+    use slabtrack::model::track::{ModeCounts, TrackModel};
+    use slabtrack::solve::track_operator::TrackForces;
+    let mut p = params(
+        TrackOperator::Structured,
+        "discrete",
+        "support_layer",
+        (0.3, 0.6),
+    );
+    p.track.length_m = length_m;
+    let counts = ModeCounts {
+        rail,
+        slab,
+        support,
+    };
+    let track = TrackModel::assemble(&p.track, counts, 0.05).expect("assembled");
+    let structured =
+        TrackForces::new(TrackOperator::Structured, &track).expect("structured operator");
+    (track, structured)
 }
 
 /// Largest |difference| of one evaluation of `K u + C v` by `structured` and by the dense
@@ -180,29 +195,16 @@ fn structured_vs_dense(
 
 /// A long, finely resolved rail: at the smallest oversampling the sine grid's maps miss the
 /// 1e-10 the operator requires on such a track (1.7e-10 with 1 000 rail modes on 200 m, against
-/// 3.7e-11 with 1 600 on 60 m: the error grows with the grid's size, not the mode count alone). The operator must then take a larger oversampling, reproduce
-/// the exact point sums to 1e-10, and give the dense matrices' forces to 1e-9 of the largest
-/// (the operator's stated equality), instead of refusing the track (the default numerics give a
-/// 200 m track 1 000 rail modes).
+/// 3.7e-11 with 1 600 on 60 m: the error grows with the grid's size, not the mode count
+/// alone). The operator must then take a larger oversampling, reproduce the exact point sums to
+/// 1e-10, and give the dense matrices' forces to 1e-9 of the largest (the operator's stated
+/// equality), instead of refusing the track (the default numerics give a 200 m track 1 000
+/// rail modes).
 #[test]
 fn structured_operator_takes_a_finer_grid_for_many_rail_modes() {
-    use slabtrack::model::track::{ModeCounts, TrackModel};
     use slabtrack::solve::track_operator::TrackForces;
-    let mut p = params(
-        TrackOperator::Structured,
-        "discrete",
-        "support_layer",
-        (0.3, 0.6),
-    );
-    p.track.length_m = 200.0;
-    let counts = ModeCounts {
-        rail: 1000,
-        slab: 4,
-        support: 120,
-    };
-    let track = &TrackModel::assemble(&p.track, counts, 0.05).expect("assembled");
-    let mut structured =
-        TrackForces::new(TrackOperator::Structured, track).expect("structured operator");
+    let (track, mut structured) = structured_track(200.0, (1000, 4, 120));
+    let track = &track;
     let TrackForces::Structured(s) = &structured else {
         unreachable!("asked for the structured operator")
     };
