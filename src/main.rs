@@ -471,29 +471,9 @@ fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
     let output = prepared
         .run()
         .with_context(|| format!("{}: run failed", run.display()))?;
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let params_json = params.to_json();
-    let info_json = serde_json::to_value(&output.info)?;
-    study::write_run_histories(
-        &out.join("histories.parquet"),
-        None,
-        &params_json.to_string(),
-        &output,
-    )?;
-    let metrics = serde_json::json!({
-        "engine_version": ENGINE_VERSION,
-        "params": params_json,
-        "run_info": info_json,
-        "metrics": output.metrics,
-    });
-    store::write_json_atomic(&out.join("metrics.json"), &metrics)?;
-    eprintln!(
-        "wrote {}/histories.parquet and metrics.json: {:.3} s of preparation, {:.3} s of \
-         integration",
-        out.display(),
-        output.info.preparation_time_s,
-        output.info.integration_time_s
-    );
+    let written = study::write_single_run(&out, &params, &output)
+        .with_context(|| format!("{}: writing the run", out.display()))?;
+    eprintln!("{written}");
     Ok(())
 }
 

@@ -342,6 +342,61 @@ pub fn write_run_histories(
     store::write_histories(path, &output.histories, meta)
 }
 
+/// Writes one stand-alone run into the folder `dir` (created), as `simulate` does:
+/// `histories.parquet` (through [`write_run_histories`]) and `metrics.json` (the engine
+/// version, the full resolved parameters, the run info and the metrics).
+pub fn write_single_run(
+    dir: &Path,
+    params: &RunParams,
+    output: &solve::RunOutput,
+) -> Result<WrittenRun> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let params_json = params.to_json();
+    write_run_histories(
+        &dir.join("histories.parquet"),
+        None,
+        &params_json.to_string(),
+        output,
+    )?;
+    let record = serde_json::json!({
+        "engine_version": ENGINE_VERSION,
+        "params": params_json,
+        "run_info": serde_json::to_value(&output.info).expect("run info serialises"),
+        "metrics": output.metrics,
+    });
+    store::write_json_atomic(&dir.join("metrics.json"), &record)?;
+    Ok(WrittenRun {
+        dir: dir.to_path_buf(),
+        preparation_time_s: output.info.preparation_time_s,
+        integration_time_s: output.info.integration_time_s,
+    })
+}
+
+/// What [`write_single_run`] wrote, and the run's cost; its `Display` is the line `simulate`
+/// prints.
+#[derive(Debug, Clone)]
+pub struct WrittenRun {
+    /// The folder holding `histories.parquet` and `metrics.json`.
+    pub dir: PathBuf,
+    /// Wall time of the preparation (s).
+    pub preparation_time_s: f64,
+    /// Wall time of the integration (s).
+    pub integration_time_s: f64,
+}
+
+impl fmt::Display for WrittenRun {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "wrote {}/histories.parquet and metrics.json: {:.3} s of preparation, {:.3} s of \
+             integration",
+            self.dir.display(),
+            self.preparation_time_s,
+            self.integration_time_s
+        )
+    }
+}
+
 /// The row of one planned run: `work` computes its metrics (and writes whatever files the
 /// campaign keeps for it); an error or a panic in `work` becomes a `failed` row with the reason
 /// (a panic is reported as an internal error) and no metrics. Records the wall time [s] and the

@@ -22,8 +22,8 @@ pub mod table;
 
 pub use axis::{Axis, AxisKind, AxisValue};
 pub use execute::{
-    execute, prepare_single, progress_bar, write_run_histories, CampaignOptions, RunOptions,
-    Summary,
+    execute, prepare_single, progress_bar, write_run_histories, write_single_run, CampaignOptions,
+    RunOptions, Summary, WrittenRun,
 };
 pub use plan::{Plan, PlanOptions, PlannedRun, DEFAULT_MAX_RUNS};
 pub use shard::{Shard, Split};
