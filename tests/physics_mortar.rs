@@ -247,8 +247,9 @@ fn continuous_quadrature_is_converged() {
 /// A short run on a rigid base with Zhai's method at Δt = 1e-4 s pinned: the mortar models'
 /// equality is checked on the same discrete operator (the split scheme propagates the
 /// traditional model's diagonal mortar in closed form but integrates the continuous model's
-/// mortar block as a coupling, so there the two differ by that scheme's splitting error,
-/// about 2e-5 of a peak, not by rounding).
+/// mortar block as a coupling, so there the two differ by that scheme's splitting error, not
+/// by rounding: at 1e-4 s from 1e-5 of the peak (car body) to 1.5e-2 (slab acceleration),
+/// falling 4× per halving of Δt, see the last test).
 fn rigid_params(model: MortarModel, base: Base) -> RunParams {
     let mut p = RunParams::default();
     p.run.integrator = slabtrack::params::Integrator::Zhai;
@@ -349,5 +350,43 @@ fn discrete_and_continuous_on_rigid_base_equal_traditional() {
                 "{name}: discrete (Δl = vΔt) vs traditional {d0:e} > 1e-5"
             );
         }
+    }
+}
+
+/// Under the split scheme the traditional model's mortar is part of each slab mode's own
+/// diagonal (propagated in closed form), while the continuous model's mortar block is a
+/// coupling (explicit): the same equations, split differently. Their difference is then the
+/// scheme's splitting error and must vanish at the scheme's order as Δt falls: measured at
+/// Δt = 1e-4, 5e-5 and 2.5e-5 s, each channel's difference (max over time / peak) must fall
+/// 4× per halving (second order; band 3–5.5 for the higher-order terms; measured 4.0–4.8), so
+/// the 1e-5 (car body) to 1.5e-2 (slab acceleration) of a peak at 1e-4 s is the time
+/// discretisation, not a difference in the model.
+#[test]
+fn continuous_on_rigid_base_meets_traditional_under_split_at_second_order() {
+    let run = |model: MortarModel, dt: f64| {
+        let mut p = rigid_params(model, Base::Rigid);
+        p.run.integrator = slabtrack::params::Integrator::Split;
+        p.run.dt_s = Auto::Value(dt);
+        prepare(&p).unwrap().run().unwrap()
+    };
+    let diffs: Vec<Vec<(String, f64)>> = [1e-4, 5e-5, 2.5e-5]
+        .iter()
+        .map(|&dt| {
+            channel_differences(
+                &run(MortarModel::Continuous, dt),
+                &run(MortarModel::Traditional, dt),
+            )
+        })
+        .collect();
+    for (name, d0) in &diffs[0] {
+        let d1 = diffs[1].iter().find(|(n, _)| n == name).unwrap().1;
+        let d2 = diffs[2].iter().find(|(n, _)| n == name).unwrap().1;
+        let (r1, r2) = (d0 / d1, d1 / d2);
+        eprintln!("  {name}: {d0:.3e} → {d1:.3e} → {d2:.3e} (ratios {r1:.2}, {r2:.2})");
+        assert!(
+            (3.0..=5.5).contains(&r1) && (3.0..=5.5).contains(&r2),
+            "{name}: continuous − traditional under split must fall 4× per Δt halving: \
+             ratios {r1:.2}, {r2:.2}"
+        );
     }
 }
