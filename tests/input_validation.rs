@@ -536,3 +536,68 @@ fn every_field_path_named_in_a_refusal_is_a_real_field() {
         );
     }
 }
+
+/// Every run-file path the engine names in its messages (a string literal such as
+/// `"track.fastener.spacing_m"` anywhere in `src/`) must exist in a run file's resolved JSON,
+/// so that a renamed field cannot leave an error pointing at a field the user cannot find.
+/// Array indices and the moving-force load's own field are resolved on a run with a defect and
+/// on a moving-force run. Checked against a deliberately wrong name: none resolves, so the
+/// test can fail.
+#[test]
+fn every_field_path_named_in_messages_exists() {
+    let with_defect = RunParams::from_json_str(
+        r#"{"track": {"defects": [{"start_m": 40, "length_m": 1, "stiffness_factor": 0}]}}"#,
+        "defect",
+    )
+    .unwrap()
+    .to_json();
+    let moving = RunParams::from_json_str(
+        r#"{"load": {"kind": "moving_force", "force_n": 1e5}}"#,
+        "moving",
+    )
+    .unwrap()
+    .to_json();
+    let resolves = |path: &str, root: &serde_json::Value| {
+        path.split('.')
+            .try_fold(root, |node, seg| match node {
+                serde_json::Value::Object(m) => m.get(seg),
+                serde_json::Value::Array(a) => seg.parse::<usize>().ok().and_then(|i| a.get(i)),
+                _ => None,
+            })
+            .is_some()
+    };
+    let mut named = Vec::new();
+    let mut files = vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src")];
+    while let Some(p) = files.pop() {
+        if p.is_dir() {
+            files.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
+            continue;
+        }
+        if p.extension().is_none_or(|e| e != "rs") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&p).unwrap();
+        for literal in text.split('"').skip(1).step_by(2) {
+            let root = literal.split('.').next().unwrap_or("");
+            let is_path = ["vehicle", "track", "run", "irregularity", "load"].contains(&root)
+                && literal.contains('.')
+                && literal
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || "._".contains(c));
+            if is_path {
+                // A prefix (`"track.defects."` followed by an index in a `format!`) names
+                // the field before its dot.
+                named.push((literal.trim_end_matches('.').to_string(), p.clone()));
+            }
+        }
+    }
+    assert!(named.len() > 50, "found only {} named paths", named.len());
+    assert!(!resolves("track.fastener.spacing", &with_defect));
+    for (path, file) in &named {
+        assert!(
+            resolves(path, &with_defect) || resolves(path, &moving),
+            "{}: names the run-file field {path}, which a run file does not have",
+            file.display()
+        );
+    }
+}
