@@ -289,9 +289,14 @@ pub struct JointDefect {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MortarModel {
-    /// The paper's improved model: point springs at unit centres, `m0 = round(L/Δl)` per slab.
+    /// The paper's improved model as the paper computes it: point springs at unit centres,
+    /// `m0 = round(L/Δl)` per slab. A unit counts wholly inside or outside a defect (by its
+    /// centre), so a defect's edges are placed to within a unit: a first-order error in Δl
+    /// (±0.8 % in the support displacement under a 1.95 m defect at Δl = vΔt ≈ 7.5 mm,
+    /// varying with the defect's length and with v and Δt).
     Discrete,
-    /// The distributed spring integrated exactly (the Δl → 0 limit of `discrete`).
+    /// The same distributed mortar integrated exactly (the Δl → 0 limit of `discrete`), defect
+    /// edges included; independent of Δt. The default.
     Continuous,
     /// Zhai–Sun: continuous mortar on a rigid base in the paper's diagonal form (eq. 15).
     Traditional,
@@ -311,7 +316,7 @@ impl fmt::Display for MortarModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Mortar {
-    /// Treatment of the layer. Default `discrete`.
+    /// Treatment of the layer. Default `continuous` (the paper's numerics: `discrete`).
     pub model: MortarModel,
     /// Distributed stiffness k_ca (N/m per metre = N/m²). Default 1.25e9.
     pub stiffness_n_per_m2: f64,
@@ -324,7 +329,7 @@ pub struct Mortar {
 impl Default for Mortar {
     fn default() -> Self {
         Mortar {
-            model: MortarModel::Discrete,
+            model: MortarModel::Continuous,
             stiffness_n_per_m2: 1.25e9,
             damping_n_s_per_m2: 3.458e4,
             unit_length_m: Auto::Auto,
@@ -997,9 +1002,15 @@ impl RunParams {
 
     /// Sets the paper's numerics: Zhai's method, NM/NMS/NMSS = 200/10/200, Δt = 1e-4 s (the run
     /// file's `"run": {"integrator": "zhai", "dt_s": 1e-4, "modes": {"rail": 200, "slab": 10,
-    /// "support": 200}}`). They give the paper's results, not converged ones
-    /// (docs/validation.md §5).
+    /// "support": 200}}`), and the paper's quadrature of the mortar: a `continuous` mortar
+    /// becomes `discrete` with Δl = vΔt (`"track": {"mortar": {"model": "discrete"}}`; the
+    /// traditional model and a stated `discrete` unit stay as they are). They give the paper's
+    /// results, not converged ones (docs/validation.md §5).
     pub fn set_paper_numerics(&mut self) {
+        if self.track.mortar.model == MortarModel::Continuous {
+            self.track.mortar.model = MortarModel::Discrete;
+            self.track.mortar.unit_length_m = Auto::Auto;
+        }
         self.run.integrator = Integrator::Zhai;
         self.run.dt_s = Auto::Value(1e-4);
         self.run.modes = Modes {
@@ -1200,6 +1211,24 @@ impl RunParams {
                     "must be above zero and at most the slab length, or \"auto\" (= v dt)",
                 ));
             }
+        }
+        if let (Auto::Value(dl), false) = (
+            t.mortar.unit_length_m,
+            t.mortar.model == MortarModel::Discrete,
+        ) {
+            // A stated unit length means the discrete springs; run files written when they
+            // were the default must not turn silently into another mortar.
+            return Err(Error::invalid(
+                "track.mortar.unit_length_m",
+                dl,
+                format!(
+                    "is used only by the discrete mortar, and the mortar is {} (the default \
+                     since engine 0.3: the exact integral, the Δl → 0 limit of the discrete \
+                     springs); add \"model\": \"discrete\" to track.mortar, or remove \
+                     unit_length_m",
+                    t.mortar.model
+                ),
+            ));
         }
         for (path, n, min) in [
             ("run.modes.rail", r.modes.rail, 1usize),

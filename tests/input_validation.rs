@@ -11,7 +11,7 @@ use slabtrack::{Error, RunParams};
 
 /// A small, valid run (30 m track, few modes) that the cases below spoil one field at a time.
 const SMALL: &str = r#"{
-  "track": { "length_m": 30.0, "mortar": { "unit_length_m": 0.05 } },
+  "track": { "length_m": 30.0, "mortar": { "model": "discrete", "unit_length_m": 0.05 } },
   "irregularity": { "source": "none" },
   "run": {
     "modes": { "rail": 30, "slab": 4, "support": 20 },

@@ -390,3 +390,74 @@ fn continuous_on_rigid_base_meets_traditional_under_split_at_second_order() {
         );
     }
 }
+
+/// A 40 m track on the support layer with a fully deteriorated defect of `length_m` centred at
+/// 20.0137 m (observed at 20 m; off every slab end and unit boundary, so that no Δl places the
+/// edges exactly), the split scheme at a fixed Δt = 9e-5 s.
+fn defect_params(model: MortarModel, length_m: f64, unit_m: Option<f64>) -> RunParams {
+    let mut p = rigid_params(model, Base::SupportLayer);
+    p.run.integrator = slabtrack::params::Integrator::Split;
+    p.run.dt_s = Auto::Value(9e-5);
+    p.run.modes.support = Auto::Value(80);
+    if let Some(dl) = unit_m {
+        p.track.mortar.unit_length_m = Auto::Value(dl);
+    }
+    p.track.defects = vec![Defect {
+        start_m: 20.0137 - 0.5 * length_m,
+        length_m,
+        stiffness_factor: 0.0,
+        damping_factor: 0.0,
+    }];
+    p
+}
+
+/// The defect's response from the exact mortar integral changes smoothly with the defect's
+/// length, and the paper's discrete springs converge to it as Δl falls:
+/// * continuous, lengths 1.300, 1.302, 1.304 m: the two 2 mm differences of the support and
+///   slab displacement peaks under the defect agree to 20 % (locally linear; measured within
+///   8 %). The discrete model's response is a staircase instead: a unit lies wholly inside or
+///   outside the defect, so at Δl = 8 mm the peak stays put for some 2 mm steps and then
+///   jumps by about four steps' worth;
+/// * discrete at Δl = 8, 2, 0.5 and 0.1 mm: the same peaks approach the continuous ones, within the
+///   first-order bound of their edges' misplacement (below).
+#[test]
+fn continuous_defect_is_smooth_in_length_and_the_discrete_limit() {
+    let peaks = |p: RunParams| {
+        let m = prepare(&p).unwrap().run().unwrap().metrics;
+        [m["support_disp_at_20m_peak"], m["slab_disp_at_20m_peak"]]
+    };
+    let cont: Vec<[f64; 2]> = [1.300, 1.302, 1.304]
+        .iter()
+        .map(|&l| peaks(defect_params(MortarModel::Continuous, l, None)))
+        .collect();
+    for k in 0..2 {
+        let (d1, d2) = (cont[1][k] - cont[0][k], cont[2][k] - cont[1][k]);
+        eprintln!("continuous, channel {k}: 2 mm differences {d1:.4e}, {d2:.4e}");
+        assert!(
+            (d1 - d2).abs() <= 0.2 * d1.abs().max(d2.abs()) && d1 * d2 > 0.0,
+            "channel {k}: differences {d1:e}, {d2:e} are not locally linear"
+        );
+    }
+    // A unit counts by its centre, so each edge of the discrete defect lies within w/2 of the
+    // true one (w ≈ Δl, the unit's width): the peaks may be off by at most about w times their
+    // slope in the defect's length (from the differences above; ×2 for the two edges' unequal
+    // pull and the slope's variation), plus 1e-4 of the peak for the quadrature of the intact
+    // mortar (second order in Δl) and the time step's sampling.
+    for dl in [8e-3, 2e-3, 5e-4, 1e-4] {
+        let disc = peaks(defect_params(MortarModel::Discrete, 1.3, Some(dl)));
+        for k in 0..2 {
+            let slope = (cont[2][k] - cont[0][k]).abs() / 4e-3;
+            let bound = 2.0 * dl * slope + 1e-4 * cont[0][k].abs();
+            let e = (disc[k] - cont[0][k]).abs();
+            eprintln!(
+                "discrete Δl = {dl:e} m, channel {k}: {:.2e} off the exact integral (bound {:.2e})",
+                e / cont[0][k].abs(),
+                bound / cont[0][k].abs()
+            );
+            assert!(
+                e <= bound,
+                "Δl = {dl}: channel {k} is {e:e} off (bound {bound:e})"
+            );
+        }
+    }
+}

@@ -474,6 +474,7 @@ fn small_linear(dt: Auto<f64>) -> RunParams {
         ..Default::default()
     };
     p.track.length_m = 12.9;
+    p.track.mortar.model = slabtrack::params::MortarModel::Discrete;
     p.track.mortar.unit_length_m = Auto::Value(0.05);
     p.irregularity.source = IrregularitySource::None;
     p.run.integrator = Integrator::Split;

@@ -168,6 +168,7 @@ fn auto_dt_is_safety_times_limit_and_runs() {
     assert!(out.metrics["contact_force_peak"].is_finite());
     // Paper's Δl = v Δt: the limit depends weakly on Δl, so the fixed point is within 1e-3 of
     // safety × limit, and never above the limit.
+    p.track.mortar.model = slabtrack::params::MortarModel::Discrete;
     p.track.mortar.unit_length_m = Auto::Auto;
     let pr = prepare(&p).expect("prepare (auto Δl)");
     let want = 0.7 * pr.stability.dt_max_s;

@@ -17,7 +17,9 @@ fn params(base: Base, model: MortarModel) -> RunParams {
     p.track.length_m = 40.0;
     p.track.support.base = base;
     p.track.mortar.model = model;
-    p.track.mortar.unit_length_m = Auto::Value(0.05);
+    if model == MortarModel::Discrete {
+        p.track.mortar.unit_length_m = Auto::Value(0.05);
+    }
     p.irregularity.source = IrregularitySource::None;
     p.run.modes.rail = Auto::Value(200);
     p.run.modes.slab = Auto::Value(10);

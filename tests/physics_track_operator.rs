@@ -12,7 +12,11 @@ fn params(op: TrackOperator, mortar: &str, base: &str, factors: (f64, f64)) -> R
     let mut v = serde_json::json!({
         "track": {
             "length_m": 30,
-            "mortar": { "model": mortar, "unit_length_m": 0.05 },
+            "mortar": if mortar == "discrete" {
+                serde_json::json!({ "model": mortar, "unit_length_m": 0.05 })
+            } else {
+                serde_json::json!({ "model": mortar })
+            },
             "support": { "base": base },
             "defects": if mortar == "traditional" {
                 serde_json::json!([])

@@ -242,7 +242,8 @@ fn a_study_point_over_budget_is_refused_at_plan_time_not_by_aborting_the_campaig
     let dir = scratch("axis");
     let study = json!({
         "name": "budget",
-        "base": { "track": { "length_m": 30 }, "irregularity": { "source": "none" },
+        "base": { "track": { "length_m": 30, "mortar": { "model": "discrete" } },
+                  "irregularity": { "source": "none" },
                   "run": { "end_front_wheel_m": 26, "window_front_wheel_m": [22, 26],
                            "modes": { "rail": 30, "slab": 4, "support": 20 } } },
         "axes": [{ "path": "track.mortar.unit_length_m", "values": [0.1, 1e-12] }]

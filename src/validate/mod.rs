@@ -23,7 +23,8 @@ pub use convergence::{
     Refinement, CONVERGENCE_METRICS,
 };
 
-/// Bundled run file of the improved (three-layer, discrete mortar) baseline.
+/// Bundled run file of the improved (three-layer) baseline: continuous (exactly integrated)
+/// mortar; `RunParams::set_paper_numerics` turns it into the paper's discrete springs.
 pub const PAPER_IMPROVED: &str = include_str!("../../studies/paper-improved.json");
 /// Bundled run file of the traditional (Zhai–Sun) baseline.
 pub const PAPER_TRADITIONAL: &str = include_str!("../../studies/paper-traditional.json");
@@ -183,7 +184,7 @@ pub fn table3_cases() -> Result<Vec<(String, RunParams)>> {
     }
     let mut p = improved;
     p.track.support.base = crate::params::Base::Rigid;
-    cases.push(("discrete mortar on a rigid base".to_string(), p));
+    cases.push(("improved model on a rigid base".to_string(), p));
     Ok(cases)
 }
 

@@ -109,6 +109,7 @@ impl ShortRun {
     pub fn params(&self, dt: Auto<f64>) -> RunParams {
         let mut p = RunParams::default();
         p.track.length_m = self.length_m;
+        p.track.mortar.model = MortarModel::Discrete;
         p.track.mortar.unit_length_m = Auto::Value(0.05);
         p.irregularity.source = self.irregularity;
         p.run.integrator = Integrator::Zhai;
