@@ -6,11 +6,10 @@
 //! each ([`StableStep`]).
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
-use rand_chacha::rand_core::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use super::integrator::StableStep;
 use crate::numerics::kernels::{axpy, dot};
+use crate::numerics::lanczos::top_ritz_pairs;
 
 /// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
 /// matrix-vector products.
@@ -182,84 +181,6 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
 /// on the paper's track at NM = 500 two give 1.124e-4 s from 9.41e-5 s, against the fixed
 /// point 1.131e-4 s.
 pub const RELIEF_PASSES: usize = 2;
-
-/// A seeded stream of numbers uniform on [−½, ½) (53-bit), the same on every machine: the
-/// random start vectors and probes of the Krylov and subspace iterations.
-pub(crate) fn seeded_uniform(seed: u64) -> impl FnMut() -> f64 {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-}
-
-/// The largest eigenvalue of the symmetric operator `apply` (n × n, positive semi-definite) and
-/// its top twelve Ritz pairs (eigenvalue ≥ 0, unit vector), those converged to 1e-6 of the
-/// largest: Lanczos with full re-orthogonalisation from a seeded random start, the basis
-/// doubled from 60 vectors until the top Ritz value's residual is 1e-8 of it.
-fn top_ritz_pairs(
-    n: usize,
-    mut apply: impl FnMut(&[f64], &mut [f64]),
-) -> (f64, Vec<(f64, Vec<f64>)>) {
-    let mut uniform = seeded_uniform(0x51ab);
-    let mut q0: Vec<f64> = (0..n).map(|_| uniform()).collect();
-    let norm = dot(&q0, &q0).sqrt();
-    q0.iter_mut().for_each(|x| *x /= norm);
-
-    let mut m_max = n.min(60);
-    loop {
-        let mut basis: Vec<Vec<f64>> = vec![q0.clone()];
-        let (mut alpha, mut beta) = (Vec::new(), Vec::new());
-        let mut w = vec![0.0; n];
-        for j in 0..m_max {
-            apply(&basis[j], &mut w);
-            let a = dot(&w, &basis[j]);
-            alpha.push(a);
-            for _ in 0..2 {
-                for q in &basis {
-                    axpy(-dot(&w, q), q, &mut w);
-                }
-            }
-            let b = dot(&w, &w).sqrt();
-            if j + 1 == m_max || b <= 1e-12 * a.abs().max(1e-300) {
-                beta.push(b);
-                break;
-            }
-            beta.push(b);
-            basis.push(w.iter().map(|x| x / b).collect());
-        }
-        let m = alpha.len();
-        let mut t = DMatrix::zeros(m, m);
-        for i in 0..m {
-            t[(i, i)] = alpha[i];
-            if i + 1 < m {
-                t[(i, i + 1)] = beta[i];
-                t[(i + 1, i)] = beta[i];
-            }
-        }
-        let eig = SymmetricEigen::new(t);
-        let mut order: Vec<usize> = (0..m).collect();
-        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-        let lam_max = eig.eigenvalues[order[0]].max(0.0);
-        let residual = |i: usize| (beta[m - 1] * eig.eigenvectors[(m - 1, i)]).abs();
-        let converged_top = residual(order[0]) <= 1e-8 * lam_max.max(1e-300);
-        if !converged_top && m_max < n {
-            m_max = (2 * m_max).min(n);
-            continue;
-        }
-        let mut pairs = Vec::new();
-        for &i in order.iter().take(12) {
-            let lam = eig.eigenvalues[i].max(0.0);
-            if residual(i) > 1e-6 * lam_max.max(1e-300) {
-                continue;
-            }
-            let s: DVector<f64> = eig.eigenvectors.column(i).into_owned();
-            let mut y = vec![0.0; n];
-            for (k, q) in basis.iter().enumerate().take(m) {
-                axpy(s[k], q, &mut y);
-            }
-            pairs.push((lam, y));
-        }
-        return (lam_max, pairs);
-    }
-}
 
 /// Dense reference: all eigenvalues of `M^{-1/2} K M^{-1/2}` (for tests and small systems).
 pub fn omega_max_dense(op: &dyn LinearOperator) -> f64 {

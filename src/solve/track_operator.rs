@@ -24,7 +24,7 @@
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
-use super::stability::seeded_uniform;
+use crate::numerics::lanczos::seeded_uniform;
 use crate::numerics::kernels::row_block;
 use crate::numerics::sine_grid::{GridRows, SineGrid, MIN_OVERSAMPLING};
 use crate::numerics::slab_blocks::{SlabBlock, SlabBlocks};
