@@ -189,13 +189,22 @@ pub trait StableStep {
     /// `c` (1/s), both treated explicitly.
     fn stable_dt(&self, omega: f64, c: f64) -> f64;
 
-    /// Per coordinate of the explicit operator, the square root of the factor by which the
-    /// scheme's own treatment of that coordinate relieves an explicit damping on it at the
-    /// step `dt` (s): the damping `C` counts as `W C W` in the limit. `None`: no relief (every
-    /// factor one).
-    fn damping_weights(&self, _dt: f64) -> Option<Vec<f64>> {
+    /// Per coordinate of the explicit operator, the square roots of the factors by which the
+    /// scheme's own treatment of that coordinate relieves an explicit stiffness and an explicit
+    /// damping on it at the step `dt` (s): K counts as `V K V` and C as `W C W` in the limit.
+    /// `None`: no relief (every factor one).
+    fn relief_weights(&self, _dt: f64) -> Option<ReliefWeights> {
         None
     }
+}
+
+/// The weights of [`StableStep::relief_weights`], one per coordinate, each in (0, 1].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReliefWeights {
+    /// V: the explicit stiffness counts as `V K V`.
+    pub stiffness: Vec<f64>,
+    /// W: the explicit damping counts as `W C W`.
+    pub damping: Vec<f64>,
 }
 
 impl StableStep for Zhai {
@@ -530,17 +539,57 @@ impl SplitStability {
         })
     }
 
+    /// Largest undamped explicit coupling stiffness `κ = (ω_c Δt)²` with which the scheme is
+    /// stable on a coordinate whose diagonal part is at ξ = ω_d Δt (undamped diagonal): the
+    /// two-step form's `r(ξ) = 2 (1 + c)/ψ` of the module doc, `ξ² cot²(ξ/2)` on the exact
+    /// branch (4 at ξ = 0, falling to cot²(½) = 3.35 at ξ = 1) and `4 + (2θ − 1)² ξ²` on the
+    /// θ-method (tests/physics_split.rs holds both to [`Split::spectral_radius`]).
+    pub fn stiffness_cap(xi: f64) -> f64 {
+        if xi <= 1e-8 {
+            4.0
+        } else if xi <= Split::XI_EXACT {
+            (xi / (0.5 * xi).tan()).powi(2)
+        } else {
+            4.0 + ((2.0 * Split::THETA - 1.0) * xi).powi(2)
+        }
+    }
+
+    /// The factor (in (0, 1]) by which an explicit stiffness on a coordinate at ξ = ω_d Δt
+    /// counts in the limit: the worst checked diagonal part's cap over this coordinate's,
+    /// `min_ξc r(ξc) / r(ξ)` ([`stiffness_cap`](Self::stiffness_cap); ξc in
+    /// [`Split::XI_CHECKED`]), so that a stiffness acting on that coordinate alone is limited
+    /// exactly by its own cap: cot²(½)/4 = 0.84 on a free coordinate (ξ = 0, no diagonal
+    /// part: the vehicle's), one on the rest of the exact branch (where r falls towards the
+    /// reference: one keeps the factor from rising with Δt, see [`damping_relief`]
+    /// (Self::damping_relief)), falling like 1/ξ² above it.
+    pub fn stiffness_relief(xi: f64) -> f64 {
+        let reference = Split::XI_CHECKED
+            .iter()
+            .map(|&x| Self::stiffness_cap(x))
+            .fold(f64::INFINITY, f64::min);
+        if xi.is_nan() || (xi > 0.0 && xi <= Split::XI_EXACT) {
+            return 1.0;
+        }
+        (reference / Self::stiffness_cap(xi)).min(1.0)
+    }
+
     /// The factor (in (0, 1]) by which an explicit damping on a coordinate at ξ = ω_d Δt
     /// counts in the limit: the worst checked diagonal part's cap over this coordinate's,
     /// `min_ξc cap(ξc) / cap(ξ)` ([`damping_cap`](Self::damping_cap); ξc in
     /// [`Split::XI_CHECKED`]), so that a damping acting on that coordinate alone is
-    /// limited exactly by its own cap. One on the exact branch (ξ ≤ [`Split::XI_EXACT`]);
-    /// above it the θ-method's cap grows with ξ (57 at ξ = 30: the mode follows its
-    /// load quasi-statically and its free motion is damped), taken at the grid point of
-    /// [`RELIEF_GRID`](Self::RELIEF_GRID) just below ξ (cap increases with ξ: a lower bound).
+    /// limited exactly by its own cap. A free coordinate (ξ = 0 at every step: no diagonal
+    /// part, the vehicle's) has cap 1 and counts its damping by the reference, 0.84. On the
+    /// rest of the exact branch (0 < ξ ≤ [`Split::XI_EXACT`]) the cap falls with ξ to the
+    /// reference at ξ = 1; the factor is one there, so that a coordinate's factor never rises
+    /// as Δt grows (the fixed point of `stability_limit` needs the limit to rise with the
+    /// step its weights are taken at). Above it the θ-method's cap grows with ξ (57 at
+    /// ξ = 30: the mode follows its load quasi-statically and its free motion is damped),
+    /// taken at the grid point of [`RELIEF_GRID`](Self::RELIEF_GRID) just below ξ (cap
+    /// increases with ξ: a lower bound).
     pub fn damping_relief(xi: f64) -> f64 {
-        static TABLE: std::sync::OnceLock<(f64, Vec<f64>)> = std::sync::OnceLock::new();
-        let (reference, caps) = TABLE.get_or_init(|| {
+        type Table = (f64, f64, Vec<f64>);
+        static TABLE: std::sync::OnceLock<Table> = std::sync::OnceLock::new();
+        let (reference, free, caps) = TABLE.get_or_init(|| {
             let reference = Split::XI_CHECKED
                 .iter()
                 .map(|&x| Self::damping_cap(x))
@@ -549,16 +598,21 @@ impl SplitStability {
                 .iter()
                 .map(|&x| Self::damping_cap(x * (1.0 + 1e-12)))
                 .collect();
-            (reference, caps)
+            (reference, Self::damping_cap(0.0), caps)
         });
-        if xi.is_nan() || xi <= Split::XI_EXACT {
+        if xi.is_nan() || (xi > 0.0 && xi <= Split::XI_EXACT) {
             return 1.0;
         }
-        let below = Self::RELIEF_GRID
-            .iter()
-            .rposition(|&g| g <= xi)
-            .unwrap_or(0);
-        (reference / caps[below]).min(1.0)
+        let cap = if xi <= 0.0 {
+            *free
+        } else {
+            let below = Self::RELIEF_GRID
+                .iter()
+                .rposition(|&g| g <= xi)
+                .unwrap_or(0);
+            caps[below]
+        };
+        (reference / cap).min(1.0)
     }
 
     /// The ξ at which the θ-method's damping cap is tabulated for
@@ -585,12 +639,18 @@ impl StableStep for SplitStability {
         })
     }
 
-    fn damping_weights(&self, dt: f64) -> Option<Vec<f64>> {
-        (!self.omega_d.is_empty()).then(|| {
-            self.omega_d
+    fn relief_weights(&self, dt: f64) -> Option<ReliefWeights> {
+        (!self.omega_d.is_empty()).then(|| ReliefWeights {
+            stiffness: self
+                .omega_d
+                .iter()
+                .map(|w| Self::stiffness_relief(w * dt).sqrt())
+                .collect(),
+            damping: self
+                .omega_d
                 .iter()
                 .map(|w| Self::damping_relief(w * dt).sqrt())
-                .collect()
+                .collect(),
         })
     }
 }

@@ -7,7 +7,7 @@
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
-use super::integrator::StableStep;
+use super::integrator::{ReliefWeights, StableStep};
 use crate::numerics::kernels::{axpy, dot};
 use crate::numerics::lanczos::top_ritz_pairs;
 
@@ -95,12 +95,13 @@ pub struct StabilityLimit {
 /// explicit scheme can be limited by a heavily damped motion whose frequency is not among the
 /// highest (on the track: the rail's motion localised at a fastener, damped by it).
 ///
-/// A scheme that relieves the explicit damping on some coordinates
-/// ([`StableStep::damping_weights`], depending on Δt) has the damping counted as `W C W`, with
-/// the weights of a step within the reported limit: starting from the limit without relief
-/// `d₀`, `d_{k+1} = L(d_k)`, the limit with the weights at `d_k`, for at most
-/// [`RELIEF_PASSES`] passes (or until it grows by less than 0.5 %). The weights shrink as
-/// the step grows, so L rises with d, L(d₀) ≥ d₀ and by induction every `d_{k+1} ≤ L(d_{k+1})`:
+/// A scheme that relieves the explicit stiffness and damping on some coordinates
+/// ([`StableStep::relief_weights`], depending on Δt) has them counted as `V K V` and `W C W`
+/// (both on the same unit vector: the top Ritz pairs of each, with the other's Rayleigh
+/// quotient), with the weights of a step within the reported limit: starting from the limit
+/// without relief `d₀`, `d_{k+1} = L(d_k)`, the limit with the weights at `d_k`, for at most
+/// [`RELIEF_PASSES`] passes (or until it grows by less than 0.5 %). No weight rises as the
+/// step grows, so L rises with d, L(d₀) ≥ d₀ and by induction every `d_{k+1} ≤ L(d_{k+1})`:
 /// each reported step lies within the limit its own weights give, and so does every smaller
 /// step (a step in `[d_j, d_{j+1}]` has a limit of at least `L(d_j) = d_{j+1}`).
 pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> StabilityLimit {
@@ -117,53 +118,68 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
     };
     let stiff = |x: &[f64], y: &mut [f64]| op.stiffness_mul(x, y);
     let damp = |x: &[f64], y: &mut [f64]| op.damping_mul(x, y);
-    let mut tmp = vec![0.0; n];
-    let mut other = vec![0.0; n];
-    let (lam_max, stiff_pairs) = top_ritz_pairs(n, |x, y| apply(&stiff, x, y, &mut tmp));
-    // The limit with the damping counted as W C W (W = `weights`, none: identity).
-    let mut limit_with = |weights: Option<&[f64]>| -> f64 {
-        let weigh = |x: &[f64], out: &mut [f64]| match weights {
-            Some(w) => out
-                .iter_mut()
+    // `y = V D V x` for the weights V (none: `D x`), all mass-normalised.
+    let weighted = |d: &dyn Fn(&[f64], &mut [f64]),
+                    weights: Option<&[f64]>,
+                    x: &[f64],
+                    y: &mut [f64],
+                    wx: &mut [f64],
+                    tmp: &mut [f64]| match weights {
+        Some(w) => {
+            wx.iter_mut()
                 .zip(x.iter().zip(w))
-                .for_each(|(o, (x, w))| *o = x * w),
-            None => out.copy_from_slice(x),
+                .for_each(|(o, (x, w))| *o = x * w);
+            apply(d, wx, y, tmp);
+            y.iter_mut().zip(w).for_each(|(y, w)| *y *= w);
+        }
+        None => apply(d, x, y, tmp),
+    };
+    let (mut tmp, mut other, mut wx) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let first = match scheme.relief_weights(0.0) {
+        Some(_) => FIRST_BASIS_RELIEVED,
+        None => FIRST_BASIS,
+    };
+    let (lam_max, stiff_pairs) = top_ritz_pairs(n, first, |x, y| apply(&stiff, x, y, &mut tmp));
+    // The limit with the stiffness counted as V K V and the damping as W C W (none: V = W = I).
+    let mut limit_with = |relief: Option<&ReliefWeights>| -> f64 {
+        let (v, w) = match relief {
+            Some(r) => (Some(r.stiffness.as_slice()), Some(r.damping.as_slice())),
+            None => (None, None),
         };
-        let mut wx = vec![0.0; n];
-        let mut weighted_damp = |x: &[f64], y: &mut [f64], tmp: &mut [f64]| {
-            weigh(x, &mut wx);
-            apply(&damp, &wx, y, tmp);
-            if let Some(w) = weights {
-                y.iter_mut().zip(w).for_each(|(y, w)| *y *= w);
+        let relieved_stiff;
+        let stiff_pairs = match v {
+            Some(_) => {
+                relieved_stiff = top_ritz_pairs(n, first, |x, y| {
+                    weighted(&stiff, v, x, y, &mut wx, &mut tmp)
+                })
+                .1;
+                &relieved_stiff
             }
+            None => &stiff_pairs,
         };
         let mut dt_max = f64::INFINITY;
-        for (lam, y) in &stiff_pairs {
-            weighted_damp(y, &mut other, &mut tmp);
+        for (lam, y) in stiff_pairs {
+            weighted(&damp, w, y, &mut other, &mut wx, &mut tmp);
             let c = dot(y, &other);
             dt_max = dt_max.min(scheme.stable_dt(lam.sqrt(), c.max(0.0)));
         }
-        let (_, pairs) = top_ritz_pairs(n, |x, y| weighted_damp(x, y, &mut tmp));
+        let (_, pairs) =
+            top_ritz_pairs(n, first, |x, y| weighted(&damp, w, x, y, &mut wx, &mut tmp));
         for (c, y) in &pairs {
-            // The motion's shape W y (y itself without weights) and its stiffness.
-            let mut shape = vec![0.0; n];
-            weigh(y, &mut shape);
-            apply(&stiff, &shape, &mut other, &mut tmp);
-            let k = match weights {
-                Some(_) => dot(&shape, &other) / dot(&shape, &shape).max(1e-300),
-                None => dot(&shape, &other),
-            };
+            // The same motion's (relieved) stiffness.
+            weighted(&stiff, v, y, &mut other, &mut wx, &mut tmp);
+            let k = dot(y, &other);
             dt_max = dt_max.min(scheme.stable_dt(k.max(0.0).sqrt(), *c));
         }
         dt_max
     };
     let plain = limit_with(None);
     let mut dt_max = plain;
-    if scheme.damping_weights(plain).is_some() {
-        // Limits with the weights at a step d, L(d), rise with d (the weights shrink), and
+    if scheme.relief_weights(plain).is_some() {
+        // Limits with the weights at a step d, L(d), rise with d (no weight rises), and
         // L(d) ≥ d from d = `plain` on: each L(d) is then a step within its own limit.
         for _ in 0..RELIEF_PASSES {
-            let next = limit_with(scheme.damping_weights(dt_max).as_deref());
+            let next = limit_with(scheme.relief_weights(dt_max).as_ref());
             let grown = next > (1.0 + 5e-3) * dt_max;
             dt_max = dt_max.max(next);
             if !grown {
@@ -177,10 +193,20 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
     }
 }
 
-/// Passes of the relieved limit in [`stability_limit`] (each one Lanczos run on the damping):
-/// on the paper's track at NM = 500 two give 1.124e-4 s from 9.41e-5 s, against the fixed
-/// point 1.131e-4 s.
+/// Passes of the relieved limit in [`stability_limit`] (each one Lanczos run on the relieved
+/// stiffness and one on the relieved damping): on the paper's track at NM = 500 two give
+/// 1.292e-4 s from 9.41e-5 s, against the fixed point 1.327e-4 s (five passes).
 pub const RELIEF_PASSES: usize = 2;
+
+/// First Lanczos basis (vectors) of [`stability_limit`] for a scheme without relief (Zhai's).
+const FIRST_BASIS: usize = 60;
+
+/// First Lanczos basis of [`stability_limit`] for a scheme with relief: its explicit part's
+/// stiffness, relieved or not, converges at 30 vectors on the paper's track (the damping
+/// extends to 60), so the six runs of Lanczos (three stopping at 30 vectors) re-orthogonalise
+/// less than the four of 60 vectors did before the stiffness was relieved (Σm² 13 500 against
+/// 14 400; 270 products against 240); the limit is the one of a 60-vector start to 1e-15.
+const FIRST_BASIS_RELIEVED: usize = 30;
 
 /// Dense reference: all eigenvalues of `M^{-1/2} K M^{-1/2}` (for tests and small systems).
 pub fn omega_max_dense(op: &dyn LinearOperator) -> f64 {

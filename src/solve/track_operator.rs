@@ -24,8 +24,8 @@
 
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
-use crate::numerics::lanczos::seeded_uniform;
 use crate::numerics::kernels::row_block;
+use crate::numerics::lanczos::seeded_uniform;
 use crate::numerics::sine_grid::{GridRows, SineGrid, MIN_OVERSAMPLING};
 use crate::numerics::slab_blocks::{SlabBlock, SlabBlocks};
 
