@@ -374,7 +374,10 @@ fn damping_relief_is_one_on_the_exact_branch_and_falls_with_xi() {
     // The relief is a lower bound of the cap taken at the grid point below ξ: that needs the
     // cap to rise along the grid (checked point by point), so the relief falls with ξ; and a
     // coordinate at ξ must count its damping at most by its own cap's ratio to the worst
-    // checked one (the reference, below one: 0.98 on a free coordinate, less at ξ = 1).
+    // checked one (the reference, below one: 0.84 at ξ = 1). A free coordinate (ξ = 0 at
+    // every step, the vehicle's) counts it by exactly that ratio, reference / cap(0), with
+    // cap(0) = 1 (the hand derivation in `explicit_damping_limit_matches_the_hand_derivation`);
+    // the rest of the exact branch by one, so that no coordinate's factor rises with Δt.
     let reference = Split::XI_CHECKED
         .iter()
         .map(|&x| SplitStability::damping_cap(x))
@@ -383,7 +386,12 @@ fn damping_relief_is_one_on_the_exact_branch_and_falls_with_xi() {
         reference > 0.5 && reference <= 1.0,
         "reference cap {reference}"
     );
-    for xi in [0.0, 0.3, 1.0] {
+    let free = SplitStability::damping_relief(0.0);
+    assert!(
+        (free - reference).abs() <= 1e-9 && (SplitStability::damping_cap(0.0) - 1.0).abs() < 1e-9,
+        "free coordinate: relief {free}, reference {reference}"
+    );
+    for xi in [1e-6, 0.3, 1.0] {
         assert_eq!(SplitStability::damping_relief(xi), 1.0, "ξ = {xi}");
     }
     let mut prev_cap = 0.0;
@@ -405,6 +413,77 @@ fn damping_relief_is_one_on_the_exact_branch_and_falls_with_xi() {
             prev_relief = r;
         }
     }
+}
+
+#[test]
+fn stiffness_cap_is_the_spectral_radius_boundary_and_its_relief_exact_alone() {
+    // The closed form r(ξ) of `stiffness_cap` (ξ² cot²(ξ/2) on the exact branch, 4 at ξ = 0,
+    // 4 + (2θ − 1)² ξ² on the θ-method) against the scalar step's spectral radius, just
+    // inside (1 − 1e-6) and just outside (1 + 1e-3) in ω_cΔt, with no explicit damping.
+    for xi in [0.0, 0.3, 0.7, 1.0, 1.0001, 2.0, 5.0, 30.0] {
+        let want = SplitStability::stiffness_cap(xi).sqrt();
+        let inside = Split::spectral_radius(xi, 0.0, want * (1.0 - 1e-6), 0.0, BACKWARD);
+        let outside = Split::spectral_radius(xi, 0.0, want * (1.0 + 1e-3), 0.0, BACKWARD);
+        assert!(
+            inside <= 1.0 + 1e-9 && outside > 1.0 + 1e-6,
+            "ξ = {xi}: radius {inside} inside, {outside} outside ω_cΔt = {want}"
+        );
+    }
+    // A stiffness acting on one coordinate alone, counted with its relief, must be limited by
+    // the scalar check exactly where that coordinate's own cap puts it (below it on the rest
+    // of the exact branch, where the relief is one): the relieved count never allows more than
+    // the coordinate takes. Free coordinate: exactly its cap, 2/ω_c.
+    let scheme = SplitStability::default();
+    for xi in [0.0, 0.5, 1.0, 1.5, 3.0, 10.0, 30.0] {
+        let relief = SplitStability::stiffness_relief(xi);
+        let omega = 1e3;
+        let limit = scheme.stable_dt(omega * relief.sqrt(), 0.0) * omega;
+        let own = SplitStability::stiffness_cap(xi).sqrt();
+        eprintln!(
+            "ξ = {xi}: relief {relief:.4}, relieved limit ω_cΔt {limit:.4}, own cap {own:.4}"
+        );
+        assert!(
+            limit <= own * (1.0 + 1e-8),
+            "ξ = {xi}: relieved limit {limit} above the coordinate's own {own}"
+        );
+        if xi == 0.0 || xi > Split::XI_EXACT {
+            assert!(
+                (limit / own - 1.0).abs() < 1e-8,
+                "ξ = {xi}: {limit} vs {own}"
+            );
+        }
+    }
+}
+
+#[test]
+fn relieved_count_stays_inside_each_coordinates_own_region() {
+    // The relief scales stiffness and damping separately (each to its own cap), but a
+    // coordinate carries both at once. For a single coordinate at a fixed ξ with an explicit
+    // stiffness ω_c and damping c_c in ratios c_c/ω_c from 0.05 to 20, the relieved scalar check
+    // (`stable_dt` on (V ω_c, W² c_c)) must allow no larger Δt than that coordinate's own
+    // spectral radius does (bisected on the radius itself, an observation of the step map
+    // independent of the relief tables; tolerance 1e-6, the bisections are to 1e-10).
+    let scheme = SplitStability::default();
+    let mut worst = 0.0f64;
+    for xi in [0.0, 1.5, 2.5, 5.0, 10.0, 30.0] {
+        let (v2, w2) = (
+            SplitStability::stiffness_relief(xi),
+            SplitStability::damping_relief(xi),
+        );
+        for ratio in [0.05, 0.2, 0.5, 1.0, 2.0, 5.0, 20.0] {
+            let (omega, c): (f64, f64) = (1e3, 1e3 * ratio);
+            let own = slabtrack::solve::integrator::largest_stable(omega.max(c), |h| {
+                Split::spectral_radius(xi, 0.0, omega * h, c * h, BACKWARD)
+            });
+            let relieved = scheme.stable_dt(omega * v2.sqrt(), c * w2);
+            worst = worst.max(relieved / own);
+            assert!(
+                relieved <= own * (1.0 + 1e-6),
+                "ξ = {xi}, c/ω = {ratio}: relieved check allows {relieved}, the coordinate {own}"
+            );
+        }
+    }
+    eprintln!("largest relieved / own limit: {worst:.4}");
 }
 
 #[test]
@@ -492,13 +571,14 @@ fn small_linear(dt: Auto<f64>) -> RunParams {
 #[test]
 fn reported_limit_brackets_the_observed_blow_up() {
     // The reported limit is the scalar bound on the explicit part's top Ritz pairs, taken at
-    // the worst diagonal part (ξ = 1), with the damping on each coordinate relieved by its own
-    // diagonal part (the θ-method's cap above ξ = 1). On this system the damping sets it
-    // (ω_max Δt = 0.54), and the relieved count adds the damping of coordinates on both
-    // branches as if they were one, so the limit is conservative: the observed blow-up must
-    // lie in [1, 1.4] × the reported limit (measured 1.326–1.332; 1.110–1.115 with the
-    // trapezoid above ξ = 1 and no relief), so that a limit grown far too conservative fails
-    // too.
+    // the worst diagonal part (ξ = 1), with the stiffness and the damping on each coordinate
+    // relieved by its own diagonal part (its own cap over the worst one: free coordinates and
+    // the θ-method above ξ = 1). On this system the damping sets it (ω_max Δt = 0.55), and
+    // the relieved count still adds the damping of coordinates on both branches as if they
+    // were one, so the limit is conservative: the observed blow-up must lie in [1, 1.4] × the
+    // reported limit (measured 1.307–1.311; 1.326–1.332 before the stiffness relief and the
+    // free coordinates' own cap, 1.110–1.115 with the trapezoid above ξ = 1 and no relief),
+    // so that a limit grown far too conservative fails too.
     observed_blow_up(
         &small_linear(Auto::Auto),
         "rail_disp_at_6m_peak",
@@ -552,16 +632,40 @@ fn reported_limit_holds_with_a_vehicle_on_implicit_contacts() {
     // twice the static load, in the explicit part: left out, the reported limit was 1.11×
     // the observed blow-up on this system (the contact-coupled modes are not covered by the
     // scalar bound). With them it must be conservative: bounded at 0.999×; the observed
-    // blow-up is 1.52× (printed; 1.46× with the trapezoid above ξ = 1 and no damping relief,
-    // 1.38× with the damping at the predicted velocity), asserted within [1, 1.6]× so that a
-    // limit grown far too conservative fails too.
+    // blow-up is 1.32× (printed; 1.52× before the stiffness relief and the free coordinates'
+    // own damping cap, 1.46× with the trapezoid above ξ = 1 and no damping relief, 1.38× with
+    // the damping at the predicted velocity), asserted within [1, 1.45]× so that a limit
+    // grown far too conservative fails too.
     let mut p = coupled(Integrator::Split, 1e-4);
     p.irregularity.source = IrregularitySource::None;
     p.run.modes.rail = Auto::Value(160);
     p.run.dt_s = Auto::Auto;
-    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.6);
+    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.45);
     assert!(
-        lo >= 0.999 && hi <= 1.6,
+        lo >= 0.999 && hi <= 1.45,
+        "blow-up in [{lo}, {hi}] × the limit"
+    );
+}
+
+#[test]
+fn reported_limit_holds_on_the_paper_track_at_the_default_resolution() {
+    // The default run (paper physics, no numerics: split, NM 500 on 100 m, the discrete
+    // mortar with its unit v·Δt fixed at the prepared one) with a smooth rail, at trial steps:
+    // bounded at 0.999× the reported limit (1.292e-4 s), blown up at 1.5× (measured: between
+    // 1.417× and 1.422×, 1.83e-4 s, where the vehicle test above blows up too: 1.63× the
+    // limit reported before the stiffness relief and the free coordinates' own damping cap).
+    let file = r#"{"preset": "paper", "track": {"mortar": {"model": "discrete",
+        "unit_length_m": "auto"}}, "irregularity": {"source": "none"},
+        "run": {"speed_kmh": 300}}"#;
+    let mut p = RunParams::from_json_str(file, "test").expect("run file");
+    // Half the run (the leading wheelset to 50 m): the blow-up shows within it.
+    p.run.end_front_wheel_m = 50.0;
+    p.run.window_front_wheel_m = [40.0, 50.0];
+    let auto = prepare(&p).expect("prepare");
+    p.track.mortar.unit_length_m = Auto::Value(p.run.speed_m_s() * auto.dt_s);
+    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
+    assert!(
+        lo >= 0.999 && hi <= 1.5,
         "blow-up in [{lo}, {hi}] × the limit"
     );
 }
