@@ -95,19 +95,52 @@
 //!   mass, which shrinks as NM grows, they are the stiffest coupling.
 //!
 //!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
-//!   ω_c (undamped); with damping, [`SplitStability`] bisects the spectral radius of the
-//!   scheme on a scalar mode carrying a diagonal part at ξ ∈ {0, ½, 1} (exact) and ξ = 3
-//!   (θ-method) besides the explicit (ω_c, c_c), with the damping at the backward-difference
-//!   velocity, and takes the worst of the four. The explicit damping counts as `W C W`, W² the
-//!   relief of each coordinate's own diagonal part at the step
-//!   ([`SplitStability::damping_relief`]: its damping cap's ratio to the worst checked one,
-//!   one on the exact branch; see `stability_limit` for how the step and its weights are made
-//!   consistent). At high NM the explicit damping still sets the limit: the fasteners' damping
-//!   on the rail's modes near and below ξ = 1. On the paper's track with its vehicle the
-//!   limit is 1.12e-4 s at NM = 500 (9.4e-5 s with the trapezoid and no relief; observed
-//!   blow-up between 1.7e-4 and 1.85e-4 s intact, 1.8e-4 and 1.9e-4 s with the 1.95 m
-//!   defect), and the observed blow-up of the test systems is 1.33–1.52× the reported limit
-//!   (tests/physics_split.rs).
+//!   ω_c (undamped) on the worst diagonal part; with damping, [`SplitStability`] bisects the
+//!   spectral radius of the scheme on a scalar mode carrying a diagonal part at
+//!   ξ ∈ {0, ½, 1} (exact) and ξ = 3 (θ-method) besides the explicit (ω_c, c_c), with the
+//!   damping at the backward-difference velocity, and takes the worst of the four
+//!   ([`Split::XI_CHECKED`]). `stability_limit` applies that scalar bound to the top Ritz
+//!   pairs of the explicit stiffness and of the explicit damping, each with the other's
+//!   Rayleigh quotient on the same vector.
+//!
+//!   *Each coordinate's own band.* Checking every pair at the worst diagonal part charges a
+//!   motion on coordinates far from ξ = 1 as if all of it sat at ξ = 1. What each coordinate
+//!   can take alone is known in closed form or tabulated: an explicit stiffness up to
+//!   `κΔt² ≤ r(ξ)` ([`SplitStability::stiffness_cap`]: `r = 4` on a free coordinate,
+//!   `ξ² cot²(ξ/2)` on the exact branch, falling to `cot²(½) = 3.35` at ξ = 1, and
+//!   `4 + (2θ − 1)² ξ²` on the θ-method, growing without bound), an explicit damping up to
+//!   `ĉ ≤ cap(ξ)` ([`SplitStability::damping_cap`]: 1 on a free coordinate, 0.84 at ξ = 1,
+//!   1.07 just above it, 57 at ξ = 30). So the limit counts the explicit stiffness as `V K V`
+//!   and the damping as `W C W`, `V² = r_ref / r(ξ_i)` and `W² = cap_ref / cap(ξ_i)` per
+//!   coordinate with the references the worst checked ones: a stiffness or damping acting on
+//!   one coordinate alone is then limited by the scalar check exactly where that coordinate's
+//!   own cap puts it, and so is one carrying both at once (tests/physics_split.rs scans the
+//!   ratio c_c/ω_c from 0.05 to 20 at ξ from 0 to 30). For a symmetric coupling on undamped
+//!   exact-branch coordinates this is the energy argument, exact rather than an estimate: the
+//!   two-step forms `x_{n+1} − 2 C x_n + x_{n−1} = −Δt² Ψ K_c x_n` (C, Ψ diagonal) are stable
+//!   iff `Δt² R^{−1/2} K_c R^{−1/2} < I` with `R = diag r(ξ_i)`, i.e. iff the top eigenvalue of
+//!   `V K_c V` is below `r_ref/Δt²`. With damping, with the θ-method's dissipative coordinates
+//!   (their `det < 1` makes the recurrence non-symmetric), and with the Ritz pair standing for
+//!   the whole system, it is an estimate, and the tests hold it against the observed blow-up.
+//!   Where it still errs it errs on the safe side: a pair's damping and stiffness on
+//!   coordinates of both branches are added as if they were one motion.
+//!
+//!   The weights must not rise with Δt (see `stability_limit`, which iterates the step and its
+//!   weights to a fixed point): a coordinate's ξ grows with Δt, and on the rest of the exact
+//!   branch (0 < ξ ≤ 1) r and cap fall towards their references, so there V = W = 1; free
+//!   coordinates (ξ = 0 at every step: the vehicle's) keep `V² = cot²(½)/4 = 0.84` and
+//!   `W² = 0.84`; above ξ = 1 both fall ([`SplitStability::stiffness_relief`],
+//!   [`SplitStability::damping_relief`]). At high NM the explicit part's top is the
+//!   contacts' motion against the rail under the wheels (the contacts enter the limit
+//!   explicitly although the step solves them implicitly, see [`super::implicit_contact`]),
+//!   damped by the fasteners. On the paper's track with its vehicle the limit is 1.29e-4 s at
+//!   NM = 500 (1.12e-4 s before the stiffness relief and the free coordinates' own damping
+//!   cap; 9.4e-5 s with the trapezoid and no relief); the observed blow-up is 1.83e-4 s on a
+//!   smooth rail (1.42× the limit), between 1.7e-4 and 1.85e-4 s intact with the irregularity
+//!   and 1.8e-4 and 1.9e-4 s with the 1.95 m defect: every vehicle system tested blows up where
+//!   the wheelsets' primary damping, explicit on a free coordinate, reaches c Δt = 1. On the
+//!   test systems the observed blow-up is 1.31–1.42× the reported limit (1.33–1.63× before;
+//!   tests/physics_split.rs).
 
 /// Zhai's method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -517,8 +550,9 @@ impl BackwardVelocity {
 /// The split scheme's stability limit on an operator whose coordinates carry the diagonal
 /// frequencies `omega_d` (rad/s; the part the scheme propagates in closed form, zero for a
 /// coordinate without one): the scalar bound of [`Split::spectral_radius`] at the worst checked
-/// diagonal part ([`Split::XI_CHECKED`]), with the explicit damping on each coordinate
-/// relieved by its own diagonal part ([`damping_relief`](Self::damping_relief)).
+/// diagonal part ([`Split::XI_CHECKED`]), with the explicit stiffness and damping on each
+/// coordinate relieved by its own diagonal part ([`stiffness_relief`](Self::stiffness_relief),
+/// [`damping_relief`](Self::damping_relief); the module doc derives both).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SplitStability {
     omega_d: Vec<f64>,
@@ -560,8 +594,8 @@ impl SplitStability {
     /// [`Split::XI_CHECKED`]), so that a stiffness acting on that coordinate alone is limited
     /// exactly by its own cap: cot²(½)/4 = 0.84 on a free coordinate (ξ = 0, no diagonal
     /// part: the vehicle's), one on the rest of the exact branch (where r falls towards the
-    /// reference: one keeps the factor from rising with Δt, see [`damping_relief`]
-    /// (Self::damping_relief)), falling like 1/ξ² above it.
+    /// reference: one keeps the factor from rising with Δt, see
+    /// [`damping_relief`](Self::damping_relief)), falling like 1/ξ² above it.
     pub fn stiffness_relief(xi: f64) -> f64 {
         let reference = Split::XI_CHECKED
             .iter()
