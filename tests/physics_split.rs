@@ -591,6 +591,7 @@ fn reported_limit_brackets_the_observed_blow_up() {
 /// 0.5 % between `lo` (must be stable) and `hi` (must blow up). The prepared system is run at
 /// trial steps (its mortar unit is fixed, so nothing but Δt depends on the trial); a run is
 /// unstable if it diverges or `channel`'s peak exceeds 10× that of the run at 0.9× the limit.
+/// Asserts the bracket: bounded at `lo`, blown up at `hi`.
 fn observed_blow_up(params: &RunParams, channel: &str, lo: f64, hi: f64) -> (f64, f64) {
     let mut pr = prepare(params).expect("prepare");
     let limit = pr.stability.dt_max_s;
@@ -640,11 +641,7 @@ fn reported_limit_holds_with_a_vehicle_on_implicit_contacts() {
     p.irregularity.source = IrregularitySource::None;
     p.run.modes.rail = Auto::Value(160);
     p.run.dt_s = Auto::Auto;
-    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.45);
-    assert!(
-        lo >= 0.999 && hi <= 1.45,
-        "blow-up in [{lo}, {hi}] × the limit"
-    );
+    observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.45);
 }
 
 #[test]
@@ -663,11 +660,7 @@ fn reported_limit_holds_on_the_paper_track_at_the_default_resolution() {
     p.run.window_front_wheel_m = [40.0, 50.0];
     let auto = prepare(&p).expect("prepare");
     p.track.mortar.unit_length_m = Auto::Value(p.run.speed_m_s() * auto.dt_s);
-    let (lo, hi) = observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
-    assert!(
-        lo >= 0.999 && hi <= 1.5,
-        "blow-up in [{lo}, {hi}] × the limit"
-    );
+    observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
 }
 
 #[test]
