@@ -67,7 +67,9 @@ impl ImplicitContacts {
 
     /// Adds `sign ½ P c(forces)` to the rail modes `x_rail` and the vehicle coordinates `xv`,
     /// with the rail mode values under the wheels in `shapes` (four wheels per group,
-    /// mode-major, as the run keeps them).
+    /// mode-major, as the run keeps them). Inlined, so that the step loop's vector build
+    /// runs it four modes to a vector.
+    #[inline(always)]
     pub fn shift(
         &self,
         sign: f64,
@@ -94,7 +96,9 @@ impl ImplicitContacts {
     /// Newton's method on `F(λ) = λ − H(δ* − W λ)`, Jacobian `I + diag H′ W`; converged when
     /// every force changes by less than 1e-12 of the largest (or 1e-9 N). H is monotone and W
     /// positive definite, so the solution is unique; a solve that does not converge in 50
-    /// iterations is reported as a divergence at `time_s`.
+    /// iterations is reported as a divergence at `time_s`. Inlined into the step loop's vector
+    /// build, as [`shift`](Self::shift).
+    #[inline(always)]
     pub fn solve(
         &mut self,
         hertz: &Hertz,

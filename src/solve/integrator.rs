@@ -292,6 +292,9 @@ impl ModalStep {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Split {
     steps: Vec<ModalStep>,
+    /// The coefficients of `steps` one array each (`e11, e12, e21, e22, P, Q0, Q1`), so that
+    /// the step's pass reads them four coordinates to a vector.
+    lanes: [Vec<f64>; 7],
     /// Each coordinate's diagonal stiffness ω² (rad²/s²) and damping c (1/s) per unit mass.
     omega2: Vec<f64>,
     damping: Vec<f64>,
@@ -311,12 +314,24 @@ impl Split {
     /// The scheme for coordinates with diagonal `omega2` (ω², rad²/s²) and `damping`
     /// (c, 1/s): stiffness and damping per unit mass.
     pub fn new(omega2: &[f64], damping: &[f64], dt: f64) -> Self {
+        let steps: Vec<ModalStep> = omega2
+            .iter()
+            .zip(damping)
+            .map(|(&w2, &c)| ModalStep::new(w2, c, dt))
+            .collect();
+        let lane = |f: fn(&ModalStep) -> f64| steps.iter().map(f).collect();
+        let lanes = [
+            lane(|s| s.e[0][0]),
+            lane(|s| s.e[0][1]),
+            lane(|s| s.e[1][0]),
+            lane(|s| s.e[1][1]),
+            lane(|s| s.p),
+            lane(|s| s.q[0]),
+            lane(|s| s.q[1]),
+        ];
         Split {
-            steps: omega2
-                .iter()
-                .zip(damping)
-                .map(|(&w2, &c)| ModalStep::new(w2, c, dt))
-                .collect(),
+            steps,
+            lanes,
             omega2: omega2.to_vec(),
             damping: damping.to_vec(),
         }
@@ -334,8 +349,10 @@ impl Split {
     /// complete), then advances `x` to the next step, leaves the next partial velocity in
     /// `v_part` and the predicted velocity ([`CouplingVelocity::Predicted`]) in `v_hat`. A
     /// caller that evaluates the coupling at the backward difference overwrites `v_hat` with
-    /// [`BackwardVelocity::velocity`] after the step.
-    #[inline]
+    /// [`BackwardVelocity::velocity`] after the step. Inlined, so that inside
+    /// [`crate::numerics::kernels::wide`] its pass runs four coordinates to a vector (the same
+    /// operations, so the same bits).
+    #[inline(always)]
     pub fn step(
         &self,
         first: bool,
@@ -361,18 +378,24 @@ impl Split {
         v_hat: &mut [f64],
         a: &[f64],
     ) {
-        let coords = x.iter_mut().zip(v_part.iter_mut()).zip(v_hat.iter_mut());
-        let coefficients = a
-            .iter()
-            .zip(&self.steps)
-            .zip(self.omega2.iter().zip(&self.damping));
-        for (((x, vp), vh), ((a, s), (w2, c))) in coords.zip(coefficients) {
-            let g = a + w2 * *x + c * *vh;
-            let v = if FIRST { *vh } else { *vp + s.q[1] * g };
-            let x0 = *x;
-            *x = s.e[0][0] * x0 + s.e[0][1] * v + s.p * g;
-            *vp = s.e[1][0] * x0 + s.e[1][1] * v + s.q[0] * g;
-            *vh = *vp + s.q[1] * g;
+        // Every slice cut to the coordinates' count, so that the loop has no bounds checks.
+        let n = x.len();
+        let (v_part, v_hat, a) = (&mut v_part[..n], &mut v_hat[..n], &a[..n]);
+        let (w2, c) = (&self.omega2[..n], &self.damping[..n]);
+        let [e11, e12, e21, e22, p, q0, q1] = &self.lanes;
+        let (e11, e12, e21, e22) = (&e11[..n], &e12[..n], &e21[..n], &e22[..n]);
+        let (p, q0, q1) = (&p[..n], &q0[..n], &q1[..n]);
+        for i in 0..n {
+            let g = a[i] + w2[i] * x[i] + c[i] * v_hat[i];
+            let v = if FIRST {
+                v_hat[i]
+            } else {
+                v_part[i] + q1[i] * g
+            };
+            let x0 = x[i];
+            x[i] = e11[i] * x0 + e12[i] * v + p[i] * g;
+            v_part[i] = e21[i] * x0 + e22[i] * v + q0[i] * g;
+            v_hat[i] = v_part[i] + q1[i] * g;
         }
     }
 
@@ -483,6 +506,7 @@ impl BackwardVelocity {
     }
 
     /// Keeps the positions `x` at the step's start.
+    #[inline(always)]
     pub fn remember(&mut self, x: &[f64]) {
         std::mem::swap(&mut self.prev, &mut self.prev2);
         self.prev.copy_from_slice(x);
@@ -491,6 +515,7 @@ impl BackwardVelocity {
 
     /// The velocity `w` (per coordinate unit and second) at the positions `x` the step
     /// reached.
+    #[inline(always)]
     pub fn velocity(&self, x: &[f64], w: &mut [f64]) {
         let h = self.dt;
         if self.count < 2 {
