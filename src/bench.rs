@@ -202,7 +202,7 @@ fn operator_timings(
     let n = t.dof();
     let u: Vec<f64> = (0..n).map(|i| 1e-4 * ((i as f64) * 0.37).sin()).collect();
     let v: Vec<f64> = (0..n).map(|i| 1e-2 * ((i as f64) * 0.71).cos()).collect();
-    let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
+    let mut out = vec![0.0; n];
     let mut ops = vec![
         (TrackOperator::Structured, "structured (default)"),
         (TrackOperator::Dense, "dense assembled matrices"),
@@ -214,7 +214,8 @@ fn operator_timings(
     let mut rank = (0, 0);
     let mut grid = GridReport::default();
     for (op, label) in ops {
-        let mut f = TrackForces::new(op, t)?;
+        let f = TrackForces::new(op, t)?;
+        let mut scratch = f.scratch();
         if let TrackForces::Structured(s) = &f {
             let (k, _, n) = s.support_mortar_rank();
             rank = (k, n);

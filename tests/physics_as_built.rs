@@ -368,8 +368,8 @@ fn operator_forces(tm: &TrackModel, op: TrackOperator) -> Vec<f64> {
     let v: Vec<f64> = (0..n)
         .map(|i| ((i * 53 % 97) as f64 - 48.0) * 1e-4)
         .collect();
-    let mut f = TrackForces::new(op, tm).expect("operator");
-    let (mut out, mut scratch) = (vec![0.0; n], vec![0.0; 2 * n]);
+    let f = TrackForces::new(op, tm).expect("operator");
+    let (mut out, mut scratch) = (vec![0.0; n], f.scratch());
     f.apply(&u, &v, &mut out, &mut scratch);
     out
 }

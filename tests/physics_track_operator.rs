@@ -123,7 +123,7 @@ fn support_mortar_block_is_identity_plus_low_rank() {
 #[test]
 fn structured_forces_match_dense_with_many_support_modes() {
     use slabtrack::solve::track_operator::TrackForces;
-    let (track, mut structured) = structured_track(60.0, (120, 6, 600));
+    let (track, structured) = structured_track(60.0, (120, 6, 600));
     let track = &track;
     let TrackForces::Structured(s) = &structured else {
         unreachable!("asked for the structured operator")
@@ -133,7 +133,7 @@ fn structured_forces_match_dense_with_many_support_modes() {
     assert_eq!(n, 600);
     assert!(k > 0 && k < n / 4, "stiffness correction rank {k}");
     assert!(c.is_some_and(|c| c > 0 && c < n / 4), "damping rank {c:?}");
-    let worst = structured_vs_dense(&mut structured, track);
+    let worst = structured_vs_dense(&structured, track);
     eprintln!("structured vs dense, 600 support modes: {worst:.3e}");
     assert!(worst <= 1e-9, "differ by {worst:e} of the largest force");
 }
@@ -170,11 +170,11 @@ fn structured_track(
 /// Largest |difference| of one evaluation of `K u + C v` by `structured` and by the dense
 /// matrices of `track`, relative to the largest force, at a fixed spread-out state.
 fn structured_vs_dense(
-    structured: &mut slabtrack::solve::track_operator::TrackForces,
+    structured: &slabtrack::solve::track_operator::TrackForces,
     track: &slabtrack::model::track::TrackModel,
 ) -> f64 {
     use slabtrack::solve::track_operator::TrackForces;
-    let mut dense = TrackForces::new(TrackOperator::Dense, track).expect("dense operator");
+    let dense = TrackForces::new(TrackOperator::Dense, track).expect("dense operator");
     let n = track.dof();
     let u: Vec<f64> = (0..n)
         .map(|i| 1e-4 * (((i * 37) % 101) as f64 - 50.0) / 50.0)
@@ -182,9 +182,9 @@ fn structured_vs_dense(
     let v: Vec<f64> = (0..n)
         .map(|i| 1e-2 * (((i * 53) % 97) as f64 - 48.0) / 48.0)
         .collect();
-    let (mut a, mut b, mut scratch) = (vec![0.0; n], vec![0.0; n], vec![0.0; 3 * n]);
-    structured.apply(&u, &v, &mut a, &mut scratch);
-    dense.apply(&u, &v, &mut b, &mut scratch);
+    let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+    structured.apply(&u, &v, &mut a, &mut structured.scratch());
+    dense.apply(&u, &v, &mut b, &mut dense.scratch());
     let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let worst = a
         .iter()
@@ -203,7 +203,7 @@ fn structured_vs_dense(
 #[test]
 fn structured_operator_takes_a_finer_grid_for_many_rail_modes() {
     use slabtrack::solve::track_operator::TrackForces;
-    let (track, mut structured) = structured_track(200.0, (1000, 4, 120));
+    let (track, structured) = structured_track(200.0, (1000, 4, 120));
     let track = &track;
     let TrackForces::Structured(s) = &structured else {
         unreachable!("asked for the structured operator")
@@ -219,7 +219,7 @@ fn structured_operator_takes_a_finer_grid_for_many_rail_modes() {
         intervals >= 2 * 1000,
         "the grid kept the smallest oversampling ({intervals} intervals for 1 000 modes)"
     );
-    let worst = structured_vs_dense(&mut structured, track);
+    let worst = structured_vs_dense(&structured, track);
     eprintln!("structured vs dense, 1 000 rail modes: {worst:.3e}");
     assert!(worst <= 1e-9, "differ by {worst:e} of the largest force");
 }

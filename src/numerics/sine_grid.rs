@@ -158,17 +158,13 @@ fn exp_nonpositive(x: f64) -> f64 {
     p * f64::from_bits(k_bits.wrapping_add(1023) << 52)
 }
 
-/// Two DST-I's of length n − 1 at once, by one complex FFT of n points (n even).
+/// Two DST-I's of length n − 1 at once, by one complex FFT of n points (n even). Read only;
+/// each caller brings its own [`DstScratch`].
 struct Dst {
     n: usize,
     /// `sin(π j / n)`, j = 0..=n/2.
     sines: Vec<f64>,
     fft: Arc<dyn Fft<f64>>,
-    buf: Vec<Complex<f64>>,
-    scratch: Vec<Complex<f64>>,
-    /// Both sequences' `R_k` (the odd outputs' increments) and `I_k` (the even outputs),
-    /// k = 0..n/2.
-    steps: [Vec<f64>; 4],
 }
 
 impl Clone for Dst {
@@ -177,26 +173,38 @@ impl Clone for Dst {
             n: self.n,
             sines: self.sines.clone(),
             fft: Arc::clone(&self.fft),
-            buf: self.buf.clone(),
-            scratch: self.scratch.clone(),
-            steps: self.steps.clone(),
         }
     }
+}
+
+/// The work space of one [`Dst`]: the FFT's buffer and scratch, and both sequences' `R_k` (the
+/// odd outputs' increments) and `I_k` (the even outputs), k = 0..n/2.
+#[derive(Clone)]
+struct DstScratch {
+    buf: Vec<Complex<f64>>,
+    scratch: Vec<Complex<f64>>,
+    steps: [Vec<f64>; 4],
 }
 
 impl Dst {
     fn new(n: usize) -> Self {
         assert!(n >= 2 && n.is_multiple_of(2), "an even transform length");
-        let fft = crate::numerics::kernels::inverse_fft(n);
         Dst {
             n,
             sines: (0..=n / 2)
                 .map(|j| (PI * j as f64 / n as f64).sin())
                 .collect(),
-            scratch: vec![Complex::new(0.0, 0.0); fft.get_inplace_scratch_len()],
-            fft,
-            buf: vec![Complex::new(0.0, 0.0); n],
-            steps: std::array::from_fn(|_| vec![0.0; n / 2]),
+            fft: crate::numerics::kernels::inverse_fft(n),
+        }
+    }
+
+    /// A work space for [`pair`](Self::pair).
+    fn scratch(&self) -> DstScratch {
+        let zero = Complex::new(0.0, 0.0);
+        DstScratch {
+            buf: vec![zero; self.n],
+            scratch: vec![zero; self.fft.get_inplace_scratch_len()],
+            steps: std::array::from_fn(|_| vec![0.0; self.n / 2]),
         }
     }
 
@@ -209,16 +217,15 @@ impl Dst {
     /// transform as real and imaginary parts, separated by `F_k = (Z_k + conj Z_{n−k})/2` and
     /// `(Z_k − conj Z_{n−k})/(2i)`.
     #[inline(always)]
-    fn pair(&mut self, x: [&[f64]; 2], out: [&mut [f64]; 2], back: [f64; 2]) {
+    fn pair(&self, w: &mut DstScratch, x: [&[f64]; 2], out: [&mut [f64]; 2], back: [f64; 2]) {
         let (n, h) = (self.n, self.n / 2);
-        dst_fold(x[0], x[1], &self.sines, pairs_mut(&mut self.buf));
-        self.fft
-            .process_with_scratch(&mut self.buf, &mut self.scratch);
-        let [ra, rb, ea, eb] = &mut self.steps;
-        dst_unfold(pairs(&self.buf), back, [ra, rb, ea, eb]);
+        dst_fold(x[0], x[1], &self.sines, pairs_mut(&mut w.buf));
+        self.fft.process_with_scratch(&mut w.buf, &mut w.scratch);
+        let [ra, rb, ea, eb] = &mut w.steps;
+        dst_unfold(pairs(&w.buf), back, [ra, rb, ea, eb]);
         // k = 0: F_0 is real for both (Z_n = Z_0) and S_1 = R_0/2; S_0 = 0.
-        ra[0] = 0.5 * self.buf[0].re * back[0];
-        rb[0] = 0.5 * self.buf[0].im * back[1];
+        ra[0] = 0.5 * w.buf[0].re * back[0];
+        rb[0] = 0.5 * w.buf[0].im * back[1];
         ea[0] = 0.0;
         eb[0] = 0.0;
         let [oa, ob] = out;
@@ -241,8 +248,9 @@ impl Dst {
 }
 
 /// A grid on [0, l] for two sine series `a_s Σ_j c_j sin(jπx/l)`, j = 1..=modes_s, s = 0, 1,
-/// with the window that links it to arbitrary points in [0, l]. Owns its FFT buffers (no
-/// allocation per call).
+/// with the window that links it to arbitrary points in [0, l]. Read only: its transforms work
+/// in a [`GridScratch`] the caller owns ([`scratch`](SineGrid::scratch); no allocation per
+/// call), so one grid serves any number of runs at once.
 ///
 /// Node values live in *padded* arrays of [`padded_len`](Self::padded_len) values: node m,
 /// −pad ≤ m ≤ n + pad, at index `m + pad`, so a window near either end reads and writes the
@@ -266,11 +274,26 @@ pub struct SineGrid {
     /// holds `sign · G_r` (odd and 2n-periodic extension).
     mirror: Vec<(usize, usize, f64)>,
     dst: Dst,
-    /// Work space, index 0..n: scaled mode coefficients (zero beyond the modes), folded node
-    /// forces, and the transform of the latter.
+}
+
+/// The work space of a [`SineGrid`]'s transforms ([`SineGrid::node_values`],
+/// [`SineGrid::project_add`]), one per user of the grid.
+#[derive(Clone)]
+pub struct GridScratch {
+    dst: DstScratch,
+    /// Index 0..n: scaled mode coefficients (zero beyond the modes), folded node forces, and
+    /// the transform of the latter.
     modal_in: [Vec<f64>; 2],
     nodal_in: [Vec<f64>; 2],
     modal_out: [Vec<f64>; 2],
+}
+
+impl std::fmt::Debug for GridScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GridScratch")
+            .field("n", &self.modal_in[0].len())
+            .finish()
+    }
 }
 
 impl std::fmt::Debug for SineGrid {
@@ -296,9 +319,6 @@ impl Clone for SineGrid {
             sines: self.sines.clone(),
             mirror: self.mirror.clone(),
             dst: self.dst.clone(),
-            modal_in: self.modal_in.clone(),
-            nodal_in: self.nodal_in.clone(),
-            modal_out: self.modal_out.clone(),
         }
     }
 }
@@ -388,6 +408,14 @@ impl SineGrid {
                 .map(|r| (PI * r as f64 / n as f64).sin())
                 .collect(),
             dst: Dst::new(n),
+        }
+    }
+
+    /// A work space for this grid's transforms.
+    pub fn scratch(&self) -> GridScratch {
+        let n = self.n;
+        GridScratch {
+            dst: self.dst.scratch(),
             modal_in: [vec![0.0; n], vec![0.0; n]],
             nodal_in: [vec![0.0; n], vec![0.0; n]],
             modal_out: [vec![0.0; n], vec![0.0; n]],
@@ -439,22 +467,23 @@ impl SineGrid {
     }
 
     /// Node values of both series: `g[s][m + pad] = Σ_j c[s][j−1] (a_s h/ψ̂(k_j)) sin(k_j x_m)`
-    /// (one FFT). A series may be given fewer coefficients than its modes (the rest are zero).
-    pub fn node_values(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
+    /// (one FFT, in `w`). A series may be given fewer coefficients than its modes (the rest
+    /// are zero).
+    pub fn node_values(&self, w: &mut GridScratch, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
         crate::numerics::kernels::wide(
             #[inline(always)]
-            || self.node_values_body(c, g),
+            || self.node_values_body(w, c, g),
         )
     }
 
     #[inline(always)]
-    fn node_values_body(&mut self, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
+    fn node_values_body(&self, w: &mut GridScratch, c: [&[f64]; 2], g: [&mut [f64]; 2]) {
         let (n, pad) = (self.n, self.pad);
         // Called one by one, not by `map` (which is not inlined), so that the scans run in the
         // vector build.
         let e = [unit_scale(c[0]), unit_scale(c[1])];
         // The coefficients, scaled, at 1..=modes of `modal_in`; the rest stay zero.
-        for (s, x) in self.modal_in.iter_mut().enumerate() {
+        for (s, x) in w.modal_in.iter_mut().enumerate() {
             let count = self.scale[s].len();
             x[1 + c[s].len().min(count)..=count]
                 .iter_mut()
@@ -464,8 +493,9 @@ impl SineGrid {
             }
         }
         let [g0, g1] = g;
-        let [x0, x1] = &self.modal_in;
+        let [x0, x1] = &w.modal_in;
         self.dst.pair(
+            &mut w.dst,
             [x0, x1],
             [&mut g0[pad..pad + n], &mut g1[pad..pad + n]],
             [1.0 / e[0], 1.0 / e[1]],
@@ -480,19 +510,19 @@ impl SineGrid {
     }
 
     /// The transpose of [`node_values`](Self::node_values): `y[s][j−1] += (a_s h/ψ̂(k_j)) Σ_m
-    /// acc[s][m + pad] sin(k_j x_m)` over every padded node (one FFT).
-    pub fn project_add(&mut self, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
+    /// acc[s][m + pad] sin(k_j x_m)` over every padded node (one FFT, in `w`).
+    pub fn project_add(&self, w: &mut GridScratch, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
         crate::numerics::kernels::wide(
             #[inline(always)]
-            || self.project_add_body(acc, y),
+            || self.project_add_body(w, acc, y),
         )
     }
 
     #[inline(always)]
-    fn project_add_body(&mut self, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
+    fn project_add_body(&self, w: &mut GridScratch, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
         let (n, pad) = (self.n, self.pad);
         let e = [unit_scale(acc[0]), unit_scale(acc[1])];
-        for (s, x) in self.nodal_in.iter_mut().enumerate() {
+        for (s, x) in w.nodal_in.iter_mut().enumerate() {
             for (v, a) in x.iter_mut().zip(&acc[s][pad..pad + n]) {
                 *v = a * e[s];
             }
@@ -503,13 +533,14 @@ impl SineGrid {
                 }
             }
         }
-        let [x0, x1] = &self.nodal_in;
-        let [o0, o1] = &mut self.modal_out;
-        self.dst.pair([x0, x1], [o0, o1], [1.0 / e[0], 1.0 / e[1]]);
+        let [x0, x1] = &w.nodal_in;
+        let [o0, o1] = &mut w.modal_out;
+        self.dst
+            .pair(&mut w.dst, [x0, x1], [o0, o1], [1.0 / e[0], 1.0 / e[1]]);
         for (s, y) in y.into_iter().enumerate() {
             for (yj, (sj, x)) in y
                 .iter_mut()
-                .zip(self.scale[s].iter().zip(&self.modal_out[s][1..]))
+                .zip(self.scale[s].iter().zip(&w.modal_out[s][1..]))
             {
                 *yj += sj * x;
             }
@@ -642,12 +673,8 @@ impl GridRows {
     /// stands for: what [`SineGrid::represented_row`] defines, by the FFT of
     /// [`SineGrid::project_add`] (one per row, instead of modes × nodes table lookups), so the
     /// check of a map covers the path the run takes.
-    pub fn each_represented(
-        &self,
-        grid: &mut SineGrid,
-        s: usize,
-        mut f: impl FnMut(usize, &[f64]),
-    ) {
+    pub fn each_represented(&self, grid: &SineGrid, s: usize, mut f: impl FnMut(usize, &[f64])) {
+        let mut work = grid.scratch();
         let len = grid.padded_len();
         let (mut acc, zeros) = (vec![0.0; len], vec![0.0; len]);
         let mut coeffs = vec![0.0; grid.scale[s].len()];
@@ -660,7 +687,7 @@ impl GridRows {
             } else {
                 ([&zeros[..], &acc[..]], [&mut none[..], &mut coeffs[..]])
             };
-            grid.project_add(input, out);
+            grid.project_add(&mut work, input, out);
             f(r, &coeffs);
             acc[first..first + w.len()]
                 .iter_mut()
@@ -847,14 +874,15 @@ mod tests {
         let mut worst = 0.0f64;
         for &(m0, m1, l) in &[(200usize, 200usize, 100.0), (200, 0, 100.0), (13, 40, 12.0)] {
             let (a0, a1) = (0.37, 2.1);
-            let mut g = SineGrid::new(l, [(a0, m0), (a1, m1)]);
+            let g = SineGrid::new(l, [(a0, m0), (a1, m1)]);
+            let mut w = g.scratch();
             let mut xs = points(l, 154);
             xs.sort_by(f64::total_cmp);
             let pts = GridRows::points(&g, &xs, 8);
             let c0: Vec<f64> = (0..m0).map(|k| 1e8 * ((k * 7 + 3) as f64).sin()).collect();
             let c1: Vec<f64> = (0..m1).map(|k| ((k * 5 + 2) as f64).cos()).collect();
             let (mut g0, mut g1) = (vec![0.0; g.padded_len()], vec![0.0; g.padded_len()]);
-            g.node_values([&c0, &c1], [&mut g0, &mut g1]);
+            g.node_values(&mut w, [&c0, &c1], [&mut g0, &mut g1]);
             let (mut z0, mut z1) = (vec![0.0; xs.len()], vec![0.0; xs.len()]);
             pts.mul_add(&g0, &mut z0);
             pts.mul_add(&g1, &mut z1);
@@ -875,7 +903,7 @@ mod tests {
             pts.mul_t_add(&f0, &mut acc0);
             pts.mul_t_add(&f1, &mut acc1);
             let (mut y0, mut y1) = (vec![1.0; m0], vec![-1.0; m1]);
-            g.project_add([&acc0, &acc1], [&mut y0, &mut y1]);
+            g.project_add(&mut w, [&acc0, &acc1], [&mut y0, &mut y1]);
             for (y, f, a, m, base) in [(&y0, &f0, a0, m0, 1.0), (&y1, &f1, a1, m1, -1.0)] {
                 let mut direct = vec![base; m];
                 for (fi, &x) in f.iter().zip(&xs) {

@@ -48,12 +48,13 @@ pub struct SlabBlock {
     pub damping: Option<Vec<f64>>,
 }
 
-/// The per-slab blocks of every slab of the track.
+/// The per-slab blocks of every slab of the track. Read only: [`share`](Self::share) and
+/// [`react`](Self::react) work in the caller's [`scratch`](Self::scratch).
 #[derive(Debug, Clone)]
 pub struct SlabBlocks {
     groups: Vec<Group>,
-    /// Work space of one group: inputs and outputs in lanes.
-    work: Vec<[f64; 4]>,
+    /// Length of the work space of one group (inputs and outputs in lanes).
+    work_len: usize,
 }
 
 impl SlabBlocks {
@@ -117,18 +118,23 @@ impl SlabBlocks {
         }
         SlabBlocks {
             groups,
-            work: vec![[0.0; 4]; longest],
+            work_len: longest,
         }
+    }
+
+    /// A work space for [`share`](Self::share) and [`react`](Self::react).
+    pub fn scratch(&self) -> Vec<[f64; 4]> {
+        vec![[0.0; 4]; self.work_len]
     }
 
     /// The slabs' share of the fastener forces: `f[fasteners of s] = −S_s comb_s` for every
     /// slab s, with `comb = k_f u + c_f u̇` (fastener stiffness and damping times the track's
     /// displacement and velocity). The caller then adds the rail's part.
     #[inline]
-    pub fn share(&mut self, comb: &[f64], f: &mut [f64]) {
+    pub fn share(&self, work: &mut [[f64; 4]], comb: &[f64], f: &mut [f64]) {
         for g in &self.groups {
             let (m, p) = (g.modes, g.fasteners);
-            let (cb, rest) = self.work.split_at_mut(m);
+            let (cb, rest) = work.split_at_mut(m);
             let ff = &mut rest[..p];
             for (l, lane) in g.lanes.iter().enumerate() {
                 let (d0, ns) = lane.map_or((0, 0), |(d0, ns, _, _)| (d0, ns));
@@ -162,10 +168,10 @@ impl SlabBlocks {
     /// `out_s += (−S_s)ᵀ f_s + K_s w_s (+ C_s u̇_s)`, with `w = u + α u̇` where the mortar damping
     /// is proportional (`C = α K`; no damping block), else `w = u`.
     #[inline]
-    pub fn react(&mut self, w: &[f64], v: &[f64], f: &[f64], out: &mut [f64]) {
+    pub fn react(&self, work: &mut [[f64; 4]], w: &[f64], v: &[f64], f: &[f64], out: &mut [f64]) {
         for g in &self.groups {
             let (m, p) = (g.modes, g.fasteners);
-            let (ww, rest) = self.work.split_at_mut(m);
+            let (ww, rest) = work.split_at_mut(m);
             let (vv, rest) = rest.split_at_mut(m);
             let (ff, rest) = rest.split_at_mut(p);
             let oo = &mut rest[..m];

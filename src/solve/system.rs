@@ -18,7 +18,7 @@ use super::kinematics::Kinematics;
 use super::metrics::channel_metrics;
 use super::stability::{stability_limit, LinearOperator, StabilityLimit};
 use super::taps::Recorder;
-use super::track_operator::TrackForces;
+use super::track_operator::{TrackForces, TrackScratch};
 use super::workspace::Workspace;
 use crate::budget::Budget;
 use crate::error::{Error, Result};
@@ -71,8 +71,9 @@ pub struct Prepared {
     pub window_front_wheel_m: [f64; 2],
     /// Static state at t = 0.
     pub static_state: StaticState,
-    /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator`; each
-    /// run works on its own copy (its buffers change every step).
+    /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator` and
+    /// read only: each run (and the stability analysis) brings its own work space
+    /// ([`TrackForces::scratch`]).
     pub forces: TrackForces,
     /// Wall time of the preparation that gave this state (s), as [`RunInfo`] reports it: the
     /// whole [`prepare`], or for a reused one ([`prepare_reusing`]) its check and profile.
@@ -291,9 +292,10 @@ enum TrackProducts<'a> {
     /// The assembled matrices with their zero blocks marked.
     Matrices([super::stability::ProfiledMatrix<'a>; 2]),
     /// The structured operator the run integrates with (`K x` as `K x + C 0`, `C x` as
-    /// `K 0 + C x`), with its work space: several times cheaper than the dense products,
-    /// and it is the operator whose stability matters.
-    Operator(RefCell<(&'a mut TrackForces, Vec<f64>, Vec<f64>)>),
+    /// `K 0 + C x`), with its work space (zeros, the product, the operator's scratch; in a
+    /// cell: [`LinearOperator`]'s products take `&self`): several times cheaper than the dense
+    /// products, and it is the operator whose stability matters.
+    Operator(&'a TrackForces, RefCell<(Vec<f64>, Vec<f64>, TrackScratch)>),
 }
 
 impl TrackProducts<'_> {
@@ -301,10 +303,8 @@ impl TrackProducts<'_> {
     fn mul_add(&self, damping: bool, w: f64, x: &[f64], y: &mut [f64]) {
         match self {
             TrackProducts::Matrices(m) => m[usize::from(damping)].mul_add(w, x, y),
-            TrackProducts::Operator(cell) => {
-                let (op, zeros, work) = &mut *cell.borrow_mut();
-                let n = x.len();
-                let (out, scratch) = work.split_at_mut(n);
+            TrackProducts::Operator(op, cell) => {
+                let (zeros, out, scratch) = &mut *cell.borrow_mut();
                 let (u, v) = if damping {
                     (&zeros[..], x)
                 } else {
@@ -324,7 +324,7 @@ impl<'a> Linearised<'a> {
         vehicle: Option<&'a VehicleModel>,
         hertz: &Hertz,
         track: &'a TrackModel,
-        forces: &'a mut TrackForces,
+        forces: &'a TrackForces,
         wheel_x: &[f64],
         st: &StaticState,
         exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
@@ -350,9 +350,10 @@ impl<'a> Linearised<'a> {
         };
         let nt = track.dof();
         let track_products = match forces {
-            TrackForces::Structured(_) => {
-                TrackProducts::Operator(RefCell::new((forces, vec![0.0; nt], vec![0.0; 3 * nt])))
-            }
+            TrackForces::Structured(_) => TrackProducts::Operator(
+                forces,
+                RefCell::new((vec![0.0; nt], vec![0.0; nt], forces.scratch())),
+            ),
             _ => TrackProducts::Matrices([
                 super::stability::ProfiledMatrix::new(&track.stiffness),
                 super::stability::ProfiledMatrix::new(&track.damping),
@@ -432,7 +433,7 @@ fn assemble(
     forces: &[f64],
 ) -> Result<Assembly> {
     let track = TrackModel::assemble(&p.track, modes, unit_length)?;
-    let mut track_forces = TrackForces::new(p.run.track_operator, &track)?;
+    let track_forces = TrackForces::new(p.run.track_operator, &track)?;
     let static_state = static_equilibrium(vehicle, hertz, &track, wheel_x, forces)?;
     let split = p.run.integrator == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
@@ -440,7 +441,7 @@ fn assemble(
         vehicle,
         hertz,
         &track,
-        &mut track_forces,
+        &track_forces,
         wheel_x,
         &static_state,
         diagonal.as_ref(),

@@ -26,7 +26,7 @@ use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
 use super::stability::seeded_uniform;
 use crate::numerics::kernels::row_block;
-use crate::numerics::sine_grid::{GridRows, SineGrid, MIN_OVERSAMPLING};
+use crate::numerics::sine_grid::{GridRows, GridScratch, SineGrid, MIN_OVERSAMPLING};
 use crate::numerics::slab_blocks::{SlabBlock, SlabBlocks};
 
 use crate::error::{Error, Result};
@@ -97,8 +97,6 @@ struct ShiftedLowRank {
     vectors: Block,
     /// Their eigenvalues minus the shift.
     weights: Vec<f64>,
-    /// Work space: the projections `Vᵀ x`.
-    proj: Vec<f64>,
 }
 
 impl ShiftedLowRank {
@@ -109,7 +107,6 @@ impl ShiftedLowRank {
                 shift: 0.0,
                 vectors: Block::from_fn(0, 0, |_, _| 0.0),
                 weights: Vec::new(),
-                proj: Vec::new(),
             };
         }
         // Already σ I to the threshold (intact evenly spaced mortar)? With E = M − σ I and σ the
@@ -131,7 +128,6 @@ impl ShiftedLowRank {
                 shift: sigma,
                 vectors: Block::from_fn(0, n, |_, _| 0.0),
                 weights: Vec::new(),
-                proj: Vec::new(),
             };
         }
         // Symmetrise the rounding of the assembly before the eigen-decomposition.
@@ -168,7 +164,6 @@ impl ShiftedLowRank {
         ShiftedLowRank {
             shift,
             vectors,
-            proj: vec![0.0; weights.len()],
             weights,
         }
     }
@@ -206,8 +201,7 @@ impl ShiftedLowRank {
                 .map(|c| {
                     let p = probes.column(c);
                     let mut y: Vec<f64> = a_probes.column(c).iter().map(|v| -v).collect();
-                    let mut low = low.clone();
-                    low.mul_add(p.as_slice(), &mut y);
+                    low.mul_add(p.as_slice(), &mut y, &mut vec![0.0; low.rank()]);
                     let err = y.iter().map(|v| v * v).sum::<f64>().sqrt();
                     err / p.norm()
                 })
@@ -220,21 +214,22 @@ impl ShiftedLowRank {
         None
     }
 
-    /// `y += (σ I + V diag(w) Vᵀ) x`.
-    fn mul_add(&mut self, x: &[f64], y: &mut [f64]) {
+    /// `y += (σ I + V diag(w) Vᵀ) x`, with the projections `Vᵀ x` in `proj` (at least
+    /// [`rank`](Self::rank) values).
+    fn mul_add(&self, x: &[f64], y: &mut [f64], proj: &mut [f64]) {
         for (yi, xi) in y.iter_mut().zip(x) {
             *yi += self.shift * xi;
         }
         if self.weights.is_empty() {
             return;
         }
-        self.proj.iter_mut().for_each(|p| *p = 0.0);
-        self.vectors.mul_add(x, &mut self.proj);
-        for (p, w) in self.proj.iter_mut().zip(&self.weights) {
+        let proj = &mut proj[..self.weights.len()];
+        proj.iter_mut().for_each(|p| *p = 0.0);
+        self.vectors.mul_add(x, proj);
+        for (p, w) in proj.iter_mut().zip(&self.weights) {
             *p *= w;
         }
-        self.vectors
-            .sweep::<false, true>(&[], &mut [], &self.proj, y);
+        self.vectors.sweep::<false, true>(&[], &mut [], proj, y);
     }
 
     /// Number of kept eigenpairs.
@@ -243,7 +238,9 @@ impl ShiftedLowRank {
     }
 }
 
-/// The structured evaluation.
+/// The structured evaluation. Read only once built: [`apply`](Self::apply) works in a
+/// [`StructuredScratch`] the caller owns, so one prepared operator serves every run (and the
+/// stability analysis) by reference.
 #[derive(Debug, Clone)]
 pub struct StructuredTrack {
     n: usize,
@@ -258,13 +255,6 @@ pub struct StructuredTrack {
     grid: SineGrid,
     /// The fasteners' windows on the grid, one row per fastener.
     fasteners: GridRows,
-    /// The slabs' share of each fastener force, then the whole force.
-    fastener_force: Vec<f64>,
-    /// Node values of the rail's and the support's inputs, and of the support velocity where
-    /// the mortar damping is not proportional.
-    nodes: [Vec<f64>; 3],
-    /// Node accumulators of the forces on the rail and on the support.
-    node_forces: [Vec<f64>; 2],
     /// Largest difference between the grid's maps and the exact point sums, measured when
     /// built: fasteners (relative to the rail mode amplitude) and slab–support coupling
     /// (relative to its largest entry).
@@ -291,6 +281,25 @@ pub struct StructuredTrack {
     joints: Vec<ModalSpring>,
 }
 
+/// The work space of one user of a [`StructuredTrack`] ([`StructuredTrack::scratch`]).
+#[derive(Debug, Clone)]
+pub struct StructuredScratch {
+    /// Two track vectors: each layer's input to the grid and to the slab blocks.
+    comb: Vec<f64>,
+    grid: GridScratch,
+    /// The slabs' share of each fastener force, then the whole force.
+    fastener_force: Vec<f64>,
+    /// Node values of the rail's and the support's inputs, and of the support velocity where
+    /// the mortar damping is not proportional.
+    nodes: [Vec<f64>; 3],
+    /// Node accumulators of the forces on the rail and on the support.
+    node_forces: [Vec<f64>; 2],
+    /// The slab blocks' lanes.
+    slabs: Vec<[f64; 4]>,
+    /// The projections of the support block's low-rank corrections (stiffness, damping).
+    proj: [Vec<f64>; 2],
+}
+
 /// Common ratio c/k of a set of springs, if every spring has it (to 1e-12 relative).
 fn proportional_ratio(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
     let mut ratio: Option<f64> = None;
@@ -313,7 +322,7 @@ fn proportional_ratio(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
 
 /// Largest difference, relative to the amplitude, between the rail mode values each fastener's
 /// window stands for and the exact `a sin(jπx/l)`.
-fn fastener_error(grid: &mut SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
+fn fastener_error(grid: &SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
     let a = t.rail.amplitude();
     let mut exact = vec![0.0; t.rail.count];
     let mut worst = 0.0f64;
@@ -328,13 +337,7 @@ fn fastener_error(grid: &mut SineGrid, fasteners: &GridRows, t: &TrackModel) -> 
 
 /// Largest difference, relative to the largest entry, between the slab–support block the grid
 /// rows stand for and the assembled one in `m` (rows nr.., columns sd..).
-fn coupling_error(
-    grid: &mut SineGrid,
-    rows: &GridRows,
-    m: &DMatrix<f64>,
-    nr: usize,
-    sd: usize,
-) -> f64 {
+fn coupling_error(grid: &SineGrid, rows: &GridRows, m: &DMatrix<f64>, nr: usize, sd: usize) -> f64 {
     let nsup = m.nrows() - sd;
     let scale = (nr..sd)
         .flat_map(|i| (sd..sd + nsup).map(move |j| (i, j)))
@@ -475,7 +478,7 @@ impl StructuredTrack {
         // long, finely resolved one (1.7e-10 with 1 000 rail modes on 200 m, the default
         // numerics there), which a larger oversampling (a shorter window) brings back down.
         let build = |oversampling: f64| {
-            let mut grid = SineGrid::with_oversampling(
+            let grid = SineGrid::with_oversampling(
                 t.rail.length_m,
                 [(t.rail.amplitude(), nr), (sup_amplitude, nsup)],
                 oversampling,
@@ -488,12 +491,12 @@ impl StructuredTrack {
                 None => Some(mortar_rows(&grid, &|p| p.damping_n_s_per_m)),
             };
             let grid_error = (
-                fastener_error(&mut grid, &fasteners, t),
+                fastener_error(&grid, &fasteners, t),
                 [Some(&mortar_k), mortar_c.as_ref()]
                     .into_iter()
                     .flatten()
                     .zip([k0, c0])
-                    .map(|(rows, m)| coupling_error(&mut grid, rows, m, nr, sd))
+                    .map(|(rows, m)| coupling_error(&grid, rows, m, nr, sd))
                     .fold(0.0, f64::max),
             );
             (grid, fasteners, mortar_k, mortar_c, grid_error)
@@ -540,11 +543,8 @@ impl StructuredTrack {
             rail_c_diag,
             slab_k_diag,
             slab_c_diag,
-            nodes: std::array::from_fn(|_| vec![0.0; grid.padded_len()]),
-            node_forces: std::array::from_fn(|_| vec![0.0; grid.padded_len()]),
             grid,
             fasteners,
-            fastener_force: vec![0.0; nf],
             grid_error,
             kf: t.fastener_kc.0,
             cf: t.fastener_kc.1,
@@ -585,18 +585,36 @@ impl StructuredTrack {
         )
     }
 
-    /// `out = K u + C v`. `scratch` must hold at least `2 n` values.
-    pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+    /// A work space for [`apply`](Self::apply).
+    pub fn scratch(&self) -> StructuredScratch {
+        let nodes = || vec![0.0; self.grid.padded_len()];
+        let rank = |m: Option<&ShiftedLowRank>| vec![0.0; m.map_or(0, |m| m.rank())];
+        StructuredScratch {
+            comb: vec![0.0; 2 * self.n],
+            grid: self.grid.scratch(),
+            fastener_force: vec![0.0; self.fasteners.rows().count()],
+            nodes: std::array::from_fn(|_| nodes()),
+            node_forces: std::array::from_fn(|_| nodes()),
+            slabs: self.slabs.scratch(),
+            proj: [
+                rank(Some(&self.sup_k_mortar)),
+                rank(self.sup_c_mortar.as_ref()),
+            ],
+        }
+    }
+
+    /// `out = K u + C v`, working in `w` (from [`scratch`](Self::scratch)).
+    pub fn apply(&self, u: &[f64], v: &[f64], out: &mut [f64], w: &mut StructuredScratch) {
         crate::numerics::kernels::wide(
             #[inline(always)]
-            || self.apply_body(u, v, out, scratch),
+            || self.apply_body(u, v, out, w),
         )
     }
 
     #[inline(always)]
-    fn apply_body(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+    fn apply_body(&self, u: &[f64], v: &[f64], out: &mut [f64], w: &mut StructuredScratch) {
         let (n, nr, sd, nsup) = (self.n, self.nr, self.support_dof0, self.nsup);
-        let (comb, comb2) = scratch[..2 * n].split_at_mut(n);
+        let (comb, comb2) = w.comb[..2 * n].split_at_mut(n);
         // Diagonal terms of rail, slabs and support (bending, traditional mortar, subgrade),
         // and in the same pass each layer's input to the grid: the fastener combination
         // k z + c ż of rail and slabs, the support's mortar input (u + α u̇ where the mortar
@@ -654,48 +672,51 @@ impl StructuredTrack {
             }
             None => x.copy_from_slice(u),
         };
-        let [g_rail, g_sup, g_sup_v] = &mut self.nodes;
+        let [g_rail, g_sup, g_sup_v] = &mut w.nodes;
         self.grid
-            .node_values([&comb[..nr], &comb2[..nsup]], [g_rail, g_sup]);
+            .node_values(&mut w.grid, [&comb[..nr], &comb2[..nsup]], [g_rail, g_sup]);
         if alpha.is_none() {
             // The support velocity alone (series 1); series 0 is empty and its output lands in
             // the rail's force accumulator, which is cleared before it is used.
-            let unused = &mut self.node_forces[0];
-            self.grid.node_values([&[], vf], [unused, g_sup_v]);
+            let unused = &mut w.node_forces[0];
+            self.grid
+                .node_values(&mut w.grid, [&[], vf], [unused, g_sup_v]);
         }
         // Fastener forces F = k (z_r − z_s) + c (ż_r − ż_s): the slabs' part per slab, then
         // band by band the rail's part from the grid and the forces spread onto the rail's
         // nodes, then their reaction on the slabs.
-        let f = &mut self.fastener_force;
-        self.slabs.share(comb, f);
-        let [acc_rail, acc_sup] = &mut self.node_forces;
+        let f = &mut w.fastener_force;
+        self.slabs.share(&mut w.slabs, comb, f);
+        let [acc_rail, acc_sup] = &mut w.node_forces;
         acc_rail.iter_mut().for_each(|x| *x = 0.0);
         acc_sup.iter_mut().for_each(|x| *x = 0.0);
         self.fasteners.gather_scatter(g_rail, f, acc_rail);
         // The slabs' mortar input replaces their fastener combination (used above).
         mortar_input(us, vs, &mut comb[nr..sd]);
-        self.slabs.react(comb, v, f, out);
+        self.slabs.react(&mut w.slabs, comb, v, f, out);
         // Slab–support coupling: each slab's rows read the support's nodes under the slab and
         // spread the slab's mortar input onto them, one pass for both directions.
         if nsup > 0 {
             let (os, xs) = (&mut out[nr..sd], &comb[nr..sd]);
             self.mortar_k.sweep(g_sup, os, xs, acc_sup);
             if let Some(c) = &self.mortar_c {
-                c.sweep(&self.nodes[2], os, vs, acc_sup);
+                c.sweep(g_sup_v, os, vs, acc_sup);
             }
         }
         let (out_rail, out_sup) = out.split_at_mut(sd);
         self.grid.project_add(
-            [&self.node_forces[0], &self.node_forces[1]],
+            &mut w.grid,
+            [&w.node_forces[0], &w.node_forces[1]],
             [&mut out_rail[..nr], out_sup],
         );
         // The mortar's part of the support block.
         if nsup > 0 {
-            match (alpha, &mut self.sup_c_mortar) {
-                (Some(_), _) => self.sup_k_mortar.mul_add(&comb2[..nsup], out_sup),
+            let [proj_k, proj_c] = &mut w.proj;
+            match (alpha, &self.sup_c_mortar) {
+                (Some(_), _) => self.sup_k_mortar.mul_add(&comb2[..nsup], out_sup, proj_k),
                 (None, Some(c)) => {
-                    self.sup_k_mortar.mul_add(uf, out_sup);
-                    c.mul_add(vf, out_sup);
+                    self.sup_k_mortar.mul_add(uf, out_sup, proj_k);
+                    c.mul_add(vf, out_sup, proj_c);
                 }
                 (None, None) => unreachable!("damping block present when not proportional"),
             }
@@ -766,7 +787,11 @@ impl DirectTrack {
     }
 }
 
-/// The track's internal forces, evaluated by the chosen method.
+/// The work space of [`TrackForces::apply`] (only the structured operator needs one).
+#[derive(Debug, Clone)]
+pub struct TrackScratch(Option<Box<StructuredScratch>>);
+
+/// The track's internal forces, evaluated by the chosen method. Read only once built.
 #[derive(Debug, Clone)]
 pub enum TrackForces {
     /// See [`StructuredTrack`].
@@ -798,10 +823,26 @@ impl TrackForces {
         })
     }
 
-    /// `out = K u + C v`; `scratch` holds at least `2 n` values.
-    pub fn apply(&mut self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut [f64]) {
+    /// A work space for [`apply`](Self::apply): each user of the (read-only) operator has its
+    /// own, so a prepared operator is shared by reference between runs.
+    pub fn scratch(&self) -> TrackScratch {
+        TrackScratch(match self {
+            TrackForces::Structured(s) => Some(Box::new(s.scratch())),
+            TrackForces::Dense(..) | TrackForces::Direct(_) => None,
+        })
+    }
+
+    /// `out = K u + C v`, working in `scratch` (from [`scratch`](Self::scratch) of this
+    /// operator).
+    ///
+    /// # Panics
+    /// If `scratch` comes from another kind of operator.
+    pub fn apply(&self, u: &[f64], v: &[f64], out: &mut [f64], scratch: &mut TrackScratch) {
         match self {
-            TrackForces::Structured(s) => s.apply(u, v, out, scratch),
+            TrackForces::Structured(s) => {
+                let w = scratch.0.as_mut();
+                s.apply(u, v, out, w.expect("a scratch of the structured operator"))
+            }
             TrackForces::Dense(k, c) => {
                 let n = out.len();
                 let mut o = DVectorViewMut::from_slice(out, n);
@@ -862,7 +903,7 @@ mod tests {
             let exact =
                 &xv * sigma + &u * ut_x.component_mul(&nalgebra::DVector::from_column_slice(&d));
             let mut got = vec![0.0; n];
-            low.mul_add(&x, &mut got);
+            low.mul_add(&x, &mut got, &mut vec![0.0; low.rank()]);
             let err = (nalgebra::DVector::from_vec(got) - exact).norm();
             assert!(err <= 1e-12 * scale * xv.norm(), "probe {k}: {err:e}");
         }

@@ -10,7 +10,7 @@ use super::integrator::{BackwardVelocity, Split, Zhai};
 use super::kinematics::Kinematics;
 use super::system::Prepared;
 use super::taps::StepState;
-use super::track_operator::TrackForces;
+use super::track_operator::TrackScratch;
 use crate::error::{Error, Result};
 use crate::model::irregularity::fade_in;
 use crate::model::void::VoidContacts;
@@ -37,9 +37,9 @@ pub(crate) struct Workspace<'a> {
     nr: usize,
     /// `1 / m` of every track coordinate.
     inv_mass: Vec<f64>,
-    /// The track's `K u + C u̇`: a copy per run, its buffers change every step.
-    forces_op: TrackForces,
-    scratch: Vec<f64>,
+    /// The work space of the prepared track operator's `K u + C u̇` (the operator itself is
+    /// shared, read only).
+    scratch: TrackScratch,
     /// Mortar voids with a gap: unilateral contact forces, added to `K u + C u̇` each step.
     pub voids: VoidContacts,
     /// The vehicle's `M⁻¹K`, `M⁻¹C` and `M⁻¹F_g`.
@@ -126,8 +126,7 @@ impl<'a> Workspace<'a> {
             kinematics: p.kinematics(),
             nr,
             inv_mass,
-            forces_op: p.forces.clone(),
-            scratch: vec![0.0; 2 * nt],
+            scratch: p.forces.scratch(),
             voids: VoidContacts::new(&track.voids),
             kv,
             cv,
@@ -224,7 +223,7 @@ impl<'a> Workspace<'a> {
     /// Track accelerations: `a = M⁻¹ (f − K u − C u̇)`.
     #[inline(always)]
     pub fn track_accelerations(&mut self) {
-        self.forces_op.apply(
+        self.p.forces.apply(
             self.xt.as_slice(),
             self.vt.as_slice(),
             self.at.as_mut_slice(),
