@@ -223,3 +223,37 @@ fn structured_operator_takes_a_finer_grid_for_many_rail_modes() {
     eprintln!("structured vs dense, 1 000 rail modes: {worst:.3e}");
     assert!(worst <= 1e-9, "differ by {worst:e} of the largest force");
 }
+
+/// The prepared operator is read only (each run brings its own work space), so one prepared
+/// model serves several runs at once by reference: two threads running the same `Prepared`
+/// side by side, and a run after them, must give the same bits as a run of a fresh
+/// preparation, for the split scheme and Zhai's, with a defect whose mortar damping is not
+/// proportional (the structured path's every block in use). A shared buffer would mix the
+/// threads' states and move the results far above rounding.
+#[test]
+fn one_prepared_operator_serves_concurrent_runs() {
+    let channels = |o: &RunOutput| o.histories.channels.clone();
+    for integrator in ["split", "zhai"] {
+        let mut p = params(
+            TrackOperator::Structured,
+            "discrete",
+            "support_layer",
+            (0.3, 0.6),
+        );
+        p.run.integrator = serde_json::from_value(serde_json::json!(integrator)).expect("scheme");
+        let fresh = prepare(&p).expect("prepare").run().expect("run");
+        let shared = prepare(&p).expect("prepare");
+        let (a, b) = std::thread::scope(|s| {
+            let a = s.spawn(|| shared.run().expect("run"));
+            let b = s.spawn(|| shared.run().expect("run"));
+            (a.join().expect("thread"), b.join().expect("thread"))
+        });
+        let after = shared.run().expect("run");
+        for (name, o) in [("thread 1", &a), ("thread 2", &b), ("after", &after)] {
+            assert!(
+                channels(o) == channels(&fresh) && o.metrics == fresh.metrics,
+                "{integrator}: {name} differs from a fresh preparation's run"
+            );
+        }
+    }
+}
