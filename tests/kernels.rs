@@ -208,6 +208,47 @@ fn lanes_dot_and_combine_on_both_paths() {
     }
 }
 
+/// `lanes_cross` is, entry by entry, `lanes_dot` of the first lanes with the weighted second
+/// ones (its documented definition, bit for bit on each path: the implicit contacts' W keeps
+/// its bits), and within the rounding bound of a plain sum; every tail length, unequal lengths.
+#[test]
+fn lanes_cross_is_lanes_dot_of_the_weighted_lanes() {
+    for k in paths() {
+        for (na, nb, nw) in [
+            (0usize, 0usize, 0usize),
+            (1, 1, 1),
+            (3, 3, 3),
+            (7, 9, 8),
+            (13, 13, 13),
+            (64, 64, 64),
+            (501, 500, 502),
+        ] {
+            let (a, b, w) = (lanes(na, 0.0), lanes(nb, 3.0), data(nw, 5.0));
+            let n = na.min(nb).min(nw);
+            let got = k.lanes_cross(&a, &b, &w);
+            for j in 0..4 {
+                let x: Vec<f64> = (0..n).map(|q| w[q] * b[q][j]).collect();
+                let want = k.lanes_dot(&a[..n], &x);
+                for i in 0..4 {
+                    assert_eq!(
+                        got[j][i].to_bits(),
+                        want[i].to_bits(),
+                        "{} lanes_cross n {n} ({j}, {i})",
+                        k.name()
+                    );
+                    let plain: f64 = (0..n).map(|q| a[q][i] * x[q]).sum();
+                    let abs: f64 = (0..n).map(|q| (a[q][i] * x[q]).abs()).sum();
+                    assert!(
+                        (got[j][i] - plain).abs() <= bound(n, abs),
+                        "{} n {n}",
+                        k.name()
+                    );
+                }
+            }
+        }
+    }
+}
+
 /// The DST passes do the definition's multiplies and adds in its order, so every path gives
 /// its bits; n = 8 has no full vector pass, 256 many plus a remainder.
 #[test]

@@ -382,6 +382,85 @@ unsafe fn lanes_dot_fma(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {
     out
 }
 
+/// [`Kernels::lanes_cross`] on the active path.
+#[inline]
+pub fn lanes_cross(a: &[[f64; 4]], b: &[[f64; 4]], w: &[f64]) -> [[f64; 4]; 4] {
+    Kernels::active().lanes_cross(a, b, w)
+}
+
+impl Kernels {
+    /// The weighted products of two sets of four lanes: `out[j][i] = Σ_k a[k][i] (w[k] b[k][j])`
+    /// over the common length, each entry exactly [`lanes_dot`](Self::lanes_dot)`(a, x_j)[i]`
+    /// with `x_j[k] = w[k] b[k][j]` (the same partial sums, in the same order), in one pass
+    /// over the three inputs instead of four `lanes_dot`s over four weighted copies: the
+    /// implicit contacts' 4 × 4 flexibility of four wheels over the rail modes.
+    #[inline]
+    pub fn lanes_cross(self, a: &[[f64; 4]], b: &[[f64; 4]], w: &[f64]) -> [[f64; 4]; 4] {
+        let n = a.len().min(b.len()).min(w.len());
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                return unsafe { lanes_cross_fma(&a[..n], &b[..n], &w[..n]) };
+            }
+        }
+        lanes_cross_portable(&a[..n], &b[..n], &w[..n])
+    }
+}
+
+fn lanes_cross_portable(a: &[[f64; 4]], b: &[[f64; 4]], w: &[f64]) -> [[f64; 4]; 4] {
+    let mut acc = [[[0.0f64; 4]; 4]; 4];
+    for (k, ((ak, bk), wk)) in a.iter().zip(b).zip(w).enumerate() {
+        for (acc_j, bkj) in acc.iter_mut().zip(bk) {
+            let x = wk * bkj;
+            for (s, aki) in acc_j[k % 4].iter_mut().zip(ak) {
+                *s += aki * x;
+            }
+        }
+    }
+    acc.map(|p| std::array::from_fn(|i| (p[0][i] + p[1][i]) + (p[2][i] + p[3][i])))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lanes_cross_fma(a: &[[f64; 4]], b: &[[f64; 4]], w: &[f64]) -> [[f64; 4]; 4] {
+    use std::arch::x86_64::*;
+    let n = a.len();
+    let mut out = [[0.0f64; 4]; 4];
+    // Two columns j per pass: eight accumulators (four partial sums each) stay in registers.
+    for j0 in [0, 2] {
+        let mut acc = [[_mm256_setzero_pd(); 4]; 2];
+        // Term k into partial sum r = k mod 4 (a constant in the unrolled passes below).
+        let mut term = |k: usize, r: usize| {
+            // SAFETY: k < n, the common length of a, b and w (cut by the caller).
+            unsafe {
+                let ak = _mm256_loadu_pd(a.get_unchecked(k).as_ptr());
+                let (bk, wk) = (b.get_unchecked(k), *w.get_unchecked(k));
+                for (dj, acc_j) in acc.iter_mut().enumerate() {
+                    let x = _mm256_set1_pd(wk * bk[j0 + dj]);
+                    acc_j[r] = _mm256_fmadd_pd(ak, x, acc_j[r]);
+                }
+            }
+        };
+        let mut k = 0;
+        while k + 4 <= n {
+            for r in 0..4 {
+                term(k + r, r);
+            }
+            k += 4;
+        }
+        for r in 0..n - k {
+            term(k + r, r);
+        }
+        for (dj, p) in acc.iter().enumerate() {
+            let sum = _mm256_add_pd(_mm256_add_pd(p[0], p[1]), _mm256_add_pd(p[2], p[3]));
+            // SAFETY: a row of `out` holds four values.
+            unsafe { _mm256_storeu_pd(out[j0 + dj].as_mut_ptr(), sum) };
+        }
+    }
+    out
+}
+
 /// [`Kernels::lanes_combine`] on the active path.
 #[inline]
 pub fn lanes_combine(lanes: &[[f64; 4]], f: [f64; 4], y: &mut [f64]) {

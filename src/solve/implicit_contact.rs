@@ -24,7 +24,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
-use crate::numerics::kernels::lanes_dot;
+use crate::numerics::kernels::lanes_cross;
 
 /// What the implicit contact solve needs of the step: each rail mode's and each wheel's share
 /// of a contact force in the position update.
@@ -34,8 +34,6 @@ pub struct ImplicitContacts {
     half_p_rail: Vec<f64>,
     /// Per wheel: its vehicle DOF and ½ P r / m of that DOF (s²/kg).
     wheels: Vec<(usize, f64)>,
-    /// Work space: ½ P_k Y_k(x_j) for every wheel j.
-    weighted: Vec<Vec<f64>>,
     /// Work space of the Newton solve, sized once for the wheels: `W`, the compressions, the
     /// residual (then the Newton step), the Jacobian (then its LU factors) and the LU's row
     /// swaps.
@@ -56,7 +54,6 @@ impl ImplicitContacts {
                 .iter()
                 .map(|&(d, p, m)| (d, 0.5 * p * rails / m))
                 .collect(),
-            weighted: vec![vec![0.0; p_rail.len()]; wheels.len()],
             wmat: DMatrix::zeros(wheels.len(), wheels.len()),
             delta: vec![0.0; wheels.len()],
             resid: DVector::zeros(wheels.len()),
@@ -108,23 +105,22 @@ impl ImplicitContacts {
         time_s: f64,
     ) -> Result<()> {
         let nw = lambda.len();
-        for (j, wj) in self.weighted.iter_mut().enumerate() {
-            let (g, l) = (j / 4, j % 4);
-            for ((w, s), hp) in wj.iter_mut().zip(&shapes[g]).zip(&self.half_p_rail) {
-                *w = hp * s[l];
-            }
-        }
         let wmat = &mut self.wmat;
-        for j in 0..nw {
+        // W_ij = Σ_k Y_k(x_i) (½ P_k Y_k(x_j)), four wheels by four at a time.
+        for (gj, shj) in shapes.iter().enumerate() {
             for (g, sh) in shapes.iter().enumerate() {
-                let col = lanes_dot(sh, &self.weighted[j]);
-                for (l, c) in col.iter().enumerate() {
-                    if 4 * g + l < nw {
-                        wmat[(4 * g + l, j)] = *c;
+                let block = lanes_cross(sh, shj, &self.half_p_rail);
+                for (lj, col) in block.iter().enumerate() {
+                    for (l, c) in col.iter().enumerate() {
+                        if 4 * g + l < nw && 4 * gj + lj < nw {
+                            wmat[(4 * g + l, 4 * gj + lj)] = *c;
+                        }
                     }
                 }
             }
-            wmat[(j, j)] += self.wheels[j].1;
+        }
+        for (j, wheel) in self.wheels.iter().enumerate() {
+            wmat[(j, j)] += wheel.1;
         }
         let (delta, resid, jac) = (&mut self.delta, &mut self.resid, &mut self.jac);
         for _ in 0..50 {
