@@ -888,7 +888,7 @@ mod tests {
             })
             .collect();
         let (a, u) = shifted(n, &d, sigma);
-        let mut low = ShiftedLowRank::from_subspace(&a, a[(0, 0)]).expect("rank 40 < n/4");
+        let low = ShiftedLowRank::from_subspace(&a, a[(0, 0)]).expect("rank 40 < n/4");
         assert_eq!(low.rank(), 40, "every outlier kept, none of the σ cluster");
         assert!(
             (low.shift - sigma).abs() <= 1e-13 * sigma,
