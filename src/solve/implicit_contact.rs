@@ -24,7 +24,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
-use crate::numerics::kernels::lanes_dot;
+use crate::numerics::kernels::lanes_cross;
 
 /// What the implicit contact solve needs of the step: each rail mode's and each wheel's share
 /// of a contact force in the position update.
@@ -34,8 +34,6 @@ pub struct ImplicitContacts {
     half_p_rail: Vec<f64>,
     /// Per wheel: its vehicle DOF and ½ P r / m of that DOF (s²/kg).
     wheels: Vec<(usize, f64)>,
-    /// Work space: ½ P_k Y_k(x_j) for every wheel j.
-    weighted: Vec<Vec<f64>>,
     /// Work space of the Newton solve, sized once for the wheels: `W`, the compressions, the
     /// residual (then the Newton step), the Jacobian (then its LU factors) and the LU's row
     /// swaps.
@@ -56,7 +54,6 @@ impl ImplicitContacts {
                 .iter()
                 .map(|&(d, p, m)| (d, 0.5 * p * rails / m))
                 .collect(),
-            weighted: vec![vec![0.0; p_rail.len()]; wheels.len()],
             wmat: DMatrix::zeros(wheels.len(), wheels.len()),
             delta: vec![0.0; wheels.len()],
             resid: DVector::zeros(wheels.len()),
@@ -67,7 +64,9 @@ impl ImplicitContacts {
 
     /// Adds `sign ½ P c(forces)` to the rail modes `x_rail` and the vehicle coordinates `xv`,
     /// with the rail mode values under the wheels in `shapes` (four wheels per group,
-    /// mode-major, as the run keeps them).
+    /// mode-major, as the run keeps them). Inlined, so that the step loop's vector build
+    /// runs it four modes to a vector.
+    #[inline(always)]
     pub fn shift(
         &self,
         sign: f64,
@@ -94,7 +93,9 @@ impl ImplicitContacts {
     /// Newton's method on `F(λ) = λ − H(δ* − W λ)`, Jacobian `I + diag H′ W`; converged when
     /// every force changes by less than 1e-12 of the largest (or 1e-9 N). H is monotone and W
     /// positive definite, so the solution is unique; a solve that does not converge in 50
-    /// iterations is reported as a divergence at `time_s`.
+    /// iterations is reported as a divergence at `time_s`. Inlined into the step loop's vector
+    /// build, as [`shift`](Self::shift).
+    #[inline(always)]
     pub fn solve(
         &mut self,
         hertz: &Hertz,
@@ -104,23 +105,22 @@ impl ImplicitContacts {
         time_s: f64,
     ) -> Result<()> {
         let nw = lambda.len();
-        for (j, wj) in self.weighted.iter_mut().enumerate() {
-            let (g, l) = (j / 4, j % 4);
-            for ((w, s), hp) in wj.iter_mut().zip(&shapes[g]).zip(&self.half_p_rail) {
-                *w = hp * s[l];
-            }
-        }
         let wmat = &mut self.wmat;
-        for j in 0..nw {
+        // W_ij = Σ_k Y_k(x_i) (½ P_k Y_k(x_j)), four wheels by four at a time.
+        for (gj, shj) in shapes.iter().enumerate() {
             for (g, sh) in shapes.iter().enumerate() {
-                let col = lanes_dot(sh, &self.weighted[j]);
-                for (l, c) in col.iter().enumerate() {
-                    if 4 * g + l < nw {
-                        wmat[(4 * g + l, j)] = *c;
+                let block = lanes_cross(sh, shj, &self.half_p_rail);
+                for (lj, col) in block.iter().enumerate() {
+                    for (l, c) in col.iter().enumerate() {
+                        if 4 * g + l < nw && 4 * gj + lj < nw {
+                            wmat[(4 * g + l, 4 * gj + lj)] = *c;
+                        }
                     }
                 }
             }
-            wmat[(j, j)] += self.wheels[j].1;
+        }
+        for (j, wheel) in self.wheels.iter().enumerate() {
+            wmat[(j, j)] += wheel.1;
         }
         let (delta, resid, jac) = (&mut self.delta, &mut self.resid, &mut self.jac);
         for _ in 0..50 {
