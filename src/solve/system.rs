@@ -529,15 +529,20 @@ pub fn prepare_within(params: &RunParams, budget: &Budget) -> Result<Prepared> {
             (dt, asm)
         }
         Auto::Auto => {
-            // The limit hardly depends on Δl; iterate until Δt and Δl = vΔt agree.
+            // Only the discrete mortar's unit Δl = vΔt ties the assembly to the step: then
+            // iterate until Δt and Δl agree (the limit hardly depends on Δl). Otherwise nothing
+            // assembled depends on Δt, and the first assembly's limit is the run's.
+            let follows_step = discrete && matches!(p.track.mortar.unit_length_m, Auto::Auto);
             let mut dt = 1e-4;
             let mut asm = build(dt)?;
             for _ in 0..4 {
                 let next = p.run.dt_safety * asm.stability.dt_max_s;
-                if discrete && matches!(p.track.mortar.unit_length_m, Auto::Auto) || next != dt {
+                if follows_step || next != dt {
                     crate::budget::check_resolved(p, next, budget)?;
                     dt = next;
-                    asm = build(dt)?;
+                    if follows_step {
+                        asm = build(dt)?;
+                    }
                 }
                 if dt <= asm.stability.dt_max_s {
                     break;
