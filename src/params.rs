@@ -661,9 +661,13 @@ pub const RAIL_MODES_PER_FASTENER_SPACING: f64 = 3.25;
 /// acceleration about 40 % low on the intact track, docs/validation.md §5).
 pub const TIMOSHENKO_RAIL_MODES_PER_M: f64 = 2.0;
 
-/// Support-layer modes per metre of track of the default resolution (NMSS = 200 on 100 m, the
-/// paper's count): doubling it moves no peak by more than 0.4 % (docs/validation.md §5).
-pub const SUPPORT_MODES_PER_M: f64 = 2.0;
+/// Support-layer modes per metre of track of the default resolution (NMSS = 300 on 100 m; the
+/// paper's count is 200). On intact mortar 2 per metre already leave every peak within 0.4 %,
+/// but under a fully voided 1.95 m defect the support displacement (a fifth of the intact one,
+/// bent sharply at the void's edges) is 2.2 % above a run with NMS = 40 and NMSS = 800 at 2 per
+/// metre and 0.46 % above it at 3 (0.94 % at 4: the approach oscillates), every other peak
+/// within 0.4 %; 3 per metre cost about 15 % more than 2 (docs/validation.md §5).
+pub const SUPPORT_MODES_PER_M: f64 = 3.0;
 
 /// Modes per full slab of the default resolution (the paper's NMS): doubling it moves no peak
 /// by more than 0.4 % (docs/validation.md §5). A count per slab, so independent of the track
@@ -683,7 +687,7 @@ pub struct Modes {
     /// Modes per full slab NMS, rigid modes included (≥ 2). Default [`SLAB_MODES`] (10).
     pub slab: Auto<usize>,
     /// Support-layer modes NMSS. Default: [`SUPPORT_MODES_PER_M`] per metre of track, rounded
-    /// up (200 on the default 100 m track).
+    /// up (300 on the default 100 m track).
     pub support: Auto<usize>,
     /// Frequency cutoff for `"auto"` counts (Hz). Default 2 500 (for the rail that is 2.2
     /// modes per metre, coarser than the default resolution; for the slab about 18 modes).

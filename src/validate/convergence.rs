@@ -265,17 +265,20 @@ fn with_default_numerics(text: &str, name: &str) -> Result<RunParams> {
     RunParams::from_json_str(&v.to_string(), name)
 }
 
-/// The rows compared with each reference: the paper's numerics, Zhai's method and the split
-/// scheme at their first converged resolutions, and the default numerics (the run file with
-/// none stated).
+/// The rows compared with each reference: the paper's numerics (Zhai, 200/10/200, 1e-4 s, the
+/// discrete mortar at Δl = vΔt), Zhai's method and the split scheme at their first converged
+/// resolutions, the split scheme with the paper's density of support modes (what the defect's
+/// support displacement needs more of), and the default numerics (the run file with none
+/// stated).
 fn rows_of(base: &RunParams, default: RunParams) -> Vec<(String, RunParams)> {
     use Integrator::{Split, Zhai};
     let at = |integrator, modes, dt| with_numerics(base, integrator, modes, dt);
     vec![
-        (
-            "the paper's numerics".to_string(),
-            at(Zhai, (200, 10, 200), Auto::Value(1e-4)),
-        ),
+        ("the paper's numerics".to_string(), {
+            let mut p = base.clone();
+            p.set_paper_numerics();
+            p
+        }),
         (
             "zhai, dt auto".to_string(),
             at(Zhai, (400, 10, 200), Auto::Auto),
@@ -285,8 +288,8 @@ fn rows_of(base: &RunParams, default: RunParams) -> Vec<(String, RunParams)> {
             at(Split, (400, 10, 200), Auto::Value(1e-4)),
         ),
         (
-            "split, dt 1.1e-4".to_string(),
-            at(Split, (500, 10, 200), Auto::Value(1.1e-4)),
+            "split, NMSS 2 per metre".to_string(),
+            at(Split, (500, 10, 200), Auto::Auto),
         ),
         ("the default (none given)".to_string(), default),
     ]
