@@ -111,13 +111,19 @@ pub struct Estimate {
     pub mortar_bytes: f64,
     /// Fasteners.
     pub fasteners: f64,
-    /// Time step (s): the given one, or for `"auto"` `dt_safety × 2/ω` of the highest rail
-    /// mode: for Zhai's method an upper bound of the engine's choice (the system's highest
-    /// frequency is at least that mode's), so the steps below are then a lower bound. The
-    /// split scheme's step is not capped by the rail modes and is larger (7.5e-5 s against
-    /// this 2.1e-5 s at NM 500 on 100 m), so for it the steps are overcounted; every auto run
-    /// is checked again at its resolved step.
+    /// Time step the cost is counted at (s): the given one, or for `"auto"` a lower bound of
+    /// the step the engine will resolve ([`auto_step_bounds`]), so that the steps, the mortar
+    /// points of a unit `vΔt` and the work below are upper bounds (at NM 500 on 100 m with the
+    /// split scheme 5.2e-5 s against the resolved 9.0e-5 s). Every auto run is checked again
+    /// at its resolved step ([`check_resolved`]). For the cases the bounds are not derived for
+    /// (Timoshenko rail, connected slabs, continuous mortar), `dt_safety × 2/ω` of the
+    /// highest rail mode, as [`dt_upper_s`](Self::dt_upper_s).
     pub dt_s: f64,
+    /// An upper bound of the step the run will use (s): the given one, or for `"auto"` the
+    /// scheme's step at a Rayleigh quotient of its explicit part ([`auto_step_bounds`]). A
+    /// measurement chain designed at this step is accepted at any smaller one (the solver's
+    /// rate only rises), so the dataset planner checks its filters here.
+    pub dt_upper_s: f64,
     /// Integration steps.
     pub steps: f64,
     /// Recorded channels (vehicle and observation points).
@@ -209,11 +215,21 @@ impl Estimate {
             Load::MovingForce { .. } => 0.0,
         };
         let speed = r.speed_m_s();
-        let dt_s = match r.dt_s {
-            Auto::Value(dt) => dt,
+        let (dt_s, dt_upper_s) = match r.dt_s {
+            Auto::Value(dt) => (dt, dt),
             Auto::Auto => {
-                let omega = rail_beam(0).bending_omega2(nm.max(1.0) as usize).sqrt();
-                r.dt_safety * 2.0 / omega
+                let resolved = Resolved {
+                    nm,
+                    nms,
+                    nmss,
+                    rigid,
+                    rest: if cut { rest } else { 0.0 },
+                };
+                cached_auto_step_bounds(p, &resolved).unwrap_or_else(|| {
+                    let omega = rail_beam(0).bending_omega2(nm.max(1.0) as usize).sqrt();
+                    let dt = r.dt_safety * 2.0 / omega;
+                    (dt, dt)
+                })
             }
         };
         let (mortar_points, points_per_slab) = match t.mortar.model {
@@ -287,6 +303,7 @@ impl Estimate {
             mortar_bytes: mortar_memory,
             fasteners,
             dt_s,
+            dt_upper_s,
             steps,
             channels,
             histories_bytes,
@@ -460,4 +477,334 @@ pub fn check_resolved(p: &RunParams, dt_s: f64, budget: &Budget) -> Result<()> {
                 format!("the stable time step is {dt_s:.3e} s, and {why}"),
             )
         })
+}
+
+/// Cap on the step the plan-time bounds of an automatic step assume for the mortar unit
+/// `Δl = vΔt` (s). The bound on the explicit frequencies grows with Δl; with Δl taken at this
+/// step, a run whose step resolves below it has its step bounded from below as computed, and a
+/// run whose step resolves above it takes fewer steps than the bound anyway.
+const STEP_CAP_S: f64 = 1e-3;
+
+/// The static contact load of a wheel relative to its car's nominal load lies within
+/// `[1/NOMINAL_LOAD_SPREAD, NOMINAL_LOAD_SPREAD]` (the wheels of a car stand on a smooth rail
+/// whose static slope differs by far less than this between them; `tests/run_budget.rs` checks
+/// the static loads against it).
+const NOMINAL_LOAD_SPREAD: f64 = 1.25;
+
+/// Slab-mode shapes `X_n` normalised to `∫ X_n² dx = L` stay within |X_n| ≤ 2 (free ends: 2;
+/// the rigid pitch: √3).
+const SLAB_SHAPE_MAX: f64 = 2.0;
+
+/// Mortar points per slab up to which the slab side of the mortar is bounded by the row sums
+/// of its Gram matrix (above: by its trace, which needs no loop over the points).
+const GRAM_POINTS_MAX: f64 = 4096.0;
+
+/// Upper bound of `Σ_r w(x_r)² / ∫ m w² dx` over the fields `w = Σ_{k ≤ count} a_k sin(kπx/l)`
+/// of a beam of mass `m` per metre and length `l`, for points `x_r` in (0, l) whose mirror
+/// set `{x_r} ∪ {2l − x_r}` (on the circle of length 2l) is at least `sep` apart: w extends
+/// to an odd, 2l-periodic field, so `2 Σ_r w(x_r)²` is its sum over the mirror set; with
+/// `α = x/(2l)` it is a trigonometric polynomial of `2 count + 1` frequencies with
+/// `Σ|c_n|² = Σ a_k²/2`, and the large sieve inequality (`Σ_r |S(α_r)|² ≤ (N − 1 + 1/δ)
+/// Σ|c_n|²` for δ-separated points, δ = sep/(2l)) gives `Σ_r w(x_r)² ≤ (count + l/sep) Σ a_k²/2`,
+/// against `∫ m w² = m l/2 Σ a_k²`. For evenly spaced points this is within 10 % of the largest
+/// eigenvalue (an alias count of the sampled modes).
+fn sieve(count: f64, length: f64, mass_per_m: f64, sep: f64) -> f64 {
+    (count + length / sep) / (mass_per_m * length)
+}
+
+/// The separation of the mirror set of `xs` (sorted, in (0, l); see [`sieve`]).
+fn mirror_separation(xs: &[f64], length: f64) -> f64 {
+    let inner = xs.windows(2).map(|w| w[1] - w[0]);
+    let ends = [2.0 * xs[0], 2.0 * (length - xs[xs.len() - 1])];
+    inner.chain(ends).fold(f64::INFINITY, f64::min)
+}
+
+/// Largest eigenvalue of `M^{-1/2} A M^{-1/2}` for a small symmetric matrix.
+fn top_eigenvalue(a: &nalgebra::DMatrix<f64>, mass: &nalgebra::DVector<f64>) -> f64 {
+    let n = a.nrows();
+    let s = nalgebra::DMatrix::from_fn(n, n, |i, j| a[(i, j)] / (mass[i] * mass[j]).sqrt());
+    s.symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+}
+
+/// Products up to which the fasteners' slab side is summed slab by slab (above: by the trace).
+const GRAM_WORK_MAX: f64 = 1e8;
+
+/// Slab modes up to which a slab's Gram matrix is formed and its eigenvalues found (above,
+/// its trace bounds them).
+const SLAB_MODES_EXACT: usize = 64;
+
+/// Largest eigenvalue of `Σ_i w_i φ(x_i) φ(x_i)ᵀ / m` over a slab's modes `φ` (modal mass m)
+/// for `count` points `x_i` (local, m) of weight `w_i` summing to `total`; by the trace,
+/// `total · NMS · max φ_j²` with |φ_j| ≤ [`SLAB_SHAPE_MAX`], when the points or modes are too
+/// many to sum.
+fn slab_quotient(
+    s: &FreeFreeModes,
+    count: f64,
+    total: f64,
+    points: impl Iterator<Item = (f64, f64)>,
+) -> f64 {
+    let n = s.count();
+    if n > SLAB_MODES_EXACT || count > GRAM_POINTS_MAX {
+        return total * SLAB_SHAPE_MAX.powi(2) * n as f64 / s.mass_kg;
+    }
+    let mut gram = nalgebra::DMatrix::zeros(n, n);
+    let mut phi = vec![0.0; n];
+    for (x, w) in points {
+        s.eval_into(x, &mut phi);
+        for a in 0..n {
+            for b in 0..n {
+                gram[(a, b)] += w * phi[a] * phi[b];
+            }
+        }
+    }
+    top_eigenvalue(&gram, &nalgebra::DVector::from_element(n, s.mass_kg))
+}
+
+/// A spring between two sides whose own quotients (spring constant 1) are bounded by `x` and
+/// `y`: `(a − b)² ≤ (1 + ε) a² + (1 + 1/ε) b²` at the best ε gives `(√x + √y)²`.
+fn across(x: f64, y: f64) -> f64 {
+    (x.sqrt() + y.sqrt()).powi(2)
+}
+
+/// The counts an automatic step's bounds need, as [`Estimate::of`] resolves them.
+struct Resolved {
+    nm: f64,
+    nms: f64,
+    nmss: f64,
+    rigid: bool,
+    /// Length of the last, cut slab (0 without one).
+    rest: f64,
+}
+
+std::thread_local! {
+    /// The last run's [`auto_step_bounds`], by its parameters apart from the irregularity
+    /// (which they do not depend on): a campaign's seed sweep plans each point at the cost of
+    /// one serialisation instead of the bounds' sums (about 2 ms at 100 m).
+    static LAST_BOUNDS: std::cell::RefCell<Option<(String, Option<(f64, f64)>)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// [`auto_step_bounds`], reusing the last run's when its parameters differ only in the
+/// irregularity.
+fn cached_auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
+    let key = serde_json::to_string(&crate::solve::preparation_key(p)).unwrap_or_default();
+    LAST_BOUNDS.with(|cell| {
+        if let Some((k, b)) = &*cell.borrow() {
+            if *k == key {
+                return *b;
+            }
+        }
+        let b = auto_step_bounds(p, c);
+        *cell.borrow_mut() = Some((key, b));
+        b
+    })
+}
+
+/// Bounds `[lower, upper]` (s) of the step an automatic run resolves to, in closed form (the
+/// engine finds it from the top eigenpairs of the assembled system; see
+/// `crate::solve::stability`): the lower one from an upper bound of the explicit part's highest
+/// frequency and damping rate, the upper one from a Rayleigh quotient of it. `None` for the
+/// cases the bounds are not derived for (Timoshenko rail, connected slabs, continuous mortar).
+///
+/// The explicit part is the whole linearised system (track, vehicle, contacts at
+/// `CONTACT_LOAD_MARGIN` times the static load) for Zhai's method, and without the coordinates'
+/// own diagonal parts (rail and support bending, subgrade, slab modes) for the split scheme.
+/// Its stiffness is a sum of positive semi-definite pieces, so its largest eigenvalue is at most
+/// the sum of theirs: the fasteners and the mortar points (the rail's and the support's side
+/// by [`sieve`], the slab side by [`slab_quotient`]), the
+/// contacts (the rail side by [`sieve`] over the wheels), the vehicle (one car's exact top eigenvalue), and
+/// for Zhai the largest diagonal part. Likewise its damping. The scheme's stable step falls
+/// with both (checked in `tests/run_budget.rs` against the engine's resolved steps), so the
+/// step at the two bounds is a lower bound of the step at every mode. The upper bound is the
+/// scheme's step for the quotient of one vector of the rail (the projection of a point load
+/// at a wheel, or without a vehicle at the mid fastener: the quotient is `k Σ_j Y_j(x)²`),
+/// undamped, and for Zhai at least the top rail mode's bending.
+fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
+    use crate::model::contact::Hertz;
+    use crate::model::vehicle::VehicleModel;
+    use crate::params::{JointModel, RailBeam};
+    use crate::solve::integrator::{SplitStability, StableStep, Zhai};
+    let t = &p.track;
+    let r = &p.run;
+    if t.rail.beam == RailBeam::Timoshenko
+        || t.slab.joints.model == JointModel::Connected
+        || t.mortar.model == MortarModel::Continuous
+    {
+        return None;
+    }
+    let l = t.length_m;
+    let zhai = r.integrator == crate::params::Integrator::Zhai;
+    let rail = SineModes::new(
+        l,
+        t.rail.mass_per_m_kg,
+        t.rail.youngs_modulus_pa * t.rail.second_moment_m4,
+        c.nm as usize,
+    );
+    let rho_s = t.slab.mass_kg / t.slab.length_m;
+    let pieces: Vec<FreeFreeModes> = [t.slab.length_m, c.rest]
+        .into_iter()
+        .filter(|&len| len > 1e-6)
+        .map(|len| {
+            let n = if len < t.slab.length_m {
+                2.0 + ((c.nms - 2.0) * len / t.slab.length_m).round()
+            } else {
+                c.nms
+            };
+            FreeFreeModes::new(len, rho_s * len, t.slab.flexural_rigidity_n_m2, n as usize)
+        })
+        .collect();
+    // Fasteners at d/2 + i d: the rail side by the sieve (the last one, if close to the end,
+    // on its own), the slab side slab by slab.
+    let d = t.fastener.spacing_m;
+    let (kf, cf) = (t.fastener.stiffness_n_per_m, t.fastener.damping_n_s_per_m);
+    let count = (l / d - 0.5).ceil().max(1.0);
+    let last = (count - 0.5) * d;
+    let m_r = t.rail.mass_per_m_kg;
+    let own = |x: f64| rail.eval(x).iter().map(|a| a * a).sum::<f64>();
+    let rail_side =
+        sieve(c.nm, l, m_r, d.min(2.0 * (l - last))).min(sieve(c.nm, l, m_r, d) + own(last));
+    let slabs = (l / t.slab.length_m).ceil();
+    let per_slab = (t.slab.length_m / d).ceil();
+    let gram_work = slabs * per_slab * c.nms * c.nms;
+    let fastener_slab = if gram_work <= GRAM_WORK_MAX {
+        (0..slabs as usize)
+            .map(|k| {
+                let x0 = k as f64 * t.slab.length_m;
+                let s = if k + 1 == slabs as usize && c.rest > 1e-6 {
+                    &pieces[pieces.len() - 1]
+                } else {
+                    &pieces[0]
+                };
+                let first = (x0 / d - 0.5).ceil().max(0.0);
+                let sites = (((x0 + s.length_m) / d - 0.5).ceil().min(count) - first).max(0.0);
+                let xs = (0..sites.min(GRAM_POINTS_MAX + 1.0) as usize)
+                    .map(|i| ((first + i as f64 + 0.5) * d - x0, 1.0));
+                slab_quotient(s, sites, sites, xs)
+            })
+            .fold(0.0, f64::max)
+    } else {
+        pieces
+            .iter()
+            .map(|s| per_slab * SLAB_SHAPE_MAX.powi(2) * s.count() as f64 / s.mass_kg)
+            .fold(0.0, f64::max)
+    };
+    let fastener = across(rail_side, fastener_slab);
+    let (mut k_up, mut c_up) = (kf * fastener, cf * fastener);
+    // Mortar points at the unit length of a step at the cap (defects only weaken them: their
+    // factors lie in [0, 1]).
+    let (km, cm) = (t.mortar.stiffness_n_per_m2, t.mortar.damping_n_s_per_m2);
+    if t.mortar.model == MortarModel::Discrete {
+        let dl = match t.mortar.unit_length_m {
+            Auto::Value(dl) => dl,
+            Auto::Auto => r.speed_m_s() * STEP_CAP_S,
+        };
+        // Per piece: its unit (the points' spacing, and their weight per N/m²) and its slab
+        // side; points at the units' centres.
+        let mut unit_min = f64::INFINITY;
+        let mut unit_max: f64 = 0.0;
+        let mut slab_side: f64 = 0.0;
+        for s in &pieces {
+            let units = (s.length_m / dl).round().max(1.0);
+            let w = s.length_m / units;
+            unit_min = unit_min.min(w);
+            unit_max = unit_max.max(w);
+            let xs =
+                (0..units.min(GRAM_POINTS_MAX + 1.0) as usize).map(|i| ((i as f64 + 0.5) * w, w));
+            slab_side = slab_side.max(slab_quotient(s, units, s.length_m, xs));
+        }
+        let support_side = if c.rigid {
+            0.0
+        } else {
+            unit_max * sieve(c.nmss, l, t.support.mass_per_m_kg, unit_min)
+        };
+        let mortar = across(slab_side, support_side);
+        k_up += km * mortar;
+        c_up += cm * mortar;
+    }
+    // The vehicle, one car (cars do not act on each other), and its contacts.
+    let hertz = Hertz::for_wheel_radius(p.vehicle.wheel_radius_m);
+    let margin = crate::solve::system::CONTACT_LOAD_MARGIN;
+    let kh = |load: f64| hertz.stiffness(hertz.compression(margin * load));
+    let front0 = r.start_rear_wheel_m + p.wheel_span_m();
+    let mut k_low: f64 = 0.0;
+    if let Load::Vehicle = p.load {
+        let car = crate::params::Vehicle {
+            cars: 1,
+            ..p.vehicle.clone()
+        };
+        let v = VehicleModel::assemble(&car, r.gravity_m_s2);
+        let nominal = v.nominal_wheel_load();
+        let mut xs: Vec<f64> = VehicleModel::assemble(&p.vehicle, r.gravity_m_s2)
+            .wheels
+            .iter()
+            .map(|w| front0 - w.offset_m)
+            .collect();
+        xs.sort_by(f64::total_cmp);
+        let m_w = v
+            .wheels
+            .iter()
+            .map(|w| v.mass[w.dof])
+            .fold(f64::INFINITY, f64::min);
+        let contacts = across(
+            v.rails_per_wheelset / m_w,
+            sieve(c.nm, l, m_r, mirror_separation(&xs, l)),
+        );
+        k_up +=
+            top_eigenvalue(&v.stiffness, &v.mass) + kh(NOMINAL_LOAD_SPREAD * nominal) * contacts;
+        c_up += top_eigenvalue(&v.damping, &v.mass);
+        let kh_low = kh(nominal / NOMINAL_LOAD_SPREAD);
+        k_low = xs.iter().map(|&x| kh_low * own(x)).fold(0.0, f64::max);
+    } else {
+        let mid = ((0.5 * l / d - 0.5).round().max(0.0) + 0.5) * d;
+        if mid < l {
+            k_low = kf * own(mid);
+        }
+    }
+    if zhai {
+        // The largest diagonal part: rail, slab and support modes (and the traditional
+        // mortar's uniform springs on the slab modes).
+        let mut diag_k = rail.bending_omega2(c.nm.max(1.0) as usize);
+        let mut diag_c: f64 = 0.0;
+        let trad = t.mortar.model == MortarModel::Traditional;
+        for s in &pieces {
+            let len = s.length_m;
+            for j in 0..s.count() {
+                let (kt, ct) = if trad {
+                    (km * len, cm * len)
+                } else {
+                    (0.0, 0.0)
+                };
+                diag_k = diag_k.max(s.omega2(j) + kt / s.mass_kg);
+                diag_c = diag_c.max((s.damping(j, t.slab.damping_ratio) + ct) / s.mass_kg);
+            }
+        }
+        if !c.rigid {
+            let sup = SineModes::new(
+                l,
+                t.support.mass_per_m_kg,
+                t.support.flexural_rigidity_n_m2,
+                0,
+            );
+            let m_f = t.support.mass_per_m_kg;
+            diag_k = diag_k.max(
+                sup.bending_omega2(c.nmss.max(1.0) as usize)
+                    + t.support.subgrade_stiffness_n_per_m2 / m_f,
+            );
+            diag_c = diag_c.max(t.support.subgrade_damping_n_s_per_m2 / m_f);
+        }
+        k_up += diag_k;
+        c_up += diag_c;
+        k_low = k_low.max(rail.bending_omega2(c.nm.max(1.0) as usize));
+    }
+    let scheme: Box<dyn StableStep> = if zhai {
+        Box::new(Zhai::default())
+    } else {
+        Box::new(SplitStability::new(Vec::new()))
+    };
+    let lower = r.dt_safety * scheme.stable_dt(k_up.sqrt(), c_up).min(STEP_CAP_S);
+    let upper = r.dt_safety * scheme.stable_dt(k_low.sqrt(), 0.0);
+    Some((lower, upper))
 }

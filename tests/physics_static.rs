@@ -287,3 +287,133 @@ fn static_rail_deflection_matches_exact_discrete_beam_and_boef() {
         "engine vs BOEF: worst {worst_boef:e} (exact discrete beam vs BOEF {worst_ref_boef:e})"
     );
 }
+
+/// The static start by conjugate gradients (what tracks above `ITERATIVE_DOF` coordinates use)
+/// against the dense Cholesky solve, on a 120 m track at the default mode densities (1 027
+/// coordinates, the car in the middle) with a voided and a weakened mortar defect under it.
+/// On the dense K's products the solver alone agrees with the factorisation to 1e-10 of the
+/// largest displacement (it stops at a residual of 1e-12 of the load; the rest is the
+/// condition of K scaled by its block diagonal). On the structured operator (what the runs
+/// integrate with): the contact forces to 1e-9, the displacement to 1e-5 (see below).
+///
+/// Then the static balance of the iterative solution, from the vehicle's weight down to the
+/// mortar: the contact forces carry the car's weight (two rails), the mortar under every slab
+/// carries the fastener forces on it (the slab's rigid heave mode is in its basis, so its
+/// equation is that balance),
+/// and the fasteners carry the wheel loads to 1e-3 (as for the dense solve in
+/// `every_slab_is_in_force_and_moment_balance`: the rail's sine basis is truncated and has
+/// end reactions, the wheels being ≥ 48 m from the ends).
+#[test]
+fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
+    use slabtrack::params::TrackOperator;
+    use slabtrack::solve::equilibrium::{static_equilibrium, static_equilibrium_iterative};
+    use slabtrack::solve::track_operator::TrackForces;
+    let mut p = RunParams::default();
+    p.track.length_m = 120.0;
+    p.track.mortar.unit_length_m = Auto::Value(0.05);
+    p.track.defects = vec![
+        Defect {
+            start_m: 52.0,
+            length_m: 1.95,
+            stiffness_factor: 0.0,
+            damping_factor: 0.0,
+        },
+        Defect {
+            start_m: 62.0,
+            length_m: 3.0,
+            stiffness_factor: 0.4,
+            damping_factor: 0.4,
+        },
+    ];
+    p.irregularity.source = IrregularitySource::None;
+    p.run.modes = slabtrack::params::Modes::resolving(&p.track);
+    p.run.start_rear_wheel_m = 48.0;
+    p.run.end_front_wheel_m = 80.0;
+    p.run.window_front_wheel_m = [75.0, 80.0];
+    let pr = prepare(&p).expect("prepare");
+    let tm = &pr.track;
+    assert!(tm.dof() > 1000, "{} coordinates", tm.dof());
+    let x = wheel_positions(&pr);
+    let v = pr.vehicle.as_ref();
+    let dense = static_equilibrium(v, &pr.hertz, tm, &x, &[]).unwrap();
+    // The solver alone: conjugate gradients on the dense K's products.
+    let mut dense_products = TrackForces::new(TrackOperator::Dense, tm).unwrap();
+    let cgd = static_equilibrium_iterative(v, &pr.hertz, tm, &mut dense_products, &x, &[]).unwrap();
+    let scale = dense.track.amax();
+    let diff = (&cgd.track - &dense.track).amax();
+    assert!(
+        diff <= 1e-10 * scale,
+        "CG on dense K: {diff:e} of {scale:e}"
+    );
+    // On the structured operator, what the runs use.
+    let mut forces = TrackForces::new(TrackOperator::Structured, tm).unwrap();
+    let cg = static_equilibrium_iterative(v, &pr.hertz, tm, &mut forces, &x, &[]).unwrap();
+    for (a, b) in cg.contact_forces.iter().zip(&dense.contact_forces) {
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs(),
+            "contact force {a} N against {b} N"
+        );
+    }
+    // The displacement to 1e-5 of its largest value (measured 9e-6, largest in the support's
+    // lowest modes): the structured operator's support block differs from the dense K's on
+    // this smooth, low-mode vector by 2e-6 of the terms of K u, and those modes are the
+    // stiffness's least stiff directions. The run integrates with that operator, so it
+    // starts at that operator's equilibrium.
+    let all = (&cg.track - &dense.track).amax();
+    assert!(
+        all <= 1e-5 * scale,
+        "displacement differs by {all:e} of {scale:e}"
+    );
+    // Static balance of both iterative solutions: on the dense K's products to 1e-9 of the
+    // most loaded slab (the solve's accuracy), on the structured operator to 1e-5 (its
+    // difference from K, above).
+    for (state, tol) in [(&cgd, 1e-9), (&cg, 1e-5)] {
+        static_balance(tm, state, &pr.params, tol);
+    }
+}
+
+/// The static balance of `state` (see the test above), slabs to `tol` of the most loaded one.
+fn static_balance(
+    tm: &TrackModel,
+    state: &slabtrack::solve::equilibrium::StaticState,
+    p: &RunParams,
+    tol: f64,
+) {
+    let cg = state;
+    let u = cg.track.as_slice();
+    let (kf, _) = tm.fastener_kc;
+    let rail = |x: f64| tm.probe(Layer::Rail, x).read(u);
+    let mut on_slab = vec![0.0; tm.slabs.len()];
+    let mut total = 0.0;
+    for f in &tm.fasteners {
+        let force = kf * (rail(f.x_m) - slab_disp(tm, f.slab, f.x_m, u));
+        on_slab[f.slab] += force;
+        total += force;
+    }
+    let load: f64 = cg.contact_forces.iter().sum();
+    let car = &p.vehicle;
+    let weight = (car.car_body_mass_kg + 2.0 * car.bogie_mass_kg + 4.0 * car.wheelset_mass_kg)
+        * p.run.gravity_m_s2;
+    assert!(
+        (2.0 * load - weight).abs() <= 1e-9 * weight,
+        "wheels carry {load} N per rail of {weight} N"
+    );
+    assert!(
+        (total - load).abs() <= 1e-3 * load,
+        "fasteners carry {total} N of {load} N"
+    );
+    let most = on_slab.iter().fold(0.0f64, |a, f| a.max(f.abs()));
+    for (s, points) in tm.mortar_points.iter().enumerate() {
+        let mortar: f64 = points
+            .iter()
+            .map(|q| {
+                q.stiffness_n_per_m * (slab_disp(tm, s, q.x_m, u) - support_disp(tm, q.x_m, u))
+            })
+            .sum();
+        assert!(
+            (mortar - on_slab[s]).abs() <= tol * most,
+            "slab {s}: mortar {mortar} N against fasteners {} N",
+            on_slab[s]
+        );
+    }
+}

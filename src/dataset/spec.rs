@@ -680,19 +680,21 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
 /// record usable for windows starts after the fade-in and the margin, ends a margin before the
 /// end of the run (on board also within the metrics window), and must hold at least the
 /// shortest window (an on-board window's length, a wayside axle window's `2 margin`, at the
-/// run's speed). For `run.dt_s = "auto"` the step is the budget's estimate
-/// ([`crate::budget::Estimate::dt_s`]).
+/// run's speed). For `run.dt_s = "auto"` the chain is designed at an upper bound of the
+/// step the run will resolve ([`crate::budget::Estimate::dt_upper_s`]): a chain accepted there
+/// is accepted at the smaller step (the solver's rate is higher; the filters' margins in
+/// seconds change by less than a step).
 fn check_windows(file: &str, spec: &DatasetSpec, run: &crate::study::PlannedRun) -> Result<()> {
     let p = &run.params;
     let e = crate::budget::Estimate::of(p);
     let m = &spec.measurement;
     let band = m.band_pass.map(|b| (b.low_hz, b.high_hz, b.transition()));
     let at = format!("run {}", run.index);
-    let design = super::signal::ChainDesign::new(e.dt_s, m.sample_rate_hz, band)
+    let design = super::signal::ChainDesign::new(e.dt_upper_s, m.sample_rate_hz, band)
         .map_err(|reason| refuse(file, format!("{at}: dataset.measurement"), reason))?;
     let v = p.run.speed_m_s();
     let front0 = p.run.start_rear_wheel_m + p.wheel_span_m();
-    let duration = e.steps * e.dt_s;
+    let duration = (p.run.end_front_wheel_m - front0) / v;
     let margin = design.margin_s();
     let start = p.run.fade_in_s.max(margin);
     let end = duration - margin;

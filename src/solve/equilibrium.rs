@@ -1,15 +1,30 @@
 //! Static equilibrium of the whole system with the vehicle at its start position (docs/model.md §9),
 //! solved with Newton's method on the Hertz contacts after condensing the linear track onto the
-//! wheel positions (one Cholesky factorisation of the track stiffness, by panels that skip the
-//! zero blocks of the track's coupling pattern).
+//! wheel positions: up to [`ITERATIVE_DOF`] track coordinates by one Cholesky factorisation of
+//! the track stiffness (by panels that skip the zero blocks of the track's coupling pattern),
+//! above by preconditioned conjugate gradients on the track operator's products, one solve per
+//! wheel (memory linear in the coordinates instead of the factor's n²).
 
 use nalgebra::{DMatrix, DVector};
 
+use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
 use crate::model::track::TrackModel;
 use crate::model::vehicle::VehicleModel;
 use crate::numerics::kernels::{axpy, dot};
+
+/// Track coordinates above which [`static_equilibrium_for`] solves iteratively. Every run of
+/// the paper's 100 m track (at most 1 160 coordinates at the default numerics) and the default
+/// 400 m track (3 420) stay on the dense factorisation and its bits; 600 m (5 130) and longer
+/// go iterative.
+pub const ITERATIVE_DOF: usize = 4000;
+
+/// Relative residual `‖K x − b‖ / ‖b‖` at which the conjugate gradients stop.
+pub const CG_TOLERANCE: f64 = 1e-12;
+
+/// Most conjugate-gradient iterations per wheel before the solve is refused.
+const CG_MAX_ITERATIONS: usize = 20_000;
 
 /// The static state.
 #[derive(Debug, Clone)]
@@ -33,40 +48,266 @@ pub fn static_equilibrium(
     wheel_x: &[f64],
     fixed_forces: &[f64],
 ) -> Result<StaticState> {
-    let nt = track.dof();
-    let chol = Cholesky::new(&track.stiffness).ok_or_else(|| {
-        Error::invalid(
-            "track",
-            "(assembled)",
-            "the track's stiffness matrix is not positive definite in double precision: \
-             either nothing supports the track (give the fasteners or the mortar a stiffness \
-             above zero) or the stiffnesses span too many orders of magnitude (a stiffness \
-             such as 1e300 N/m; keep every stiffness within a few orders of the defaults)",
-        )
-    })?;
+    let condensed = Condensed::dense(track, wheel_x)?;
+    solve_contacts(vehicle, hertz, &condensed, fixed_forces)
+}
+
+/// [`static_equilibrium`] for a prepared run: by the dense factorisation up to
+/// [`ITERATIVE_DOF`] track coordinates or when `forces` is not the structured operator, else
+/// by [`static_equilibrium_iterative`].
+pub fn static_equilibrium_for(
+    vehicle: Option<&VehicleModel>,
+    hertz: &Hertz,
+    track: &TrackModel,
+    forces: &mut TrackForces,
+    wheel_x: &[f64],
+    fixed_forces: &[f64],
+) -> Result<StaticState> {
+    match forces {
+        TrackForces::Structured(_) if track.dof() > ITERATIVE_DOF => {
+            static_equilibrium_iterative(vehicle, hertz, track, forces, wheel_x, fixed_forces)
+        }
+        _ => static_equilibrium(vehicle, hertz, track, wheel_x, fixed_forces),
+    }
+}
+
+/// [`static_equilibrium`] with the track's compliance under the wheels from `K x_i = b_i`
+/// (`b_i` the rail mode values at wheel i) solved by conjugate gradients on the products of
+/// `forces` (`K u` as `forces.apply(u, 0)`), preconditioned by the track's block diagonal
+/// ([`BlockJacobi`]), to [`CG_TOLERANCE`].
+pub fn static_equilibrium_iterative(
+    vehicle: Option<&VehicleModel>,
+    hertz: &Hertz,
+    track: &TrackModel,
+    forces: &mut TrackForces,
+    wheel_x: &[f64],
+    fixed_forces: &[f64],
+) -> Result<StaticState> {
+    let condensed = Condensed::iterative(track, forces, wheel_x)?;
+    solve_contacts(vehicle, hertz, &condensed, fixed_forces)
+}
+
+/// The linear track condensed onto the wheels: the compliance `A_ij = b_i · K⁻¹ b_j` (m/N)
+/// and the track's displacement under wheel forces p, `K⁻¹ Σ_j p_j b_j`.
+enum Condensed {
+    /// With K = L Lᵀ: `y_i = L⁻¹ b_i`, `A_ij = y_i · y_j`, the track `L⁻ᵀ Σ_j p_j y_j`.
+    Dense {
+        chol: Cholesky,
+        reduced: Vec<Vec<f64>>,
+        a: DMatrix<f64>,
+    },
+    /// `x_i = K⁻¹ b_i` (conjugate gradients), `A_ij = b_i · x_j`, the track `Σ_j p_j x_j`.
+    Iterative { x: Vec<Vec<f64>>, a: DMatrix<f64> },
+}
+
+/// The refusal of a track whose stiffness is not positive definite.
+fn not_positive_definite() -> Error {
+    Error::invalid(
+        "track",
+        "(assembled)",
+        "the track's stiffness matrix is not positive definite in double precision: \
+         either nothing supports the track (give the fasteners or the mortar a stiffness \
+         above zero) or the stiffnesses span too many orders of magnitude (a stiffness \
+         such as 1e300 N/m; keep every stiffness within a few orders of the defaults)",
+    )
+}
+
+/// The rail mode values at each wheel, zero off the rail coordinates.
+fn wheel_loads(track: &TrackModel, wheel_x: &[f64]) -> Vec<Vec<f64>> {
     let nr = track.rail.count;
-    // With K = L Lᵀ and b_i the rail mode values at wheel i (zero off the rail coordinates),
-    // y_i = L⁻¹ b_i gives the compliance A_ij = b_i · K⁻¹ b_j = y_i · y_j (m/N) and the track
-    // under wheel forces p as K⁻¹ Σ_j p_j b_j = L⁻ᵀ Σ_j p_j y_j.
-    let mut reduced: Vec<Vec<f64>> = wheel_x
+    wheel_x
         .iter()
         .map(|&x| {
-            let mut y = vec![0.0; nt];
+            let mut y = vec![0.0; track.dof()];
             track.rail.eval_into(x, &mut y[..nr]);
             y
         })
-        .collect();
-    chol.forward(&mut reduced);
-    let nw = wheel_x.len();
-    let a = DMatrix::from_fn(nw, nw, |i, j| dot(&reduced[i], &reduced[j]));
-    let track_for = |p: &[f64]| {
-        let mut u = vec![0.0; nt];
-        for (y, pj) in reduced.iter().zip(p) {
-            axpy(*pj, y, &mut u);
+        .collect()
+}
+
+impl Condensed {
+    fn dense(track: &TrackModel, wheel_x: &[f64]) -> Result<Self> {
+        let chol = Cholesky::new(&track.stiffness).ok_or_else(not_positive_definite)?;
+        let mut reduced = wheel_loads(track, wheel_x);
+        chol.forward(&mut reduced);
+        let nw = wheel_x.len();
+        let a = DMatrix::from_fn(nw, nw, |i, j| dot(&reduced[i], &reduced[j]));
+        Ok(Condensed::Dense { chol, reduced, a })
+    }
+
+    fn iterative(track: &TrackModel, forces: &mut TrackForces, wheel_x: &[f64]) -> Result<Self> {
+        let pre = BlockJacobi::new(track).ok_or_else(not_positive_definite)?;
+        let b = wheel_loads(track, wheel_x);
+        let x = b
+            .iter()
+            .map(|bi| conjugate_gradients(forces, &pre, bi))
+            .collect::<Result<Vec<_>>>()?;
+        let nw = wheel_x.len();
+        let a = DMatrix::from_fn(nw, nw, |i, j| dot(&b[i], &x[j]));
+        // K is symmetric; its solves' products agree to the tolerance, and the Newton
+        // iteration wants the symmetric part.
+        let a = 0.5 * (&a + a.transpose());
+        Ok(Condensed::Iterative { x, a })
+    }
+
+    fn compliance(&self) -> &DMatrix<f64> {
+        match self {
+            Condensed::Dense { a, .. } | Condensed::Iterative { a, .. } => a,
         }
-        chol.backward(&mut u);
-        DVector::from_vec(u)
-    };
+    }
+
+    fn track_for(&self, p: &[f64]) -> DVector<f64> {
+        match self {
+            Condensed::Dense { chol, reduced, .. } => {
+                let mut u = vec![0.0; reduced.first().map_or(0, Vec::len)];
+                for (y, pj) in reduced.iter().zip(p) {
+                    axpy(*pj, y, &mut u);
+                }
+                chol.backward(&mut u);
+                DVector::from_vec(u)
+            }
+            Condensed::Iterative { x, .. } => {
+                let mut u = vec![0.0; x.first().map_or(0, Vec::len)];
+                for (xj, pj) in x.iter().zip(p) {
+                    axpy(*pj, xj, &mut u);
+                }
+                DVector::from_vec(u)
+            }
+        }
+    }
+}
+
+/// Solves `K x = b` by preconditioned conjugate gradients, `K u` from `forces.apply(u, 0)`.
+fn conjugate_gradients(forces: &mut TrackForces, pre: &BlockJacobi, b: &[f64]) -> Result<Vec<f64>> {
+    let n = b.len();
+    let zeros = vec![0.0; n];
+    let mut scratch = vec![0.0; 2 * n];
+    let mut x = vec![0.0; n];
+    let mut r = b.to_vec();
+    let mut z = pre.solve(&r);
+    let mut d = z.clone();
+    let mut kd = vec![0.0; n];
+    let mut rz = dot(&r, &z);
+    let b_norm = dot(b, b).sqrt();
+    for _ in 0..CG_MAX_ITERATIONS {
+        if dot(&r, &r).sqrt() <= CG_TOLERANCE * b_norm {
+            return Ok(x);
+        }
+        forces.apply(&d, &zeros, &mut kd, &mut scratch);
+        let dkd = dot(&d, &kd);
+        if !(dkd > 0.0) {
+            return Err(not_positive_definite());
+        }
+        let alpha = rz / dkd;
+        axpy(alpha, &d, &mut x);
+        axpy(-alpha, &kd, &mut r);
+        z = pre.solve(&r);
+        let rz_next = dot(&r, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for (di, zi) in d.iter_mut().zip(&z) {
+            *di = zi + beta * *di;
+        }
+    }
+    Err(Error::Diverged {
+        time_s: 0.0,
+        reason: format!(
+            "static equilibrium: the conjugate gradients did not reach {CG_TOLERANCE:e} in \
+             {CG_MAX_ITERATIONS} iterations"
+        ),
+    })
+}
+
+/// The track stiffness's block diagonal, factored: the rail's and the support's modes one by
+/// one (bending and subgrade, plus the fasteners' and the mortar's share as if spread evenly:
+/// `k_f/(d m_r)` and `k_m/m_f`), each slab's modes as one block (bending, mortar springs and
+/// the fasteners on it, exactly as in K). Positive definite when K is.
+pub struct BlockJacobi {
+    /// Inverse of the rail's and the support's diagonal (zero on the slab coordinates).
+    inverse_diagonal: Vec<f64>,
+    /// Each slab's first coordinate and its block's Cholesky factor.
+    slabs: Vec<(usize, nalgebra::Cholesky<f64, nalgebra::Dyn>)>,
+}
+
+impl BlockJacobi {
+    /// The preconditioner of `track`, or `None` if a slab's block is not positive definite.
+    pub fn new(track: &TrackModel) -> Option<Self> {
+        let n = track.dof();
+        let (k_diag, _) = track.modal_diagonal();
+        let mut inverse_diagonal = vec![0.0; n];
+        let nr = track.rail.count;
+        let (kf, _) = track.fastener_kc;
+        let spacing = track.length_m / track.fasteners.len().max(1) as f64;
+        let m_r = track.rail.mass_per_m;
+        for (j, inv) in inverse_diagonal.iter_mut().enumerate().take(nr) {
+            *inv = 1.0 / (k_diag[j] + kf / (spacing * m_r));
+        }
+        if let Some(sup) = &track.support {
+            let spread = match track.mortar_model {
+                crate::params::MortarModel::Traditional => 0.0,
+                _ => track.traditional_mortar.0 / sup.mass_per_m,
+            };
+            for m in 0..sup.count {
+                let d = track.support_dof0 + m;
+                inverse_diagonal[d] = 1.0 / (k_diag[d] + spread);
+            }
+        }
+        let mut slabs = Vec::with_capacity(track.slabs.len());
+        let mut phi = Vec::new();
+        for (s, piece) in track.slabs.iter().enumerate() {
+            let m = piece.modes.count();
+            let d0 = piece.dof0;
+            let mut block = track
+                .slab_mortar
+                .get(s)
+                .map_or_else(|| DMatrix::zeros(m, m), |b| b[0].clone());
+            for j in 0..m {
+                block[(j, j)] += k_diag[d0 + j];
+            }
+            phi.resize(m, 0.0);
+            for f in track.fasteners.iter().filter(|f| f.slab == s) {
+                piece.modes.eval_into(f.x_m - piece.start_m, &mut phi);
+                for a in 0..m {
+                    for b in 0..m {
+                        block[(a, b)] += kf * phi[a] * phi[b];
+                    }
+                }
+            }
+            slabs.push((d0, block.cholesky()?));
+        }
+        Some(BlockJacobi {
+            inverse_diagonal,
+            slabs,
+        })
+    }
+
+    /// `M⁻¹ r`.
+    pub fn solve(&self, r: &[f64]) -> Vec<f64> {
+        let mut z: Vec<f64> = r
+            .iter()
+            .zip(&self.inverse_diagonal)
+            .map(|(a, b)| a * b)
+            .collect();
+        for (d0, chol) in &self.slabs {
+            let m = chol.l_dirty().nrows();
+            let x = chol.solve(&DVector::from_column_slice(&r[*d0..*d0 + m]));
+            z[*d0..*d0 + m].copy_from_slice(x.as_slice());
+        }
+        z
+    }
+}
+
+/// Newton's method on the Hertz contacts of the vehicle standing on the condensed track (or
+/// the fixed wheel forces of a moving load).
+fn solve_contacts(
+    vehicle: Option<&VehicleModel>,
+    hertz: &Hertz,
+    condensed: &Condensed,
+    fixed_forces: &[f64],
+) -> Result<StaticState> {
+    let a = condensed.compliance();
+    let nw = a.nrows();
+    let track_for = |p: &[f64]| condensed.track_for(p);
     let Some(veh) = vehicle else {
         return Ok(StaticState {
             vehicle: DVector::zeros(0),
@@ -83,7 +324,7 @@ pub fn static_equilibrium(
     let mut z = DVector::zeros(nv);
     // Initial guess: wheels at the compression of P0 on the deflected rail, the rest of the
     // vehicle in equilibrium on them.
-    let ap = &a * DVector::from_column_slice(&p);
+    let ap = a * DVector::from_column_slice(&p);
     let wheel_dofs: Vec<usize> = veh.wheels.iter().map(|w| w.dof).collect();
     for (j, &d) in wheel_dofs.iter().enumerate() {
         z[d] = hertz.compression(p0) + ap[j];
@@ -114,7 +355,7 @@ pub fn static_equilibrium(
     let n = nv + nw;
     for it in 1..=60 {
         let pv = DVector::from_column_slice(&p);
-        let ap = &a * &pv;
+        let ap = a * &pv;
         let mut f = DVector::zeros(n);
         let mut jac = DMatrix::zeros(n, n);
         let kz = &veh.stiffness * &z;
