@@ -114,7 +114,7 @@ pub struct Estimate {
     /// Time step the cost is counted at (s): the given one, or for `"auto"` a lower bound of
     /// the step the engine will resolve ([`auto_step_bounds`]), so that the steps, the mortar
     /// points of a unit `vΔt` and the work below are upper bounds (at NM 500 on 100 m with the
-    /// split scheme 5.2e-5 s against the resolved 9.0e-5 s). Every auto run is checked again
+    /// split scheme 3.1e-5 s against the resolved 9.0e-5 s). Every auto run is checked again
     /// at its resolved step ([`check_resolved`]). For the cases the bounds are not derived for
     /// (Timoshenko rail, connected slabs, continuous mortar), `dt_safety × 2/ω` of the
     /// highest rail mode, as [`dt_upper_s`](Self::dt_upper_s).

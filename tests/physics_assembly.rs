@@ -163,3 +163,40 @@ fn assembly_equals_spring_by_spring_formula() {
         }
     }
 }
+
+/// A run on the structured operator above `ITERATIVE_DOF` track coordinates keeps no dense K
+/// or C once it is prepared (2 × 8n² bytes: what made memory grow with the square of the
+/// track length), the dense operator can no longer be built from that preparation and says
+/// how to get it, and the run integrates. A 100 m track with 3 700 rail modes (4 070
+/// coordinates), the front wheel ending 3 m after its start.
+#[test]
+fn a_large_structured_run_keeps_no_dense_matrices() {
+    use slabtrack::params::{Auto, IrregularitySource, TrackOperator};
+    use slabtrack::solve::equilibrium::ITERATIVE_DOF;
+    use slabtrack::solve::track_operator::TrackForces;
+    let mut p = slabtrack::RunParams::default();
+    p.irregularity.source = IrregularitySource::None;
+    p.run.modes.rail = Auto::Value(3700);
+    p.run.start_rear_wheel_m = 40.0;
+    p.run.end_front_wheel_m = p.run.start_rear_wheel_m + p.wheel_span_m() + 3.0;
+    p.run.window_front_wheel_m = [p.run.end_front_wheel_m - 2.0, p.run.end_front_wheel_m];
+    let prepared = slabtrack::solve::prepare(&p).expect("prepare");
+    let track = &prepared.track;
+    assert!(track.dof() > ITERATIVE_DOF, "{} coordinates", track.dof());
+    assert!(track.dense_released());
+    assert_eq!(track.stiffness.len() + track.damping.len(), 0);
+    let err = TrackForces::new(TrackOperator::Dense, track)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("run.track_operator"), "{err}");
+    let out = prepared
+        .run_observing(slabtrack::solve::Observe::default())
+        .expect("run");
+    assert!(out.metrics.values().all(|m| m.is_finite()));
+    // Started in static equilibrium on a smooth rail: the contact force stays at the static
+    // wheel load within a few per cent (a wrong static start would ring at the Hertz
+    // contact's frequency).
+    let factor = out.metrics["contact_force_dynamic_factor"];
+    assert!((factor - 1.0).abs() < 0.03, "dynamic factor {factor}");
+}

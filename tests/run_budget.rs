@@ -506,12 +506,19 @@ fn histories_beyond_their_budget_are_refused_unless_asked() {
 
 #[test]
 fn an_automatic_mortar_unit_below_what_any_run_may_hold_fails_the_run_instead_of_aborting() {
-    // With dt "auto" the unit length v·dt is known only from the assembled model's stability
-    // limit, after validation: a stiff fastener (1e19 N/m, below the magnitude cap) gives a step
-    // of nanoseconds and a unit of 0.1 µm (10^9 points), which used to abort on allocation.
+    // With dt "auto" the unit length v·dt follows the stability limit: a stiff fastener (1e19
+    // N/m, below the magnitude cap) gives a step of nanoseconds and a unit of 0.1 µm (10^9
+    // points), which used to abort on allocation. The closed-form lower bound of the step
+    // sees it when the parameters are validated; where that bound is not derived (connected
+    // slabs), the run is refused once its step is known, before the assembly there.
     let mut p = paper();
     p.run.dt_s = Auto::Auto;
     p.track.fastener.stiffness_n_per_m = 1e19;
+    let (path, reason) = refused(&p);
+    assert_eq!(path, "run.dt_s", "{reason}");
+    assert!(reason.contains("track.mortar.unit_length_m"), "{reason}");
+    assert!(reason.contains("mortar points"), "{reason}");
+    p.track.slab.joints.model = slabtrack::params::JointModel::Connected;
     p.validate().unwrap();
     let Err(err) = prepare(&p) else {
         panic!("not refused")

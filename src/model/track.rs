@@ -112,9 +112,9 @@ pub struct TrackModel {
     pub subgrade: (f64, f64),
     /// Diagonal mass matrix.
     pub mass: DVector<f64>,
-    /// Stiffness matrix.
+    /// Stiffness matrix; empty (0 × 0) after [`release_dense`](Self::release_dense).
     pub stiffness: DMatrix<f64>,
-    /// Damping matrix.
+    /// Damping matrix; empty (0 × 0) after [`release_dense`](Self::release_dense).
     pub damping: DMatrix<f64>,
     /// The mortar springs' stiffness (N/m) and damping (N s/m) blocks on each slab's own
     /// modes, modes × modes: what the mortar adds to the slab's diagonal block of `stiffness`
@@ -451,6 +451,19 @@ impl TrackModel {
     /// Number of generalised coordinates.
     pub fn dof(&self) -> usize {
         self.mass.len()
+    }
+
+    /// Frees the dense `stiffness` and `damping` (2 × 8n² bytes: 1.2 GB at 1 km and the
+    /// default 5 rail modes per metre) once everything that reads them has been built from
+    /// them: a run on the structured operator keeps only its structured pieces.
+    pub fn release_dense(&mut self) {
+        self.stiffness = DMatrix::zeros(0, 0);
+        self.damping = DMatrix::zeros(0, 0);
+    }
+
+    /// Whether [`release_dense`](Self::release_dense) has freed the dense matrices.
+    pub fn dense_released(&self) -> bool {
+        self.stiffness.nrows() != self.dof()
     }
 
     /// The diagonal of the slab coordinates' stiffness (N/m) and damping (N s/m) apart from

@@ -431,7 +431,7 @@ fn assemble(
     wheel_x: &[f64],
     forces: &[f64],
 ) -> Result<Assembly> {
-    let track = TrackModel::assemble(&p.track, modes, unit_length)?;
+    let mut track = TrackModel::assemble(&p.track, modes, unit_length)?;
     let mut track_forces = TrackForces::new(p.run.track_operator, &track)?;
     let static_state =
         static_equilibrium_for(vehicle, hertz, &track, &mut track_forces, wheel_x, forces)?;
@@ -458,6 +458,11 @@ fn assemble(
     };
     let stability = stability_limit(&lin, scheme);
     drop(lin);
+    if matches!(track_forces, TrackForces::Structured(_))
+        && track.dof() > super::equilibrium::ITERATIVE_DOF
+    {
+        track.release_dense();
+    }
     Ok(Assembly {
         track,
         forces: track_forces,

@@ -789,6 +789,15 @@ impl TrackForces {
                  the dense operator: set run.track_operator = \"dense\"",
             ));
         }
+        if t.dense_released() && kind != TrackOperator::Direct {
+            return Err(Error::invalid(
+                "run.track_operator",
+                format!("{kind:?}").to_lowercase(),
+                "this prepared track kept only its structured operator (its dense matrices \
+                 are freed above 4000 coordinates); prepare the run again with \
+                 run.track_operator = \"dense\" to evaluate it with them",
+            ));
+        }
         Ok(match kind {
             TrackOperator::Structured => {
                 TrackForces::Structured(Box::new(StructuredTrack::new(t)?))
