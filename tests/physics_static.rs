@@ -306,7 +306,7 @@ fn static_rail_deflection_matches_exact_discrete_beam_and_boef() {
 #[test]
 fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     use slabtrack::params::TrackOperator;
-    use slabtrack::solve::equilibrium::{static_equilibrium, static_equilibrium_iterative};
+    use slabtrack::solve::equilibrium::{static_equilibrium, static_equilibrium_for, StaticSolve};
     use slabtrack::solve::track_operator::TrackForces;
     let mut p = RunParams::default();
     p.track.length_m = 120.0;
@@ -338,7 +338,9 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     let dense = static_equilibrium(v, &pr.hertz, tm, &x, &[]).unwrap();
     // The solver alone: conjugate gradients on the dense K's products.
     let mut dense_products = TrackForces::new(TrackOperator::Dense, tm).unwrap();
-    let cgd = static_equilibrium_iterative(v, &pr.hertz, tm, &mut dense_products, &x, &[]).unwrap();
+    let iterative = StaticSolve::Iterative;
+    let cgd =
+        static_equilibrium_for(v, &pr.hertz, tm, &mut dense_products, &x, &[], iterative).unwrap();
     let scale = dense.track.amax();
     let diff = (&cgd.track - &dense.track).amax();
     assert!(
@@ -347,7 +349,7 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     );
     // On the structured operator, what the runs use.
     let mut forces = TrackForces::new(TrackOperator::Structured, tm).unwrap();
-    let cg = static_equilibrium_iterative(v, &pr.hertz, tm, &mut forces, &x, &[]).unwrap();
+    let cg = static_equilibrium_for(v, &pr.hertz, tm, &mut forces, &x, &[], iterative).unwrap();
     for (a, b) in cg.contact_forces.iter().zip(&dense.contact_forces) {
         assert!(
             (a - b).abs() <= 1e-9 * b.abs(),

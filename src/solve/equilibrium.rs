@@ -52,9 +52,22 @@ pub fn static_equilibrium(
     solve_contacts(vehicle, hertz, &condensed, fixed_forces)
 }
 
-/// [`static_equilibrium`] for a prepared run: by the dense factorisation up to
-/// [`ITERATIVE_DOF`] track coordinates or when `forces` is not the structured operator, else
-/// by [`static_equilibrium_iterative`].
+/// How [`static_equilibrium_for`] condenses the track onto the wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StaticSolve {
+    /// [`StaticSolve::Iterative`] above [`ITERATIVE_DOF`] track coordinates on the structured
+    /// operator, else [`StaticSolve::Dense`].
+    Auto,
+    /// The dense Cholesky factorisation of K (as [`static_equilibrium`]).
+    Dense,
+    /// `K x_i = b_i` (`b_i` the rail mode values at wheel i) by conjugate gradients on the
+    /// products of the track operator (`K u` as `forces.apply(u, 0)`), preconditioned by the
+    /// track's block diagonal ([`BlockJacobi`]), to [`CG_TOLERANCE`].
+    Iterative,
+}
+
+/// [`static_equilibrium`] for a prepared run whose track operator is `forces`, condensed as
+/// `solve` says.
 pub fn static_equilibrium_for(
     vehicle: Option<&VehicleModel>,
     hertz: &Hertz,
@@ -62,28 +75,20 @@ pub fn static_equilibrium_for(
     forces: &mut TrackForces,
     wheel_x: &[f64],
     fixed_forces: &[f64],
+    solve: StaticSolve,
 ) -> Result<StaticState> {
-    match forces {
-        TrackForces::Structured(_) if track.dof() > ITERATIVE_DOF => {
-            static_equilibrium_iterative(vehicle, hertz, track, forces, wheel_x, fixed_forces)
+    let iterative = match solve {
+        StaticSolve::Auto => {
+            matches!(forces, TrackForces::Structured(_)) && track.dof() > ITERATIVE_DOF
         }
-        _ => static_equilibrium(vehicle, hertz, track, wheel_x, fixed_forces),
-    }
-}
-
-/// [`static_equilibrium`] with the track's compliance under the wheels from `K x_i = b_i`
-/// (`b_i` the rail mode values at wheel i) solved by conjugate gradients on the products of
-/// `forces` (`K u` as `forces.apply(u, 0)`), preconditioned by the track's block diagonal
-/// ([`BlockJacobi`]), to [`CG_TOLERANCE`].
-pub fn static_equilibrium_iterative(
-    vehicle: Option<&VehicleModel>,
-    hertz: &Hertz,
-    track: &TrackModel,
-    forces: &mut TrackForces,
-    wheel_x: &[f64],
-    fixed_forces: &[f64],
-) -> Result<StaticState> {
-    let condensed = Condensed::iterative(track, forces, wheel_x)?;
+        StaticSolve::Dense => false,
+        StaticSolve::Iterative => true,
+    };
+    let condensed = if iterative {
+        Condensed::iterative(track, forces, wheel_x)?
+    } else {
+        Condensed::dense(track, wheel_x)?
+    };
     solve_contacts(vehicle, hertz, &condensed, fixed_forces)
 }
 

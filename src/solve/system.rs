@@ -12,7 +12,7 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use super::equilibrium::{static_equilibrium_for, StaticState};
+use super::equilibrium::{static_equilibrium_for, StaticSolve, StaticState};
 use super::integrator::{SplitStability, StableStep, Zhai};
 use super::kinematics::Kinematics;
 use super::metrics::channel_metrics;
@@ -433,8 +433,15 @@ fn assemble(
 ) -> Result<Assembly> {
     let mut track = TrackModel::assemble(&p.track, modes, unit_length)?;
     let mut track_forces = TrackForces::new(p.run.track_operator, &track)?;
-    let static_state =
-        static_equilibrium_for(vehicle, hertz, &track, &mut track_forces, wheel_x, forces)?;
+    let static_state = static_equilibrium_for(
+        vehicle,
+        hertz,
+        &track,
+        &mut track_forces,
+        wheel_x,
+        forces,
+        StaticSolve::Auto,
+    )?;
     let split = p.run.integrator == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
     let lin = Linearised::new(
