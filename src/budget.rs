@@ -579,11 +579,14 @@ struct Resolved {
     rest: f64,
 }
 
+/// Parameters (serialised, irregularity aside) and their step bounds.
+type Bounds = (String, Option<(f64, f64)>);
+
 std::thread_local! {
     /// The last run's [`auto_step_bounds`], by its parameters apart from the irregularity
     /// (which they do not depend on): a campaign's seed sweep plans each point at the cost of
     /// one serialisation instead of the bounds' sums (about 2 ms at 100 m).
-    static LAST_BOUNDS: std::cell::RefCell<Option<(String, Option<(f64, f64)>)>> =
+    static LAST_BOUNDS: std::cell::RefCell<Option<Bounds>> =
         const { std::cell::RefCell::new(None) };
 }
 

@@ -185,10 +185,10 @@ fn a_large_structured_run_keeps_no_dense_matrices() {
     assert!(track.dof() > ITERATIVE_DOF, "{} coordinates", track.dof());
     assert!(track.dense_released());
     assert_eq!(track.stiffness.len() + track.damping.len(), 0);
-    let err = TrackForces::new(TrackOperator::Dense, track)
-        .err()
-        .expect("refused")
-        .to_string();
+    let Err(err) = TrackForces::new(TrackOperator::Dense, track) else {
+        panic!("the dense operator is refused on a released track")
+    };
+    let err = err.to_string();
     assert!(err.contains("run.track_operator"), "{err}");
     let out = prepared
         .run_observing(slabtrack::solve::Observe::default())

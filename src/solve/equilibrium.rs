@@ -200,7 +200,8 @@ fn conjugate_gradients(forces: &mut TrackForces, pre: &BlockJacobi, b: &[f64]) -
         }
         forces.apply(&d, &zeros, &mut kd, &mut scratch);
         let dkd = dot(&d, &kd);
-        if !(dkd > 0.0) {
+        // Zero, negative or NaN curvature: not positive definite.
+        if dkd.is_nan() || dkd <= 0.0 {
             return Err(not_positive_definite());
         }
         let alpha = rz / dkd;
