@@ -616,12 +616,16 @@ fn cached_auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
 /// `CONTACT_LOAD_MARGIN` times the static load) for Zhai's method, and without the coordinates'
 /// own diagonal parts (rail and support bending, subgrade, slab modes) for the split scheme.
 /// Its stiffness is a sum of positive semi-definite pieces, so its largest eigenvalue is at most
-/// the sum of theirs: the fasteners and the mortar points (the rail's and the support's side
-/// by [`sieve`], the slab side by [`slab_quotient`]), the
-/// contacts (the rail side by [`sieve`] over the wheels), the vehicle (one car's exact top eigenvalue), and
-/// for Zhai the largest diagonal part. Likewise its damping. The scheme's stable step falls
-/// with both (checked in `tests/run_budget.rs` against the engine's resolved steps), so the
-/// step at the two bounds is a lower bound of the step at every mode. The upper bound is the
+/// the sum of theirs (a spring between two sides by [`across`]): the fasteners and the mortar
+/// points (the rail's and the support's side by [`sieve`], the slab side by
+/// [`slab_quotient`]), the contacts (the rail side by [`sieve`] over the wheels, at
+/// [`NOMINAL_LOAD_SPREAD`] times the nominal load), the vehicle (one car's exact top
+/// eigenvalue), and for Zhai the largest diagonal part. Likewise its damping. The scheme's
+/// stable step falls with both (checked in `tests/run_budget.rs` against the engine's resolved
+/// steps), so the step at the two bounds is a lower bound of the step at every mode; the
+/// engine's relief of the explicit damping by the diagonal parts only raises its limit.
+/// Typically a third of the resolved step (3.1e-5 s against 9.0e-5 s at NM 500 on 100 m,
+/// mostly from the fasteners' damping taken at the rail's highest modes). The upper bound is the
 /// scheme's step for the quotient of one vector of the rail (the projection of a point load
 /// at a wheel, or without a vehicle at the mid fastener: the quotient is `k Σ_j Y_j(x)²`),
 /// undamped, and for Zhai at least the top rail mode's bending.
