@@ -12,7 +12,7 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use super::equilibrium::{static_equilibrium, StaticState};
+use super::equilibrium::{static_equilibrium_for, StaticSolve, StaticState};
 use super::integrator::{SplitStability, StableStep, Zhai};
 use super::kinematics::Kinematics;
 use super::metrics::channel_metrics;
@@ -432,9 +432,17 @@ fn assemble(
     wheel_x: &[f64],
     forces: &[f64],
 ) -> Result<Assembly> {
-    let track = TrackModel::assemble(&p.track, modes, unit_length)?;
+    let mut track = TrackModel::assemble(&p.track, modes, unit_length)?;
     let track_forces = TrackForces::new(p.run.track_operator, &track)?;
-    let static_state = static_equilibrium(vehicle, hertz, &track, wheel_x, forces)?;
+    let static_state = static_equilibrium_for(
+        vehicle,
+        hertz,
+        &track,
+        &track_forces,
+        wheel_x,
+        forces,
+        StaticSolve::Auto,
+    )?;
     let split = p.run.integrator == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
     let lin = Linearised::new(
@@ -458,6 +466,11 @@ fn assemble(
     };
     let stability = stability_limit(&lin, scheme);
     drop(lin);
+    if matches!(track_forces, TrackForces::Structured(_))
+        && track.dof() > super::equilibrium::ITERATIVE_DOF
+    {
+        track.release_dense();
+    }
     Ok(Assembly {
         track,
         forces: track_forces,
