@@ -33,8 +33,23 @@ use crate::model::vehicle::DOF_PER_CAR;
 use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
 
 /// Dense `n × n` matrices of the track alive at once while a run is prepared (stiffness,
-/// damping, their mass-scaled copies, the static solve's factor and a spare).
-pub const DENSE_COPIES: f64 = 6.0;
+/// damping, the static solve's factor and a working copy), per assembly alive at once
+/// ([`dense_copies`]).
+pub const DENSE_COPIES: f64 = 4.0;
+
+/// Dense `n × n` matrices alive at once while `p` is prepared: [`DENSE_COPIES`], twice over
+/// when the discrete mortar's unit follows an automatic step (the preparation then assembles
+/// the track again at the stable step while the first assembly is alive).
+pub fn dense_copies(p: &RunParams) -> f64 {
+    let follows_step = p.track.mortar.model == MortarModel::Discrete
+        && matches!(p.track.mortar.unit_length_m, Auto::Auto)
+        && matches!(p.run.dt_s, Auto::Auto);
+    if follows_step {
+        2.0 * DENSE_COPIES
+    } else {
+        DENSE_COPIES
+    }
+}
 
 /// Gauss–Legendre points per panel of the continuous mortar (as assembled).
 const GAUSS_POINTS: f64 = crate::model::mortar::GAUSS_POINTS as f64;
@@ -116,7 +131,7 @@ pub struct Estimate {
     /// points of a unit `vΔt` and the work below are upper bounds (at NM 500 on 100 m with the
     /// split scheme 3.1e-5 s against the resolved 9.0e-5 s). Every auto run is checked again
     /// at its resolved step ([`check_resolved`]). For the cases the bounds are not derived for
-    /// (Timoshenko rail, connected slabs, continuous mortar), `dt_safety × 2/ω` of the
+    /// (Timoshenko rail, connected slabs), `dt_safety × 2/ω` of the
     /// highest rail mode, as [`dt_upper_s`](Self::dt_upper_s).
     pub dt_s: f64,
     /// An upper bound of the step the run will use (s): the given one, or for `"auto"` the
@@ -287,7 +302,7 @@ impl Estimate {
             mortar_bytes(mortar_points, points_per_slab, nms as usize, nmss as usize);
         let n = track_dof + vehicle_dof;
         let bytes = ALLOCATOR_MARGIN
-            * (8.0 * DENSE_COPIES * n * n
+            * (8.0 * dense_copies(p) * n * n
                 + mortar_memory
                 + 16.0 * fasteners
                 + PROFILE_BYTES_PER_POINT * profile_points
@@ -321,7 +336,7 @@ impl Estimate {
             return Ok(());
         }
         let n = self.track_dof + self.vehicle_dof;
-        let dense = 8.0 * DENSE_COPIES * n * n;
+        let dense = 8.0 * dense_copies(p) * n * n;
         let mortar = self.mortar_bytes;
         let profile = PROFILE_BYTES_PER_POINT * self.profile_points;
         let output = self.output_bytes;
@@ -610,7 +625,7 @@ fn cached_auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
 /// engine finds it from the top eigenpairs of the assembled system; see
 /// `crate::solve::stability`): the lower one from an upper bound of the explicit part's highest
 /// frequency and damping rate, the upper one from a Rayleigh quotient of it. `None` for the
-/// cases the bounds are not derived for (Timoshenko rail, connected slabs, continuous mortar).
+/// cases the bounds are not derived for (Timoshenko rail, connected slabs).
 ///
 /// The explicit part is the whole linearised system (track, vehicle, contacts at
 /// `CONTACT_LOAD_MARGIN` times the static load) for Zhai's method, and without the coordinates'
@@ -629,6 +644,10 @@ fn cached_auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
 /// scheme's step for the quotient of one vector of the rail (the projection of a point load
 /// at a wheel, or without a vehicle at the mid fastener: the quotient is `k Σ_j Y_j(x)²`),
 /// undamped, and for Zhai at least the top rail mode's bending.
+/// Unit length (m) at which the step bounds count the continuous mortar as discrete springs
+/// ([`auto_step_bounds`]).
+const CONTINUOUS_BOUND_UNIT_M: f64 = 1e-3;
+
 fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
     use crate::model::contact::Hertz;
     use crate::model::vehicle::VehicleModel;
@@ -636,10 +655,7 @@ fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
     use crate::solve::integrator::{SplitStability, StableStep, Zhai};
     let t = &p.track;
     let r = &p.run;
-    if t.rail.beam == RailBeam::Timoshenko
-        || t.slab.joints.model == JointModel::Connected
-        || t.mortar.model == MortarModel::Continuous
-    {
+    if t.rail.beam == RailBeam::Timoshenko || t.slab.joints.model == JointModel::Connected {
         return None;
     }
     let l = t.length_m;
@@ -703,10 +719,15 @@ fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
     // Mortar points at the unit length of a step at the cap (defects only weaken them: their
     // factors lie in [0, 1]).
     let (km, cm) = (t.mortar.stiffness_n_per_m2, t.mortar.damping_n_s_per_m2);
-    if t.mortar.model == MortarModel::Discrete {
-        let dl = match t.mortar.unit_length_m {
-            Auto::Value(dl) => dl,
-            Auto::Auto => r.speed_m_s() * STEP_CAP_S,
+    // The continuous mortar is the exact integral, the limit of the discrete springs' sums
+    // as Δl → 0; at `CONTINUOUS_BOUND_UNIT_M` those sums reproduce every mode product to
+    // (k Δl)²/24 < 1e-4 (k ≤ 10 /m for the slab and support modes of the default resolutions),
+    // far inside the bound's own slack (its step is about a third of the engine's).
+    if t.mortar.model != MortarModel::Traditional {
+        let dl = match (t.mortar.model, t.mortar.unit_length_m) {
+            (MortarModel::Continuous, _) => CONTINUOUS_BOUND_UNIT_M,
+            (_, Auto::Value(dl)) => dl,
+            (_, Auto::Auto) => r.speed_m_s() * STEP_CAP_S,
         };
         // Per piece: its unit (the points' spacing, and their weight per N/m²) and its slab
         // side; points at the units' centres.

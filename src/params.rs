@@ -728,12 +728,12 @@ impl Modes {
 }
 
 impl Default for Modes {
-    /// The default resolution of the default 100 m track: 500/10/200.
+    /// The default resolution of the default 100 m track: 500/10/300.
     fn default() -> Self {
         Modes {
             rail: Auto::Value(500),
             slab: Auto::Value(SLAB_MODES),
-            support: Auto::Value(200),
+            support: Auto::Value(300),
             auto_cutoff_hz: 2_500.0,
         }
     }

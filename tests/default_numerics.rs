@@ -30,16 +30,16 @@ fn with(value: Value) -> RunParams {
 fn run_file_without_numerics_gets_split_fastener_modes_and_auto_dt_in_its_record() {
     let p = read(NO_NUMERICS);
     assert_eq!(p.run.integrator, Integrator::Split);
-    // 3.25 modes per 0.65 m fastener spacing over 100 m; 2 support modes per metre; 10 per slab.
+    // 3.25 modes per 0.65 m fastener spacing over 100 m; 3 support modes per metre; 10 per slab.
     assert_eq!(p.run.modes.rail, Auto::Value(500));
     assert_eq!(p.run.modes.slab, Auto::Value(10));
-    assert_eq!(p.run.modes.support, Auto::Value(200));
+    assert_eq!(p.run.modes.support, Auto::Value(300));
     assert_eq!(p.run.dt_s, Auto::Auto);
     // What every output records: the resolved scheme and counts, not "auto".
     let rec = p.to_json();
     assert_eq!(rec["run"]["integrator"], json!("split"));
     assert_eq!(rec["run"]["modes"]["rail"], json!(500));
-    assert_eq!(rec["run"]["modes"]["support"], json!(200));
+    assert_eq!(rec["run"]["modes"]["support"], json!(300));
     assert_eq!(rec["run"]["dt_s"], json!("auto"));
     // The record reads back to the same parameters (a stored run is re-read as resolved).
     assert_eq!(RunParams::from_resolved_value(rec, "record").unwrap(), p);
@@ -48,7 +48,7 @@ fn run_file_without_numerics_gets_split_fastener_modes_and_auto_dt_in_its_record
     assert_eq!(pr.integrator, Integrator::Split);
     assert_eq!(
         (pr.modes.rail, pr.modes.slab, pr.modes.support),
-        (500, 10, 200)
+        (500, 10, 300)
     );
     let want = p.run.dt_safety * pr.stability.dt_max_s;
     assert!(
@@ -68,7 +68,7 @@ fn run_file_without_numerics_gets_split_fastener_modes_and_auto_dt_in_its_record
 fn default_counts_follow_the_track_and_stated_numerics_are_kept() {
     let long = with(json!({"track": {"length_m": 200}}));
     assert_eq!(long.run.modes.rail, Auto::Value(1000), "5 per metre");
-    assert_eq!(long.run.modes.support, Auto::Value(400), "2 per metre");
+    assert_eq!(long.run.modes.support, Auto::Value(600), "3 per metre");
     assert_eq!(long.run.modes.slab, Auto::Value(10), "per slab");
     // The rail rule is per fastener spacing: d = 0.5 m gives 3.25 × 100 / 0.5 = 650.
     let dense = with(json!({"track": {"fastener": {"spacing_m": 0.5}}}));
@@ -96,7 +96,7 @@ fn timoshenko_rail_falls_back_to_zhai_at_the_paper_rail_density() {
         "run": {"track_operator": "dense"}}));
     assert_eq!(p.run.integrator, Integrator::Zhai);
     assert_eq!(p.run.modes.rail, Auto::Value(200));
-    assert_eq!(p.run.modes.support, Auto::Value(200));
+    assert_eq!(p.run.modes.support, Auto::Value(300));
     assert_eq!(p.run.dt_s, Auto::Auto);
     assert_eq!(Integrator::for_rail(RailBeam::Timoshenko), Integrator::Zhai);
     assert_eq!(p.run.track_operator, TrackOperator::Dense);
@@ -152,8 +152,8 @@ fn study_points_resolve_their_own_numerics_and_never_share_ids_with_other_numeri
     assert_eq!(
         counts,
         [
-            (Auto::Value(300), Auto::Value(120)),
-            (Auto::Value(400), Auto::Value(160))
+            (Auto::Value(300), Auto::Value(180)),
+            (Auto::Value(400), Auto::Value(240))
         ],
         "each point's counts follow its own track length"
     );
@@ -189,7 +189,7 @@ const PEAKS: [&str; 10] = [
 ];
 
 /// A cheap refinement study on a 60 m track at the default numerics (split, NM = 300 = 3.25
-/// per fastener spacing, NMSS = 120, NMS = 10, Δt auto), every wheel passing the observation
+/// per fastener spacing, NMSS = 180, NMS = 10, Δt auto), every wheel passing the observation
 /// point at 30 m: the runs with NM doubled (Δt auto again) and with Δt halved. Returns, per
 /// refinement and metric of `metrics`, the relative change of the peak against the default.
 fn refinement_changes(metrics: &[&str]) -> Vec<(String, f64)> {

@@ -312,7 +312,6 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     use slabtrack::solve::track_operator::TrackForces;
     let mut p = RunParams::default();
     p.track.length_m = 120.0;
-    p.track.mortar.unit_length_m = Auto::Value(0.05);
     p.track.defects = vec![
         Defect {
             start_m: 52.0,
