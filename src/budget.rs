@@ -368,6 +368,12 @@ impl Estimate {
                     format!("{}", Shown(dl)),
                     "raise the mortar unit length",
                 ),
+                (_, MortarModel::Continuous) => (
+                    "run.modes.slab",
+                    format!("{}", Shown(self.slab_modes)),
+                    "state fewer slab modes (the continuous mortar's quadrature points follow \
+                     the highest slab mode)",
+                ),
                 _ => (
                     "run.dt_s",
                     format!("{}", Shown(self.dt_s)),
@@ -387,8 +393,8 @@ impl Estimate {
             (
                 "run.modes",
                 format!("({} coordinates)", Shown(self.track_dof)),
-                "state fewer run.modes.rail and .support (default 5 and 2 per metre of \
-                 track) or compute a shorter track",
+                "state fewer run.modes.rail and .support (their defaults grow with the \
+                 track's length) or compute a shorter track",
             )
         };
         let large = if *budget == Budget::HARD {
