@@ -426,12 +426,10 @@ fn continuous_defect_is_smooth_in_length_and_the_discrete_limit() {
         let m = prepare(&p).unwrap().run().unwrap().metrics;
         [m["support_disp_at_20m_peak"], m["slab_disp_at_20m_peak"]]
     };
-    let cont: Vec<[f64; 2]> = [1.300, 1.302, 1.304]
-        .iter()
-        .map(|&l| peaks(defect_params(MortarModel::Continuous, l, None)))
-        .collect();
-    for k in 0..2 {
-        let (d1, d2) = (cont[1][k] - cont[0][k], cont[2][k] - cont[1][k]);
+    let cont =
+        [1.300, 1.302, 1.304].map(|l| peaks(defect_params(MortarModel::Continuous, l, None)));
+    for (k, ((p0, p1), p2)) in cont[0].iter().zip(&cont[1]).zip(&cont[2]).enumerate() {
+        let (d1, d2) = (p1 - p0, p2 - p1);
         eprintln!("continuous, channel {k}: 2 mm differences {d1:.4e}, {d2:.4e}");
         assert!(
             (d1 - d2).abs() <= 0.2 * d1.abs().max(d2.abs()) && d1 * d2 > 0.0,
