@@ -288,6 +288,24 @@ fn channel_differences(
     out
 }
 
+/// Per channel of the first of three refinement levels' [`channel_differences`], its
+/// difference at each level (printed with the ratios of successive levels).
+fn halvings(diffs: &[Vec<(String, f64)>]) -> Vec<(String, [f64; 3])> {
+    let at = |k: usize, name: &str| diffs[k].iter().find(|(n, _)| n == name).unwrap().1;
+    diffs[0]
+        .iter()
+        .map(|(name, d0)| {
+            let (d1, d2) = (at(1, name), at(2, name));
+            eprintln!(
+                "  {name}: {d0:.3e} → {d1:.3e} → {d2:.3e} (ratios {:.2}, {:.2})",
+                d0 / d1,
+                d1 / d2
+            );
+            (name.clone(), [*d0, d1, d2])
+        })
+        .collect()
+}
+
 #[test]
 fn discrete_and_continuous_on_rigid_base_equal_traditional() {
     let trad = prepare(&rigid_params(MortarModel::Traditional, Base::Rigid))
@@ -330,11 +348,8 @@ fn discrete_and_continuous_on_rigid_base_equal_traditional() {
         );
         diffs.push(channel_differences(&disc, &trad));
     }
-    for (name, d0) in &diffs[0] {
-        let d1 = diffs[1].iter().find(|(n, _)| n == name).unwrap().1;
-        let d2 = diffs[2].iter().find(|(n, _)| n == name).unwrap().1;
+    for (name, [d0, d1, d2]) in halvings(&diffs) {
         let (r1, r2) = (d0 / d1, d1 / d2);
-        eprintln!("  {name}: {d0:.3e} → {d1:.3e} → {d2:.3e} (ratios {r1:.2}, {r2:.2})");
         // Ratio 4 ± 0.6: second-order, the O(Δl⁴) term and the rounding floor (~1e-13) aside.
         assert!(
             (3.4..=4.6).contains(&r1) && (3.4..=4.6).contains(&r2),
@@ -346,7 +361,7 @@ fn discrete_and_continuous_on_rigid_base_equal_traditional() {
         );
         if !name.starts_with("slab_") {
             assert!(
-                *d0 < 1e-5,
+                d0 < 1e-5,
                 "{name}: discrete (Δl = vΔt) vs traditional {d0:e} > 1e-5"
             );
         }
@@ -378,11 +393,8 @@ fn continuous_on_rigid_base_meets_traditional_under_split_at_second_order() {
             )
         })
         .collect();
-    for (name, d0) in &diffs[0] {
-        let d1 = diffs[1].iter().find(|(n, _)| n == name).unwrap().1;
-        let d2 = diffs[2].iter().find(|(n, _)| n == name).unwrap().1;
+    for (name, [d0, d1, d2]) in halvings(&diffs) {
         let (r1, r2) = (d0 / d1, d1 / d2);
-        eprintln!("  {name}: {d0:.3e} → {d1:.3e} → {d2:.3e} (ratios {r1:.2}, {r2:.2})");
         assert!(
             (3.0..=5.5).contains(&r1) && (3.0..=5.5).contains(&r2),
             "{name}: continuous − traditional under split must fall 4× per Δt halving: \
