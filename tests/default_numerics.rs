@@ -245,9 +245,11 @@ fn default_run_peaks_move_less_than_2_percent_under_nm_doubling_and_dt_halving()
     assert!(wrong.is_empty(), "{wrong:#?}");
 }
 
+/// The rail acceleration, the stiffest channel, within its 3 % (measured +1.7 % for NM × 2,
+/// −0.00 % for Δt / 2). With the discrete mortar at Δl = vΔt (the default before engine 0.3)
+/// this moved by 3.2 %: doubling NM changed the automatic step and with it the mortar unit,
+/// so the refinement also moved the defect-free mortar's quadrature.
 #[test]
-#[ignore = "open (issue 16 notes): on this 60 m track the rail acceleration moves by 3.2 % when \
-            NM is doubled (0.96 % when Δt is halved), above its 3 % target"]
 fn default_run_rail_acceleration_moves_less_than_3_percent_under_refinement() {
     let changes = refinement_changes(&PEAKS[9..]);
     let wrong = above(&changes, 0.03);
