@@ -246,9 +246,8 @@ fn default_run_peaks_move_less_than_2_percent_under_nm_doubling_and_dt_halving()
 }
 
 /// The rail acceleration, the stiffest channel, within its 3 % (measured +1.7 % for NM × 2,
-/// −0.00 % for Δt / 2). With the discrete mortar at Δl = vΔt (the default before engine 0.3)
-/// this moved by 3.2 %: doubling NM changed the automatic step and with it the mortar unit,
-/// so the refinement also moved the defect-free mortar's quadrature.
+/// −0.00 % for Δt / 2, with either mortar and NMSS 2 or 3 per metre). Engine 0.2.0 measured
+/// +3.2 % here, with the automatic steps of its earlier, more conservative split limit.
 #[test]
 fn default_run_rail_acceleration_moves_less_than_3_percent_under_refinement() {
     let changes = refinement_changes(&PEAKS[9..]);
