@@ -41,10 +41,7 @@ pub const DENSE_COPIES: f64 = 4.0;
 /// when the discrete mortar's unit follows an automatic step (the preparation then assembles
 /// the track again at the stable step while the first assembly is alive).
 pub fn dense_copies(p: &RunParams) -> f64 {
-    let follows_step = p.track.mortar.model == MortarModel::Discrete
-        && matches!(p.track.mortar.unit_length_m, Auto::Auto)
-        && matches!(p.run.dt_s, Auto::Auto);
-    if follows_step {
+    if p.track.mortar.unit_follows_step() && matches!(p.run.dt_s, Auto::Auto) {
         2.0 * DENSE_COPIES
     } else {
         DENSE_COPIES

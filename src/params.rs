@@ -326,6 +326,15 @@ pub struct Mortar {
     pub unit_length_m: Auto<f64>,
 }
 
+impl Mortar {
+    /// Whether the mortar's discretisation follows the time step: the discrete springs with
+    /// the paper's unit Δl = vΔt (`unit_length_m: "auto"`). Then a track assembled for one Δt
+    /// does not hold for another.
+    pub fn unit_follows_step(&self) -> bool {
+        self.model == MortarModel::Discrete && matches!(self.unit_length_m, Auto::Auto)
+    }
+}
+
 impl Default for Mortar {
     fn default() -> Self {
         Mortar {

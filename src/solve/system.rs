@@ -545,7 +545,7 @@ pub fn prepare_within(params: &RunParams, budget: &Budget) -> Result<Prepared> {
             // Only the discrete mortar's unit Δl = vΔt ties the assembly to the step: then
             // iterate until Δt and Δl agree (the limit hardly depends on Δl). Otherwise nothing
             // assembled depends on Δt, and the first assembly's limit is the run's.
-            let follows_step = discrete && matches!(p.track.mortar.unit_length_m, Auto::Auto);
+            let follows_step = p.track.mortar.unit_follows_step();
             let mut dt = 1e-4;
             let mut asm = build(dt)?;
             for _ in 0..4 {
