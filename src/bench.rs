@@ -17,6 +17,7 @@ use serde::Serialize;
 use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::params::{Auto, Integrator, JointModel, Modes, RailBeam, RunParams, TrackOperator};
+use crate::run_spec::RunSpec;
 use crate::solve::track_operator::TrackForces;
 use crate::solve::{prepare, RunOutput};
 use crate::study::execute::{with_prepared, worker_pool};
@@ -134,7 +135,7 @@ pub struct BenchReport {
 
 fn timed_run(p: &RunParams, repeats: usize) -> Result<(RunOutput, f64, f64, usize, usize)> {
     let t = Instant::now();
-    let prep = prepare(p)?;
+    let prep = prepare(&p.resolve()?)?;
     let prepare_s = t.elapsed().as_secs_f64();
     let (out, best, steps, dof) = time_prepared(&prep, repeats)?;
     Ok((out, best, prepare_s, steps, dof))
@@ -146,7 +147,7 @@ fn repeated_prepare_s(p: &RunParams, repeats: usize) -> Result<f64> {
     let mut best = f64::INFINITY;
     for _ in 0..repeats.max(1) {
         let t = Instant::now();
-        let prep = prepare(p)?;
+        let prep = prepare(&p.resolve()?)?;
         best = best.min(t.elapsed().as_secs_f64());
         drop(prep);
     }
@@ -197,7 +198,7 @@ fn operator_timings(
     p: &RunParams,
     skip_direct: bool,
 ) -> Result<(Vec<OperatorTiming>, (usize, usize), GridReport)> {
-    let prep = prepare(p)?;
+    let prep = prepare(&p.resolve()?)?;
     let t = &prep.track;
     let n = t.dof();
     let u: Vec<f64> = (0..n).map(|i| 1e-4 * ((i as f64) * 0.37).sin()).collect();
@@ -376,13 +377,14 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     }
 
     progress("campaign throughput, 1 and 2 threads");
-    let campaign: Vec<RunParams> = (0..opts.campaign_runs.max(2))
+    // Resolved up front, as a campaign's points are at plan time.
+    let campaign: Vec<RunSpec> = (0..opts.campaign_runs.max(2))
         .map(|i| {
             let mut p = base.clone();
             p.irregularity.seed = 100 + i as u64;
-            p
+            p.resolve()
         })
-        .collect();
+        .collect::<Result<_>>()?;
     let mut rates = Vec::new();
     for reuse in [false, true] {
         for threads in [1usize, 2] {

@@ -30,18 +30,21 @@ use crate::model::irregularity::SpectralSample;
 use crate::model::slab::FreeFreeModes;
 use crate::model::track::mortar_bytes;
 use crate::model::vehicle::DOF_PER_CAR;
-use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
+use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel};
+use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
 
 /// Dense `n × n` matrices of the track alive at once while a run is prepared (stiffness,
 /// damping, the static solve's factor and a working copy), per assembly alive at once
 /// ([`dense_copies`]).
 pub const DENSE_COPIES: f64 = 4.0;
 
-/// Dense `n × n` matrices alive at once while `p` is prepared: [`DENSE_COPIES`], twice over
+/// Dense `n × n` matrices alive at once while `spec` is prepared: [`DENSE_COPIES`], twice over
 /// when the discrete mortar's unit follows an automatic step (the preparation then assembles
 /// the track again at the stable step while the first assembly is alive).
-pub fn dense_copies(p: &RunParams) -> f64 {
-    if p.track.mortar.unit_follows_step() && matches!(p.run.dt_s, Auto::Auto) {
+pub fn dense_copies(spec: &RunSpec) -> f64 {
+    if spec.mortar_unit() == MortarUnit::FollowsStep
+        && matches!(spec.time_step(), TimeStep::Auto { .. })
+    {
         2.0 * DENSE_COPIES
     } else {
         DENSE_COPIES
@@ -155,23 +158,12 @@ pub struct Estimate {
     pub profile_points: f64,
 }
 
-/// Number of modes of the auto truncation of a slab (the engine probes the first 60).
-const SLAB_PROBE: usize = 60;
-
-fn mode_count(n: Auto<usize>, auto: impl FnOnce() -> usize) -> f64 {
-    match n {
-        Auto::Value(n) => n as f64,
-        Auto::Auto => auto() as f64,
-    }
-}
-
 impl Estimate {
-    /// The estimate for validated-looking parameters (every field finite; other fields are
-    /// not relied on).
-    pub fn of(p: &RunParams) -> Estimate {
+    /// The estimate for a run (its mode counts, speed, step rule, mortar unit, positions and
+    /// observation points as the spec resolved them).
+    pub fn of(spec: &RunSpec) -> Estimate {
+        let p = spec.params();
         let t = &p.track;
-        let r = &p.run;
-        let wc = 2.0 * PI * r.modes.auto_cutoff_hz;
         let rail_beam = |count| {
             SineModes::new(
                 t.length_m,
@@ -180,19 +172,8 @@ impl Estimate {
                 count,
             )
         };
-        let nm = mode_count(r.modes.rail, || rail_beam(0).count_below(0.0, wc));
-        let nms = mode_count(r.modes.slab, || {
-            let probe = FreeFreeModes::new(
-                t.slab.length_m,
-                t.slab.mass_kg,
-                t.slab.flexural_rigidity_n_m2,
-                SLAB_PROBE,
-            );
-            (0..SLAB_PROBE)
-                .take_while(|&n| probe.omega2(n).sqrt() <= wc)
-                .count()
-                .max(2)
-        });
+        let modes = spec.modes();
+        let (nm, nms) = (modes.rail as f64, modes.slab as f64);
         let rigid = t.mortar.model == MortarModel::Traditional || t.support.base == Base::Rigid;
         let support_beam = SineModes::new(
             t.length_m,
@@ -200,16 +181,7 @@ impl Estimate {
             t.support.flexural_rigidity_n_m2,
             0,
         );
-        let nmss = if rigid {
-            0.0
-        } else {
-            mode_count(r.modes.support, || {
-                support_beam.count_below(
-                    t.support.subgrade_stiffness_n_per_m2 / t.support.mass_per_m_kg,
-                    wc,
-                )
-            })
-        };
+        let nmss = if rigid { 0.0 } else { modes.support as f64 };
         // Slabs as laid: full ones from x = 0 and a last one cut to fit, with
         // `2 + round((NMS − 2) rest/L_s)` modes.
         let full = (t.length_m / t.slab.length_m + 1e-9).floor();
@@ -226,10 +198,10 @@ impl Estimate {
             Load::Vehicle => (DOF_PER_CAR * p.vehicle.cars.max(1)) as f64,
             Load::MovingForce { .. } => 0.0,
         };
-        let speed = r.speed_m_s();
-        let (dt_s, dt_upper_s) = match r.dt_s {
-            Auto::Value(dt) => (dt, dt),
-            Auto::Auto => {
+        let speed = spec.speed_m_s();
+        let (dt_s, dt_upper_s) = match spec.time_step() {
+            TimeStep::Fixed(dt) => (dt, dt),
+            TimeStep::Auto { safety } => {
                 let resolved = Resolved {
                     nm,
                     nms,
@@ -237,9 +209,9 @@ impl Estimate {
                     rigid,
                     rest: if cut { rest } else { 0.0 },
                 };
-                cached_auto_step_bounds(p, &resolved).unwrap_or_else(|| {
+                cached_auto_step_bounds(spec, &resolved).unwrap_or_else(|| {
                     let omega = rail_beam(0).bending_omega2(nm.max(1.0) as usize).sqrt();
-                    let dt = r.dt_safety * 2.0 / omega;
+                    let dt = safety * 2.0 / omega;
                     (dt, dt)
                 })
             }
@@ -247,9 +219,9 @@ impl Estimate {
         let (mortar_points, points_per_slab) = match t.mortar.model {
             MortarModel::Traditional => (0.0, 0.0),
             MortarModel::Discrete => {
-                let dl = match t.mortar.unit_length_m {
-                    Auto::Value(dl) => dl,
-                    Auto::Auto => speed * dt_s,
+                let dl = match spec.mortar_unit() {
+                    MortarUnit::Fixed(dl) => dl,
+                    _ => speed * dt_s,
                 };
                 let units = |len: f64| (len / dl).round().max(1.0);
                 let per_slab = units(t.slab.length_m);
@@ -270,14 +242,11 @@ impl Estimate {
         };
         // Fasteners at d/2 + i d below the track length.
         let fasteners = (t.length_m / t.fastener.spacing_m - 0.5).ceil().max(0.0);
-        let front0 = r.start_rear_wheel_m + p.wheel_span_m();
-        let steps = ((r.end_front_wheel_m - front0) / (speed * dt_s))
+        let front0 = spec.front_start_m();
+        let steps = ((spec.front_end_m() - front0) / (speed * dt_s))
             .ceil()
             .max(0.0);
-        let points = match &r.observe_at_m {
-            Some(x) => x.len(),
-            None => 1 + t.defects.len(),
-        } as f64;
+        let points = spec.observation_points().len() as f64;
         let per_point = if rigid { 4.0 } else { 5.0 };
         let vehicle_channels = if vehicle_dof > 0.0 { 4.0 } else { 0.0 };
         let channels = vehicle_channels + per_point * points;
@@ -299,7 +268,7 @@ impl Estimate {
             mortar_bytes(mortar_points, points_per_slab, nms as usize, nmss as usize);
         let n = track_dof + vehicle_dof;
         let bytes = ALLOCATOR_MARGIN
-            * (8.0 * dense_copies(p) * n * n
+            * (8.0 * dense_copies(spec) * n * n
                 + mortar_memory
                 + 16.0 * fasteners
                 + PROFILE_BYTES_PER_POINT * profile_points
@@ -328,12 +297,13 @@ impl Estimate {
 
     /// Refuses the run if it does not fit in `budget`, naming the parameter that costs most and
     /// what to change.
-    pub fn check(&self, p: &RunParams, budget: &Budget) -> Result<()> {
+    pub fn check(&self, spec: &RunSpec, budget: &Budget) -> Result<()> {
         if self.bytes <= budget.bytes && self.work <= budget.work {
             return Ok(());
         }
+        let p = spec.params();
         let n = self.track_dof + self.vehicle_dof;
-        let dense = 8.0 * dense_copies(p) * n * n;
+        let dense = 8.0 * dense_copies(spec) * n * n;
         let mortar = self.mortar_bytes;
         let profile = PROFILE_BYTES_PER_POINT * self.profile_points;
         let output = self.output_bytes;
@@ -431,10 +401,10 @@ impl fmt::Display for Estimate {
     }
 }
 
-/// Checks `p` against `budget` (see [`Estimate::check`]).
-pub fn check(p: &RunParams, budget: &Budget) -> Result<Estimate> {
-    let e = Estimate::of(p);
-    e.check(p, budget)?;
+/// Checks `spec` against `budget` (see [`Estimate::check`]).
+pub fn check(spec: &RunSpec, budget: &Budget) -> Result<Estimate> {
+    let e = Estimate::of(spec);
+    e.check(spec, budget)?;
     Ok(e)
 }
 
@@ -475,9 +445,8 @@ impl fmt::Display for Bytes {
 /// Checks a run whose time step is `"auto"` again once the step is known (`dt_s`, s): its
 /// plan-time estimate took the largest step the rail allows, so its mortar points (Δl = vΔt)
 /// and steps may be many times more than counted. Called before the assembly at that step.
-pub fn check_resolved(p: &RunParams, dt_s: f64, budget: &Budget) -> Result<()> {
-    let mut resolved = p.clone();
-    resolved.run.dt_s = Auto::Value(dt_s);
+pub fn check_resolved(spec: &RunSpec, dt_s: f64, budget: &Budget) -> Result<()> {
+    let resolved = spec.at_step(dt_s);
     Estimate::of(&resolved)
         .check(&resolved, budget)
         .map_err(|e| {
@@ -610,15 +579,15 @@ std::thread_local! {
 
 /// [`auto_step_bounds`], reusing the last run's when its parameters differ only in the
 /// irregularity.
-fn cached_auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
-    let key = serde_json::to_string(&crate::solve::preparation_key(p)).unwrap_or_default();
+fn cached_auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
+    let key = serde_json::to_string(&crate::solve::preparation_key(spec)).unwrap_or_default();
     LAST_BOUNDS.with(|cell| {
         if let Some((k, b)) = &*cell.borrow() {
             if *k == key {
                 return *b;
             }
         }
-        let b = auto_step_bounds(p, c);
+        let b = auto_step_bounds(spec, c);
         *cell.borrow_mut() = Some((key, b));
         b
     })
@@ -651,11 +620,12 @@ fn cached_auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
 /// ([`auto_step_bounds`]).
 const CONTINUOUS_BOUND_UNIT_M: f64 = 1e-3;
 
-fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
+fn auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
     use crate::model::contact::Hertz;
     use crate::model::vehicle::VehicleModel;
     use crate::params::{JointModel, RailBeam};
     use crate::solve::integrator::{SplitStability, StableStep, Zhai};
+    let p = spec.params();
     let t = &p.track;
     let r = &p.run;
     if t.rail.beam == RailBeam::Timoshenko || t.slab.joints.model == JointModel::Connected {
@@ -730,7 +700,7 @@ fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
         let dl = match (t.mortar.model, t.mortar.unit_length_m) {
             (MortarModel::Continuous, _) => CONTINUOUS_BOUND_UNIT_M,
             (_, Auto::Value(dl)) => dl,
-            (_, Auto::Auto) => r.speed_m_s() * STEP_CAP_S,
+            (_, Auto::Auto) => spec.speed_m_s() * STEP_CAP_S,
         };
         // Per piece: its unit (the points' spacing, and their weight per N/m²) and its slab
         // side; points at the units' centres.
@@ -759,7 +729,7 @@ fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
     let hertz = Hertz::for_wheel_radius(p.vehicle.wheel_radius_m);
     let margin = crate::solve::system::CONTACT_LOAD_MARGIN;
     let kh = |load: f64| hertz.stiffness(hertz.compression(margin * load));
-    let front0 = r.start_rear_wheel_m + p.wheel_span_m();
+    let front0 = spec.front_start_m();
     let mut k_low: f64 = 0.0;
     if let Load::Vehicle = p.load {
         let car = crate::params::Vehicle {
@@ -768,11 +738,7 @@ fn auto_step_bounds(p: &RunParams, c: &Resolved) -> Option<(f64, f64)> {
         };
         let v = VehicleModel::assemble(&car, r.gravity_m_s2);
         let nominal = v.nominal_wheel_load();
-        let mut xs: Vec<f64> = VehicleModel::assemble(&p.vehicle, r.gravity_m_s2)
-            .wheels
-            .iter()
-            .map(|w| front0 - w.offset_m)
-            .collect();
+        let mut xs: Vec<f64> = spec.wheel_offsets_m().iter().map(|a| front0 - a).collect();
         xs.sort_by(f64::total_cmp);
         let m_w = v
             .wheels

@@ -458,8 +458,10 @@ fn cancel_on_ctrl_c() -> Arc<AtomicBool> {
 }
 
 fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
-    let params = RunParams::from_json_file(&run)?;
-    let prepared = study::prepare_single(&params, &budget::Budget::new(allow_large))
+    let spec = RunParams::from_json_file(&run)?
+        .resolve()
+        .with_context(|| format!("{}: run refused", run.display()))?;
+    let prepared = study::prepare_single(&spec, &budget::Budget::new(allow_large))
         .with_context(|| format!("{}: run refused", run.display()))?;
     eprintln!(
         "slabtrack {ENGINE_VERSION}: {} DOF, dt = {:e} s (stable up to {:e} s), {} steps",
@@ -471,7 +473,7 @@ fn simulate(run: PathBuf, out: PathBuf, allow_large: bool) -> Result<()> {
     let output = prepared
         .run()
         .with_context(|| format!("{}: run failed", run.display()))?;
-    let written = study::write_single_run(&out, &params, &output)
+    let written = study::write_single_run(&out, &spec, &output)
         .with_context(|| format!("{}: writing the run", out.display()))?;
     eprintln!("{written}");
     Ok(())

@@ -1,5 +1,6 @@
-//! Run parameters: serde structs with units and defaults, the bundled presets, loading a run file
-//! (preset + overrides) and physical validation with field paths.
+//! Run parameters as the user writes them: serde structs with units and defaults, the bundled
+//! presets and loading a run file (preset + overrides). They are checked and resolved into what
+//! the engine runs by [`RunParams::resolve`] ([`crate::run_spec`]).
 //!
 //! Conventions (docs/model.md §1): SI units, displacements positive downward, every track quantity is the
 //! value *per rail*, the vehicle carries full masses. Field names carry their unit.
@@ -80,6 +81,25 @@ pub struct Vehicle {
     pub cars: usize,
     /// Distance between the centres of consecutive cars (m). Default 25.0 (CRH2 car length).
     pub car_spacing_m: f64,
+}
+
+impl Vehicle {
+    /// Distance of every wheelset behind the train's leading one (m), front to rear: per car
+    /// its two bogies at ±l_c and their wheelsets at ±l_t, cars `car_spacing_m` apart. The
+    /// order and the arithmetic are those of the assembled vehicle's wheels
+    /// (`crate::model::vehicle::VehicleModel`), so the positions agree to the bit.
+    pub fn wheel_offsets_m(&self) -> Vec<f64> {
+        let (lc, lt) = (0.5 * self.bogie_centre_distance_m, 0.5 * self.wheelbase_m);
+        let mut out = Vec::with_capacity(4 * self.cars);
+        for car in 0..self.cars {
+            for arm in [lc, -lc] {
+                for axle_arm in [lt, -lt] {
+                    out.push(car as f64 * self.car_spacing_m + (lc + lt) - (arm + axle_arm));
+                }
+            }
+        }
+        out
+    }
 }
 
 impl Default for Vehicle {
@@ -326,15 +346,6 @@ pub struct Mortar {
     pub unit_length_m: Auto<f64>,
 }
 
-impl Mortar {
-    /// Whether the mortar's discretisation follows the time step: the discrete springs with
-    /// the paper's unit Δl = vΔt (`unit_length_m: "auto"`). Then a track assembled for one Δt
-    /// does not hold for another.
-    pub fn unit_follows_step(&self) -> bool {
-        self.model == MortarModel::Discrete && matches!(self.unit_length_m, Auto::Auto)
-    }
-}
-
 impl Default for Mortar {
     fn default() -> Self {
         Mortar {
@@ -470,124 +481,6 @@ impl Track {
         let (l, ls) = (self.length_m, self.slab.length_m);
         let full = (l / ls + 1e-9).floor() as usize;
         full + usize::from(l - full as f64 * ls > 1e-6)
-    }
-
-    /// Checks the as-built options of the track (slab damping, joints, joint defects); field
-    /// paths as in the run file.
-    fn validate_as_built(&self) -> Result<()> {
-        let s = &self.slab;
-        if !(s.damping_ratio.is_finite() && (0.0..1.0).contains(&s.damping_ratio)) {
-            return Err(Error::invalid(
-                "track.slab.damping_ratio",
-                s.damping_ratio,
-                "must lie in [0, 1) (concrete: about 0.005 to 0.04)",
-            ));
-        }
-        if self.rail.beam == RailBeam::Timoshenko {
-            for (path, value) in [
-                ("track.rail.shear_modulus_pa", self.rail.shear_modulus_pa),
-                ("track.rail.shear_coefficient", self.rail.shear_coefficient),
-                ("track.rail.area_m2", self.rail.area_m2),
-            ] {
-                if !(value.is_finite() && value > 0.0) {
-                    return Err(Error::invalid(
-                        path,
-                        value,
-                        "must be a finite number above zero",
-                    ));
-                }
-            }
-        }
-        let j = &s.joints;
-        for (path, value) in [
-            ("track.slab.joints.width_m", j.width_m),
-            (
-                "track.slab.joints.concrete_shear_modulus_pa",
-                j.concrete_shear_modulus_pa,
-            ),
-            ("track.slab.joints.concrete_area_m2", j.concrete_area_m2),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(Error::invalid(
-                    path,
-                    value,
-                    "must be a finite number above zero",
-                ));
-            }
-        }
-        for (path, value) in [
-            ("track.slab.joints.bar_area_m2", j.bar_area_m2),
-            (
-                "track.slab.joints.bar_shear_modulus_pa",
-                j.bar_shear_modulus_pa,
-            ),
-        ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(Error::invalid(
-                    path,
-                    value,
-                    "must be a finite number, zero or above",
-                ));
-            }
-        }
-        let joints = self.slab_count() - 1;
-        for (i, d) in self.joint_defects.iter().enumerate() {
-            let p = |f: &str| format!("track.joint_defects.{i}.{f}");
-            if !(1..=joints).contains(&d.joint) {
-                return Err(Error::invalid(
-                    p("joint"),
-                    d.joint,
-                    format!(
-                        "the track has joints 1 to {joints} (joint i lies between slab i and \
-                         slab i + 1)"
-                    ),
-                ));
-            }
-            for (f, x) in [
-                ("bending_factor", d.bending_factor),
-                ("shear_factor", d.shear_factor),
-            ] {
-                if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
-                    return Err(Error::invalid(p(f), x, "must lie in [0, 1]"));
-                }
-            }
-        }
-        let l = self.length_m;
-        for (i, v) in self.voids.iter().enumerate() {
-            let p = |f: &str| format!("track.voids.{i}.{f}");
-            if !(v.start_m.is_finite()
-                && v.length_m.is_finite()
-                && v.start_m >= 0.0
-                && v.length_m > 0.0
-                && v.start_m + v.length_m <= l + 1e-9)
-            {
-                return Err(Error::invalid(
-                    p("length_m"),
-                    v.length_m,
-                    format!(
-                        "the void ({} m long from {} m) must have a length above zero and lie \
-                         inside the computed track [0, {l}] m",
-                        v.length_m, v.start_m
-                    ),
-                ));
-            }
-            if !(v.gap_mm.is_finite() && v.gap_mm >= 0.0) {
-                return Err(Error::invalid(
-                    p("gap_mm"),
-                    v.gap_mm,
-                    "must be a finite gap in mm, zero or above",
-                ));
-            }
-            if self.mortar.model == MortarModel::Traditional {
-                return Err(Error::invalid(
-                    p("length_m"),
-                    v.length_m,
-                    "the traditional (Zhai–Sun) mortar cannot represent a local void; use \
-                     track.mortar.model = \"discrete\" or \"continuous\"",
-                ));
-            }
-        }
-        Ok(())
     }
 
     /// The mortar defects including the voids (as no-contact defects), in that order.
@@ -1046,380 +939,6 @@ impl RunParams {
         serde_json::to_value(self).expect("parameters serialise")
     }
 
-    /// Checks that every parameter is physically possible and inside what the model supports.
-    /// The stability of the time step is checked later, on the assembled model.
-    pub fn validate(&self) -> Result<()> {
-        let v = &self.vehicle;
-        let t = &self.track;
-        let r = &self.run;
-        let positive: [(&str, f64); 26] = [
-            ("vehicle.car_body_mass_kg", v.car_body_mass_kg),
-            (
-                "vehicle.car_body_pitch_inertia_kg_m2",
-                v.car_body_pitch_inertia_kg_m2,
-            ),
-            ("vehicle.bogie_mass_kg", v.bogie_mass_kg),
-            (
-                "vehicle.bogie_pitch_inertia_kg_m2",
-                v.bogie_pitch_inertia_kg_m2,
-            ),
-            ("vehicle.wheelset_mass_kg", v.wheelset_mass_kg),
-            (
-                "vehicle.primary_stiffness_n_per_m",
-                v.primary_stiffness_n_per_m,
-            ),
-            (
-                "vehicle.secondary_stiffness_n_per_m",
-                v.secondary_stiffness_n_per_m,
-            ),
-            ("vehicle.bogie_centre_distance_m", v.bogie_centre_distance_m),
-            ("vehicle.wheelbase_m", v.wheelbase_m),
-            ("vehicle.wheel_radius_m", v.wheel_radius_m),
-            ("track.length_m", t.length_m),
-            ("track.rail.youngs_modulus_pa", t.rail.youngs_modulus_pa),
-            ("track.rail.second_moment_m4", t.rail.second_moment_m4),
-            ("track.rail.mass_per_m_kg", t.rail.mass_per_m_kg),
-            ("track.fastener.spacing_m", t.fastener.spacing_m),
-            ("track.slab.length_m", t.slab.length_m),
-            ("track.slab.mass_kg", t.slab.mass_kg),
-            (
-                "track.slab.flexural_rigidity_n_m2",
-                t.slab.flexural_rigidity_n_m2,
-            ),
-            (
-                "track.support.flexural_rigidity_n_m2",
-                t.support.flexural_rigidity_n_m2,
-            ),
-            ("track.support.mass_per_m_kg", t.support.mass_per_m_kg),
-            ("run.speed_kmh", r.speed_kmh),
-            ("run.dt_safety", r.dt_safety),
-            ("run.modes.auto_cutoff_hz", r.modes.auto_cutoff_hz),
-            ("run.gravity_m_s2", r.gravity_m_s2),
-            (
-                "irregularity.min_wavelength_m",
-                self.irregularity.min_wavelength_m,
-            ),
-            (
-                "irregularity.max_wavelength_m",
-                self.irregularity.max_wavelength_m,
-            ),
-        ];
-        for (path, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(Error::invalid(
-                    path,
-                    value,
-                    "must be a finite number above zero",
-                ));
-            }
-        }
-        if r.speed_kmh > MAX_SPEED_KMH {
-            return Err(Error::invalid(
-                "run.speed_kmh",
-                r.speed_kmh,
-                format!("must be at most {MAX_SPEED_KMH} km/h (a rail vehicle's speed)"),
-            ));
-        }
-        let non_negative: [(&str, f64); 9] = [
-            (
-                "vehicle.primary_damping_n_s_per_m",
-                v.primary_damping_n_s_per_m,
-            ),
-            (
-                "vehicle.secondary_damping_n_s_per_m",
-                v.secondary_damping_n_s_per_m,
-            ),
-            (
-                "track.fastener.stiffness_n_per_m",
-                t.fastener.stiffness_n_per_m,
-            ),
-            (
-                "track.fastener.damping_n_s_per_m",
-                t.fastener.damping_n_s_per_m,
-            ),
-            (
-                "track.mortar.stiffness_n_per_m2",
-                t.mortar.stiffness_n_per_m2,
-            ),
-            (
-                "track.mortar.damping_n_s_per_m2",
-                t.mortar.damping_n_s_per_m2,
-            ),
-            (
-                "track.support.subgrade_stiffness_n_per_m2",
-                t.support.subgrade_stiffness_n_per_m2,
-            ),
-            (
-                "track.support.subgrade_damping_n_s_per_m2",
-                t.support.subgrade_damping_n_s_per_m2,
-            ),
-            ("run.fade_in_s", r.fade_in_s),
-        ];
-        for (path, value) in non_negative {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(Error::invalid(
-                    path,
-                    value,
-                    "must be a finite number, zero or above",
-                ));
-            }
-        }
-        for (path, value) in positive.iter().chain(&non_negative) {
-            if *value > MAX_MAGNITUDE {
-                return Err(Error::invalid(
-                    *path,
-                    value,
-                    format!(
-                        "is above {MAX_MAGNITUDE:e} (SI units): far outside physical values, the \
-                         assembled matrices would lose all precision in double arithmetic"
-                    ),
-                ));
-            }
-        }
-        if v.cars == 0 {
-            return Err(Error::invalid(
-                "vehicle.cars",
-                0,
-                "a train needs at least one car",
-            ));
-        }
-        if v.cars > 1 {
-            let overall = v.bogie_centre_distance_m + v.wheelbase_m;
-            if !(v.car_spacing_m.is_finite() && v.car_spacing_m > overall) {
-                return Err(Error::invalid(
-                    "vehicle.car_spacing_m",
-                    v.car_spacing_m,
-                    format!("must exceed the wheelset span of one car ({overall} m)"),
-                ));
-            }
-        }
-        if v.wheelbase_m >= v.bogie_centre_distance_m {
-            return Err(Error::invalid(
-                "vehicle.wheelbase_m",
-                v.wheelbase_m,
-                "must be shorter than vehicle.bogie_centre_distance_m",
-            ));
-        }
-        if r.dt_safety > 1.0 {
-            return Err(Error::invalid(
-                "run.dt_safety",
-                r.dt_safety,
-                "must be at most 1 (a fraction of the stability limit)",
-            ));
-        }
-        if let Auto::Value(dt) = r.dt_s {
-            if !(dt.is_finite() && dt > 0.0) {
-                return Err(Error::invalid(
-                    "run.dt_s",
-                    dt,
-                    "must be above zero, or \"auto\"",
-                ));
-            }
-        }
-        if let Auto::Value(dl) = t.mortar.unit_length_m {
-            if !(dl.is_finite() && dl > 0.0 && dl <= t.slab.length_m) {
-                return Err(Error::invalid(
-                    "track.mortar.unit_length_m",
-                    dl,
-                    "must be above zero and at most the slab length, or \"auto\" (= v dt)",
-                ));
-            }
-        }
-        if let (Auto::Value(dl), false) = (
-            t.mortar.unit_length_m,
-            t.mortar.model == MortarModel::Discrete,
-        ) {
-            // A stated unit length means the discrete springs; run files written when they
-            // were the default must not turn silently into another mortar.
-            return Err(Error::invalid(
-                "track.mortar.unit_length_m",
-                dl,
-                format!(
-                    "is used only by the discrete mortar, and the mortar is {} (the default \
-                     since engine 0.3: the exact integral, the Δl → 0 limit of the discrete \
-                     springs); add \"model\": \"discrete\" to track.mortar, or remove \
-                     unit_length_m",
-                    t.mortar.model
-                ),
-            ));
-        }
-        for (path, n, min) in [
-            ("run.modes.rail", r.modes.rail, 1usize),
-            ("run.modes.slab", r.modes.slab, 2),
-            ("run.modes.support", r.modes.support, 1),
-        ] {
-            if let Auto::Value(n) = n {
-                if n < min || n > 5000 {
-                    return Err(Error::invalid(
-                        path,
-                        n,
-                        format!("must be between {min} and 5000, or \"auto\""),
-                    ));
-                }
-            }
-        }
-        let l = t.length_m;
-        if t.slab.length_m > l {
-            return Err(Error::invalid(
-                "track.slab.length_m",
-                t.slab.length_m,
-                format!("longer than the computed track ({l} m)"),
-            ));
-        }
-        if t.fastener.spacing_m > t.slab.length_m {
-            return Err(Error::invalid(
-                "track.fastener.spacing_m",
-                t.fastener.spacing_m,
-                "must not exceed the slab length",
-            ));
-        }
-        for (i, d) in t.defects.iter().enumerate() {
-            let p = |f: &str| format!("track.defects.{i}.{f}");
-            if !(d.start_m.is_finite() && d.start_m >= 0.0 && d.start_m <= l) {
-                return Err(Error::invalid(
-                    p("start_m"),
-                    d.start_m,
-                    format!("the defect must start on the computed track [0, {l}] m"),
-                ));
-            }
-            if !(d.length_m.is_finite() && d.length_m >= 0.0 && d.end_m() <= l + 1e-9) {
-                return Err(Error::invalid(
-                    p("length_m"),
-                    d.length_m,
-                    format!(
-                        "the defect ({} to {} m) must lie inside the computed track [0, {l}] m",
-                        d.start_m,
-                        d.end_m()
-                    ),
-                ));
-            }
-            for (f, x) in [
-                ("stiffness_factor", d.stiffness_factor),
-                ("damping_factor", d.damping_factor),
-            ] {
-                if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
-                    return Err(Error::invalid(p(f), x, "must lie in [0, 1]"));
-                }
-            }
-            if t.mortar.model == MortarModel::Traditional && d.length_m > 0.0 {
-                return Err(Error::invalid(
-                    p("length_m"),
-                    d.length_m,
-                    "the traditional (Zhai–Sun) mortar cannot represent a local defect; use \
-                     track.mortar.model = \"discrete\" or \"continuous\"",
-                ));
-            }
-        }
-        t.validate_as_built()?;
-        if t.rail.beam == RailBeam::Timoshenko && r.integrator == Integrator::Split {
-            // The split scheme propagates the Euler rail's bending EI (kπ/l)⁴ in closed form;
-            // the Timoshenko rail's 2 × 2 modal blocks are not that diagonal.
-            return Err(Error::invalid(
-                "run.integrator",
-                "split",
-                "the split scheme needs the Euler rail; with track.rail.beam = \"timoshenko\" \
-                 use run.integrator = \"zhai\" (or leave run.integrator out or \"auto\": that \
-                 rail's default is zhai)",
-            ));
-        }
-        let irr = &self.irregularity;
-        if irr.min_wavelength_m >= irr.max_wavelength_m {
-            return Err(Error::invalid(
-                "irregularity.min_wavelength_m",
-                irr.min_wavelength_m,
-                "must be below irregularity.max_wavelength_m",
-            ));
-        }
-        if irr.source == IrregularitySource::Csv && irr.csv_path.is_none() {
-            return Err(Error::invalid(
-                "irregularity.csv_path",
-                "null",
-                "source \"csv\" needs a csv_path to a file of x_m,z_m rows",
-            ));
-        }
-        let span = self.wheel_span_m();
-        let front0 = r.start_rear_wheel_m + span;
-        if !(r.start_rear_wheel_m.is_finite() && r.start_rear_wheel_m >= 0.0) {
-            return Err(Error::invalid(
-                "run.start_rear_wheel_m",
-                r.start_rear_wheel_m,
-                "the trailing wheelset must start on the track (≥ 0 m)",
-            ));
-        }
-        if !(r.end_front_wheel_m.is_finite()
-            && r.end_front_wheel_m > front0
-            && r.end_front_wheel_m < l)
-        {
-            return Err(Error::invalid(
-                "run.end_front_wheel_m",
-                r.end_front_wheel_m,
-                format!(
-                    "must lie after the leading wheelset's start ({front0} m) and before the end \
-                     of the track ({l} m)"
-                ),
-            ));
-        }
-        let [w0, w1] = r.window_front_wheel_m;
-        if !(w0.is_finite()
-            && w1.is_finite()
-            && front0 <= w0
-            && w0 < w1
-            && w1 <= r.end_front_wheel_m)
-        {
-            return Err(Error::invalid(
-                "run.window_front_wheel_m",
-                format!("[{w0}, {w1}]"),
-                format!(
-                    "needs start < end inside the run [{front0}, {}] m",
-                    r.end_front_wheel_m
-                ),
-            ));
-        }
-        if w1 - w0 < t.fastener.spacing_m {
-            return Err(Error::invalid(
-                "run.window_front_wheel_m",
-                format!("[{w0}, {w1}]"),
-                format!(
-                    "the metrics window is shorter than one fastener spacing ({} m); make it \
-                     at least that long",
-                    t.fastener.spacing_m
-                ),
-            ));
-        }
-        let duration_s = (r.end_front_wheel_m - front0) / r.speed_m_s();
-        // The default fade-in is always accepted; a longer one must fit in the run.
-        let fade_max_s = duration_s.max(RunControl::default().fade_in_s);
-        if irr.source != IrregularitySource::None && r.fade_in_s > fade_max_s {
-            return Err(Error::invalid(
-                "run.fade_in_s",
-                r.fade_in_s,
-                format!(
-                    "longer than the whole run ({duration_s:.3} s): the irregularity would \
-                     never be fully applied; give at most {fade_max_s:.3} s"
-                ),
-            ));
-        }
-        if let Some(points) = &r.observe_at_m {
-            for (i, &x) in points.iter().enumerate() {
-                if !(x.is_finite() && x > 0.0 && x < l) {
-                    return Err(Error::invalid(
-                        format!("run.observe_at_m.{i}"),
-                        x,
-                        format!("observation points must lie inside (0, {l}) m"),
-                    ));
-                }
-            }
-        }
-        if let Load::MovingForce { force_n } = self.load {
-            if !force_n.is_finite() {
-                return Err(Error::invalid("load.force_n", force_n, "must be finite"));
-            }
-        }
-        // No run may reach an allocation that would abort the process.
-        crate::budget::check(self, &crate::budget::Budget::HARD)?;
-        Ok(())
-    }
-
     /// Distance from the trailing to the leading wheelset of the whole train (m).
     pub fn wheel_span_m(&self) -> f64 {
         match self.load {
@@ -1431,23 +950,10 @@ impl RunParams {
         }
     }
 
-    /// Observation points as (label, position in m). Given points are labelled by position
-    /// (`50m`, `48_375m`); by default they are mid-track (`mid`) and the centre of each defect
-    /// (`defect1`, `defect2`, …, also for a zero-length defect), so that every run of a study
-    /// has the same channel names.
-    pub fn observation_points(&self) -> Vec<(String, f64)> {
-        match &self.run.observe_at_m {
-            Some(p) => p.iter().map(|&x| (position_label(x), x)).collect(),
-            None => std::iter::once(("mid".to_string(), 0.5 * self.track.length_m))
-                .chain(
-                    self.track
-                        .defects
-                        .iter()
-                        .enumerate()
-                        .map(|(i, d)| (format!("defect{}", i + 1), d.centre_m())),
-                )
-                .collect(),
-        }
+    /// Resolves and validates the parameters into the spec the engine runs: see
+    /// [`crate::run_spec`].
+    pub fn resolve(&self) -> Result<crate::run_spec::RunSpec> {
+        crate::run_spec::RunSpec::resolve(self)
     }
 }
 

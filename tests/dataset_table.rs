@@ -127,14 +127,16 @@ fn tables_are_partitioned_typed_and_labelled_from_the_defect_geometry() {
     let ds = plan(&path);
     // The wayside positions became observation points of every run.
     assert_eq!(
-        ds.plan.runs[0].params.run.observe_at_m,
+        ds.plan.runs[0].spec.params().run.observe_at_m,
         Some(vec![35.475, 48.375])
     );
     let (mut onboard_rows, mut defect_rows) = (0, 0);
     for run in &ds.plan.runs {
         let part = format!(
             "speed_kmh={}/seed={}/run-{}.parquet",
-            run.params.run.speed_kmh, run.params.irregularity.seed, run.run_id
+            run.spec.params().run.speed_kmh,
+            run.spec.params().irregularity.seed,
+            run.run_id
         );
         // --- on-board ---
         let file = out.join("onboard").join(&part);
@@ -193,15 +195,15 @@ fn tables_are_partitioned_typed_and_labelled_from_the_defect_geometry() {
         let back: Value = serde_json::from_str(&meta["params"]).unwrap();
         assert_eq!(
             RunParams::from_resolved_value(back, "meta").unwrap(),
-            run.params
+            *run.spec.params()
         );
         // The partition values are also columns inside the file.
         assert!(f64s(&cols, "run.speed_kmh")
             .iter()
-            .all(|v| *v == Some(run.params.run.speed_kmh)));
+            .all(|v| *v == Some(run.spec.params().run.speed_kmh)));
         assert!(u64s(&cols, "irregularity.seed")
             .iter()
-            .all(|v| *v == run.params.irregularity.seed));
+            .all(|v| *v == run.spec.params().irregularity.seed));
         // Labels from the defect [38, 39.3) with factor 0, computed here from the geometry.
         let a = f64s(&cols, "window_start_m");
         let b = f64s(&cols, "window_end_m");

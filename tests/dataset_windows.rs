@@ -240,7 +240,8 @@ fn small_run() -> RunParams {
     Plan::new(study, "inline", PlanOptions::default())
         .unwrap()
         .runs[0]
-        .params
+        .spec
+        .params()
         .clone()
 }
 
@@ -327,7 +328,7 @@ fn each_onboard_sensor_is_read_over_its_own_stretch_of_track() {
         );
     }
     // The plain run records the same standard channels, bit for bit.
-    let plain = solve::prepare(&run.params).unwrap().run().unwrap();
+    let plain = solve::prepare(&run.spec).unwrap().run().unwrap();
     for c in &plain.histories.channels {
         assert_eq!(&h.channel(&c.name).unwrap().values, &c.values, "{}", c.name);
     }
@@ -374,7 +375,7 @@ fn every_body_channels_satisfy_newtons_second_law_for_the_train() {
     params.track.length_m = 100.0;
     params.run.end_front_wheel_m = 96.0;
     params.run.window_front_wheel_m = [60.0, 96.0];
-    let prep = solve::prepare(&params).unwrap();
+    let prep = solve::prepare(&params.resolve().unwrap()).unwrap();
     let out = prep
         .run_observing(solve::Observe { every_body: true })
         .unwrap();
@@ -384,7 +385,7 @@ fn every_body_channels_satisfy_newtons_second_law_for_the_train() {
     let weight = 2.0 * (v.car_body_mass_kg + 2.0 * v.bogie_mass_kg + 4.0 * v.wheelset_mass_kg) * g;
     let ch = |name: &str| &h.channel(name).unwrap().values;
     assert_eq!(
-        onboard_instances(&[Sensor::AxleBoxAcc], &prep.wheel_offsets_m).len(),
+        onboard_instances(&[Sensor::AxleBoxAcc], prep.spec.wheel_offsets_m()).len(),
         8
     );
     let mut worst = 0.0f64;

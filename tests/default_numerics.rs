@@ -44,10 +44,14 @@ fn run_file_without_numerics_gets_split_fastener_modes_and_auto_dt_in_its_record
     // The record reads back to the same parameters (a stored run is re-read as resolved).
     assert_eq!(RunParams::from_resolved_value(rec, "record").unwrap(), p);
     // The step it resolves to is the safety fraction of the split scheme's own limit.
-    let pr = prepare(&p).expect("prepare");
-    assert_eq!(pr.integrator, Integrator::Split);
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
+    assert_eq!(pr.spec.integrator(), Integrator::Split);
     assert_eq!(
-        (pr.modes.rail, pr.modes.slab, pr.modes.support),
+        (
+            pr.spec.modes().rail,
+            pr.spec.modes().slab,
+            pr.spec.modes().support
+        ),
         (500, 10, 300)
     );
     let want = p.run.dt_safety * pr.stability.dt_max_s;
@@ -100,11 +104,11 @@ fn timoshenko_rail_falls_back_to_zhai_at_the_paper_rail_density() {
     assert_eq!(p.run.dt_s, Auto::Auto);
     assert_eq!(Integrator::for_rail(RailBeam::Timoshenko), Integrator::Zhai);
     assert_eq!(p.run.track_operator, TrackOperator::Dense);
-    p.validate().expect("the fallback is a valid run");
+    p.resolve().expect("the fallback is a valid run");
     // Stating the split scheme with that rail is refused, saying what to change.
     let bad = with(json!({"track": {"rail": {"beam": "timoshenko"}},
         "run": {"integrator": "split", "track_operator": "dense"}}));
-    let msg = bad.validate().unwrap_err().to_string();
+    let msg = bad.resolve().unwrap_err().to_string();
     assert!(
         msg.contains("run.integrator") && msg.contains("zhai"),
         "message must say to use zhai: {msg}"
@@ -147,7 +151,12 @@ fn study_points_resolve_their_own_numerics_and_never_share_ids_with_other_numeri
     let counts: Vec<_> = p
         .runs
         .iter()
-        .map(|r| (r.params.run.modes.rail, r.params.run.modes.support))
+        .map(|r| {
+            (
+                r.spec.params().run.modes.rail,
+                r.spec.params().run.modes.support,
+            )
+        })
         .collect();
     assert_eq!(
         counts,
@@ -199,7 +208,11 @@ fn refinement_changes(metrics: &[&str]) -> Vec<(String, f64)> {
                 "window_front_wheel_m": [35, 55], "observe_at_m": [30]}});
     let default = with(file);
     assert_eq!(default.run.modes.rail, Auto::Value(300));
-    let run = |p: &RunParams| prepare(p).and_then(|pr| pr.run()).expect("run");
+    let run = |p: &RunParams| {
+        prepare(&p.resolve().unwrap())
+            .and_then(|pr| pr.run())
+            .expect("run")
+    };
     let base = run(&default);
     let mut finer_nm = default.clone();
     finer_nm.run.modes.rail = Auto::Value(600);

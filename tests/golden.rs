@@ -58,8 +58,8 @@ const METRICS_LINE: &str = "golden metrics: ";
 fn metrics(case: &str) -> Value {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("tests/golden/{case}.json"));
     let params = RunParams::from_json_file(&file).expect("the pinned run file reads");
-    params.validate().expect("the pinned run file is valid");
-    let out = slabtrack::solve::prepare(&params)
+    params.resolve().expect("the pinned run file is valid");
+    let out = slabtrack::solve::prepare(&params.resolve().unwrap())
         .and_then(|p| p.run())
         .expect("the pinned run runs");
     serde_json::to_value(&out.metrics).expect("metrics serialise")

@@ -1,7 +1,8 @@
 //! Bad input is refused with an error (never a panic) whose message names the offending field
-//! path, in the library (`from_json_str`, `validate`, `prepare`) and through the CLI (`simulate`
+//! path, in the library (`from_json_str`, `resolve`, `prepare`) and through the CLI (`simulate`
 //! exits with code 2 and names the file and the field on stderr); and every field path that
-//! `src/params.rs` writes into its refusals by hand is a real field of the serialised parameters.
+//! `src/run_spec.rs` (where a run is validated) writes into its refusals by hand is a real field
+//! of the serialised parameters.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -34,10 +35,11 @@ fn refuse(text: &str) -> Error {
         Ok(p) => p,
         Err(e) => return e,
     };
-    if let Err(e) = p.validate() {
-        return e;
-    }
-    match prepare(&p) {
+    let spec = match p.resolve() {
+        Ok(spec) => spec,
+        Err(e) => return e,
+    };
+    match prepare(&spec) {
         Err(e) => e,
         Ok(_) => panic!("accepted: {text}"),
     }
@@ -46,7 +48,7 @@ fn refuse(text: &str) -> Error {
 #[test]
 fn small_run_file_is_valid() {
     let p = RunParams::from_json_str(SMALL, "small.json").expect("parse");
-    p.validate().expect("validate");
+    p.resolve().expect("validate");
 }
 
 #[test]
@@ -452,15 +454,15 @@ fn path_exists(v: &serde_json::Value, segments: &[&str]) -> Result<(), String> {
     }
 }
 
-/// The field paths `src/params.rs` writes into its refusals by hand (`"track.slab.mass_kg"`,
+/// The field paths `src/run_spec.rs` writes into its refusals by hand (`"track.slab.mass_kg"`,
 /// `format!("track.defects.{i}.{f}")` with the `f`s it is given) all exist in the serialised
 /// parameters (with every optional list and section filled in), so a renamed field cannot leave
 /// a refusal that names a field the user cannot find. The paths are read from the source text,
 /// independently of the code that uses them.
 #[test]
 fn every_field_path_named_in_a_refusal_is_a_real_field() {
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/params.rs"))
-        .expect("src/params.rs");
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/run_spec.rs"))
+        .expect("src/run_spec.rs");
     let full = RunParams::from_json_str(
         &small_with(
             r#"{
@@ -517,7 +519,7 @@ fn every_field_path_named_in_a_refusal_is_a_real_field() {
     for (n, path) in &checked {
         let segments: Vec<&str> = path.split('.').collect();
         if let Err(why) = path_exists(&full, &segments) {
-            errors.push(format!("src/params.rs:{n}: `{path}`: {why}"));
+            errors.push(format!("src/run_spec.rs:{n}: `{path}`: {why}"));
         }
     }
     assert!(errors.is_empty(), "{}", errors.join("\n"));

@@ -517,7 +517,7 @@ fn bad_joint_input_is_refused_naming_the_field() {
         ),
     ] {
         let p = RunParams::from_overrides(patch, "test.json").expect("parses");
-        let e = p.validate().expect_err("refused").to_string();
+        let e = p.resolve().expect_err("refused").to_string();
         assert!(e.contains(field), "{e}");
     }
 }
@@ -658,7 +658,7 @@ fn a_gap_larger_than_any_motion_is_a_zero_stiffness_defect_and_a_small_gap_close
     // with a plain defect of factor 0 to the bit, with 0 closed steps. The slab over the void
     // sinks by ~4 µm under the train, so a 1 µm gap closes and stiffens the slab response.
     let run = |track| {
-        slabtrack::solve::prepare(&short_run(track))
+        slabtrack::solve::prepare(&short_run(track).resolve().unwrap())
             .expect("prepare")
             .run()
             .expect("run")
@@ -973,10 +973,12 @@ fn the_bundled_as_built_study_plans_joint_void_and_gap_runs() {
     let plan = Plan::from_file(&path, PlanOptions::default()).expect("plans");
     assert_eq!(plan.runs.len(), 18);
     for r in &plan.runs {
-        r.params.validate().expect("valid run");
-        let v = &r.params.track.voids[0];
+        let v = &r.spec.params().track.voids[0];
         assert!((v.start_m + 0.5 * v.length_m - 50.0).abs() < 1e-9);
         assert!(v.start_m >= 45.15 && v.start_m + v.length_m <= 51.6);
-        assert_eq!(r.params.track.slab.joints.model, JointModel::Connected);
+        assert_eq!(
+            r.spec.params().track.slab.joints.model,
+            JointModel::Connected
+        );
     }
 }

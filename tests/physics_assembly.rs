@@ -180,7 +180,7 @@ fn a_large_structured_run_keeps_no_dense_matrices() {
     p.run.start_rear_wheel_m = 40.0;
     p.run.end_front_wheel_m = p.run.start_rear_wheel_m + p.wheel_span_m() + 3.0;
     p.run.window_front_wheel_m = [p.run.end_front_wheel_m - 2.0, p.run.end_front_wheel_m];
-    let prepared = slabtrack::solve::prepare(&p).expect("prepare");
+    let prepared = slabtrack::solve::prepare(&p.resolve().unwrap()).expect("prepare");
     let track = &prepared.track;
     assert!(track.dof() > ITERATIVE_DOF, "{} coordinates", track.dof());
     assert!(track.dense_released());

@@ -161,7 +161,7 @@ fn full_model_peaks_converge_under_dt_halving() {
     let runs: Vec<_> = dts
         .iter()
         .map(|&dt| {
-            let pr = prepare(&full_params(dt)).expect("prepare");
+            let pr = prepare(&full_params(dt).resolve().unwrap()).expect("prepare");
             omega_max = pr.stability.omega_max;
             pr.run().expect("run").metrics
         })

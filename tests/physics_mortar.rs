@@ -308,17 +308,15 @@ fn halvings(diffs: &[Vec<(String, f64)>]) -> Vec<(String, [f64; 3])> {
 
 #[test]
 fn discrete_and_continuous_on_rigid_base_equal_traditional() {
-    let trad = prepare(&rigid_params(MortarModel::Traditional, Base::Rigid))
-        .unwrap()
-        .run()
-        .unwrap();
+    let run = |mortar, base| {
+        let spec = rigid_params(mortar, base).resolve().unwrap();
+        prepare(&spec).unwrap().run().unwrap()
+    };
+    let trad = run(MortarModel::Traditional, Base::Rigid);
     // Continuous on a rigid base is the same integral as the diagonal Zhai–Sun form (the
     // free–free modes are orthogonal, ∫X_m X_n = L δ_mn), computed by exact quadrature: the runs
     // differ by rounding amplified by the integration; 1e-9 relative to each channel's peak.
-    let cont = prepare(&rigid_params(MortarModel::Continuous, Base::Rigid))
-        .unwrap()
-        .run()
-        .unwrap();
+    let cont = run(MortarModel::Continuous, Base::Rigid);
     eprintln!("continuous (rigid base) vs traditional:");
     for (ch, d) in channel_differences(&cont, &trad) {
         eprintln!("  {ch}: max |diff| / peak = {d:.3e}");
@@ -341,7 +339,7 @@ fn discrete_and_continuous_on_rigid_base_equal_traditional() {
     for f in [1.0, 0.5, 0.25] {
         let mut p = rigid_params(MortarModel::Discrete, Base::Rigid);
         p.track.mortar.unit_length_m = Auto::Value(dl * f);
-        let disc = prepare(&p).unwrap().run().unwrap();
+        let disc = prepare(&p.resolve().unwrap()).unwrap().run().unwrap();
         eprintln!(
             "discrete (rigid base, Δl = {:.4e} m) vs traditional:",
             dl * f
@@ -382,7 +380,7 @@ fn continuous_on_rigid_base_meets_traditional_under_split_at_second_order() {
         let mut p = rigid_params(model, Base::Rigid);
         p.run.integrator = slabtrack::params::Integrator::Split;
         p.run.dt_s = Auto::Value(dt);
-        prepare(&p).unwrap().run().unwrap()
+        prepare(&p.resolve().unwrap()).unwrap().run().unwrap()
     };
     let diffs: Vec<Vec<(String, f64)>> = [1e-4, 5e-5, 2.5e-5]
         .iter()
@@ -435,7 +433,11 @@ fn defect_params(model: MortarModel, length_m: f64, unit_m: Option<f64>) -> RunP
 #[test]
 fn continuous_defect_is_smooth_in_length_and_the_discrete_limit() {
     let peaks = |p: RunParams| {
-        let m = prepare(&p).unwrap().run().unwrap().metrics;
+        let m = prepare(&p.resolve().unwrap())
+            .unwrap()
+            .run()
+            .unwrap()
+            .metrics;
         [m["support_disp_at_20m_peak"], m["slab_disp_at_20m_peak"]]
     };
     let cont =

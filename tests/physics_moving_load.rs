@@ -25,7 +25,7 @@ fn fryba(p: &RunParams, modes: usize, x: f64, t: f64) -> f64 {
 /// (max |engine − series| / max |series|, max |series|) over the run for step dt.
 fn run_error(dt: f64) -> (f64, f64) {
     let p = params(dt);
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     assert_eq!(pr.dt_s, dt, "the test fixes Δt");
     assert!(
         pr.static_state.track.amax() == 0.0,

@@ -594,7 +594,7 @@ fn reported_limit_brackets_the_observed_blow_up() {
 /// unstable if it diverges or `channel`'s peak exceeds 10× that of the run at 0.9× the limit.
 /// Asserts the bracket: bounded at `lo`, blown up at `hi`.
 fn observed_blow_up(params: &RunParams, channel: &str, lo: f64, hi: f64) -> (f64, f64) {
-    let mut pr = prepare(params).expect("prepare");
+    let mut pr = prepare(&params.resolve().unwrap()).expect("prepare");
     let limit = pr.stability.dt_max_s;
     eprintln!(
         "explicit-part ω_max = {:.1} rad/s, reported limit {limit:e} s (ω_max·Δt = {:.4})",
@@ -659,7 +659,7 @@ fn reported_limit_holds_on_the_paper_track_at_the_default_resolution() {
     // Half the run (the leading wheelset to 50 m): the blow-up shows within it.
     p.run.end_front_wheel_m = 50.0;
     p.run.window_front_wheel_m = [40.0, 50.0];
-    let auto = prepare(&p).expect("prepare");
+    let auto = prepare(&p.resolve().unwrap()).expect("prepare");
     p.track.mortar.unit_length_m = Auto::Value(p.run.speed_m_s() * auto.dt_s);
     observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
 }
@@ -678,7 +678,7 @@ fn moving_force_on_bare_rail_matches_fryba_at_nm_800_and_dt_1e_4() {
     let (force, speed, x_obs, x_end) = (1.0e3, 30.0, 10.0, 19.9);
     let mut p = physics_support::bare_rail(20.0, NM, force, speed, x_end, x_obs, 1e-4);
     p.run.integrator = Integrator::Split;
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     let out = pr.run().expect("run");
     let fryba = |t: f64| physics_support::fryba(&p, NM, force, speed, x_obs, t);
     let h = &out.histories;
@@ -735,7 +735,7 @@ fn coupled_scheme_converges_at_second_order_to_zhai_at_a_fine_step() {
     // 3.5e-3 against 4.0e-3 and 7.2e-4 against 1.0e-3 at 1e-4 s). The track accelerations'
     // errors at 1e-4 s on this short, lightly resolved track (rail 0.21, slab 0.043 of their
     // peaks) are printed, not asserted.
-    let zhai = prepare(&coupled(Integrator::Zhai, 2.5e-6)).expect("zhai");
+    let zhai = prepare(&coupled(Integrator::Zhai, 2.5e-6).resolve().unwrap()).expect("zhai");
     eprintln!(
         "Zhai reference: ω_max = {:.0} rad/s, limit {:e} s",
         zhai.stability.omega_max, zhai.stability.dt_max_s
@@ -745,7 +745,7 @@ fn coupled_scheme_converges_at_second_order_to_zhai_at_a_fine_step() {
     let runs: Vec<_> = dts
         .iter()
         .map(|&dt| {
-            let pr = prepare(&coupled(Integrator::Split, dt)).expect("split");
+            let pr = prepare(&coupled(Integrator::Split, dt).resolve().unwrap()).expect("split");
             eprintln!(
                 "split Δt = {dt:e}: explicit-part ω_max = {:.0} rad/s, limit {:e} s",
                 pr.stability.omega_max, pr.stability.dt_max_s

@@ -73,7 +73,7 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     // engine's Lanczos must agree to 1e-8.
     let mut p = small_params();
     p.run.dt_s = Auto::Auto;
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     let veh = pr.vehicle.as_ref().unwrap();
     let tm = &pr.track;
     let (nv, nt) = (veh.dof(), tm.dof());
@@ -94,7 +94,7 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
     }
     let g = pr.hertz.g;
     for (w, pj) in veh.wheels.iter().zip(&pr.static_state.contact_forces) {
-        let x = pr.front_start_m - w.offset_m;
+        let x = pr.spec.front_start_m() - w.offset_m;
         let kh = 1.5 * (CONTACT_LOAD_MARGIN * pj).powf(1.0 / 3.0) / g;
         let mut b = DVector::zeros(n);
         b[w.dof] = 1.0;
@@ -121,9 +121,12 @@ fn coupled_omega_max_equals_hand_built_dense_system() {
 fn dt_above_limit_is_refused_naming_the_largest_stable_dt() {
     let mut p = small_params();
     p.run.dt_s = Auto::Auto;
-    let limit = prepare(&p).expect("prepare").stability.dt_max_s;
+    let limit = prepare(&p.resolve().unwrap())
+        .expect("prepare")
+        .stability
+        .dt_max_s;
     p.run.dt_s = Auto::Value(1.5 * limit);
-    match prepare(&p) {
+    match prepare(&p.resolve().unwrap()) {
         Err(e @ Error::UnstableTimeStep { .. }) => {
             let Error::UnstableTimeStep { dt_s, dt_max_s, .. } = &e else {
                 unreachable!()
@@ -144,7 +147,7 @@ fn dt_above_limit_is_refused_naming_the_largest_stable_dt() {
     // Just below the limit it is accepted.
     p.run.dt_s = Auto::Value(0.999 * limit);
     assert!(
-        prepare(&p).is_ok(),
+        prepare(&p.resolve().unwrap()).is_ok(),
         "Δt just below the limit must be accepted"
     );
 }
@@ -156,7 +159,7 @@ fn auto_dt_is_safety_times_limit_and_runs() {
     let mut p = small_params();
     p.run.dt_s = Auto::Auto;
     p.run.dt_safety = 0.7;
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     let want = 0.7 * pr.stability.dt_max_s;
     assert!(
         ((pr.dt_s - want) / want).abs() < 1e-15,
@@ -170,7 +173,7 @@ fn auto_dt_is_safety_times_limit_and_runs() {
     // safety × limit, and never above the limit.
     p.track.mortar.model = slabtrack::params::MortarModel::Discrete;
     p.track.mortar.unit_length_m = Auto::Auto;
-    let pr = prepare(&p).expect("prepare (auto Δl)");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare (auto Δl)");
     let want = 0.7 * pr.stability.dt_max_s;
     assert!(pr.dt_s <= pr.stability.dt_max_s, "auto dt above the limit");
     assert!(
@@ -180,9 +183,9 @@ fn auto_dt_is_safety_times_limit_and_runs() {
     );
     let dl = pr.unit_length_m.expect("discrete Δl");
     assert!(
-        ((dl - pr.speed_m_s * pr.dt_s) / dl).abs() < 1e-3,
+        ((dl - pr.spec.speed_m_s() * pr.dt_s) / dl).abs() < 1e-3,
         "Δl {dl} vs v Δt {}",
-        pr.speed_m_s * pr.dt_s
+        pr.spec.speed_m_s() * pr.dt_s
     );
 }
 
@@ -210,7 +213,7 @@ fn undamped_track_limit_is_two_over_omega_max() {
     p.run.end_front_wheel_m = 19.9;
     p.run.window_front_wheel_m = [0.0, 19.9];
     p.run.observe_at_m = Some(vec![10.0]);
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     let wdt = pr.stability.dt_max_s * pr.stability.omega_max;
     assert!(
         (wdt - 2.0).abs() < 1e-8,
@@ -220,7 +223,7 @@ fn undamped_track_limit_is_two_over_omega_max() {
     );
     p.run.dt_s = Auto::Value(1e-4);
     assert!(
-        prepare(&p).is_ok(),
+        prepare(&p.resolve().unwrap()).is_ok(),
         "Δt = 1e-4 s (ω_max Δt = 0.73) must be accepted"
     );
 }
@@ -269,26 +272,27 @@ fn reused_preparation_equals_fresh_one() {
     p4.run.speed_kmh = 250.0;
 
     let mut slot = None;
-    let first = prepare_reusing(&mut slot, &p1, &Budget::HARD).expect("prepare");
+    let first = prepare_reusing(&mut slot, &p1.resolve().unwrap(), &Budget::HARD).expect("prepare");
     let matrices = first.track.stiffness.as_ptr();
     assert_same_bits(
         &first.run().unwrap(),
-        &prepare(&p1).unwrap().run().unwrap(),
+        &prepare(&p1.resolve().unwrap()).unwrap().run().unwrap(),
         "seed 1",
     );
     for (p, what) in [(&p2, "seed 2"), (&p3, "german_high")] {
-        let reused = prepare_reusing(&mut slot, p, &Budget::HARD).expect("reuse");
+        let reused =
+            prepare_reusing(&mut slot, &p.resolve().unwrap(), &Budget::HARD).expect("reuse");
         assert_eq!(reused.track.stiffness.as_ptr(), matrices, "{what}: reused");
-        assert_eq!(&reused.params, p);
-        let fresh = prepare(p).unwrap();
+        assert_eq!(reused.spec.params(), p);
+        let fresh = prepare(&p.resolve().unwrap()).unwrap();
         assert_same_bits(&reused.run().unwrap(), &fresh.run().unwrap(), what);
     }
-    let other = prepare_reusing(&mut slot, &p4, &Budget::HARD).expect("prepare");
-    let fresh = prepare(&p4).unwrap();
+    let other = prepare_reusing(&mut slot, &p4.resolve().unwrap(), &Budget::HARD).expect("prepare");
+    let fresh = prepare(&p4.resolve().unwrap()).unwrap();
     assert_eq!(other.n_steps, fresh.n_steps);
     assert_ne!(
         other.n_steps,
-        prepare(&p3).unwrap().n_steps,
+        prepare(&p3.resolve().unwrap()).unwrap().n_steps,
         "the speed sets the steps"
     );
     assert_same_bits(&other.run().unwrap(), &fresh.run().unwrap(), "250 km/h");
@@ -308,14 +312,16 @@ fn run_just_below_the_reported_limit_stays_bounded() {
     p.run.modes.rail = Auto::Value(20);
     p.irregularity.source = IrregularitySource::GermanHigh;
     p.run.dt_s = Auto::Auto;
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     let limit = pr.stability.dt_max_s;
     eprintln!(
         "ω_max = {:.0} rad/s, limit {limit:e} s",
         pr.stability.omega_max
     );
     p.run.dt_s = Auto::Value(0.999 * limit);
-    let out = prepare(&p).expect("0.999 × limit accepted").run();
+    let out = prepare(&p.resolve().unwrap())
+        .expect("0.999 × limit accepted")
+        .run();
     match out {
         Ok(o) => eprintln!(
             "dynamic factor {:.3}, wheelset acc peak {:.2} m/s²",

@@ -44,9 +44,10 @@ fn support_disp(tm: &TrackModel, x: f64, u: &[f64]) -> f64 {
 }
 
 fn wheel_positions(pr: &Prepared) -> Vec<f64> {
-    pr.wheel_offsets_m
+    pr.spec
+        .wheel_offsets_m()
         .iter()
-        .map(|a| pr.front_start_m - a)
+        .map(|a| pr.spec.front_start_m() - a)
         .collect()
 }
 
@@ -56,9 +57,9 @@ fn vehicle_force_balance_and_equal_wheel_loads() {
         (Base::SupportLayer, MortarModel::Discrete),
         (Base::Rigid, MortarModel::Traditional),
     ] {
-        let pr = prepare(&params(base, model)).expect("prepare");
-        let v = &pr.params.vehicle;
-        let g = pr.params.run.gravity_m_s2;
+        let pr = prepare(&params(base, model).resolve().unwrap()).expect("prepare");
+        let v = &pr.spec.params().vehicle;
+        let g = pr.spec.params().run.gravity_m_s2;
         let weight = (v.car_body_mass_kg + 2.0 * v.bogie_mass_kg + 4.0 * v.wheelset_mass_kg) * g;
         let p = &pr.static_state.contact_forces;
         // Each wheelset stands on two rails: Σ 2 P_j = total weight. Newton stops at |ΔP| ≤
@@ -117,7 +118,7 @@ fn every_slab_is_in_force_and_moment_balance() {
         out
     };
     for (name, p) in cases {
-        let pr = prepare(&p).expect("prepare");
+        let pr = prepare(&p.resolve().unwrap()).expect("prepare");
         let tm = &pr.track;
         let u = pr.static_state.track.as_slice();
         let (kf, _) = tm.fastener_kc;
@@ -181,16 +182,16 @@ fn ss_green(x: f64, a: f64, l: f64, ei: f64) -> f64 {
 fn rail_deflection_deviations(nm: usize) -> (f64, f64, f64) {
     let mut par = params(Base::Rigid, MortarModel::Discrete);
     par.run.modes.rail = Auto::Value(nm);
-    let pr = prepare(&par).expect("prepare");
+    let pr = prepare(&par.resolve().unwrap()).expect("prepare");
     let tm = &pr.track;
     let u = pr.static_state.track.as_slice();
     let p = &pr.static_state.contact_forces;
     let xw = wheel_positions(&pr);
-    let r = &pr.params.track.rail;
+    let r = &pr.spec.params().track.rail;
     let ei = r.youngs_modulus_pa * r.second_moment_m4;
     let l = tm.length_m;
     let (kf, _) = tm.fastener_kc;
-    let d = pr.params.track.fastener.spacing_m;
+    let d = pr.spec.params().track.fastener.spacing_m;
 
     // (a) Exact reference for the rail alone: a simply supported Euler beam (closed-form Green's
     // function, no modal truncation) on point springs k_f at the fasteners, whose lower ends
@@ -331,7 +332,7 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     p.run.start_rear_wheel_m = 48.0;
     p.run.end_front_wheel_m = 80.0;
     p.run.window_front_wheel_m = [75.0, 80.0];
-    let pr = prepare(&p).expect("prepare");
+    let pr = prepare(&p.resolve().unwrap()).expect("prepare");
     let tm = &pr.track;
     assert!(tm.dof() > 1000, "{} coordinates", tm.dof());
     let x = wheel_positions(&pr);
@@ -371,7 +372,7 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     // most loaded slab (the solve's accuracy), on the structured operator to 1e-5 (its
     // difference from K, above).
     for (state, tol) in [(&cgd, 1e-9), (&cg, 1e-5)] {
-        static_balance(tm, state, &pr.params, tol);
+        static_balance(tm, state, pr.spec.params(), tol);
     }
 }
 

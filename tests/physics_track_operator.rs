@@ -67,7 +67,7 @@ fn structured_dense_and_direct_agree_to_rounding() {
         ("traditional", "rigid", (1.0, 1.0)),
     ] {
         let run = |op| {
-            prepare(&params(op, mortar, base, factors))
+            prepare(&params(op, mortar, base, factors).resolve().unwrap())
                 .expect("prepare")
                 .run()
                 .expect("run")
@@ -106,7 +106,7 @@ fn support_mortar_block_is_identity_plus_low_rank() {
         if !defect {
             p.track.defects.clear();
         }
-        let prep = prepare(&p).expect("prepared");
+        let prep = prepare(&p.resolve().unwrap()).expect("prepared");
         match TrackForces::new(TrackOperator::Structured, &prep.track).expect("structured") {
             TrackForces::Structured(s) => s.support_mortar_rank(),
             _ => unreachable!("asked for the structured operator"),
@@ -245,8 +245,11 @@ fn one_prepared_operator_serves_concurrent_runs() {
             (0.3, 0.6),
         );
         p.run.integrator = serde_json::from_value(serde_json::json!(integrator)).expect("scheme");
-        let fresh = prepare(&p).expect("prepare").run().expect("run");
-        let shared = prepare(&p).expect("prepare");
+        let fresh = prepare(&p.resolve().unwrap())
+            .expect("prepare")
+            .run()
+            .expect("run");
+        let shared = prepare(&p.resolve().unwrap()).expect("prepare");
         let (a, b) = std::thread::scope(|s| {
             let a = s.spawn(|| shared.run().expect("run"));
             let b = s.spawn(|| shared.run().expect("run"));

@@ -25,7 +25,7 @@ fn tiny(mortar: &str, defect_length: f64) -> RunParams {
 }
 
 fn run(label: &str, p: &RunParams) -> HistoryRun {
-    let out = prepare(p).unwrap().run().unwrap();
+    let out = prepare(&p.resolve().unwrap()).unwrap().run().unwrap();
     HistoryRun::from_histories(label, &out.histories, p, true)
 }
 

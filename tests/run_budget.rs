@@ -68,9 +68,9 @@ fn estimate_counts_what_the_engine_assembles_and_records() {
     cars.run.window_front_wheel_m = [60.0, 75.0];
     cases.push(("two cars", cars));
     for (what, p) in cases {
-        p.validate().unwrap();
-        let e = Estimate::of(&p);
-        let prepared = prepare(&p).unwrap();
+        let spec = p.resolve().unwrap();
+        let e = Estimate::of(&spec);
+        let prepared = prepare(&spec).unwrap();
         let track = &prepared.track;
         assert_eq!(e.track_dof, track.dof() as f64, "{what}: track coordinates");
         let vehicle = prepared.vehicle.as_ref().map_or(0, |v| v.dof());
@@ -172,9 +172,9 @@ fn auto_step_cases() -> Vec<(&'static str, RunParams)> {
 #[test]
 fn auto_time_step_bounds_enclose_the_engines_choice() {
     for (what, p) in auto_step_cases() {
-        p.validate().unwrap();
-        let e = Estimate::of(&p);
-        let prepared = prepare(&p).unwrap();
+        let spec = p.resolve().unwrap();
+        let e = Estimate::of(&spec);
+        let prepared = prepare(&spec).unwrap();
         let dt = prepared.dt_s;
         eprintln!(
             "{what}: lower {:.3e} s, resolved {dt:.3e} s, upper {:.3e} s",
@@ -220,11 +220,12 @@ fn an_auto_time_step_is_checked_against_the_budget_again_once_known() {
     p.track.slab.joints.model = slabtrack::params::JointModel::Connected;
     p.track.mortar.model = MortarModel::Discrete;
     p.track.mortar.unit_length_m = Auto::Auto;
-    let planned = Estimate::of(&p);
-    let stable = prepare(&p).unwrap().dt_s;
+    let spec = p.resolve().unwrap();
+    let planned = Estimate::of(&spec);
+    let stable = prepare(&spec).unwrap().dt_s;
     let mut at_stable = p.clone();
     at_stable.run.dt_s = Auto::Value(stable);
-    let resolved = Estimate::of(&at_stable);
+    let resolved = Estimate::of(&at_stable.resolve().unwrap());
     assert!(
         resolved.bytes > 1.05 * planned.bytes,
         "the case must need more at its stable step: {} B planned, {} B at {stable} s",
@@ -235,8 +236,8 @@ fn an_auto_time_step_is_checked_against_the_budget_again_once_known() {
         bytes: 0.5 * (planned.bytes + resolved.bytes),
         work: Budget::HARD.work,
     };
-    slabtrack::budget::check(&p, &between).expect("the plan-time check passes");
-    let Err(refused) = prepare_within(&p, &between) else {
+    slabtrack::budget::check(&spec, &between).expect("the plan-time check passes");
+    let Err(refused) = prepare_within(&spec, &between) else {
         panic!("refused at the stable step");
     };
     let text = refused.to_string();
@@ -248,7 +249,7 @@ fn an_auto_time_step_is_checked_against_the_budget_again_once_known() {
         bytes: resolved.bytes,
         work: Budget::HARD.work,
     };
-    assert_eq!(prepare_within(&p, &enough).unwrap().dt_s, stable);
+    assert_eq!(prepare_within(&spec, &enough).unwrap().dt_s, stable);
 }
 
 /// A study of one run on `length_m` of track at the default numerics (split scheme, 5 rail and
@@ -286,7 +287,7 @@ fn a_600_m_default_run_is_planned_and_a_longer_one_is_refused_naming_the_fix() {
 #[test]
 fn paper_baseline_fits_the_default_budget_with_room() {
     let p = paper();
-    let e = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap();
+    let e = slabtrack::budget::check(&p.resolve().unwrap(), &Budget::DEFAULT).unwrap();
     // 50× headroom on memory (about 26 MB) and 100× on work, so that ordinary studies never
     // meet the budget.
     assert!(e.bytes * 50.0 < Budget::DEFAULT.bytes, "{e:?}");
@@ -295,7 +296,7 @@ fn paper_baseline_fits_the_default_budget_with_room() {
 
 /// The error of validating `p` (which must fail).
 fn refused(p: &RunParams) -> (String, String) {
-    match p.validate() {
+    match p.resolve() {
         Err(Error::Invalid { path, reason, .. }) => (path, reason),
         other => panic!("expected a refusal, got {other:?}"),
     }
@@ -332,14 +333,14 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
     // Below the hard limit but above the default: refused at plan time unless --allow-large.
     let mut p = paper();
     p.run.observe_at_m = Some(many_points());
-    p.validate().unwrap();
-    let err = slabtrack::budget::check(&p, &Budget::DEFAULT).unwrap_err();
+    let spec = p.resolve().unwrap();
+    let err = slabtrack::budget::check(&spec, &Budget::DEFAULT).unwrap_err();
     let Error::Invalid { path, reason, .. } = err else {
         panic!("{err:?}")
     };
     assert_eq!(path, "run.observe_at_m");
     assert!(reason.contains("--allow-large"), "{reason}");
-    slabtrack::budget::check(&p, &Budget::HARD).unwrap();
+    slabtrack::budget::check(&spec, &Budget::HARD).unwrap();
 }
 
 /// 20 000 observation points inside the paper's 100 m track: about 5.7 GB of histories, 29 GB
@@ -439,7 +440,7 @@ fn plan_prints_the_largest_run_and_the_histories_size() {
     let sum: f64 = plan
         .runs
         .iter()
-        .map(|r| Estimate::of(&r.params).histories_bytes)
+        .map(|r| Estimate::of(&r.spec).histories_bytes)
         .sum();
     assert_eq!(res.histories_bytes, sum);
     let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
@@ -464,7 +465,10 @@ fn a_sampled_irregularity_counts_its_grid_and_an_absurd_band_is_refused() {
     let Profile::Grid { values, .. } = profile else {
         panic!("a grid")
     };
-    assert_eq!(Estimate::of(&p).profile_points, values.len() as f64);
+    assert_eq!(
+        Estimate::of(&p.resolve().unwrap()).profile_points,
+        values.len() as f64
+    );
     // A shortest wavelength of 1 nm asked for a grid of 10^14 points (an aborting allocation).
     let mut p = p;
     p.irregularity.min_wavelength_m = 1e-9;
@@ -483,7 +487,7 @@ fn histories_beyond_their_budget_are_refused_unless_asked() {
     });
     let path = study_file(&dir, &study);
     let plan = Plan::from_file(&path, PlanOptions::default()).unwrap();
-    let one = Estimate::of(&plan.runs[0].params).histories_bytes;
+    let one = Estimate::of(&plan.runs[0].spec).histories_bytes;
     assert_eq!(plan.resources().histories_bytes, 40000.0 * one);
     let err = plan.check_histories(false).unwrap_err().to_string();
     assert!(
@@ -524,8 +528,7 @@ fn an_automatic_mortar_unit_below_what_any_run_may_hold_fails_the_run_instead_of
     assert!(reason.contains("track.mortar.unit_length_m"), "{reason}");
     assert!(reason.contains("mortar points"), "{reason}");
     p.track.slab.joints.model = slabtrack::params::JointModel::Connected;
-    p.validate().unwrap();
-    let Err(err) = prepare(&p) else {
+    let Err(err) = prepare(&p.resolve().unwrap()) else {
         panic!("not refused")
     };
     let err = err.to_string();
@@ -645,14 +648,13 @@ fn estimate_bounds_the_measured_peak_memory_within_a_factor_of_two() {
     profile.irregularity.min_wavelength_m = 0.02;
     cases.push(("irregularity grid", profile));
     let base = measured(&dir, "small", &small());
-    let small_estimate = Estimate::of(&small()).bytes;
+    let small_estimate = Estimate::of(&small().resolve().unwrap()).bytes;
     for (b, what) in base.iter().zip(["simulate", "run"]) {
         assert!(*b < 64e6, "{what}: fixed footprint {b:e} B");
     }
     let mut wrong = Vec::new();
     for (i, (what, p)) in cases.iter().enumerate() {
-        p.validate().unwrap();
-        let e = Estimate::of(p);
+        let e = Estimate::of(&p.resolve().unwrap());
         let peaks = measured(&dir, &format!("case{i}"), p);
         for ((peak, b), cmd) in peaks.iter().zip(&base).zip(["simulate", "run --histories"]) {
             let added = peak - (b - small_estimate);

@@ -199,12 +199,12 @@ fn sampled_study_is_resolved_with_run_ids_and_derived_fields() {
     assert_eq!(p.runs.len(), 4 * 4);
     assert_eq!(p.labels.len(), 16);
     for run in &p.runs {
-        let d = &run.params.track.defects[0];
+        let d = &run.spec.params().track.defects[0];
         assert!((d.centre_m() - 15.0).abs() < 1e-9, "defect centred: {d:?}");
         let AxisValue::Float(v) = run.varied[0] else {
             panic!()
         };
-        assert_eq!(v, run.params.run.speed_kmh);
+        assert_eq!(v, run.spec.params().run.speed_kmh);
         assert!((250.0..=350.0).contains(&v));
         assert_eq!(run.run_id, slabtrack::study::plan::run_id(&run.params_json));
     }

@@ -71,9 +71,9 @@ fn cartesian_order_is_nested_loops_in_file_order() {
     assert_eq!(p.shape(), vec![2, 3, 2]);
     for (i, r) in p.runs.iter().enumerate() {
         assert_eq!(r.index, i as u64);
-        assert_eq!(r.params.run.speed_kmh, want[i].0);
-        assert_eq!(r.params.track.defects[0].length_m, want[i].1);
-        assert_eq!(r.params.track.mortar.stiffness_n_per_m2, want[i].2);
+        assert_eq!(r.spec.params().run.speed_kmh, want[i].0);
+        assert_eq!(r.spec.params().track.defects[0].length_m, want[i].1);
+        assert_eq!(r.spec.params().track.mortar.stiffness_n_per_m2, want[i].2);
     }
 }
 
@@ -91,8 +91,8 @@ fn zip_group_acts_as_one_axis_at_its_first_member() {
         .runs
         .iter()
         .map(|r| {
-            let d = &r.params.track.defects[0];
-            (d.length_m, r.params.run.speed_kmh, d.start_m)
+            let d = &r.spec.params().track.defects[0];
+            (d.length_m, r.spec.params().run.speed_kmh, d.start_m)
         })
         .collect();
     assert_eq!(
@@ -153,9 +153,9 @@ fn axis_kinds_follow_the_field() {
     let kinds: Vec<AxisKind> = p.axes.iter().map(|a| a.kind).collect();
     assert_eq!(kinds, vec![AxisKind::UInt, AxisKind::Str, AxisKind::Float]);
     assert_eq!(p.axes[0].values[2], AxisValue::UInt(3));
-    assert_eq!(p.runs[5].params.irregularity.seed, 3);
+    assert_eq!(p.runs[5].spec.params().irregularity.seed, 3);
     assert_eq!(
-        p.runs[5].params.track.mortar.model.to_string(),
+        p.runs[5].spec.params().track.mortar.model.to_string(),
         "continuous"
     );
     assert_eq!(p.axes[2].unit, Some("N/m"));
@@ -417,7 +417,7 @@ fn bundled_studies_plan() {
     assert_eq!(sens.runs.len(), 105);
     assert_eq!(sens.shape(), vec![5, 7, 3]);
     for r in &sens.runs {
-        let d = &r.params.track.defects[0];
+        let d = &r.spec.params().track.defects[0];
         assert!(
             (d.centre_m() - 50.0).abs() < 1e-9,
             "defect centred at mid-track"

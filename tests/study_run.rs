@@ -129,19 +129,19 @@ fn metrics_file_has_every_column_typed_with_units_and_equal_to_a_direct_solve() 
     for (i, run) in plan.runs.iter().enumerate() {
         assert_eq!(idx[i], i as u64);
         assert_eq!(ids[i].as_deref(), Some(run.run_id.as_str()));
-        assert_eq!(speeds[i], Some(run.params.run.speed_kmh.to_bits()));
-        assert_eq!(seeds[i], run.params.irregularity.seed);
+        assert_eq!(speeds[i], Some(run.spec.params().run.speed_kmh.to_bits()));
+        assert_eq!(seeds[i], run.spec.params().irregularity.seed);
         assert_eq!(
             models[i].as_deref(),
-            Some(run.params.track.mortar.model.to_string().as_str())
+            Some(run.spec.params().track.mortar.model.to_string().as_str())
         );
         let back: Value = serde_json::from_str(params[i].as_deref().unwrap()).unwrap();
         assert_eq!(
             RunParams::from_resolved_value(back, "row").unwrap(),
-            run.params
+            *run.spec.params()
         );
         // The stored metrics are those of a direct solve, bit for bit.
-        let direct = solve::prepare(&run.params).unwrap().run().unwrap();
+        let direct = solve::prepare(&run.spec).unwrap().run().unwrap();
         assert_eq!(direct.metrics.len(), metric_names.len());
         for (name, value) in &direct.metrics {
             assert_eq!(f64_bits(&cols, name)[i], Some(value.to_bits()), "{name}");

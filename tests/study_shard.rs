@@ -480,7 +480,7 @@ fn status_counts_done_failed_and_missing_per_shard_and_merge_names_the_shard_to_
     assert_eq!(code, Some(0), "{err}");
     let split = Split::new(&plan, 3).unwrap();
     // Independent expectation: a run fails exactly when its time step is 5e-3 s.
-    let fails = |i: u64| matches!(plan.runs[i as usize].params.run.dt_s, slabtrack::params::Auto::Value(dt) if dt == 5e-3);
+    let fails = |i: u64| matches!(plan.runs[i as usize].spec.params().run.dt_s, slabtrack::params::Auto::Value(dt) if dt == 5e-3);
     for k in [0, 2] {
         run_lib(&plan, &out, Some(shard(k, 3)));
     }

@@ -144,7 +144,13 @@ fn printed_errors_are_each_rows_relative_error_per_named_channel() {
     p.run.dt_s = Auto::Value(5e-5);
     let row = ConvergenceRow::run("zhai row", &p).unwrap();
     // The metrics of the same two runs, straight from the engine.
-    let metrics = |p: &RunParams| slabtrack::solve::prepare(p).unwrap().run().unwrap().metrics;
+    let metrics = |p: &RunParams| {
+        slabtrack::solve::prepare(&p.resolve().unwrap())
+            .unwrap()
+            .run()
+            .unwrap()
+            .metrics
+    };
     let row_metrics = metrics(&p);
     let mut q = base.clone();
     q.run.modes.rail = Auto::Value(40);

@@ -60,8 +60,10 @@ fn simulate<'py>(
     let (columns, metrics, info, params) = py.detach(|| {
         let params = RunParams::from_json_str(run_json, origin).map_err(refused)?;
         let budget = Budget::new(allow_large);
-        let prepared = study::prepare_single(&params, &budget)
-            .map_err(|e| refused(format!("{origin}: run refused: {e}")))?;
+        let spec = params
+            .resolve()
+            .and_then(|spec| study::prepare_single(&spec, &budget).map(|p| (spec, p)));
+        let (spec, prepared) = spec.map_err(|e| refused(format!("{origin}: run refused: {e}")))?;
         let output = prepared
             .run()
             .map_err(|e| refused(format!("{origin}: run failed: {e}")))?;
@@ -80,7 +82,7 @@ fn simulate<'py>(
             columns,
             json(serde_json::to_value(&output.metrics).expect("metrics serialise")),
             json(serde_json::to_value(&output.info).expect("run info serialises")),
-            json(params.to_json()),
+            json(spec.to_json()),
         ))
     })?;
     let columns = columns

@@ -133,8 +133,7 @@ fn too_short(field: &str, value: f64, n: usize, speed: f64, dt: f64) -> Error {
 
 /// Runs one planned point and cuts, labels and describes its windows.
 pub fn extract(spec: &DatasetSpec, run: &PlannedRun) -> Result<Extracted> {
-    let p: &RunParams = &run.params;
-    crate::study::execute::with_prepared(p, &run.budget, |prepared| {
+    crate::study::execute::with_prepared(&run.spec, &run.budget, |prepared| {
         extract_from(spec, run, prepared)
     })
 }
@@ -144,7 +143,7 @@ fn extract_from(
     run: &PlannedRun,
     prepared: &solve::Prepared,
 ) -> Result<Extracted> {
-    let p: &RunParams = &run.params;
+    let p: &RunParams = run.spec.params();
     let output = prepared.run_observing(Observe {
         every_body: spec.onboard.is_some(),
     })?;
@@ -154,10 +153,10 @@ fn extract_from(
     let chain = Chain::new(prepared.dt_s, m.sample_rate_hz, band)
         .map_err(|reason| Error::invalid("dataset.measurement", "(see reason)", reason))?;
     let dt = chain.dt_s;
-    let speed = prepared.speed_m_s;
+    let speed = prepared.spec.speed_m_s();
     let end_s = h.time_s.last().copied().unwrap_or(0.0);
     let margin = chain.margin_s();
-    let start_s = p.run.fade_in_s.max(margin);
+    let start_s = run.spec.fade_in_s().max(margin);
     let measure = |inst: &Instance| -> Result<Vec<f64>> {
         let c = h.channel(&inst.channel).ok_or_else(|| {
             Error::invalid(
@@ -202,7 +201,7 @@ fn extract_from(
     let onboard = match &spec.onboard {
         None => None,
         Some(o) => {
-            let instances = onboard_instances(&o.sensors, &prepared.wheel_offsets_m);
+            let instances = onboard_instances(&o.sensors, prepared.spec.wheel_offsets_m());
             let signals: Vec<Vec<f64>> = instances.iter().map(measure).collect::<Result<_>>()?;
             let n = signals.first().map_or(0, Vec::len);
             let (i0, i1) = h.vehicle_window;
@@ -215,7 +214,7 @@ fn extract_from(
                 onboard_windows(
                     &candidates,
                     &offsets,
-                    prepared.front_start_m,
+                    prepared.spec.front_start_m(),
                     speed,
                     dt,
                     valid,
@@ -280,8 +279,8 @@ fn extract_from(
                             w.windows.per,
                             margin_m,
                             x,
-                            &prepared.wheel_offsets_m,
-                            prepared.front_start_m,
+                            prepared.spec.wheel_offsets_m(),
+                            prepared.spec.front_start_m(),
                             speed,
                             dt,
                             valid,

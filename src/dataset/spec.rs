@@ -544,16 +544,16 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
                 "must be a finite position (m)",
             ));
         }
-        let cars = plan.runs.first().map(|r| r.params.vehicle.cars);
+        let cars = plan.runs.first().map(|r| r.spec.params().vehicle.cars);
         for run in &plan.runs {
-            if !matches!(run.params.load, Load::Vehicle) {
+            if !matches!(run.spec.params().load, Load::Vehicle) {
                 return Err(refuse(
                     file,
                     format!("run {} load", run.index),
                     "on-board sensors need `load.kind` = \"vehicle\"",
                 ));
             }
-            if Some(run.params.vehicle.cars) != cars {
+            if Some(run.spec.params().vehicle.cars) != cars {
                 return Err(refuse(
                     file,
                     format!("run {} vehicle.cars", run.index),
@@ -575,7 +575,12 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
         }
         for run in &plan.runs {
             let what = format!("run {}", run.index);
-            on_track(file, &w.positions_m, run.params.track.length_m, &what)?;
+            on_track(
+                file,
+                &w.positions_m,
+                run.spec.params().track.length_m,
+                &what,
+            )?;
         }
         for (i, &x) in w.positions_m.iter().enumerate() {
             if w.positions_m[..i].contains(&x) {
@@ -685,18 +690,19 @@ fn check(file: &str, spec: &DatasetSpec, plan: &Plan) -> Result<Vec<(usize, Stri
 /// is accepted at the smaller step (the solver's rate is higher; the filters' margins in
 /// seconds change by less than a step).
 fn check_windows(file: &str, spec: &DatasetSpec, run: &crate::study::PlannedRun) -> Result<()> {
-    let p = &run.params;
-    let e = crate::budget::Estimate::of(p);
+    let point = &run.spec;
+    let p = point.params();
+    let e = crate::budget::Estimate::of(point);
     let m = &spec.measurement;
     let band = m.band_pass.map(|b| (b.low_hz, b.high_hz, b.transition()));
     let at = format!("run {}", run.index);
     let design = super::signal::ChainDesign::new(e.dt_upper_s, m.sample_rate_hz, band)
         .map_err(|reason| refuse(file, format!("{at}: dataset.measurement"), reason))?;
-    let v = p.run.speed_m_s();
-    let front0 = p.run.start_rear_wheel_m + p.wheel_span_m();
-    let duration = (p.run.end_front_wheel_m - front0) / v;
+    let v = point.speed_m_s();
+    let front0 = point.front_start_m();
+    let duration = point.duration_s();
     let margin = design.margin_s();
-    let start = p.run.fade_in_s.max(margin);
+    let start = point.fade_in_s().max(margin);
     let end = duration - margin;
     let no_room = |what: &str, needed: f64, lo: f64, hi: f64| {
         refuse(
@@ -708,12 +714,12 @@ fn check_windows(file: &str, spec: &DatasetSpec, run: &crate::study::PlannedRun)
                  one window ({needed:.3} s); widen the band-pass transition \
                  (dataset.measurement.band_pass.transition_hz), lengthen the run \
                  (run.end_front_wheel_m) or shorten the windows",
-                p.run.fade_in_s
+                point.fade_in_s()
             ),
         )
     };
     if let Some(o) = &spec.onboard {
-        let [w0, w1] = p.run.window_front_wheel_m;
+        let [w0, w1] = point.window_front_wheel_m();
         let lo = start.max((w0 - front0) / v);
         let hi = end.min((w1 - front0) / v);
         let needed = o.windows.length_m.unwrap_or(p.track.slab.length_m) / v;

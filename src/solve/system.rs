@@ -1,12 +1,11 @@
-//! One coupled run: resolve settings (modes, Δt, Δl), assemble, solve the static start, check
-//! stability, integrate (Zhai's method or the split scheme, see [`super::integrator`]), observe
+//! One coupled run: from a validated [`RunSpec`], resolve the step (Δt, and with it the discrete
+//! mortar's Δl = vΔt), assemble, solve the static start, check stability, integrate (Zhai's method or the split scheme, see [`super::integrator`]), observe
 //! channels and reduce them to metrics. The steps of the integration are methods of the run's
 //! workspace (`workspace`), the channels are taps (`taps`), the metrics
 //! [`super::metrics::channel_metrics`].
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
-use std::f64::consts::PI;
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector};
@@ -22,22 +21,20 @@ use super::track_operator::{TrackForces, TrackScratch};
 use super::workspace::Workspace;
 use crate::budget::Budget;
 use crate::error::{Error, Result};
-use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
-use crate::model::slab::FreeFreeModes;
 use crate::model::track::{ModeCounts, TrackModel};
 use crate::model::vehicle::VehicleModel;
-use crate::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RunParams};
+use crate::params::{Integrator, IrregularitySource, Load, RunParams};
+use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
 
-/// A run ready to integrate: every setting resolved, the model assembled, the static state
-/// solved and the time step checked against the stability limit.
+/// A run ready to integrate: the model assembled, the static state solved and the time step
+/// resolved and checked against the stability limit.
 #[derive(Debug, Clone)]
 pub struct Prepared {
-    /// The parameters as given.
-    pub params: RunParams,
-    /// Speed (m/s).
-    pub speed_m_s: f64,
+    /// The validated run (speed, wheel offsets, positions, windows, observation points,
+    /// scheme: read from here).
+    pub spec: RunSpec,
     /// Time step (s).
     pub dt_s: f64,
     /// Stability analysis of the assembled, linearised system.
@@ -46,8 +43,6 @@ pub struct Prepared {
     pub n_steps: usize,
     /// Unit length Δl of the discrete mortar (m), if used.
     pub unit_length_m: Option<f64>,
-    /// Modal truncation.
-    pub modes: ModeCounts,
     /// Vehicle (none for a moving force).
     pub vehicle: Option<VehicleModel>,
     /// Contact law.
@@ -56,19 +51,6 @@ pub struct Prepared {
     pub track: TrackModel,
     /// Irregularity profile.
     pub profile: Profile,
-    /// Offset of each wheel behind the leading one (m).
-    pub wheel_offsets_m: Vec<f64>,
-    /// Leading wheel position at t = 0 (m).
-    pub front_start_m: f64,
-    /// Observation points: (label used in channel names, position in m).
-    pub observation_points: Vec<(String, f64)>,
-    /// Time integration scheme.
-    pub integrator: Integrator,
-    /// Duration of the irregularity's fade-in from t = 0 (s).
-    pub fade_in_s: f64,
-    /// Leading-wheel positions [start, end] over which the vehicle channels are reduced to
-    /// metrics (m).
-    pub window_front_wheel_m: [f64; 2],
     /// Static state at t = 0.
     pub static_state: StaticState,
     /// The track's internal forces `K u + C u̇`, prepared once for `run.track_operator` and
@@ -76,7 +58,7 @@ pub struct Prepared {
     /// ([`TrackForces::scratch`]).
     pub forces: TrackForces,
     /// Wall time of the preparation that gave this state (s), as [`RunInfo`] reports it: the
-    /// whole [`prepare`], or for a reused one ([`prepare_reusing`]) its check and profile.
+    /// whole [`prepare`], or for a reused one ([`prepare_reusing`]) its profile.
     pub preparation_time_s: f64,
 }
 
@@ -165,7 +147,7 @@ pub struct RunInfo {
     pub contact_loss_steps: usize,
     /// Wall time of the preparation (s): assembly, track operator, static state and stability
     /// limit (every Δt iteration's, for `dt_s: "auto"`). For a run that reused its worker's
-    /// preparation ([`prepare_reusing`]), the check of its parameters and its profile only.
+    /// preparation ([`prepare_reusing`]), its profile only.
     pub preparation_time_s: f64,
     /// Wall time of the integration (s): the steps, recording and metrics.
     pub integration_time_s: f64,
@@ -182,55 +164,8 @@ pub struct RunOutput {
     pub info: RunInfo,
 }
 
-fn resolve_modes(p: &RunParams) -> ModeCounts {
-    let t = &p.track;
-    let wc = 2.0 * PI * p.run.modes.auto_cutoff_hz;
-    let rail = match p.run.modes.rail {
-        Auto::Value(n) => n,
-        Auto::Auto => SineModes::new(
-            t.length_m,
-            t.rail.mass_per_m_kg,
-            t.rail.youngs_modulus_pa * t.rail.second_moment_m4,
-            0,
-        )
-        .count_below(0.0, wc),
-    };
-    let slab = match p.run.modes.slab {
-        Auto::Value(n) => n,
-        Auto::Auto => {
-            let probe = FreeFreeModes::new(
-                t.slab.length_m,
-                t.slab.mass_kg,
-                t.slab.flexural_rigidity_n_m2,
-                60,
-            );
-            (0..60)
-                .take_while(|&n| probe.omega2(n).sqrt() <= wc)
-                .count()
-                .max(2)
-        }
-    };
-    let support = match p.run.modes.support {
-        Auto::Value(n) => n,
-        Auto::Auto => SineModes::new(
-            t.length_m,
-            t.support.mass_per_m_kg,
-            t.support.flexural_rigidity_n_m2,
-            0,
-        )
-        .count_below(
-            t.support.subgrade_stiffness_n_per_m2 / t.support.mass_per_m_kg,
-            wc,
-        ),
-    };
-    ModeCounts {
-        rail,
-        slab,
-        support,
-    }
-}
-
-fn build_profile(p: &RunParams) -> Result<Profile> {
+fn build_profile(spec: &RunSpec) -> Result<Profile> {
+    let p = spec.params();
     let irr = &p.irregularity;
     let german = |s: &GermanSpectrum| {
         SpectralSample::german(
@@ -424,7 +359,7 @@ struct Assembly {
 }
 
 fn assemble(
-    p: &RunParams,
+    spec: &RunSpec,
     modes: ModeCounts,
     unit_length: f64,
     vehicle: Option<&VehicleModel>,
@@ -432,8 +367,8 @@ fn assemble(
     wheel_x: &[f64],
     forces: &[f64],
 ) -> Result<Assembly> {
-    let mut track = TrackModel::assemble(&p.track, modes, unit_length)?;
-    let track_forces = TrackForces::new(p.run.track_operator, &track)?;
+    let mut track = TrackModel::assemble(&spec.params().track, modes, unit_length)?;
+    let track_forces = TrackForces::new(spec.track_operator(), &track)?;
     let static_state = static_equilibrium_for(
         vehicle,
         hertz,
@@ -443,7 +378,7 @@ fn assemble(
         forces,
         StaticSolve::Auto,
     )?;
-    let split = p.run.integrator == Integrator::Split;
+    let split = spec.integrator() == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
     let lin = Linearised::new(
         vehicle,
@@ -479,79 +414,76 @@ fn assemble(
     })
 }
 
-/// Validates the parameters, resolves modes, Δt and Δl, assembles the model, solves the static
+/// Resolves Δt (and the discrete mortar's Δl) for `spec`, assembles the model, solves the static
 /// start and refuses a time step above the stability limit.
-pub fn prepare(params: &RunParams) -> Result<Prepared> {
-    prepare_within(params, &Budget::HARD)
+pub fn prepare(spec: &RunSpec) -> Result<Prepared> {
+    prepare_within(spec, &Budget::HARD)
 }
 
 /// [`prepare`] for a run that must fit in `budget`: a run with `"dt_s": "auto"` is checked
 /// against it again before its track is assembled at the stable step (its plan-time estimate
 /// could only bound the step from above).
-pub fn prepare_within(params: &RunParams, budget: &Budget) -> Result<Prepared> {
+pub fn prepare_within(spec: &RunSpec, budget: &Budget) -> Result<Prepared> {
     let clock = Instant::now();
-    params.validate()?;
-    let p = params;
-    let speed = p.run.speed_m_s();
+    let p = spec.params();
+    let speed = spec.speed_m_s();
     // Cheap checks of input files come before the assembly.
-    let profile = build_profile(p)?;
-    let modes = resolve_modes(p);
-    let (vehicle, wheel_offsets, forces) = match p.load {
-        Load::Vehicle => {
-            let v = VehicleModel::assemble(&p.vehicle, p.run.gravity_m_s2);
-            let offsets: Vec<f64> = v.wheels.iter().map(|w| w.offset_m).collect();
-            (Some(v), offsets, Vec::new())
-        }
-        Load::MovingForce { force_n } => (None, vec![0.0], vec![force_n]),
+    let profile = build_profile(spec)?;
+    let modes = spec.modes();
+    let (vehicle, forces) = match p.load {
+        Load::Vehicle => (
+            Some(VehicleModel::assemble(&p.vehicle, spec.gravity_m_s2())),
+            Vec::new(),
+        ),
+        Load::MovingForce { force_n } => (None, vec![force_n]),
     };
     let hertz = Hertz::for_wheel_radius(p.vehicle.wheel_radius_m);
-    let front_start = p.run.start_rear_wheel_m + p.wheel_span_m();
-    let wheel_x: Vec<f64> = wheel_offsets.iter().map(|a| front_start - a).collect();
-    let discrete = p.track.mortar.model == MortarModel::Discrete;
-    let unit_for = |dt: f64| match p.track.mortar.unit_length_m {
-        Auto::Value(dl) => dl,
-        Auto::Auto => speed * dt,
-    };
-    let check_unit = |dl: f64| -> Result<()> {
-        if discrete && dl > p.track.slab.length_m {
+    let front_start = spec.front_start_m();
+    let wheel_x: Vec<f64> = spec
+        .wheel_offsets_m()
+        .iter()
+        .map(|a| front_start - a)
+        .collect();
+    let unit = spec.mortar_unit();
+    let build = |dt: f64| {
+        let dl = unit.length_m(speed, dt);
+        if let Some(dl) = dl.filter(|&dl| dl > p.track.slab.length_m) {
             return Err(Error::invalid(
                 "track.mortar.unit_length_m",
                 dl,
                 "the mortar unit v·dt is longer than a slab; give a fixed unit_length_m",
             ));
         }
-        Ok(())
+        // Without units the assembly ignores the length.
+        let dl = dl.unwrap_or(speed * dt);
+        assemble(spec, modes, dl, vehicle.as_ref(), &hertz, &wheel_x, &forces)
     };
-    let build = |dt: f64| {
-        let dl = unit_for(dt);
-        check_unit(dl)?;
-        assemble(p, modes, dl, vehicle.as_ref(), &hertz, &wheel_x, &forces)
+    let unstable = |dt: f64, asm: &Assembly| Error::UnstableTimeStep {
+        dt_s: dt,
+        dt_max_s: asm.stability.dt_max_s,
+        omega_max: asm.stability.omega_max,
+        scheme: scheme_name(spec.integrator()),
+        load_margin: CONTACT_LOAD_MARGIN,
     };
-    let (dt, asm) = match p.run.dt_s {
-        Auto::Value(dt) => {
+    let (dt, asm) = match spec.time_step() {
+        TimeStep::Fixed(dt) => {
             let asm = build(dt)?;
             if dt > asm.stability.dt_max_s {
-                return Err(Error::UnstableTimeStep {
-                    dt_s: dt,
-                    dt_max_s: asm.stability.dt_max_s,
-                    omega_max: asm.stability.omega_max,
-                    scheme: scheme_name(p.run.integrator),
-                    load_margin: CONTACT_LOAD_MARGIN,
-                });
+                return Err(unstable(dt, &asm));
             }
             (dt, asm)
         }
-        Auto::Auto => {
+        TimeStep::Auto { safety } => {
             // Only the discrete mortar's unit Δl = vΔt ties the assembly to the step: then
             // iterate until Δt and Δl agree (the limit hardly depends on Δl). Otherwise nothing
             // assembled depends on Δt, and the first assembly's limit is the run's.
-            let follows_step = p.track.mortar.unit_follows_step();
+            let follows_step = unit == MortarUnit::FollowsStep;
             let mut dt = 1e-4;
             let mut asm = build(dt)?;
             for _ in 0..4 {
-                let next = p.run.dt_safety * asm.stability.dt_max_s;
+                let next = safety * asm.stability.dt_max_s;
                 if follows_step || next != dt {
-                    crate::budget::check_resolved(p, next, budget)?;
+                    crate::budget::check_resolved(spec, next, budget)?;
                     dt = next;
                     if follows_step {
                         asm = build(dt)?;
@@ -562,18 +494,12 @@ pub fn prepare_within(params: &RunParams, budget: &Budget) -> Result<Prepared> {
                 }
             }
             if dt > asm.stability.dt_max_s {
-                return Err(Error::UnstableTimeStep {
-                    dt_s: dt,
-                    dt_max_s: asm.stability.dt_max_s,
-                    omega_max: asm.stability.omega_max,
-                    scheme: scheme_name(p.run.integrator),
-                    load_margin: CONTACT_LOAD_MARGIN,
-                });
+                return Err(unstable(dt, &asm));
             }
             (dt, asm)
         }
     };
-    let n_steps = ((p.run.end_front_wheel_m - front_start) / (speed * dt)).ceil() as usize;
+    let n_steps = ((spec.front_end_m() - front_start) / (speed * dt)).ceil() as usize;
     if n_steps > 50_000_000 {
         return Err(Error::invalid(
             "run.dt_s",
@@ -582,23 +508,15 @@ pub fn prepare_within(params: &RunParams, budget: &Budget) -> Result<Prepared> {
         ));
     }
     Ok(Prepared {
-        params: p.clone(),
-        speed_m_s: speed,
+        spec: spec.clone(),
         dt_s: dt,
         stability: asm.stability,
         n_steps,
-        unit_length_m: discrete.then(|| unit_for(dt)),
-        modes,
+        unit_length_m: unit.length_m(speed, dt),
         vehicle,
         hertz,
         track: asm.track,
         profile,
-        wheel_offsets_m: wheel_offsets,
-        front_start_m: front_start,
-        observation_points: p.observation_points(),
-        integrator: p.run.integrator,
-        fade_in_s: p.run.fade_in_s,
-        window_front_wheel_m: p.run.window_front_wheel_m,
         static_state: asm.static_state,
         forces: asm.forces,
         preparation_time_s: clock.elapsed().as_secs_f64(),
@@ -615,41 +533,39 @@ fn scheme_name(i: Integrator) -> &'static str {
     }
 }
 
-/// The parameters a preparation depends on: `params` with the irregularity section set to its
-/// default. The track, the static state and the stability limit do not depend on the
-/// irregularity (the static state is solved on the smooth rail; the profile is read only while
-/// the run integrates), so runs with equal keys share one preparation apart from the profile:
-/// see [`prepare_reusing`].
-pub fn preparation_key(params: &RunParams) -> RunParams {
+/// The parameters a preparation depends on: the spec's parameters with the irregularity
+/// section set to its default. The track, the static state and the stability limit do not
+/// depend on the irregularity (the static state is solved on the smooth rail; the profile is
+/// read only while the run integrates), so runs with equal keys share one preparation apart
+/// from the profile: see [`prepare_reusing`].
+pub fn preparation_key(spec: &RunSpec) -> RunParams {
     RunParams {
         irregularity: Default::default(),
-        ..params.clone()
+        ..spec.params().clone()
     }
 }
 
-/// [`prepare`], reusing the preparation in `slot` when its parameters differ from `params` only
-/// in the irregularity (same [`preparation_key`]): then only the parameters are checked and the
-/// profile is built anew, in place, and the run gives the same bits as after a fresh
-/// [`prepare`]. Otherwise `slot` gets a fresh preparation (or `None` if it is refused). A
-/// campaign's worker keeps its last preparation here: a sweep over irregularity seeds then
-/// assembles its track once.
+/// [`prepare`], reusing the preparation in `slot` when its spec differs from `spec` only in the
+/// irregularity (same [`preparation_key`]): then only the profile is built anew, in place, and
+/// the run gives the same bits as after a fresh [`prepare`]. Otherwise `slot` gets a fresh
+/// preparation (or `None` if it is refused). A campaign's worker keeps its last preparation
+/// here: a sweep over irregularity seeds then assembles its track once.
 pub fn prepare_reusing<'a>(
     slot: &'a mut Option<Prepared>,
-    params: &RunParams,
+    spec: &RunSpec,
     budget: &Budget,
 ) -> Result<&'a Prepared> {
     let reusable = slot
         .as_ref()
-        .is_some_and(|last| preparation_key(&last.params) == preparation_key(params));
+        .is_some_and(|last| preparation_key(&last.spec) == preparation_key(spec));
     if !reusable {
         *slot = None;
-        return Ok(slot.insert(prepare_within(params, budget)?));
+        return Ok(slot.insert(prepare_within(spec, budget)?));
     }
     let clock = Instant::now();
-    params.validate()?;
-    let profile = build_profile(params)?;
+    let profile = build_profile(spec)?;
     let last = slot.as_mut().expect("checked above");
-    last.params = params.clone();
+    last.spec = spec.clone();
     last.profile = profile;
     last.preparation_time_s = clock.elapsed().as_secs_f64();
     Ok(last)
@@ -679,8 +595,8 @@ impl Prepared {
     /// The leading wheel's motion: at step n (t = n Δt) it is at `front_start_m + v t`.
     pub fn kinematics(&self) -> Kinematics {
         Kinematics {
-            start_m: self.front_start_m,
-            speed_m_s: self.speed_m_s,
+            start_m: self.spec.front_start_m(),
+            speed_m_s: self.spec.speed_m_s(),
             dt_s: self.dt_s,
         }
     }
@@ -703,8 +619,13 @@ impl Prepared {
         let clock = Instant::now();
         let steps = self.n_steps + 1;
         let veh = self.vehicle.as_ref();
-        let mut recorder =
-            Recorder::new(veh, &self.track, &self.observation_points, observe, steps);
+        let mut recorder = Recorder::new(
+            veh,
+            &self.track,
+            self.spec.observation_points(),
+            observe,
+            steps,
+        );
         let mut time_s = Vec::with_capacity(steps);
         let mut front_m = Vec::with_capacity(steps);
         let mut ws = Workspace::new(self);
@@ -728,7 +649,7 @@ impl Prepared {
             time_s,
             front_wheel_m: front_m,
             channels,
-            vehicle_window: step_window(self.kinematics(), self.window_front_wheel_m, steps),
+            vehicle_window: step_window(self.kinematics(), self.spec.window_front_wheel_m(), steps),
         };
         let nominal_wheel_load = veh.map_or(f64::NAN, |v| v.nominal_wheel_load());
         let mut metrics = channel_metrics(&histories, nominal_wheel_load);
@@ -739,7 +660,7 @@ impl Prepared {
             dt_limit_s: self.stability.dt_max_s,
             omega_max_rad_s: self.stability.omega_max,
             n_steps: self.n_steps,
-            modes: self.modes,
+            modes: self.spec.modes(),
             unit_length_m: self.unit_length_m,
             dof: veh.map_or(0, |v| v.dof()) + self.track.dof(),
             contact_loss_steps: ws.contact_loss_steps,
@@ -752,9 +673,4 @@ impl Prepared {
             info,
         })
     }
-}
-
-/// Whether a run has a support layer (for callers that label channels).
-pub fn has_support_layer(p: &RunParams) -> bool {
-    p.track.mortar.model != MortarModel::Traditional && p.track.support.base != Base::Rigid
 }

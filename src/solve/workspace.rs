@@ -97,7 +97,7 @@ impl<'a> Workspace<'a> {
         let wheel_dofs: Vec<usize> =
             veh.map_or(Vec::new(), |v| v.wheels.iter().map(|w| w.dof).collect());
         let rails = veh.map_or(1.0, |v| v.rails_per_wheelset);
-        let split = (p.integrator == Integrator::Split).then(|| {
+        let split = (p.spec.integrator() == Integrator::Split).then(|| {
             let (k, c) = track.modal_diagonal();
             let w2: Vec<f64> = k.iter().zip(&inv_mass).map(|(k, im)| k * im).collect();
             let cm: Vec<f64> = c.iter().zip(&inv_mass).map(|(c, im)| c * im).collect();
@@ -119,7 +119,7 @@ impl<'a> Workspace<'a> {
                 implicit,
             }
         });
-        let nw = p.wheel_offsets_m.len();
+        let nw = p.spec.wheel_offsets_m().len();
         let shapes = vec![vec![[0.0; 4]; nr]; nw.div_ceil(4)];
         Workspace {
             p,
@@ -158,10 +158,10 @@ impl<'a> Workspace<'a> {
     #[inline(always)]
     fn wheels_at(&mut self, n: usize) -> (f64, f64, f64) {
         let (t, front) = self.kinematics.at(n);
-        for (xw, off) in self.wheel_x.iter_mut().zip(&self.p.wheel_offsets_m) {
+        for (xw, off) in self.wheel_x.iter_mut().zip(self.p.spec.wheel_offsets_m()) {
             *xw = front - off;
         }
-        (t, front, fade_in(t, self.p.fade_in_s))
+        (t, front, fade_in(t, self.p.spec.fade_in_s()))
     }
 
     /// Rail mode values under the wheels at `wheel_x`, four per group.

@@ -26,7 +26,7 @@ use super::slurm::shell_word;
 use super::table::{self, Row, Status, Units};
 use crate::budget::Budget;
 use crate::error::{Error, Result};
-use crate::params::RunParams;
+use crate::run_spec::RunSpec;
 use crate::{solve, store, ENGINE_VERSION};
 
 /// What every campaign (`run` and `dataset`) is driven by: worker threads, whether failed runs
@@ -266,18 +266,18 @@ thread_local! {
     static LAST_PREPARED: RefCell<Option<solve::Prepared>> = const { RefCell::new(None) };
 }
 
-/// Calls `f` with the preparation of `params`: the worker's last one when only the
+/// Calls `f` with the preparation of `spec`: the worker's last one when only the
 /// irregularity differs ([`solve::prepare_reusing`]; [`run_pool`] runs such points one after
 /// another), a fresh one otherwise. The preparation is taken out of the thread's slot while `f`
 /// runs, so a nested call (or rayon work stolen onto this thread) prepares afresh instead of
 /// finding the slot borrowed; a panic in `f` only loses the slot's content.
 pub(crate) fn with_prepared<R>(
-    params: &RunParams,
+    spec: &RunSpec,
     budget: &Budget,
     f: impl FnOnce(&solve::Prepared) -> Result<R>,
 ) -> Result<R> {
     let mut slot = LAST_PREPARED.take();
-    let result = solve::prepare_reusing(&mut slot, params, budget).and_then(f);
+    let result = solve::prepare_reusing(&mut slot, spec, budget).and_then(f);
     LAST_PREPARED.set(slot);
     result
 }
@@ -285,10 +285,9 @@ pub(crate) fn with_prepared<R>(
 /// Prepares one stand-alone run, as `simulate` makes it on the command line and in Python:
 /// refused by its plan-time estimate above `budget` (before anything is assembled), then, for
 /// `dt_s = "auto"`, checked again at its stable step before its track is assembled there.
-pub fn prepare_single(params: &RunParams, budget: &Budget) -> Result<solve::Prepared> {
-    params.validate()?;
-    crate::budget::check(params, budget)?;
-    solve::prepare_within(params, budget)
+pub fn prepare_single(spec: &RunSpec, budget: &Budget) -> Result<solve::Prepared> {
+    crate::budget::check(spec, budget)?;
+    solve::prepare_within(spec, budget)
 }
 
 /// Runs one point; never fails: a refused or diverging run becomes a `failed` row. When only
@@ -297,7 +296,7 @@ pub fn prepare_single(params: &RunParams, budget: &Budget) -> Result<solve::Prep
 fn run_one(run: &PlannedRun, histories: Option<&Path>) -> (Row, Units) {
     let mut unwritten: Option<Error> = None;
     let (mut row, units) = run_guarded(run, || {
-        let output = with_prepared(&run.params, &run.budget, |prepared| prepared.run())?;
+        let output = with_prepared(&run.spec, &run.budget, |prepared| prepared.run())?;
         if let Some(path) = histories {
             unwritten =
                 write_run_histories(path, Some(&run.run_id), &run.params_json, &output).err();
@@ -347,11 +346,11 @@ pub fn write_run_histories(
 /// version, the full resolved parameters, the run info and the metrics).
 pub fn write_single_run(
     dir: &Path,
-    params: &RunParams,
+    spec: &RunSpec,
     output: &solve::RunOutput,
 ) -> Result<WrittenRun> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let params_json = params.to_json();
+    let params_json = spec.to_json();
     write_run_histories(
         &dir.join("histories.parquet"),
         None,
@@ -476,7 +475,7 @@ pub(crate) fn run_pool(
         .iter()
         .map(|run| {
             let mut hasher = std::hash::DefaultHasher::new();
-            serde_json::to_string(&solve::preparation_key(&run.params))
+            serde_json::to_string(&solve::preparation_key(&run.spec))
                 .expect("parameters serialise")
                 .hash(&mut hasher);
             let key = hasher.finish();

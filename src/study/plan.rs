@@ -21,6 +21,7 @@ use super::spec::{AxisSpec, DerivedSpec, RangeSpec, Study};
 use crate::budget::{Budget, Bytes, Estimate, Shown};
 use crate::error::{Error, Result};
 use crate::params::RunParams;
+use crate::run_spec::RunSpec;
 use crate::sampling::{DesignInfo, DesignLabel, Distribution, Method};
 use crate::store;
 use crate::ENGINE_VERSION;
@@ -62,9 +63,9 @@ pub struct PlannedRun {
     pub run_id: String,
     /// The value of every axis at this point, in axis order.
     pub varied: Vec<AxisValue>,
-    /// Resolved, validated parameters.
-    pub params: RunParams,
-    /// Canonical compact JSON of `params` (what the id hashes).
+    /// The point as validated and resolved at plan time: what the executor runs.
+    pub spec: RunSpec,
+    /// [`RunSpec::canonical_json`] of `spec` (what the id hashes).
     pub params_json: String,
     /// The budget the point was checked against; a run with `"dt_s": "auto"` is checked
     /// against it again once its time step is known ([`crate::budget::check_resolved`]).
@@ -656,7 +657,7 @@ impl Plan {
             if !seen.insert(run.run_id.as_str()) {
                 continue;
             }
-            let e = Estimate::of(&run.params);
+            let e = Estimate::of(&run.spec);
             out.max_run_bytes = out.max_run_bytes.max(e.bytes);
             out.max_run_work = out.max_run_work.max(e.work);
             out.histories_bytes += e.histories_bytes;
@@ -957,9 +958,9 @@ fn resolve_point(
         other => other,
     })?;
     let checked = params
-        .validate()
-        .and_then(|()| crate::budget::check(&params, budget).map(drop));
-    checked.map_err(|e| match e {
+        .resolve()
+        .and_then(|spec| crate::budget::check(&spec, budget).map(|_| spec));
+    let spec = checked.map_err(|e| match e {
         Error::Invalid {
             path,
             value,
@@ -967,12 +968,12 @@ fn resolve_point(
         } => refuse(&path, format!("`{path}` = {value}"), reason),
         other => other,
     })?;
-    let params_json = serde_json::to_string(&params.to_json()).expect("parameters serialise");
+    let params_json = spec.canonical_json();
     Ok(PlannedRun {
         index,
         run_id: run_id(&params_json),
         varied,
-        params,
+        spec,
         params_json,
         budget: *budget,
     })

@@ -65,7 +65,7 @@ pub struct ConvergenceRow {
 impl ConvergenceRow {
     /// Prepares and runs `p` afresh and keeps its peaks and wall times.
     pub fn run(setting: &str, p: &RunParams) -> Result<ConvergenceRow> {
-        let out = prepare(p)?.run()?;
+        let out = prepare(&p.resolve()?)?.run()?;
         let m = &out.info.modes;
         Ok(ConvergenceRow {
             setting: setting.to_string(),

@@ -396,7 +396,8 @@ pub fn run() -> Result<Report> {
     let t3 = table3_cases()?;
     let cases = deterioration_cases()?;
     let seeds: Vec<u64> = TABLE3_SEEDS.collect();
-    let run = |p: &RunParams| with_prepared(p, &Budget::HARD, |prepared| prepared.run());
+    let run =
+        |p: &RunParams| with_prepared(&p.resolve()?, &Budget::HARD, |prepared| prepared.run());
     let reference: Vec<(Table3Windows, RunTimes)> = seeds
         .par_iter()
         .map(|&seed| {
@@ -527,7 +528,7 @@ pub fn paper_figure_runs() -> Result<FigureRuns> {
     ];
     let mut outputs: Vec<RunOutput> = params
         .par_iter()
-        .map(|p| prepare(p)?.run())
+        .map(|p| prepare(&p.resolve()?)?.run())
         .collect::<Result<_>>()?;
     let [improved, traditional, defect] = params;
     let d = outputs.pop().expect("three runs");
