@@ -1,8 +1,8 @@
 //! One coupled run: from a validated [`RunSpec`], resolve the step (Δt, and with it the discrete
-//! mortar's Δl = vΔt), assemble, solve the static start, check stability, integrate (Zhai's method or the split scheme, see [`super::integrator`]), observe
-//! channels and reduce them to metrics. The steps of the integration are methods of the run's
-//! workspace (`workspace`), the channels are taps (`taps`), the metrics
-//! [`super::metrics::channel_metrics`].
+//! mortar's Δl = vΔt), assemble, solve the static start, check stability, integrate (Zhai's
+//! method or the split scheme, see [`super::integrator`]), observe channels and reduce them to
+//! metrics. The steps of the integration are methods of the run's workspace (`workspace`), the
+//! channels are taps (`taps`), the metrics [`super::metrics::channel_metrics`].
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
