@@ -555,6 +555,13 @@ impl BackwardVelocity {
         self.count += 1;
     }
 
+    /// The positions at the start of the step being taken (x_n, after
+    /// [`remember`](Self::remember)).
+    #[inline(always)]
+    pub fn previous(&self) -> &[f64] {
+        &self.prev
+    }
+
     /// The velocity `w` (per coordinate unit and second) at the positions `x` the step
     /// reached.
     #[inline(always)]

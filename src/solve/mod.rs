@@ -2,6 +2,7 @@
 
 pub mod equilibrium;
 pub mod implicit_contact;
+pub mod implicit_joints;
 pub mod integrator;
 pub mod kinematics;
 pub mod metrics;

@@ -26,7 +26,7 @@ use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
 use crate::model::slab::FreeFreeModes;
-use crate::model::track::{ModeCounts, TrackModel};
+use crate::model::track::{ModalSpring, ModeCounts, TrackModel};
 use crate::model::vehicle::VehicleModel;
 use crate::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RunParams};
 
@@ -281,6 +281,11 @@ struct Linearised<'a> {
     /// The track's diagonal stiffness and damping ([`TrackModel::modal_diagonal`]) to leave
     /// out: the split scheme propagates it in closed form, so only the rest limits its step.
     exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
+    /// The slab joints' springs to leave out of the stiffness, negated and weighted (added,
+    /// they take the joints off): the split scheme solves them implicitly (see
+    /// `implicit_joints`, which derives why the limit is then the one of the rest). Empty for
+    /// Zhai's method and for free slabs.
+    exclude_joints: Vec<ModalSpring>,
     /// (wheel dof, rail mode values at the wheel, contact stiffness N/m).
     contacts: Vec<(usize, Vec<f64>, f64)>,
     mass: Vec<f64>,
@@ -328,6 +333,7 @@ impl<'a> Linearised<'a> {
         wheel_x: &[f64],
         st: &StaticState,
         exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
+        exclude_joints: &'a [ModalSpring],
     ) -> Self {
         let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
         let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
@@ -363,6 +369,13 @@ impl<'a> Linearised<'a> {
             vehicle,
             track: track_products,
             exclude_diagonal,
+            exclude_joints: exclude_joints
+                .iter()
+                .map(|s| ModalSpring {
+                    k: -weight * s.k,
+                    ..s.clone()
+                })
+                .collect(),
             contacts,
             mass,
             weight,
@@ -382,6 +395,12 @@ impl<'a> Linearised<'a> {
             let d = if damping { c } else { k };
             for ((yi, xi), di) in y[nv..].iter_mut().zip(&x[nv..]).zip(d) {
                 *yi -= self.weight * di * xi;
+            }
+        }
+        if !damping {
+            // The joints carry no damping.
+            for minus in &self.exclude_joints {
+                minus.apply(&x[nv..], &x[nv..], &mut y[nv..]);
             }
         }
         if let Some(mv) = mv {
@@ -445,6 +464,11 @@ fn assemble(
     )?;
     let split = p.run.integrator == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
+    let implicit_joints = if split {
+        track.joint_springs()
+    } else {
+        Vec::new()
+    };
     let lin = Linearised::new(
         vehicle,
         hertz,
@@ -453,6 +477,7 @@ fn assemble(
         wheel_x,
         &static_state,
         diagonal.as_ref(),
+        &implicit_joints,
     );
     // The split scheme's diagonal frequency of each coordinate of `lin` (vehicle first: none).
     let split_stability = diagonal.as_ref().map(|(k, _)| {

@@ -6,6 +6,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::implicit_contact::ImplicitContacts;
+use super::implicit_joints::ImplicitJoints;
 use super::integrator::{BackwardVelocity, Split, Zhai};
 use super::kinematics::Kinematics;
 use super::system::Prepared;
@@ -18,7 +19,8 @@ use crate::numerics::kernels::{lanes_combine, lanes_dot};
 use crate::params::Integrator;
 
 /// The split scheme's per-run parts: each coordinate's diagonal steps (track and vehicle), the
-/// track velocities' backward difference and the implicit contacts (see `implicit_contact`).
+/// track velocities' backward difference, the implicit contacts (see `implicit_contact`) and
+/// the implicit slab joints (see `implicit_joints`).
 /// Under it `vt` and `vv` hold the velocities the forces are evaluated at (the track's: the
 /// positions' backward difference; the vehicle's: predicted), and `at_prev`, `av_prev` the
 /// partial velocities (see `Split::step`).
@@ -27,6 +29,7 @@ struct SplitParts {
     vehicle: Split,
     backward: BackwardVelocity,
     implicit: Option<ImplicitContacts>,
+    joints: Option<ImplicitJoints>,
 }
 
 /// A run's state and scratch; see the module doc.
@@ -112,7 +115,9 @@ impl<'a> Workspace<'a> {
                     .collect();
                 ImplicitContacts::new(&p_rail, &wheels, rails)
             });
+            let joints = ImplicitJoints::new(&track.joint_springs(), steps.steps(), &inv_mass);
             SplitParts {
+                joints,
                 track: steps,
                 vehicle,
                 backward: BackwardVelocity::new(nt, dt),
@@ -351,6 +356,10 @@ impl<'a> Workspace<'a> {
             self.vt.as_mut_slice(),
             self.at.as_slice(),
         );
+        if let Some(j) = &mut s.joints {
+            let (x, v_part) = (self.xt.as_mut_slice(), self.at_prev.as_mut_slice());
+            j.correct(s.backward.previous(), x, v_part);
+        }
         s.vehicle.step(
             first,
             self.xv.as_mut_slice(),
