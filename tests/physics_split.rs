@@ -10,7 +10,9 @@ mod physics_support;
 
 const BACKWARD: CouplingVelocity = CouplingVelocity::Backward;
 
-use slabtrack::params::{Auto, Integrator, IrregularitySource, Load};
+use slabtrack::model::track::Layer;
+use slabtrack::params::{Auto, Integrator, IrregularitySource, JointModel, Load};
+use slabtrack::solve::equilibrium::static_equilibrium;
 use slabtrack::solve::integrator::{
     BackwardVelocity, CouplingVelocity, Split, SplitStability, StableStep,
 };
@@ -777,6 +779,192 @@ fn coupled_scheme_converges_at_second_order_to_zhai_at_a_fine_step() {
         }
         if orders[0] < 1.5 || !(1.7..=2.5).contains(&orders[1]) {
             failures.push(format!("{name}: orders {orders:.2?} (errors {errs:?})"));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// [`small_linear`] on connected slabs (one joint, at 6.45 m), with ten slab modes, so that the
+/// joint's springs bend and shear the slab ends far above the slabs' own modes.
+fn small_connected(dt: Auto<f64>) -> RunParams {
+    let mut p = small_linear(dt);
+    p.track.slab.joints.model = JointModel::Connected;
+    p.run.modes.slab = Auto::Value(10);
+    p.run.observe_at_m = Some(vec![6.0, 6.4, 6.5]);
+    p
+}
+
+/// Highest frequency (rad/s) of the joint springs alone on the track's masses: the top
+/// eigenvalue of `M^{-1/2} (Σ k b bᵀ) M^{-1/2}`, built here from the springs.
+fn joint_omega(tm: &slabtrack::model::track::TrackModel) -> f64 {
+    let n = tm.dof();
+    let mut k = nalgebra::DMatrix::<f64>::zeros(n, n);
+    for s in tm.joint_springs() {
+        let mut b = vec![0.0; n];
+        let (o, w) = &s.upper;
+        w.iter().enumerate().for_each(|(i, v)| b[o + i] += v);
+        let (o, w) = s.lower.as_ref().expect("a joint has two sides");
+        w.iter().enumerate().for_each(|(i, v)| b[o + i] -= v);
+        for i in 0..n {
+            for j in 0..n {
+                k[(i, j)] += s.k * b[i] * b[j] / (tm.mass[i] * tm.mass[j]).sqrt();
+            }
+        }
+    }
+    nalgebra::SymmetricEigen::new(k).eigenvalues.max().sqrt()
+}
+
+#[test]
+fn connected_slabs_take_the_free_slabs_step_and_the_limit_brackets_the_blow_up() {
+    // The joints are solved implicitly and left out of the explicit part (src/solve/
+    // implicit_joints.rs derives why the limit is then the rest's). Held explicit, the joint
+    // springs alone (their frequency on the slabs' masses, built here) would cap the step at
+    // 1.83/ω_J (the split scheme's undamped scalar bound): the reported limit must be at least
+    // twice that, within 10 % of the free slabs' (measured: equal to the bit: the same
+    // explicit remainder), bounded at 0.999× the limit and blown up at 1.4× (the free slabs'
+    // bracket on this system, reported_limit_brackets_the_observed_blow_up; measured
+    // 1.267–1.270).
+    let mut free = small_connected(Auto::Auto);
+    free.track.slab.joints.model = JointModel::Free;
+    let free = prepare(&free).expect("free").stability.dt_max_s;
+    let connected = prepare(&small_connected(Auto::Auto)).expect("connected");
+    let omega_j = joint_omega(&connected.track);
+    let limit = connected.stability.dt_max_s;
+    eprintln!(
+        "joint springs alone: ω_J = {omega_j:.0} rad/s (1.83/ω_J = {:e} s); reported limit \
+         {limit:e} s, free slabs {free:e} s",
+        1.83 / omega_j
+    );
+    assert!(
+        limit > 2.0 * 1.83 / omega_j,
+        "the joints must not cap the step"
+    );
+    assert!(
+        (limit / free - 1.0).abs() < 0.1,
+        "{limit:e} vs free {free:e}"
+    );
+    observed_blow_up(
+        &small_connected(Auto::Auto),
+        "slab_disp_at_6_4m_peak",
+        0.999,
+        1.4,
+    );
+}
+
+#[test]
+fn connected_slabs_limit_holds_with_a_vehicle_and_on_the_paper_track() {
+    // With a vehicle on implicit contacts (as reported_limit_holds_with_a_vehicle_on_implicit_
+    // contacts, three joints on its 40 m track) and on the paper's track at the default
+    // numerics with its smooth rail (half the run, as reported_limit_holds_on_the_paper_
+    // track_at_the_default_resolution): bounded at 0.999× the reported limit, blown up at
+    // 1.45× and 1.5×, the free slabs' brackets (printed: where it blows up).
+    let mut p = coupled(Integrator::Split, 1e-4);
+    p.track.slab.joints.model = JointModel::Connected;
+    p.irregularity.source = IrregularitySource::None;
+    p.run.modes.rail = Auto::Value(160);
+    p.run.modes.slab = Auto::Value(10);
+    p.run.dt_s = Auto::Auto;
+    observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.45);
+    let file = r#"{"preset": "paper", "track": {"slab": {"joints": {"model": "connected"}},
+        "mortar": {"model": "discrete", "unit_length_m": "auto"}},
+        "irregularity": {"source": "none"}, "run": {"speed_kmh": 300}}"#;
+    let mut p = RunParams::from_json_str(file, "test").expect("run file");
+    p.run.end_front_wheel_m = 50.0;
+    p.run.window_front_wheel_m = [40.0, 50.0];
+    let auto = prepare(&p).expect("prepare");
+    p.track.mortar.unit_length_m = Auto::Value(p.run.speed_m_s() * auto.dt_s);
+    observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
+}
+
+#[test]
+fn connected_slabs_follow_a_slow_force_quasi_statically() {
+    // A 1e5 N force crossing the joint at 1 km/h: the split scheme at its reported step
+    // (with the joints implicit) must follow the static deflection K⁻¹ f of the force's
+    // position (dense Cholesky of the assembled track, joints in K: what the joints carry in
+    // balance) at the slab ends on both sides of the joint and mid-slab. The dynamic part is
+    // of order (Ω/ω₁)² with the fastener-passing Ω = 2.7 rad/s against the track's lowest
+    // ω₁ ≈ 500 rad/s: < 1e-4; the damped start-up transient of the fade-free start is nil
+    // (the run starts in the static state). Tolerance 1e-3 of the peak deflection. The
+    // joint's shear spring is what makes the two ends move together (their static
+    // deflections must be within 2 % of each other here: 6.4 and 6.5 m, 0.1 m apart).
+    let mut p = small_connected(Auto::Auto);
+    p.run.speed_kmh = 1.0;
+    p.run.start_rear_wheel_m = 5.5;
+    p.run.end_front_wheel_m = 7.5;
+    p.run.window_front_wheel_m = [5.5, 7.5];
+    let pr = prepare(&p).expect("prepare");
+    let out = pr.run().expect("run");
+    let h = &out.histories;
+    let stride = pr.n_steps / 40;
+    let hertz = slabtrack::model::contact::Hertz::for_wheel_radius(0.43);
+    for (name, x) in [("6m", 6.0), ("6_4m", 6.4), ("6_5m", 6.5)] {
+        let ch = h.channel(&format!("slab_disp_at_{name}")).expect("channel");
+        let probe = pr.track.probe(Layer::Slab, x);
+        let (mut err, mut peak) = (0.0f64, 0.0f64);
+        for n in (0..=pr.n_steps).step_by(stride) {
+            let st = static_equilibrium(None, &hertz, &pr.track, &[h.front_wheel_m[n]], &[1e5])
+                .expect("static");
+            let want: f64 = (0..probe.weights.len())
+                .map(|i| probe.weights[i] * st.track[probe.offset + i])
+                .sum();
+            err = err.max((ch.values[n] - want).abs());
+            peak = peak.max(want.abs());
+        }
+        eprintln!(
+            "slab at {x} m: quasi-static error {:.2e} of the peak {peak:.3e} m",
+            err / peak
+        );
+        assert!(err / peak < 1e-3, "slab at {x} m: error {:e}", err / peak);
+    }
+    let at = |name: &str| h.channel(name).expect("channel").values[pr.n_steps / 2];
+    let (left, right) = (at("slab_disp_at_6_4m"), at("slab_disp_at_6_5m"));
+    assert!(
+        (left / right - 1.0).abs() < 0.02,
+        "joint ends {left:e} and {right:e} m"
+    );
+}
+
+#[test]
+fn connected_slabs_at_the_auto_step_match_zhai_at_a_fine_step() {
+    // The paper's track as built with the 1.95 m defect (joint 8 at 51.6 m next to it), the
+    // default numerics (split, Δt auto ≈ 1.03e-4 s with the joints implicit), against Zhai's
+    // method at Δt = 5e-6 s on the same modes (its limit is 2.4e-5 s; at 1e-5 s it differs
+    // from 5e-6 s by at most 4e-4 in these peaks, so the reference is converged in Δt far
+    // below the tolerances). Every peak within 2 % (the rail's
+    // acceleration 3 %), as the default's accuracy targets; the contact force's std too.
+    // Measured: at most 0.72 % (the slab acceleration 0.4 m from the joint), the rail
+    // acceleration 0.4 %.
+    let file = |integrator: &str, dt: &str| {
+        format!(
+            r#"{{"preset": "paper", "track": {{"slab": {{"joints": {{"model": "connected"}}}},
+            "defects": [{{"start_m": 49.025, "length_m": 1.95, "stiffness_factor": 0,
+            "damping_factor": 0}}]}}, "irregularity": {{"source": "german_low", "seed": 1}},
+            "run": {{"speed_kmh": 300, "integrator": "{integrator}", "dt_s": {dt},
+            "observe_at_m": [45.2, 50, 51.6, 51.7]}}}}"#
+        )
+    };
+    let run = |integrator: &str, dt: &str| {
+        let p = RunParams::from_json_str(&file(integrator, dt), "test").expect("run file");
+        let pr = prepare(&p).expect("prepare");
+        eprintln!("{integrator}: Δt = {:e} s", pr.dt_s);
+        pr.run().expect("run").metrics
+    };
+    let split = run("split", "\"auto\"");
+    let zhai = run("zhai", "5e-6");
+    let mut failures = Vec::new();
+    for (key, want) in zhai
+        .iter()
+        .filter(|(k, _)| k.ends_with("_peak") || k.as_str() == "contact_force_std")
+    {
+        let err = (split[key] - want).abs() / want.abs();
+        let tol = if key.starts_with("rail_acc") {
+            3e-2
+        } else {
+            2e-2
+        };
+        eprintln!("{key}: {:+.4} %", 100.0 * (split[key] / want - 1.0));
+        if !(err <= tol) {
+            failures.push(format!("{key}: {} vs {want} ({err:e})", split[key]));
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");

@@ -34,7 +34,7 @@
 //! joints' own motion far above the step (ωΔt ≫ 1) is not resolved: it keeps its static
 //! flexibility, but it oscillates undamped at an aliased frequency `2 atan(ωΔt/2)/Δt` on a
 //! free coordinate, as under the trapezoidal rule, which is why the accuracy is checked against
-//! a converged reference (tests/physics_joints.rs) rather than assumed.
+//! a converged reference (tests/physics_split.rs) rather than assumed.
 //!
 //! **Why the limit still holds.** Eliminating the velocities as in `integrator`'s module doc,
 //! the held average gives each coordinate i the two-step form
@@ -51,7 +51,7 @@
 //! explicit stiffness and an explicit damping were found unchanged by an implicit joint
 //! stiffness from 0 to (10³/Δt)² (ξ_d from 0 to 10, with and without diagonal damping), and the
 //! limit is held against the observed blow-up of connected-slab systems
-//! (tests/physics_joints.rs). So the stability limit leaves the joint springs out of the
+//! (tests/physics_split.rs). So the stability limit leaves the joint springs out of the
 //! explicit part (`system.rs`), with no other change.
 
 use crate::model::track::ModalSpring;
