@@ -963,7 +963,7 @@ fn connected_slabs_at_the_auto_step_match_zhai_at_a_fine_step() {
             2e-2
         };
         eprintln!("{key}: {:+.4} %", 100.0 * (split[key] / want - 1.0));
-        if !(err <= tol) {
+        if err.is_nan() || err > tol {
             failures.push(format!("{key}: {} vs {want} ({err:e})", split[key]));
         }
     }

@@ -205,17 +205,13 @@ impl BandCholesky {
         let (n, band, w) = (self.n, self.band, self.band + 1);
         let at = |i: usize, j: usize| i * w + band - (i - j);
         for i in 0..n {
-            let mut s = b[i];
-            for k in i.saturating_sub(band)..i {
-                s -= self.l[at(i, k)] * b[k];
-            }
+            let k0 = i.saturating_sub(band);
+            let s = (k0..i).fold(b[i], |s, k| s - self.l[at(i, k)] * b[k]);
             b[i] = s / self.l[at(i, i)];
         }
         for i in (0..n).rev() {
-            let mut s = b[i];
-            for k in i + 1..n.min(i + band + 1) {
-                s -= self.l[at(k, i)] * b[k];
-            }
+            let k1 = n.min(i + band + 1);
+            let s = (i + 1..k1).fold(b[i], |s, k| s - self.l[at(k, i)] * b[k]);
             b[i] = s / self.l[at(i, i)];
         }
     }

@@ -292,6 +292,14 @@ struct Linearised<'a> {
     weight: f64,
 }
 
+/// What the split scheme takes out of the explicit coupling: the track's diagonal stiffness
+/// and damping ([`TrackModel::modal_diagonal`]), propagated in closed form, and the slab
+/// joints' springs, solved implicitly (`implicit_joints`).
+struct SplitImplicit<'a> {
+    diagonal: &'a (Vec<f64>, Vec<f64>),
+    joints: &'a [ModalSpring],
+}
+
 /// How the stability analysis multiplies by the track's K and C.
 enum TrackProducts<'a> {
     /// The assembled matrices with their zero blocks marked.
@@ -325,6 +333,8 @@ impl TrackProducts<'_> {
 }
 
 impl<'a> Linearised<'a> {
+    /// The system linearised about `st`; `split_implicit`: what the split scheme takes out of
+    /// the explicit coupling, left out of the products; `None` for Zhai's method.
     fn new(
         vehicle: Option<&'a VehicleModel>,
         hertz: &Hertz,
@@ -332,9 +342,10 @@ impl<'a> Linearised<'a> {
         forces: &'a TrackForces,
         wheel_x: &[f64],
         st: &StaticState,
-        exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
-        exclude_joints: &'a [ModalSpring],
+        split_implicit: Option<SplitImplicit<'a>>,
     ) -> Self {
+        let exclude_diagonal = split_implicit.as_ref().map(|s| s.diagonal);
+        let exclude_joints = split_implicit.as_ref().map_or(&[][..], |s| s.joints);
         let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
         let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
         mass.extend(track.mass.iter().map(|m| weight * m));
@@ -464,11 +475,7 @@ fn assemble(
     )?;
     let split = p.run.integrator == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
-    let implicit_joints = if split {
-        track.joint_springs()
-    } else {
-        Vec::new()
-    };
+    let implicit_joints = track.joint_springs();
     let lin = Linearised::new(
         vehicle,
         hertz,
@@ -476,8 +483,10 @@ fn assemble(
         &track_forces,
         wheel_x,
         &static_state,
-        diagonal.as_ref(),
-        &implicit_joints,
+        diagonal.as_ref().map(|diagonal| SplitImplicit {
+            diagonal,
+            joints: &implicit_joints,
+        }),
     );
     // The split scheme's diagonal frequency of each coordinate of `lin` (vehicle first: none).
     let split_stability = diagonal.as_ref().map(|(k, _)| {
