@@ -19,7 +19,6 @@
 //! 0.68× (tests/physics_split.rs). So on the paper's track the implicit contacts make the run
 //! stable at the steps the limit allows, rather than raising the limit.
 
-use nalgebra::linalg::{gauss_step, gauss_step_swap};
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
@@ -160,23 +159,38 @@ impl ImplicitContacts {
 }
 
 /// Solves `a x = b` in place (`b` becomes x, `a` its LU factors, `swaps` the row swaps) by
-/// Gaussian elimination with partial pivoting, the same operations in the same order as
-/// `nalgebra`'s `LU::new(a).solve(b)`, without its allocations. False if `a` is singular.
+/// Gaussian elimination with partial pivoting, written out with the operations of `nalgebra`'s
+/// `LU::new(a).solve(b)` in its order (so the same bits), without its allocations: the pivot
+/// is the first row of largest |a_ri| (a zero column is skipped, no swap recorded), the
+/// multipliers are `a_ri · (1 / a_ii)`, each later column is updated as `a_rc − a_ic l_r`,
+/// then the swaps are applied to b, the unit lower factor solved forward and the upper
+/// backward (`b_i / u_ii`). False if `a` is singular (a zero on U's diagonal).
 fn lu_solve_in_place(a: &mut DMatrix<f64>, swaps: &mut [usize], b: &mut DVector<f64>) -> bool {
     let n = a.nrows();
     for i in 0..n {
-        let piv = a.view_range(i.., i).icamax() + i;
+        let (mut piv, mut largest) = (i, a[(i, i)].abs());
+        for r in i + 1..n {
+            if a[(r, i)].abs() > largest {
+                (piv, largest) = (r, a[(r, i)].abs());
+            }
+        }
         let diag = a[(piv, i)];
-        // A zero column: nothing to eliminate and no swap recorded (as nalgebra).
         swaps[i] = if diag == 0.0 { i } else { piv };
         if diag == 0.0 {
             continue;
         }
         if piv != i {
-            a.columns_range_mut(..i).swap_rows(i, piv);
-            gauss_step_swap(a, diag, i, piv);
-        } else {
-            gauss_step(a, diag, i);
+            a.swap_rows(i, piv);
+        }
+        let inv_diag = 1.0 / diag;
+        for r in i + 1..n {
+            a[(r, i)] *= inv_diag;
+        }
+        for c in i + 1..n {
+            let pivot_row = a[(i, c)];
+            for r in i + 1..n {
+                a[(r, c)] -= pivot_row * a[(r, i)];
+            }
         }
     }
     for (i, &piv) in swaps.iter().enumerate() {
@@ -184,6 +198,62 @@ fn lu_solve_in_place(a: &mut DMatrix<f64>, swaps: &mut [usize], b: &mut DVector<
             b.swap_rows(i, piv);
         }
     }
-    let _ = a.solve_lower_triangular_with_diag_mut(b, 1.0);
-    a.solve_upper_triangular_mut(b)
+    for i in 0..n {
+        for r in i + 1..n {
+            b[r] -= b[i] * a[(r, i)];
+        }
+    }
+    for i in (0..n).rev() {
+        if a[(i, i)] == 0.0 {
+            return false;
+        }
+        b[i] /= a[(i, i)];
+        for r in 0..i {
+            b[r] -= b[i] * a[(r, i)];
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::numerics::lanczos::seeded_uniform;
+
+    #[test]
+    fn lu_solve_gives_nalgebras_lu_bits() {
+        // Seeded random systems of 1 to 9 unknowns (rows scaled over six decades, so that
+        // the pivots move), one with a repeated largest entry (the first one is the pivot)
+        // and a Jacobian-like I + diag(h) W: the same bits as nalgebra's public
+        // `LU::new(a).solve(b)`, which performs the same operations.
+        let mut uniform = seeded_uniform(0x1u64);
+        let mut cases: Vec<DMatrix<f64>> = (1..10)
+            .map(|n| DMatrix::from_fn(n, n, |i, _| uniform() * 10f64.powi((i % 7) as i32 - 3)))
+            .collect();
+        cases.push(DMatrix::from_row_slice(
+            3,
+            3,
+            &[1.0, 2.0, 3.0, -4.0, 5.0, 6.0, 4.0, 8.0, 9.0],
+        ));
+        let w = DMatrix::from_fn(4, 4, |i, j| 1e-9 / (1.0 + (i as f64 - j as f64).abs()));
+        cases.push(DMatrix::from_fn(4, 4, |i, j| {
+            f64::from(u8::from(i == j)) + 1e9 * (1.0 + i as f64) * w[(i, j)]
+        }));
+        for a in cases {
+            let n = a.nrows();
+            let b = DVector::from_fn(n, |i, _| (i as f64 * 0.7).cos());
+            let want = a.clone().lu().solve(&b).expect("regular");
+            let (mut lu, mut x, mut swaps) = (a.clone(), b.clone(), vec![0; n]);
+            assert!(lu_solve_in_place(&mut lu, &mut swaps, &mut x));
+            for i in 0..n {
+                assert_eq!(x[i].to_bits(), want[i].to_bits(), "n = {n}, row {i}");
+            }
+        }
+        // Singular: refused, as nalgebra refuses it.
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 4.0]);
+        let b = DVector::from_column_slice(&[1.0, 1.0]);
+        assert!(a.clone().lu().solve(&b).is_none());
+        let (mut lu, mut x, mut swaps) = (a, b, vec![0; 2]);
+        assert!(!lu_solve_in_place(&mut lu, &mut swaps, &mut x));
+    }
 }
