@@ -12,31 +12,39 @@ use crate::numerics::kernels::{axpy, dot};
 use crate::numerics::lanczos::top_ritz_pairs;
 
 /// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
-/// matrix-vector products.
+/// matrix-vector products. The products read the operator only and work in a
+/// [`Scratch`](Self::Scratch) the caller owns, so one operator serves several users by
+/// reference.
 pub trait LinearOperator {
+    /// The products' work space (`()` for none).
+    type Scratch;
+    /// A work space for the products.
+    fn scratch(&self) -> Self::Scratch;
     /// Number of coordinates.
     fn dim(&self) -> usize;
     /// Diagonal of M (all positive).
     fn mass(&self) -> &[f64];
     /// y = K x.
-    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]);
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64], scratch: &mut Self::Scratch);
     /// y = C x.
-    fn damping_mul(&self, x: &[f64], y: &mut [f64]);
+    fn damping_mul(&self, x: &[f64], y: &mut [f64], scratch: &mut Self::Scratch);
 }
 
 /// The assembled track alone (no vehicle) as a linear operator.
 impl LinearOperator for crate::model::track::TrackModel {
+    type Scratch = ();
+    fn scratch(&self) {}
     fn dim(&self) -> usize {
         self.dof()
     }
     fn mass(&self) -> &[f64] {
         self.mass.as_slice()
     }
-    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64], _: &mut ()) {
         let v = &self.stiffness * DVector::from_column_slice(x);
         y.copy_from_slice(v.as_slice());
     }
-    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
+    fn damping_mul(&self, x: &[f64], y: &mut [f64], _: &mut ()) {
         let v = &self.damping * DVector::from_column_slice(x);
         y.copy_from_slice(v.as_slice());
     }
@@ -104,42 +112,24 @@ pub struct StabilityLimit {
 /// step grows, so L rises with d, L(d₀) ≥ d₀ and by induction every `d_{k+1} ≤ L(d_{k+1})`:
 /// each reported step lies within the limit its own weights give, and so does every smaller
 /// step (a step in `[d_j, d_{j+1}]` has a limit of at least `L(d_j) = d_{j+1}`).
-pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> StabilityLimit {
+pub fn stability_limit<O: LinearOperator + ?Sized>(
+    op: &O,
+    scheme: &dyn StableStep,
+) -> StabilityLimit {
     let n = op.dim();
-    let inv_sqrt_m: Vec<f64> = op.mass().iter().map(|m| 1.0 / m.sqrt()).collect();
-    let apply = |f: &dyn Fn(&[f64], &mut [f64]), x: &[f64], y: &mut [f64], tmp: &mut [f64]| {
-        for i in 0..n {
-            tmp[i] = x[i] * inv_sqrt_m[i];
-        }
-        f(tmp, y);
-        for i in 0..n {
-            y[i] *= inv_sqrt_m[i];
-        }
+    let mut products = Products {
+        op,
+        inv_sqrt_m: op.mass().iter().map(|m| 1.0 / m.sqrt()).collect(),
+        tmp: vec![0.0; n],
+        wx: vec![0.0; n],
+        scratch: op.scratch(),
     };
-    let stiff = |x: &[f64], y: &mut [f64]| op.stiffness_mul(x, y);
-    let damp = |x: &[f64], y: &mut [f64]| op.damping_mul(x, y);
-    // `y = V D V x` for the weights V (none: `D x`), all mass-normalised.
-    let weighted = |d: &dyn Fn(&[f64], &mut [f64]),
-                    weights: Option<&[f64]>,
-                    x: &[f64],
-                    y: &mut [f64],
-                    wx: &mut [f64],
-                    tmp: &mut [f64]| match weights {
-        Some(w) => {
-            wx.iter_mut()
-                .zip(x.iter().zip(w))
-                .for_each(|(o, (x, w))| *o = x * w);
-            apply(d, wx, y, tmp);
-            y.iter_mut().zip(w).for_each(|(y, w)| *y *= w);
-        }
-        None => apply(d, x, y, tmp),
-    };
-    let (mut tmp, mut other, mut wx) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let mut other = vec![0.0; n];
     let first = match scheme.relief_weights(0.0) {
         Some(_) => FIRST_BASIS_RELIEVED,
         None => FIRST_BASIS,
     };
-    let (lam_max, stiff_pairs) = top_ritz_pairs(n, first, |x, y| apply(&stiff, x, y, &mut tmp));
+    let (lam_max, stiff_pairs) = top_ritz_pairs(n, first, |x, y| products.mul(false, None, x, y));
     // The limit with the stiffness counted as V K V and the damping as W C W (none: V = W = I).
     let mut limit_with = |relief: Option<&ReliefWeights>| -> f64 {
         let (v, w) = match relief {
@@ -149,25 +139,21 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
         let relieved_stiff;
         let stiff_pairs = match v {
             Some(_) => {
-                relieved_stiff = top_ritz_pairs(n, first, |x, y| {
-                    weighted(&stiff, v, x, y, &mut wx, &mut tmp)
-                })
-                .1;
+                relieved_stiff = top_ritz_pairs(n, first, |x, y| products.mul(false, v, x, y)).1;
                 &relieved_stiff
             }
             None => &stiff_pairs,
         };
         let mut dt_max = f64::INFINITY;
         for (lam, y) in stiff_pairs {
-            weighted(&damp, w, y, &mut other, &mut wx, &mut tmp);
+            products.mul(true, w, y, &mut other);
             let c = dot(y, &other);
             dt_max = dt_max.min(scheme.stable_dt(lam.sqrt(), c.max(0.0)));
         }
-        let (_, pairs) =
-            top_ritz_pairs(n, first, |x, y| weighted(&damp, w, x, y, &mut wx, &mut tmp));
+        let (_, pairs) = top_ritz_pairs(n, first, |x, y| products.mul(true, w, x, y));
         for (c, y) in &pairs {
             // The same motion's (relieved) stiffness.
-            weighted(&stiff, v, y, &mut other, &mut wx, &mut tmp);
+            products.mul(false, v, y, &mut other);
             let k = dot(y, &other);
             dt_max = dt_max.min(scheme.stable_dt(k.max(0.0).sqrt(), *c));
         }
@@ -193,6 +179,52 @@ pub fn stability_limit(op: &dyn LinearOperator, scheme: &dyn StableStep) -> Stab
     }
 }
 
+/// The mass-normalised products of [`stability_limit`] with their work space.
+struct Products<'o, O: LinearOperator + ?Sized> {
+    op: &'o O,
+    inv_sqrt_m: Vec<f64>,
+    tmp: Vec<f64>,
+    wx: Vec<f64>,
+    scratch: O::Scratch,
+}
+
+impl<O: LinearOperator + ?Sized> Products<'_, O> {
+    /// `y = V D V x` with D = `M^{-1/2} K M^{-1/2}` (`damping`: C) and V = diag(`weights`)
+    /// (none: `y = D x`).
+    fn mul(&mut self, damping: bool, weights: Option<&[f64]>, x: &[f64], y: &mut [f64]) {
+        let Products {
+            op,
+            inv_sqrt_m,
+            tmp,
+            wx,
+            scratch,
+        } = self;
+        let mut apply = |x: &[f64], y: &mut [f64]| {
+            for i in 0..x.len() {
+                tmp[i] = x[i] * inv_sqrt_m[i];
+            }
+            if damping {
+                op.damping_mul(tmp, y, scratch);
+            } else {
+                op.stiffness_mul(tmp, y, scratch);
+            }
+            for i in 0..x.len() {
+                y[i] *= inv_sqrt_m[i];
+            }
+        };
+        match weights {
+            Some(w) => {
+                wx.iter_mut()
+                    .zip(x.iter().zip(w))
+                    .for_each(|(o, (x, w))| *o = x * w);
+                apply(wx, y);
+                y.iter_mut().zip(w).for_each(|(y, w)| *y *= w);
+            }
+            None => apply(x, y),
+        }
+    }
+}
+
 /// Passes of the relieved limit in [`stability_limit`] (each one Lanczos run on the relieved
 /// stiffness and one on the relieved damping): on the paper's track at NM = 500 two give
 /// 1.292e-4 s from 9.41e-5 s, against the fixed point 1.327e-4 s (five passes).
@@ -209,15 +241,16 @@ const FIRST_BASIS: usize = 60;
 const FIRST_BASIS_RELIEVED: usize = 30;
 
 /// Dense reference: all eigenvalues of `M^{-1/2} K M^{-1/2}` (for tests and small systems).
-pub fn omega_max_dense(op: &dyn LinearOperator) -> f64 {
+pub fn omega_max_dense<O: LinearOperator + ?Sized>(op: &O) -> f64 {
     let n = op.dim();
+    let mut scratch = op.scratch();
     let mut k = DMatrix::zeros(n, n);
     let mut e = vec![0.0; n];
     let mut col = vec![0.0; n];
     for j in 0..n {
         e.iter_mut().for_each(|x| *x = 0.0);
         e[j] = 1.0;
-        op.stiffness_mul(&e, &mut col);
+        op.stiffness_mul(&e, &mut col, &mut scratch);
         for i in 0..n {
             k[(i, j)] = col[i] / (op.mass()[i] * op.mass()[j]).sqrt();
         }

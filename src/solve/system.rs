@@ -4,7 +4,6 @@
 //! workspace (`workspace`), the channels are taps (`taps`), the metrics
 //! [`super::metrics::channel_metrics`].
 
-use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -305,25 +304,42 @@ enum TrackProducts<'a> {
     /// The assembled matrices with their zero blocks marked.
     Matrices([super::stability::ProfiledMatrix<'a>; 2]),
     /// The structured operator the run integrates with (`K x` as `K x + C 0`, `C x` as
-    /// `K 0 + C x`), with its work space (zeros, the product, the operator's scratch; in a
-    /// cell: [`LinearOperator`]'s products take `&self`): several times cheaper than the dense
-    /// products, and it is the operator whose stability matters.
-    Operator(&'a TrackForces, RefCell<(Vec<f64>, Vec<f64>, TrackScratch)>),
+    /// `K 0 + C x`): several times cheaper than the dense products, and it is the operator
+    /// whose stability matters.
+    Operator(&'a TrackForces),
+}
+
+/// The work space of [`Linearised`]'s products: zeros (the other input of the operator's
+/// `K u + C v`), its product and its own scratch (`None` for the matrices, which need none).
+struct LinearisedScratch {
+    zeros: Vec<f64>,
+    out: Vec<f64>,
+    track: Option<TrackScratch>,
 }
 
 impl TrackProducts<'_> {
     /// `y += w K x` (`damping`: `y += w C x`).
-    fn mul_add(&self, damping: bool, w: f64, x: &[f64], y: &mut [f64]) {
+    fn mul_add(
+        &self,
+        damping: bool,
+        w: f64,
+        x: &[f64],
+        y: &mut [f64],
+        scratch: &mut LinearisedScratch,
+    ) {
         match self {
             TrackProducts::Matrices(m) => m[usize::from(damping)].mul_add(w, x, y),
-            TrackProducts::Operator(op, cell) => {
-                let (zeros, out, scratch) = &mut *cell.borrow_mut();
+            TrackProducts::Operator(op) => {
+                let LinearisedScratch { zeros, out, track } = scratch;
+                let track = track
+                    .as_mut()
+                    .expect("the operator's scratch (`Linearised::scratch`)");
                 let (u, v) = if damping {
                     (&zeros[..], x)
                 } else {
                     (x, &zeros[..])
                 };
-                op.apply(u, v, out, scratch);
+                op.apply(u, v, out, track);
                 for (yi, o) in y.iter_mut().zip(out.iter()) {
                     *yi += w * o;
                 }
@@ -365,12 +381,8 @@ impl<'a> Linearised<'a> {
                 })
                 .collect(),
         };
-        let nt = track.dof();
         let track_products = match forces {
-            TrackForces::Structured(_) => TrackProducts::Operator(
-                forces,
-                RefCell::new((vec![0.0; nt], vec![0.0; nt], forces.scratch())),
-            ),
+            TrackForces::Structured(_) => TrackProducts::Operator(forces),
             _ => TrackProducts::Matrices([
                 super::stability::ProfiledMatrix::new(&track.stiffness),
                 super::stability::ProfiledMatrix::new(&track.damping),
@@ -397,11 +409,18 @@ impl<'a> Linearised<'a> {
         self.vehicle.map_or(0, |v| v.dof())
     }
 
-    fn mul(&self, mv: Option<&DMatrix<f64>>, damping: bool, x: &[f64], y: &mut [f64]) {
+    fn mul(
+        &self,
+        mv: Option<&DMatrix<f64>>,
+        damping: bool,
+        x: &[f64],
+        y: &mut [f64],
+        scratch: &mut LinearisedScratch,
+    ) {
         let nv = self.nv();
         y[nv..].fill(0.0);
         self.track
-            .mul_add(damping, self.weight, &x[nv..], &mut y[nv..]);
+            .mul_add(damping, self.weight, &x[nv..], &mut y[nv..], scratch);
         if let Some((k, c)) = self.exclude_diagonal {
             let d = if damping { c } else { k };
             for ((yi, xi), di) in y[nv..].iter_mut().zip(&x[nv..]).zip(d) {
@@ -432,17 +451,29 @@ impl<'a> Linearised<'a> {
 }
 
 impl LinearOperator for Linearised<'_> {
+    type Scratch = LinearisedScratch;
+    fn scratch(&self) -> LinearisedScratch {
+        let nt = self.mass.len() - self.nv();
+        LinearisedScratch {
+            zeros: vec![0.0; nt],
+            out: vec![0.0; nt],
+            track: match self.track {
+                TrackProducts::Operator(op) => Some(op.scratch()),
+                TrackProducts::Matrices(_) => None,
+            },
+        }
+    }
     fn dim(&self) -> usize {
         self.mass.len()
     }
     fn mass(&self) -> &[f64] {
         &self.mass
     }
-    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
-        self.mul(self.vehicle.map(|v| &v.stiffness), false, x, y)
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64], scratch: &mut LinearisedScratch) {
+        self.mul(self.vehicle.map(|v| &v.stiffness), false, x, y, scratch)
     }
-    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
-        self.mul(self.vehicle.map(|v| &v.damping), true, x, y)
+    fn damping_mul(&self, x: &[f64], y: &mut [f64], scratch: &mut LinearisedScratch) {
+        self.mul(self.vehicle.map(|v| &v.damping), true, x, y, scratch)
     }
 }
 
