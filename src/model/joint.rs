@@ -23,9 +23,12 @@
 //! joint carries is built up only over a length ~ L/N near the slab end: near a joint the
 //! response converges like 1/N in the slab mode count N (a point load on a stiff joint: the
 //! deflection under it −38 % at N = 10, −5 % at N = 80; away from the joints and for the
-//! modes that do not bend the joint, much faster). The stiff shear spring also raises the
-//! highest frequency of the track (paper baseline: ω_max 2.4e4 → 3.4e4 rad/s, stable Δt
-//! 1.3e-4 → 5.9e-5 s), so connected runs need `run.dt_s = "auto"` or a smaller step.
+//! modes that do not bend the joint, much faster). The stiff springs also raise the highest
+//! frequency of the track (paper baseline: ω_max 2.4e4 → 3.4e4 rad/s), which caps an explicit
+//! step: Zhai's method at the paper's resolution needs 5.9e-5 s instead of 1.3e-4 s
+//! (`run.dt_s = "auto"` finds it). The split scheme solves the joints implicitly
+//! (`solve::implicit_joints`) and keeps the free slabs' step (1.03e-4 s at the default
+//! numerics).
 
 use crate::params::{JointDefect, JointModel, Track};
 

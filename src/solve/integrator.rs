@@ -92,7 +92,11 @@
 //!
 //!   The wheel–rail contacts are not part of the explicit coupling: they are solved
 //!   implicitly each step ([`super::implicit_contact`]), because against the rail's point
-//!   mass, which shrinks as NM grows, they are the stiffest coupling.
+//!   mass, which shrinks as NM grows, they are the stiffest coupling. Nor are the connected
+//!   slabs' joint springs, far stiffer than the slab they tie (explicit, they capped the step
+//!   at 4.4e-5 s on the paper's track): the step holds their force at its mid-step average,
+//!   solved for on the few joint forces ([`super::implicit_joints`], which derives that they
+//!   then drop out of the stability condition), so connected slabs take the free slabs' step.
 //!
 //!   **Stability limit.** `Δt ω_c ≤ cot(½) = 1.83` for the explicit part's highest frequency
 //!   ω_c (undamped) on the worst diagonal part; with damping, [`SplitStability`] bisects the
@@ -140,7 +144,8 @@
 //!   and 1.8e-4 and 1.9e-4 s with the 1.95 m defect: every vehicle system tested blows up where
 //!   the wheelsets' primary damping, explicit on a free coordinate, reaches c Δt = 1. On the
 //!   test systems the observed blow-up is 1.31–1.42× the reported limit (1.33–1.63× before;
-//!   tests/physics_split.rs).
+//!   tests/physics_split.rs), and the same with connected slabs (1.27×, 1.32× and 1.42× on
+//!   the moving-force, vehicle and paper-track systems).
 
 /// Zhai's method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
