@@ -640,11 +640,23 @@ fn reported_limit_holds_with_a_vehicle_on_implicit_contacts() {
     // own damping cap, 1.46× with the trapezoid above ξ = 1 and no damping relief, 1.38× with
     // the damping at the predicted velocity), asserted within [1, 1.45]× so that a limit
     // grown far too conservative fails too.
+    observed_blow_up(
+        &vehicle_smooth(JointModel::Free),
+        "wheelset_acc_peak",
+        0.999,
+        1.45,
+    );
+}
+
+/// The short coupled run with the split scheme on a smooth rail, 160 rail modes, slab joints
+/// `joints` and Δt auto.
+fn vehicle_smooth(joints: JointModel) -> RunParams {
     let mut p = coupled(Integrator::Split, 1e-4);
+    p.track.slab.joints.model = joints;
     p.irregularity.source = IrregularitySource::None;
     p.run.modes.rail = Auto::Value(160);
     p.run.dt_s = Auto::Auto;
-    observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.45);
+    p
 }
 
 #[test]
@@ -654,16 +666,28 @@ fn reported_limit_holds_on_the_paper_track_at_the_default_resolution() {
     // bounded at 0.999× the reported limit (1.292e-4 s), blown up at 1.5× (measured: between
     // 1.417× and 1.422×, 1.83e-4 s, where the vehicle test above blows up too: 1.63× the
     // limit reported before the stiffness relief and the free coordinates' own damping cap).
+    observed_blow_up(
+        &paper_track_smooth(JointModel::Free),
+        "wheelset_acc_peak",
+        0.999,
+        1.5,
+    );
+}
+
+/// The default run (paper physics, no numerics) on a smooth rail with slab joints `joints`,
+/// the discrete mortar with its unit v·Δt fixed at the prepared one, half the run (the leading
+/// wheelset to 50 m: a blow-up shows within it).
+fn paper_track_smooth(joints: JointModel) -> RunParams {
     let file = r#"{"preset": "paper", "track": {"mortar": {"model": "discrete",
         "unit_length_m": "auto"}}, "irregularity": {"source": "none"},
         "run": {"speed_kmh": 300}}"#;
     let mut p = RunParams::from_json_str(file, "test").expect("run file");
-    // Half the run (the leading wheelset to 50 m): the blow-up shows within it.
+    p.track.slab.joints.model = joints;
     p.run.end_front_wheel_m = 50.0;
     p.run.window_front_wheel_m = [40.0, 50.0];
     let auto = prepare(&p).expect("prepare");
     p.track.mortar.unit_length_m = Auto::Value(p.run.speed_m_s() * auto.dt_s);
-    observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
+    p
 }
 
 #[test]
@@ -857,22 +881,11 @@ fn connected_slabs_limit_holds_with_a_vehicle_and_on_the_paper_track() {
     // contacts, three joints on its 40 m track) and on the paper's track at the default
     // numerics with its smooth rail (half the run, as reported_limit_holds_on_the_paper_
     // track_at_the_default_resolution): bounded at 0.999× the reported limit, blown up at
-    // 1.45× and 1.5×, the free slabs' brackets (printed: where it blows up).
-    let mut p = coupled(Integrator::Split, 1e-4);
-    p.track.slab.joints.model = JointModel::Connected;
-    p.irregularity.source = IrregularitySource::None;
-    p.run.modes.rail = Auto::Value(160);
-    p.run.modes.slab = Auto::Value(10);
-    p.run.dt_s = Auto::Auto;
+    // 1.45× and 1.5×, the free slabs' brackets (measured: 1.321–1.325× and 1.417–1.421×,
+    // the free slabs' own to 1e-3: both blow up where the wheelsets' primary damping does).
+    let p = vehicle_smooth(JointModel::Connected);
     observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.45);
-    let file = r#"{"preset": "paper", "track": {"slab": {"joints": {"model": "connected"}},
-        "mortar": {"model": "discrete", "unit_length_m": "auto"}},
-        "irregularity": {"source": "none"}, "run": {"speed_kmh": 300}}"#;
-    let mut p = RunParams::from_json_str(file, "test").expect("run file");
-    p.run.end_front_wheel_m = 50.0;
-    p.run.window_front_wheel_m = [40.0, 50.0];
-    let auto = prepare(&p).expect("prepare");
-    p.track.mortar.unit_length_m = Auto::Value(p.run.speed_m_s() * auto.dt_s);
+    let p = paper_track_smooth(JointModel::Connected);
     observed_blow_up(&p, "wheelset_acc_peak", 0.999, 1.5);
 }
 
