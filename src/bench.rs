@@ -341,8 +341,10 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         ("split, NM 800, dt auto", |p| {
             p.run.modes.rail = Auto::Value(800)
         }),
-        // The as-built options' cost: connected slabs lower the stable step; the Timoshenko
-        // rail runs with Zhai's method at its default NM 200, only on the dense operator.
+        // The as-built options' cost: connected slabs (the split scheme solves the joints
+        // implicitly and keeps the free slabs' step; the joints' solve adds a little per
+        // step); the Timoshenko rail runs with Zhai's method at its default NM 200, only on
+        // the dense operator.
         ("connected slabs (default numerics)", |p| {
             p.track.slab.joints.model = JointModel::Connected;
         }),
