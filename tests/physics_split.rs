@@ -14,7 +14,7 @@ use slabtrack::model::track::Layer;
 use slabtrack::params::{Auto, Integrator, IrregularitySource, JointModel, Load};
 use slabtrack::solve::equilibrium::static_equilibrium;
 use slabtrack::solve::integrator::{
-    BackwardVelocity, CouplingVelocity, Split, SplitStability, StableStep,
+    largest_stable, BackwardVelocity, CouplingVelocity, Split, SplitStability, StableStep,
 };
 use slabtrack::solve::prepare;
 use slabtrack::{Error, RunParams};
@@ -981,4 +981,95 @@ fn connected_slabs_at_the_auto_step_match_zhai_at_a_fine_step() {
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// Spectral radius of the engine's own split step (`Split::step`, the joints'
+/// `ImplicitJoints::correct`, the coupling damping at `BackwardVelocity`) on one coordinate
+/// with diagonal part ξ_d = ω_d Δt (`cd_dt` = c_d Δt), an implicit joint spring to ground of
+/// stiffness `xi_j²/Δt²` (none at 0) and the explicit coupling (κ = `kc_dt2`/Δt², c =
+/// `cc_dt`/Δt) at Δt = 1: the step is linear in the state (x_n, v⁻_n, x_{n−1}, x_{n−2}), so
+/// its matrix is built column by column from unit states.
+fn joint_step_radius(xi_d: f64, cd_dt: f64, xi_j: f64, kc_dt2: f64, cc_dt: f64) -> f64 {
+    use slabtrack::model::track::ModalSpring;
+    use slabtrack::solve::implicit_joints::ImplicitJoints;
+    let split = Split::new(&[xi_d * xi_d], &[cd_dt], 1.0);
+    let kj = xi_j * xi_j;
+    let spring = ModalSpring {
+        upper: (0, vec![1.0]),
+        lower: None,
+        k: kj,
+        c: 0.0,
+    };
+    let mut joints = ImplicitJoints::new(&[spring], split.steps(), &[1.0]).expect("a spring");
+    let mut column = |state: [f64; 4]| -> [f64; 4] {
+        let [x, vp, x0, x00] = state;
+        let mut backward = BackwardVelocity::new(1, 1.0);
+        backward.remember(&[x00]);
+        backward.remember(&[x0]);
+        let mut w = [0.0];
+        backward.velocity(&[x], &mut w);
+        // The operator's acceleration at x_n, the joint included (as the track's forces are).
+        let a = [-(kc_dt2 + kj) * x - cc_dt * w[0] - xi_d * xi_d * x - cd_dt * w[0]];
+        backward.remember(&[x]);
+        let (mut xs, mut v_part) = ([x], [vp]);
+        split.step(false, &mut xs, &mut v_part, &mut w, &a);
+        joints.correct(backward.previous(), &mut xs, &mut v_part);
+        [xs[0], v_part[0], x, x0]
+    };
+    let cols = [
+        column([1.0, 0.0, 0.0, 0.0]),
+        column([0.0, 1.0, 0.0, 0.0]),
+        column([0.0, 0.0, 1.0, 0.0]),
+        column([0.0, 0.0, 0.0, 1.0]),
+    ];
+    let m = nalgebra::Matrix4::from_fn(|i, j| cols[j][i]);
+    m.complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn an_implicit_joint_of_any_stiffness_leaves_the_explicit_caps_unchanged() {
+    // The claim the limit rests on (src/solve/implicit_joints.rs): with the joint's force held
+    // at its mid-step average, the joint drops out of the stability condition. On the
+    // engine's own step on one coordinate, the largest stable explicit stiffness κΔt² and
+    // explicit damping cΔt (backward-difference velocity) must be those without the joint,
+    // for joints from ξ_j = 0.3 to 30 (the paper track's reach about 3.4) and diagonal parts
+    // on the exact branch (ξ_d = 0, 0.5, 1, also damped) and on the θ branch (3, 10); both
+    // caps found by the same bisection (1e-10), so they must agree to 1e-6 (measured: to the
+    // bisection's resolution). Without the joint they are the caps of `SplitStability` (4,
+    // cot²½ = 3.35 at ξ = 1, …), and the joint alone (no coupling) is stable: its mode is
+    // neutral (|z| = 1), computed to a rounding of order ξ_j² ε, so radius ≤ 1 + 1e-9. (From
+    // ξ_j ≈ 100 on that rounding, ~2e-12 and more, exceeds the bisection's 1 + 1e-12 test of
+    // growth on the undamped coordinates, whose modes are all neutral below the caps.)
+    for (xi_d, cd) in [
+        (0.0, 0.0),
+        (0.5, 0.0),
+        (1.0, 0.0),
+        (0.5, 0.1),
+        (3.0, 0.0),
+        (10.0, 0.0),
+    ] {
+        let caps = |xi_j: f64| {
+            let k = largest_stable(1.0, |h| joint_step_radius(xi_d, cd, xi_j, h * h, 0.0));
+            let c = largest_stable(1.0, |h| joint_step_radius(xi_d, cd, xi_j, 0.0, h));
+            (k * k, c)
+        };
+        let (k0, c0) = caps(0.0);
+        for xi_j in [0.3, 1.0, 3.0, 10.0, 30.0] {
+            let (k, c) = caps(xi_j);
+            let alone = joint_step_radius(xi_d, cd, xi_j, 0.0, 0.0);
+            assert!(
+                alone <= 1.0 + 1e-9,
+                "ξ_d {xi_d}, ξ_j {xi_j}: radius {alone}"
+            );
+            assert!(
+                (k / k0 - 1.0).abs() < 1e-6 && (c / c0 - 1.0).abs() < 1e-6,
+                "ξ_d {xi_d} (ĉ_d {cd}), ξ_j {xi_j}: caps κΔt² {k} (without {k0}), cΔt {c} \
+                 (without {c0})"
+            );
+        }
+        eprintln!("ξ_d = {xi_d} (ĉ_d {cd}): caps κΔt² {k0:.4}, cΔt {c0:.4} with any joint");
+    }
 }

@@ -3,10 +3,10 @@
 //! **Why.** A connected joint ties two slab ends by a shear spring `k_v` (6.4e10 N/m) and a
 //! bending spring `k_θ` (8e8 N m/rad) against modal masses of the order of the slab's: the
 //! motions that bend or shear a joint reach ω ≈ 3.4e4 rad/s, far above the slab's own modes,
-//! and an explicit coupling of that stiffness caps the split scheme's step at about 4.4e-5 s
-//! on the paper's track (1.03e-4 s with free slabs). But the joints are few (two springs per
-//! joint), constant and linear, so the scheme takes them implicitly, which leaves its limit to
-//! the rest of the explicit coupling.
+//! and as an explicit coupling that stiffness brought the split scheme's Δt auto down to
+//! 4.36e-5 s on the paper's track (1.03e-4 s with free slabs). But the joints are few (two
+//! springs per joint), constant and linear, so the scheme takes them implicitly, which leaves
+//! its limit to the rest of the explicit coupling.
 //!
 //! **The treatment.** Write the joints' acceleration on the track's coordinates as
 //! `j(x) = −M⁻¹ B K_J Bᵀ x`, with one column `b_a` of B per spring (its mode values or slopes
@@ -47,10 +47,11 @@
 //! `−2A ≤ 2 Ψ⁻¹ C − Δt² (K̂_J + K̂_c) ≤ 2A`, i.e. iff `Δt² K̂_c ≤ Ψ⁻¹ (2C + 2I) = diag r(ξ_i)`
 //! (the upper bound holds for any `K̂_J, K̂_c ≥ 0`): `K̂_J` drops out, and the condition is the
 //! one the split limit already checks on the explicit remainder without the joints. On the
-//! θ branch and with damping the form is not symmetric; there the scalar scheme's caps on an
-//! explicit stiffness and an explicit damping were found unchanged by an implicit joint
-//! stiffness from 0 to (10³/Δt)² (ξ_d from 0 to 10, with and without diagonal damping), and the
-//! limit is held against the observed blow-up of connected-slab systems
+//! θ branch and with damping the form is not symmetric; there the scheme's caps on an explicit
+//! stiffness and an explicit damping on one coordinate are unchanged by an implicit joint
+//! stiffness from (0.3/Δt)² to (30/Δt)² (ξ_d from 0 to 10, with and without diagonal damping;
+//! `an_implicit_joint_of_any_stiffness_leaves_the_explicit_caps_unchanged`, on this code), and
+//! the limit is held against the observed blow-up of connected-slab systems
 //! (tests/physics_split.rs). So the stability limit leaves the joint springs out of the
 //! explicit part (`system.rs`), with no other change.
 

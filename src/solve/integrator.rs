@@ -93,8 +93,8 @@
 //!   The wheel–rail contacts are not part of the explicit coupling: they are solved
 //!   implicitly each step ([`super::implicit_contact`]), because against the rail's point
 //!   mass, which shrinks as NM grows, they are the stiffest coupling. Nor are the connected
-//!   slabs' joint springs, far stiffer than the slab they tie (explicit, they capped the step
-//!   at 4.4e-5 s on the paper's track): the step holds their force at its mid-step average,
+//!   slabs' joint springs, far stiffer than the slab they tie (explicit, they brought Δt auto
+//!   down to 4.36e-5 s on the paper's track): the step holds their force at its mid-step average,
 //!   solved for on the few joint forces ([`super::implicit_joints`], which derives that they
 //!   then drop out of the stability condition), so connected slabs take the free slabs' step.
 //!
