@@ -15,9 +15,17 @@
 //! order (the average is the trapezoidal rule). The stability limit still counts the contacts
 //! (linearised at [`super::system::CONTACT_LOAD_MARGIN`] times the static load) with the
 //! explicit part: without them it came out 1.11× the observed blow-up Δt of a vehicle run
-//! (the coupled modes of contact and rail are outside the scalar bound); with them it is
-//! 0.68× (tests/physics_split.rs). So on the paper's track the implicit contacts make the run
-//! stable at the steps the limit allows, rather than raising the limit.
+//! when this was written (the coupled modes of contact and rail are outside the scalar bound),
+//! and at engine 0.3.0 it is the wheelsets' primary-damping cap (c Δt = 1 on a free
+//! coordinate: 1.835e-4 s on the paper's track and on the short vehicle system), which the
+//! observed blow-up matches to 0.999–1.005× (smooth rail): no margin either way. With them it
+//! is 1/1.32–1/1.42 of the blow-up (tests/physics_split.rs). So on the paper's track the
+//! implicit contacts make the run stable at the steps the limit allows, rather than raising
+//! the limit. Unlike the joints' held average (`implicit_joints`), the velocity keeps the
+//! weights `Q0, Q1`, so an implicit contact stiffness does not drop out of the stability
+//! condition on coordinates with a diagonal part (on one such coordinate, ξ_d = 0.3–1, a
+//! scalar model of this step leaves no stable explicit coupling once the contact's ωΔt
+//! reaches about 10–30).
 
 use nalgebra::{DMatrix, DVector};
 
