@@ -21,11 +21,9 @@
 //! observed blow-up matches to 0.999–1.005× (smooth rail): no margin either way. With them it
 //! is 1/1.32–1/1.42 of the blow-up (tests/physics_split.rs). So on the paper's track the
 //! implicit contacts make the run stable at the steps the limit allows, rather than raising
-//! the limit. Unlike the joints' held average (`implicit_joints`), the velocity keeps the
-//! weights `Q0, Q1`, so an implicit contact stiffness does not drop out of the stability
-//! condition on coordinates with a diagonal part (on one such coordinate, ξ_d = 0.3–1, a
-//! scalar model of this step leaves no stable explicit coupling once the contact's ωΔt
-//! reaches about 10–30).
+//! the limit. (Unlike the joints' held average, `implicit_joints`, the velocity keeps the
+//! weights `Q0, Q1`: the derivation there, by which an implicit stiffness drops out of the
+//! stability condition, does not apply to the contacts.)
 
 use nalgebra::{DMatrix, DVector};
 
