@@ -4,7 +4,6 @@
 //! metrics. The steps of the integration are methods of the run's workspace (`workspace`), the
 //! channels are taps (`taps`), the metrics [`super::metrics::channel_metrics`].
 
-use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -23,7 +22,7 @@ use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
-use crate::model::track::{ModeCounts, TrackModel};
+use crate::model::track::{ModalSpring, ModeCounts, TrackModel};
 use crate::model::vehicle::VehicleModel;
 use crate::params::{Integrator, IrregularitySource, Load, RunParams};
 use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
@@ -216,10 +215,23 @@ struct Linearised<'a> {
     /// The track's diagonal stiffness and damping ([`TrackModel::modal_diagonal`]) to leave
     /// out: the split scheme propagates it in closed form, so only the rest limits its step.
     exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
+    /// The slab joints' springs to leave out of the stiffness, negated and weighted (added,
+    /// they take the joints off): the split scheme solves them implicitly (see
+    /// `implicit_joints`, which derives why the limit is then the one of the rest). Empty for
+    /// Zhai's method and for free slabs.
+    exclude_joints: Vec<ModalSpring>,
     /// (wheel dof, rail mode values at the wheel, contact stiffness N/m).
     contacts: Vec<(usize, Vec<f64>, f64)>,
     mass: Vec<f64>,
     weight: f64,
+}
+
+/// What the split scheme takes out of the explicit coupling: the track's diagonal stiffness
+/// and damping ([`TrackModel::modal_diagonal`]), propagated in closed form, and the slab
+/// joints' springs, solved implicitly (`implicit_joints`).
+struct SplitImplicit<'a> {
+    diagonal: &'a (Vec<f64>, Vec<f64>),
+    joints: &'a [ModalSpring],
 }
 
 /// How the stability analysis multiplies by the track's K and C.
@@ -227,25 +239,42 @@ enum TrackProducts<'a> {
     /// The assembled matrices with their zero blocks marked.
     Matrices([super::stability::ProfiledMatrix<'a>; 2]),
     /// The structured operator the run integrates with (`K x` as `K x + C 0`, `C x` as
-    /// `K 0 + C x`), with its work space (zeros, the product, the operator's scratch; in a
-    /// cell: [`LinearOperator`]'s products take `&self`): several times cheaper than the dense
-    /// products, and it is the operator whose stability matters.
-    Operator(&'a TrackForces, RefCell<(Vec<f64>, Vec<f64>, TrackScratch)>),
+    /// `K 0 + C x`): several times cheaper than the dense products, and it is the operator
+    /// whose stability matters.
+    Operator(&'a TrackForces),
+}
+
+/// The work space of [`Linearised`]'s products: zeros (the other input of the operator's
+/// `K u + C v`), its product and its own scratch (`None` for the matrices, which need none).
+struct LinearisedScratch {
+    zeros: Vec<f64>,
+    out: Vec<f64>,
+    track: Option<TrackScratch>,
 }
 
 impl TrackProducts<'_> {
     /// `y += w K x` (`damping`: `y += w C x`).
-    fn mul_add(&self, damping: bool, w: f64, x: &[f64], y: &mut [f64]) {
+    fn mul_add(
+        &self,
+        damping: bool,
+        w: f64,
+        x: &[f64],
+        y: &mut [f64],
+        scratch: &mut LinearisedScratch,
+    ) {
         match self {
             TrackProducts::Matrices(m) => m[usize::from(damping)].mul_add(w, x, y),
-            TrackProducts::Operator(op, cell) => {
-                let (zeros, out, scratch) = &mut *cell.borrow_mut();
+            TrackProducts::Operator(op) => {
+                let LinearisedScratch { zeros, out, track } = scratch;
+                let track = track
+                    .as_mut()
+                    .expect("the operator's scratch (`Linearised::scratch`)");
                 let (u, v) = if damping {
                     (&zeros[..], x)
                 } else {
                     (x, &zeros[..])
                 };
-                op.apply(u, v, out, scratch);
+                op.apply(u, v, out, track);
                 for (yi, o) in y.iter_mut().zip(out.iter()) {
                     *yi += w * o;
                 }
@@ -255,6 +284,8 @@ impl TrackProducts<'_> {
 }
 
 impl<'a> Linearised<'a> {
+    /// The system linearised about `st`; `split_implicit`: what the split scheme takes out of
+    /// the explicit coupling, left out of the products; `None` for Zhai's method.
     fn new(
         vehicle: Option<&'a VehicleModel>,
         hertz: &Hertz,
@@ -262,8 +293,10 @@ impl<'a> Linearised<'a> {
         forces: &'a TrackForces,
         wheel_x: &[f64],
         st: &StaticState,
-        exclude_diagonal: Option<&'a (Vec<f64>, Vec<f64>)>,
+        split_implicit: Option<SplitImplicit<'a>>,
     ) -> Self {
+        let exclude_diagonal = split_implicit.as_ref().map(|s| s.diagonal);
+        let exclude_joints = split_implicit.as_ref().map_or(&[][..], |s| s.joints);
         let weight = vehicle.map_or(1.0, |v| v.rails_per_wheelset);
         let mut mass: Vec<f64> = vehicle.map_or(Vec::new(), |v| v.mass.iter().copied().collect());
         mass.extend(track.mass.iter().map(|m| weight * m));
@@ -283,12 +316,8 @@ impl<'a> Linearised<'a> {
                 })
                 .collect(),
         };
-        let nt = track.dof();
         let track_products = match forces {
-            TrackForces::Structured(_) => TrackProducts::Operator(
-                forces,
-                RefCell::new((vec![0.0; nt], vec![0.0; nt], forces.scratch())),
-            ),
+            TrackForces::Structured(_) => TrackProducts::Operator(forces),
             _ => TrackProducts::Matrices([
                 super::stability::ProfiledMatrix::new(&track.stiffness),
                 super::stability::ProfiledMatrix::new(&track.damping),
@@ -298,6 +327,13 @@ impl<'a> Linearised<'a> {
             vehicle,
             track: track_products,
             exclude_diagonal,
+            exclude_joints: exclude_joints
+                .iter()
+                .map(|s| ModalSpring {
+                    k: -weight * s.k,
+                    ..s.clone()
+                })
+                .collect(),
             contacts,
             mass,
             weight,
@@ -308,15 +344,28 @@ impl<'a> Linearised<'a> {
         self.vehicle.map_or(0, |v| v.dof())
     }
 
-    fn mul(&self, mv: Option<&DMatrix<f64>>, damping: bool, x: &[f64], y: &mut [f64]) {
+    fn mul(
+        &self,
+        mv: Option<&DMatrix<f64>>,
+        damping: bool,
+        x: &[f64],
+        y: &mut [f64],
+        scratch: &mut LinearisedScratch,
+    ) {
         let nv = self.nv();
         y[nv..].fill(0.0);
         self.track
-            .mul_add(damping, self.weight, &x[nv..], &mut y[nv..]);
+            .mul_add(damping, self.weight, &x[nv..], &mut y[nv..], scratch);
         if let Some((k, c)) = self.exclude_diagonal {
             let d = if damping { c } else { k };
             for ((yi, xi), di) in y[nv..].iter_mut().zip(&x[nv..]).zip(d) {
                 *yi -= self.weight * di * xi;
+            }
+        }
+        if !damping {
+            // The joints carry no damping.
+            for minus in &self.exclude_joints {
+                minus.apply(&x[nv..], &x[nv..], &mut y[nv..]);
             }
         }
         if let Some(mv) = mv {
@@ -337,17 +386,29 @@ impl<'a> Linearised<'a> {
 }
 
 impl LinearOperator for Linearised<'_> {
+    type Scratch = LinearisedScratch;
+    fn scratch(&self) -> LinearisedScratch {
+        let nt = self.mass.len() - self.nv();
+        LinearisedScratch {
+            zeros: vec![0.0; nt],
+            out: vec![0.0; nt],
+            track: match self.track {
+                TrackProducts::Operator(op) => Some(op.scratch()),
+                TrackProducts::Matrices(_) => None,
+            },
+        }
+    }
     fn dim(&self) -> usize {
         self.mass.len()
     }
     fn mass(&self) -> &[f64] {
         &self.mass
     }
-    fn stiffness_mul(&self, x: &[f64], y: &mut [f64]) {
-        self.mul(self.vehicle.map(|v| &v.stiffness), false, x, y)
+    fn stiffness_mul(&self, x: &[f64], y: &mut [f64], scratch: &mut LinearisedScratch) {
+        self.mul(self.vehicle.map(|v| &v.stiffness), false, x, y, scratch)
     }
-    fn damping_mul(&self, x: &[f64], y: &mut [f64]) {
-        self.mul(self.vehicle.map(|v| &v.damping), true, x, y)
+    fn damping_mul(&self, x: &[f64], y: &mut [f64], scratch: &mut LinearisedScratch) {
+        self.mul(self.vehicle.map(|v| &v.damping), true, x, y, scratch)
     }
 }
 
@@ -380,6 +441,7 @@ fn assemble(
     )?;
     let split = spec.integrator() == Integrator::Split;
     let diagonal = split.then(|| track.modal_diagonal());
+    let implicit_joints = track.joint_springs();
     let lin = Linearised::new(
         vehicle,
         hertz,
@@ -387,7 +449,10 @@ fn assemble(
         &track_forces,
         wheel_x,
         &static_state,
-        diagonal.as_ref(),
+        diagonal.as_ref().map(|diagonal| SplitImplicit {
+            diagonal,
+            joints: &implicit_joints,
+        }),
     );
     // The split scheme's diagonal frequency of each coordinate of `lin` (vehicle first: none).
     let split_stability = diagonal.as_ref().map(|(k, _)| {
