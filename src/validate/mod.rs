@@ -250,10 +250,10 @@ type Pair<'a> = &'a dyn Fn(&str, &dyn Fn(&mut RunParams)) -> Case;
 
 /// CRTS II as built, each beside the paper's model: slab damping, connected slabs (with the
 /// joint next to the defect cracked or opened), the Timoshenko rail, and the defect as a void
-/// whose gap closes. Every case runs at the default numerics (`dt_s = "auto"`, so the stiffer
-/// connected slabs get their own step); the Timoshenko rail gets that rail's default scheme and
-/// rail modes (Zhai's method at the paper's NM, [`Modes::resolving`]) and needs the dense
-/// operator.
+/// whose gap closes. Every case runs at the default numerics (`dt_s = "auto"`; the split scheme
+/// solves the joint springs implicitly, so connected slabs take the free slabs' step); the
+/// Timoshenko rail gets that rail's default scheme and rail modes (Zhai's method at the
+/// paper's NM, [`Modes::resolving`]) and needs the dense operator.
 fn as_built_cases(pair: Pair) -> Vec<Case> {
     use crate::params::{GapVoid, Integrator, JointDefect, JointModel, RailBeam, TrackOperator};
     let connected = |p: &mut RunParams| p.track.slab.joints.model = JointModel::Connected;
