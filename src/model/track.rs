@@ -112,10 +112,21 @@ pub struct TrackModel {
     pub subgrade: (f64, f64),
     /// Diagonal mass matrix.
     pub mass: DVector<f64>,
-    /// Stiffness matrix; empty (0 × 0) after [`release_dense`](Self::release_dense).
+    /// Stiffness matrix; empty (0 × 0) when the track was assembled without its dense
+    /// matrices ([`has_dense`](Self::has_dense)).
     pub stiffness: DMatrix<f64>,
-    /// Damping matrix; empty (0 × 0) after [`release_dense`](Self::release_dense).
+    /// Damping matrix; empty (0 × 0) likewise.
     pub damping: DMatrix<f64>,
+    /// The mortar points' cosine sums `Σ_p k_p cos(jπx_p/l)` (stiffness) and `Σ_p c_p
+    /// cos(jπx_p/l)` (damping), j = 0..=2 NMSS: the support block's mortar part is their
+    /// Gram `(a²/2) (s_{|i−j|} − s_{i+j+2})` over support modes i, j = 0..NMSS (Toeplitz minus
+    /// Hankel; see [`add_mortar`]). Empty on a rigid base.
+    pub support_mortar_sums: [Vec<f64>; 2],
+    /// Without the dense matrices: the exact products of the slab–support block of K and of C
+    /// with a few seeded random support vectors, from the mortar points' sums (what the
+    /// structured operator checks its grid against instead of the block itself). Empty with
+    /// them.
+    pub coupling_probes: Vec<CouplingProbe>,
     /// The mortar springs' stiffness (N/m) and damping (N s/m) blocks on each slab's own
     /// modes, modes × modes: what the mortar adds to the slab's diagonal block of `stiffness`
     /// and `damping` (zero for `traditional`, whose uniform mortar is diagonal, see
@@ -131,6 +142,41 @@ pub struct TrackModel {
     /// First of the Timoshenko rail's rotation coordinates (one per rail mode, after the
     /// support's; mass-normalised), `None` for the Euler rail.
     pub rail_rotation_dof0: Option<usize>,
+}
+
+/// Track coordinates up to which [`TrackModel::assemble_as`] forms the dense K and C for
+/// every run. Every run of the paper's 100 m track (at most 1 160 coordinates at the default
+/// numerics) and the default 200 m and 400 m tracks (1 710, 3 420) stay on them and their
+/// bits; above, a run on the structured operator assembles only the structured pieces (memory
+/// linear in the track length instead of the 2 × 8n² bytes of K and C: 1.2 GB at 1 km).
+pub const DENSE_ASSEMBLY_DOF: usize = 4000;
+
+/// Which matrices [`TrackModel::assemble_as`] forms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Matrices {
+    /// The dense K and C and the structured pieces (what the dense and per-spring operators,
+    /// the dense static start and the tests read).
+    Dense,
+    /// The structured pieces only, above [`DENSE_ASSEMBLY_DOF`] coordinates (up to it, as
+    /// [`Matrices::Dense`]).
+    Structured,
+}
+
+/// Seeded random support vectors the slab–support block is probed with when it is not formed
+/// ([`TrackModel::coupling_probes`]).
+pub const COUPLING_PROBES: usize = 2;
+
+/// The exact products of the slab–support block with one support vector z.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CouplingProbe {
+    /// z: one value per support mode, uniform in [−1/2, 1/2) (seeded).
+    pub support: Vec<f64>,
+    /// `B z` over the slab coordinates (index: coordinate minus the first slab coordinate),
+    /// for the stiffness (N/m) and the damping (N s/m) block B.
+    pub products: [Vec<f64>; 2],
+    /// The largest `Σ_j |B_ij z_j|` over the rows i (stiffness, damping): the scale the
+    /// products' errors are measured against.
+    pub scale: [f64; 2],
 }
 
 /// A spring between two layers (or two slabs) in modal coordinates: force `k (wᵤ·u[oᵤ..] −
@@ -228,8 +274,19 @@ pub fn lay_slabs(track: &Track, nms: usize) -> Vec<(f64, f64, usize)> {
 }
 
 impl TrackModel {
-    /// Assembles the track. `unit_length_m` is the `discrete` mortar's Δl (ignored otherwise).
+    /// Assembles the track with its dense matrices ([`Matrices::Dense`]). `unit_length_m` is
+    /// the `discrete` mortar's Δl (ignored otherwise).
     pub fn assemble(track: &Track, counts: ModeCounts, unit_length_m: f64) -> Result<Self> {
+        Self::assemble_as(track, counts, unit_length_m, Matrices::Dense)
+    }
+
+    /// Assembles the track, forming the dense K and C as `assembly` says.
+    pub fn assemble_as(
+        track: &Track,
+        counts: ModeCounts,
+        unit_length_m: f64,
+        matrices: Matrices,
+    ) -> Result<Self> {
         let l = track.length_m;
         let rail = SineModes::new(
             l,
@@ -275,13 +332,15 @@ impl TrackModel {
             |r| r + rail.count,
         );
 
+        let dense = matrices == Matrices::Dense || n <= DENSE_ASSEMBLY_DOF;
+        let size = if dense { n } else { 0 };
         let mut mass = DVector::from_element(n, 1.0);
-        let mut k = DMatrix::zeros(n, n);
-        let mut c = DMatrix::zeros(n, n);
-        for i in 0..rail.count {
+        let mut k = DMatrix::zeros(size, size);
+        let mut c = DMatrix::zeros(size, size);
+        for i in 0..size.min(rail.count) {
             k[(i, i)] = rail.bending_omega2(i + 1);
         }
-        if let Some(r0) = rail_rotation_dof0 {
+        if let Some(r0) = rail_rotation_dof0.filter(|_| dense) {
             let r = &track.rail;
             let kga = r.shear_coefficient * r.shear_modulus_pa * r.area_m2;
             let rho_i = r.mass_per_m_kg / r.area_m2 * r.second_moment_m4;
@@ -298,11 +357,13 @@ impl TrackModel {
             for j in 0..s.modes.count() {
                 let d = s.dof0 + j;
                 mass[d] = s.modes.mass_kg;
-                k[(d, d)] = s.modes.mass_kg * s.modes.omega2(j);
-                c[(d, d)] = s.modes.damping(j, zeta);
+                if dense {
+                    k[(d, d)] = s.modes.mass_kg * s.modes.omega2(j);
+                    c[(d, d)] = s.modes.damping(j, zeta);
+                }
             }
         }
-        if let Some(sup) = &support {
+        if let Some(sup) = support.as_ref().filter(|_| dense) {
             let m = track.support.mass_per_m_kg;
             for j in 0..sup.count {
                 let d = support_dof0 + j;
@@ -355,7 +416,7 @@ impl TrackModel {
                 let len = s.modes.length_m;
                 match track.mortar.model {
                     MortarModel::Traditional => {
-                        for j in 0..s.modes.count() {
+                        for j in (0..s.modes.count()).filter(|_| dense) {
                             let dd = s.dof0 + j;
                             k[(dd, dd)] += layer.stiffness_n_per_m2 * len;
                             c[(dd, dd)] += layer.damping_n_s_per_m2 * len;
@@ -374,9 +435,8 @@ impl TrackModel {
             support.as_ref(),
             support_dof0,
         );
-        let slab_mortar = add_mortar(
-            &mut k,
-            &mut c,
+        let mortar = add_mortar(
+            dense.then_some([&mut k, &mut c]),
             &slabs,
             &mortar_points,
             support.as_ref(),
@@ -399,14 +459,31 @@ impl TrackModel {
             track.fastener.stiffness_n_per_m,
             track.fastener.damping_n_s_per_m,
         );
-        add_fasteners(&mut k, &mut c, &rail, &slabs, &fasteners, fastener_kc);
         let starts: Vec<f64> = slabs.iter().map(|s| s.start_m).collect();
         let joints = joints(track, &starts);
-        for spring in joint_springs(&slabs, &joints) {
-            spring.add_to(&mut k, &mut c);
+        if dense {
+            add_fasteners(&mut k, &mut c, &rail, &slabs, &fasteners, fastener_kc);
+            for spring in joint_springs(&slabs, &joints) {
+                spring.add_to(&mut k, &mut c);
+            }
         }
-
-        if !k.as_slice().iter().all(|x| x.is_finite()) {
+        let finite = |x: &[f64]| x.iter().all(|v| v.is_finite());
+        // Without K: what it would sum (the mortar's blocks and sums, the fasteners' and the
+        // layers' own constants; the diagonal is checked by the structured operator's users
+        // through the same constants).
+        let structured_finite = || {
+            finite(&mortar.support_sums[0])
+                && mortar.slab.iter().all(|[a, _]| finite(a.as_slice()))
+                && finite(&[fastener_kc.0, rail.bending_omega2(rail.count.max(1))])
+                && support
+                    .as_ref()
+                    .is_none_or(|s| finite(&[s.bending_omega2(s.count.max(1))]))
+        };
+        if !(if dense {
+            finite(k.as_slice())
+        } else {
+            structured_finite()
+        }) {
             return Err(Error::invalid(
                 "track",
                 "(assembled)",
@@ -434,7 +511,9 @@ impl TrackModel {
             mass,
             stiffness: k,
             damping: c,
-            slab_mortar,
+            support_mortar_sums: mortar.support_sums,
+            coupling_probes: mortar.probes,
+            slab_mortar: mortar.slab,
             slab_damping_ratio: zeta,
             joints,
             voids,
@@ -453,17 +532,9 @@ impl TrackModel {
         self.mass.len()
     }
 
-    /// Frees the dense `stiffness` and `damping` (2 × 8n² bytes: 1.2 GB at 1 km and the
-    /// default 5 rail modes per metre) once everything that reads them has been built from
-    /// them: a run on the structured operator keeps only its structured pieces.
-    pub fn release_dense(&mut self) {
-        self.stiffness = DMatrix::zeros(0, 0);
-        self.damping = DMatrix::zeros(0, 0);
-    }
-
-    /// Whether [`release_dense`](Self::release_dense) has freed the dense matrices.
-    pub fn dense_released(&self) -> bool {
-        self.stiffness.nrows() != self.dof()
+    /// Whether the dense `stiffness` and `damping` were formed (see [`Matrices`]).
+    pub fn has_dense(&self) -> bool {
+        self.stiffness.nrows() == self.dof()
     }
 
     /// The diagonal of the slab coordinates' stiffness (N/m) and damping (N s/m) apart from
@@ -648,23 +719,34 @@ pub fn mortar_bytes(total: f64, per_slab: f64, slab_modes: usize, support_modes:
         + 8.0 * per_slab * (2 * slab_modes + 2 * support_modes + 1) as f64
 }
 
-/// Adds the mortar under every slab (docs/model.md §6): the slab–slab and slab–support blocks, and
-/// the point forces' cosine sums that give the support–support block.
+/// What [`add_mortar`] gives besides its terms in K and C.
+struct MortarParts {
+    /// Each slab's own mortar blocks (stiffness, damping), as added to K and C.
+    slab: Vec<[DMatrix<f64>; 2]>,
+    /// The support block's cosine sums ([`TrackModel::support_mortar_sums`]).
+    support_sums: [Vec<f64>; 2],
+    /// Without K and C: the slab–support block's products with seeded probes
+    /// ([`TrackModel::coupling_probes`]).
+    probes: Vec<CouplingProbe>,
+}
+
+/// Adds the mortar under every slab (docs/model.md §6) to `dense` = [K, C] if given: the
+/// slab–slab and slab–support blocks, and the point forces' cosine sums that give the
+/// support–support block. Without them, the slab–support block is only multiplied by the
+/// seeded probes of [`CouplingProbe`].
 ///
 /// Slabs with the same layout (length, mode count and point offsets from the slab start: all full
 /// slabs) share their mode values at the points, and those that also share the point weights (all
 /// intact ones) share their blocks. A support mode `a sin(jπ(s₀+ξ)/l)` under a slab starting at
 /// s₀ follows from `cos(jπξ/l)` and `sin(jπξ/l)` at the offsets ξ by angle addition, so each
 /// distinct (layout, weights) costs one set of products and each slab only a rotation.
-/// Returns each slab's own mortar blocks (stiffness, damping), as added to K and C.
 fn add_mortar(
-    k: &mut DMatrix<f64>,
-    c: &mut DMatrix<f64>,
+    mut dense: Option<[&mut DMatrix<f64>; 2]>,
     slabs: &[SlabPiece],
     points: &[Vec<MortarPoint>],
     support: Option<&SineModes>,
     support_dof0: usize,
-) -> Vec<[DMatrix<f64>; 2]> {
+) -> MortarParts {
     let mut own: Vec<[DMatrix<f64>; 2]> = slabs
         .iter()
         .map(|s| {
@@ -675,6 +757,20 @@ fn add_mortar(
     let nsup = support.map_or(0, |m| m.count);
     // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
     let mut sums = (vec![0.0; 2 * nsup + 1], vec![0.0; 2 * nsup + 1]);
+    let slab_coords = slabs.last().map_or(0, |s| s.dof0 + s.modes.count())
+        - slabs.first().map_or(0, |s| s.dof0);
+    let mut probes: Vec<CouplingProbe> = if dense.is_none() && nsup > 0 {
+        let mut uniform = crate::numerics::lanczos::seeded_uniform(0xc0de);
+        (0..COUPLING_PROBES)
+            .map(|_| CouplingProbe {
+                support: (0..nsup).map(|_| uniform()).collect(),
+                products: [vec![0.0; slab_coords], vec![0.0; slab_coords]],
+                scale: [0.0; 2],
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let same_layout = |a: usize, b: usize| {
         same_mortar_layout((&slabs[a].modes, &points[a]), (&slabs[b].modes, &points[b]))
     };
@@ -700,18 +796,33 @@ fn add_mortar(
             let blocks = layout.blocks(&points[lead]);
             for &i in &layout_members {
                 if !done[i] && same_weights(lead, i) {
-                    blocks.add_to(k, c, &slabs[i], support, support_dof0, &mut sums);
+                    let at = slabs[i].dof0 - slabs[0].dof0;
+                    let targets = dense.as_mut().map(|[k, c]| [&mut **k, &mut **c]);
+                    let rotation = MortarBlocks::rotation(&slabs[i], support);
+                    let (s, sd) = (&slabs[i], support_dof0);
+                    blocks.add_to(targets, &mut probes, at, s, &rotation, nsup, sd);
+                    if support.is_some() {
+                        blocks.add_sums(&rotation.1, &mut sums);
+                    }
                     own[i] = blocks.slab.clone();
                     done[i] = true;
                 }
             }
         }
     }
-    if let Some(sup) = support {
+    if let (Some(sup), Some([k, c])) = (support, dense) {
         let h = 0.5 * sup.amplitude().powi(2);
         add_sine_gram([(k, h), (c, h)], support_dof0, nsup, [&sums.0, &sums.1]);
     }
-    own
+    MortarParts {
+        slab: own,
+        support_sums: if support.is_some() {
+            [sums.0, sums.1]
+        } else {
+            [Vec::new(), Vec::new()]
+        },
+        probes,
+    }
 }
 
 /// Adds the Gram `w Σ_p g_p W_i(x_p) W_j(x_p)` of sine modes `W_i = a sin((i+1)πx/l)`, i, j < n,
@@ -878,19 +989,9 @@ impl MortarLayout {
 }
 
 impl MortarBlocks {
-    /// Adds the blocks to K and C at slab `s`, rotated to its position: with φ = πs₀/l,
-    /// `sin(j(φ+θ)) = sin jφ cos jθ + cos jφ sin jθ` and `cos(j(φ+θ)) = cos jφ cos jθ −
-    /// sin jφ sin jθ`.
-    fn add_to(
-        &self,
-        k: &mut DMatrix<f64>,
-        c: &mut DMatrix<f64>,
-        s: &SlabPiece,
-        support: Option<&SineModes>,
-        support_dof0: usize,
-        sums: &mut (Vec<f64>, Vec<f64>),
-    ) {
-        let ns = s.modes.count();
+    /// The sines and cosines `(sin jφ, cos jφ)`, j = 0..=2 NMSS, of the rotation to slab `s`,
+    /// φ = πs₀/l, and the support amplitude.
+    fn rotation(s: &SlabPiece, support: Option<&SineModes>) -> (f64, Vec<(f64, f64)>) {
         let nsup = support.map_or(0, |m| m.count);
         let (a, phi) = support.map_or((0.0, 0.0), |sup| {
             (
@@ -898,30 +999,66 @@ impl MortarBlocks {
                 std::f64::consts::PI * s.start_m / sup.length_m,
             )
         });
-        let rot: Vec<(f64, f64)> = (0..=2 * nsup).map(|j| (j as f64 * phi).sin_cos()).collect();
-        for (target, slab, cross) in [
-            (&mut *k, &self.slab[0], &self.cross[0]),
-            (&mut *c, &self.slab[1], &self.cross[1]),
-        ] {
+        let rot = (0..=2 * nsup).map(|j| (j as f64 * phi).sin_cos()).collect();
+        (a, rot)
+    }
+
+    /// Adds the blocks to `dense` = [K, C] (if given) at slab `s`, rotated to its position:
+    /// with φ = πs₀/l, `sin(j(φ+θ)) = sin jφ cos jθ + cos jφ sin jθ` and `cos(j(φ+θ)) = cos jφ
+    /// cos jθ − sin jφ sin jθ`; and the slab–support block's products with each probe's
+    /// support vector to its products at the slab's rows (`at`: the slab's first coordinate
+    /// among the slab coordinates).
+    #[allow(clippy::too_many_arguments)]
+    fn add_to(
+        &self,
+        mut dense: Option<[&mut DMatrix<f64>; 2]>,
+        probes: &mut [CouplingProbe],
+        at: usize,
+        s: &SlabPiece,
+        (a, rot): &(f64, Vec<(f64, f64)>),
+        nsup: usize,
+        support_dof0: usize,
+    ) {
+        let ns = s.modes.count();
+        let mut row = vec![0.0; nsup];
+        for m in 0..2 {
+            let (slab, cross) = (&self.slab[m], &self.cross[m]);
+            let mut target = dense.as_mut().map(|t| &mut *t[m]);
             for i in 0..ns {
-                for j in 0..ns {
-                    target[(s.dof0 + i, s.dof0 + j)] += slab[(i, j)];
-                }
                 for j in 0..nsup {
                     let (sin, cos) = rot[j + 1];
                     // Slab mode minus support mode: b_p = [X(ξ_p) | −W(x_p)].
-                    let v = -a * (sin * cross[(j, i)] + cos * cross[(nsup + j, i)]);
-                    target[(s.dof0 + i, support_dof0 + j)] += v;
-                    target[(support_dof0 + j, s.dof0 + i)] += v;
+                    row[j] = -*a * (sin * cross[(j, i)] + cos * cross[(nsup + j, i)]);
+                }
+                if let Some(target) = target.as_mut() {
+                    for j in 0..ns {
+                        target[(s.dof0 + i, s.dof0 + j)] += slab[(i, j)];
+                    }
+                    for (j, v) in row.iter().enumerate() {
+                        target[(s.dof0 + i, support_dof0 + j)] += v;
+                        target[(support_dof0 + j, s.dof0 + i)] += v;
+                    }
+                }
+                for probe in probes.iter_mut() {
+                    let (mut sum, mut size) = (0.0, 0.0);
+                    for (v, z) in row.iter().zip(&probe.support) {
+                        sum += v * z;
+                        size += (v * z).abs();
+                    }
+                    probe.products[m][at + i] += sum;
+                    probe.scale[m] = probe.scale[m].max(size);
                 }
             }
         }
-        if support.is_some() {
-            for (total, (cs, sn)) in [(&mut sums.0, &self.sums[0]), (&mut sums.1, &self.sums[1])] {
-                for (j, t) in total.iter_mut().enumerate() {
-                    let (sin, cos) = rot[j];
-                    *t += cos * cs[j] - sin * sn[j];
-                }
+    }
+
+    /// Adds the blocks' cosine sums, rotated to a slab by `rot` ([`rotation`](Self::rotation)),
+    /// to the track's (`sums`).
+    fn add_sums(&self, rot: &[(f64, f64)], sums: &mut (Vec<f64>, Vec<f64>)) {
+        for (total, (cs, sn)) in [(&mut sums.0, &self.sums[0]), (&mut sums.1, &self.sums[1])] {
+            for (j, t) in total.iter_mut().enumerate() {
+                let (sin, cos) = rot[j];
+                *t += cos * cs[j] - sin * sn[j];
             }
         }
     }

@@ -53,7 +53,7 @@ pub const ALIAS_TARGET: f64 = 2e-13;
 const TRANSFORM_NODES: usize = 128;
 
 /// The smallest `2^a 3^b ≥ n` (lengths rustfft transforms fastest).
-fn smooth_length(n: usize) -> usize {
+pub(crate) fn smooth_length(n: usize) -> usize {
     let mut best = n.next_power_of_two().max(1);
     let mut p3 = 1;
     while p3 < best {

@@ -10,15 +10,16 @@ use nalgebra::{DMatrix, DVector};
 use super::track_operator::TrackForces;
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
-use crate::model::track::TrackModel;
+use crate::model::track::{TrackModel, DENSE_ASSEMBLY_DOF};
 use crate::model::vehicle::VehicleModel;
 use crate::numerics::kernels::{axpy, dot};
 
-/// Track coordinates above which [`static_equilibrium_for`] solves iteratively. Every run of
-/// the paper's 100 m track (at most 1 160 coordinates at the default numerics) and the default
+/// Track coordinates above which [`static_equilibrium_for`] solves iteratively: the size above
+/// which a structured run's track has no dense K ([`DENSE_ASSEMBLY_DOF`]). Every run of the
+/// paper's 100 m track (at most 1 160 coordinates at the default numerics) and the default
 /// 400 m track (3 420) stay on the dense factorisation and its bits; 600 m (5 130) and longer
 /// go iterative.
-pub const ITERATIVE_DOF: usize = 4000;
+pub const ITERATIVE_DOF: usize = DENSE_ASSEMBLY_DOF;
 
 /// Relative residual `‖K x − b‖ / ‖b‖` at which the conjugate gradients stop.
 pub const CG_TOLERANCE: f64 = 1e-12;
@@ -132,6 +133,15 @@ fn wheel_loads(track: &TrackModel, wheel_x: &[f64]) -> Vec<Vec<f64>> {
 
 impl Condensed {
     fn dense(track: &TrackModel, wheel_x: &[f64]) -> Result<Self> {
+        if !track.has_dense() {
+            return Err(Error::invalid(
+                "run.track_operator",
+                "structured",
+                "the dense static start needs the track's dense stiffness, which a track \
+                 assembled for the structured operator above the dense size does not form: \
+                 solve it iteratively (the default for such a track)",
+            ));
+        }
         let chol = Cholesky::new(&track.stiffness).ok_or_else(not_positive_definite)?;
         let mut reduced = wheel_loads(track, wheel_x);
         chol.forward(&mut reduced);

@@ -26,9 +26,11 @@ use crate::model::beam::SineModes;
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
 use crate::model::slab::FreeFreeModes;
-use crate::model::track::{ModeCounts, TrackModel};
+use crate::model::track::{Matrices, ModeCounts, TrackModel};
 use crate::model::vehicle::VehicleModel;
-use crate::params::{Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RunParams};
+use crate::params::{
+    Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RunParams, TrackOperator,
+};
 
 /// A run ready to integrate: every setting resolved, the model assembled, the static state
 /// solved and the time step checked against the stability limit.
@@ -432,7 +434,11 @@ fn assemble(
     wheel_x: &[f64],
     forces: &[f64],
 ) -> Result<Assembly> {
-    let mut track = TrackModel::assemble(&p.track, modes, unit_length)?;
+    let matrices = match p.run.track_operator {
+        TrackOperator::Structured => Matrices::Structured,
+        TrackOperator::Dense | TrackOperator::Direct => Matrices::Dense,
+    };
+    let track = TrackModel::assemble_as(&p.track, modes, unit_length, matrices)?;
     let track_forces = TrackForces::new(p.run.track_operator, &track)?;
     let static_state = static_equilibrium_for(
         vehicle,
@@ -466,11 +472,6 @@ fn assemble(
     };
     let stability = stability_limit(&lin, scheme);
     drop(lin);
-    if matches!(track_forces, TrackForces::Structured(_))
-        && track.dof() > super::equilibrium::ITERATIVE_DOF
-    {
-        track.release_dense();
-    }
     Ok(Assembly {
         track,
         forces: track_forces,

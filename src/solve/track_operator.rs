@@ -30,7 +30,9 @@ use crate::numerics::sine_grid::{GridRows, GridScratch, SineGrid, MIN_OVERSAMPLI
 use crate::numerics::slab_blocks::{SlabBlock, SlabBlocks};
 
 use crate::error::{Error, Result};
-use crate::model::track::{same_mortar_layout, ModalSpring, TrackModel};
+use crate::model::track::{
+    same_mortar_layout, ModalSpring, TrackModel, COUPLING_PROBES, DENSE_ASSEMBLY_DOF,
+};
 use crate::params::TrackOperator;
 
 /// Largest accepted difference of the sine grid's maps from the exact point sums (relative to
@@ -133,12 +135,43 @@ impl ShiftedLowRank {
         // Symmetrise the rounding of the assembly before the eigen-decomposition.
         let sym = (&m + m.transpose()) * 0.5;
         if n > Self::DENSE_MAX {
-            if let Some(low) = Self::from_subspace(&sym, sigma) {
+            if let Some(low) = Self::from_subspace(n, &|x| &sym * x, sigma) {
                 return low;
             }
         }
         let eig = sym.symmetric_eigen();
         Self::keeping(eig.eigenvalues.as_slice(), &eig.eigenvectors)
+    }
+
+    /// [`new`](Self::new) for the mortar part given as its [`SineGram`], without forming it
+    /// above [`DENSE_MAX`](Self::DENSE_MAX) modes: the same median and Frobenius test (entries
+    /// computed one by one), then the subspace decomposition on the Gram's products. Only if
+    /// that declines (rank above n/4, a long defect) is the block formed and decomposed in full.
+    fn from_gram(g: &SineGram) -> Self {
+        let n = g.n;
+        if n <= Self::DENSE_MAX {
+            return Self::new(g.dense());
+        }
+        let mut diag: Vec<f64> = (0..n).map(|i| g.entry(i, i)).collect();
+        diag.sort_by(f64::total_cmp);
+        let sigma = diag[n / 2];
+        let diag_scale = diag.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let off = (0..n)
+            .map(|j| {
+                (0..n)
+                    .map(|i| g.entry(i, j) - if i == j { sigma } else { 0.0 })
+                    .fold(0.0, |a, v| a + v * v)
+            })
+            .sum::<f64>()
+            .sqrt();
+        if off <= 1e-13 * diag_scale {
+            return ShiftedLowRank {
+                shift: sigma,
+                vectors: Block::from_fn(0, n, |_, _| 0.0),
+                weights: Vec::new(),
+            };
+        }
+        Self::from_subspace(n, &|x| g.mul(x), sigma).unwrap_or_else(|| Self::new(g.dense()))
     }
 
     /// Support mode counts up to which the mortar part is decomposed in full (dense symmetric
@@ -168,7 +201,8 @@ impl ShiftedLowRank {
         }
     }
 
-    /// [`new`](Self::new) for `a = σ I + E` with E of low rank r, without the O(n³)
+    /// [`new`](Self::new) for the n × n matrix `a = σ I + E` given by its products with
+    /// blocks of vectors (`product(x) = a x`), E of low rank r, without the O(n³)
     /// eigen-solver: Rayleigh–Ritz on S = span(Ω, (a − σ₀ I) Ω) for a seeded random n × b
     /// block Ω (σ₀: the median diagonal entry, which only spares the rounding of σ Ω). Once
     /// b ≥ r, S contains the range of E and is invariant under `a`, so its 2b Ritz pairs are
@@ -178,21 +212,24 @@ impl ShiftedLowRank {
     /// probes p give `‖(a − σ I − V W Vᵀ) p‖ ≤ 1e-12 · scale · ‖p‖` (the truncation itself
     /// leaves at most 1e-13 of scale); otherwise b doubles from 16. `None` when b would pass
     /// n/4, where the full decomposition costs about as much.
-    fn from_subspace(a: &DMatrix<f64>, sigma0: f64) -> Option<Self> {
-        let n = a.nrows();
+    fn from_subspace(
+        n: usize,
+        product: &dyn Fn(&DMatrix<f64>) -> DMatrix<f64>,
+        sigma0: f64,
+    ) -> Option<Self> {
         let mut uniform = seeded_uniform(0x5ec7);
         let mut random = |cols: usize| DMatrix::from_fn(n, cols, |_, _| uniform());
         let probes = random(8);
-        let a_probes = a * &probes;
+        let a_probes = product(&probes);
         let mut b = 16;
         while b <= n / 4 {
             let omega = random(b);
             let mut basis = DMatrix::zeros(n, 2 * b);
             basis.columns_mut(0, b).copy_from(&omega);
-            let shifted = a * &omega - &omega * sigma0;
+            let shifted = product(&omega) - &omega * sigma0;
             basis.columns_mut(b, b).copy_from(&shifted);
             let q = basis.qr().q();
-            let t = q.transpose() * (a * &q);
+            let t = q.transpose() * product(&q);
             let eig = ((&t + t.transpose()) * 0.5).symmetric_eigen();
             let ritz = &q * &eig.eigenvectors;
             let low = Self::keeping(eig.eigenvalues.as_slice(), &ritz);
@@ -236,6 +273,142 @@ impl ShiftedLowRank {
     fn rank(&self) -> usize {
         self.weights.len()
     }
+}
+
+/// The mortar's part of the support block from the mortar points' cosine sums
+/// ([`TrackModel::support_mortar_sums`]): `G_ij = h (s_{|i−j|} − s_{i+j+2})`, i, j = 0..n
+/// (`W_i W_j = (a²/2)[cos((i−j)θ) − cos((i+j+2)θ)]` for the modes `W_i = a sin((i+1)θ)`, so
+/// h = a²/2), the same entries the dense assembly adds to K. Multiplied without forming it:
+/// `G x` is the convolution of the even sequence s with the odd extension of x about −1
+/// (`z_k = x_k`, `z_{−1} = 0`, `z_{−k−2} = −x_k`), one FFT pair per two vectors (O(n log n)
+/// instead of the n² of the block).
+struct SineGram {
+    n: usize,
+    h: f64,
+    sums: Vec<f64>,
+    /// The transform of the even sequence `s_{|m|}`, m = −2n..=2n, at index m + 2n.
+    kernel: Vec<rustfft::num_complex::Complex<f64>>,
+    fft: std::sync::Arc<dyn rustfft::Fft<f64>>,
+}
+
+impl SineGram {
+    /// The Gram of `n` modes from the sums `s_j`, j = 0..=2n, times `h`.
+    fn new(h: f64, sums: &[f64], n: usize) -> Self {
+        use rustfft::num_complex::Complex;
+        assert_eq!(sums.len(), 2 * n + 1, "the sums run over j = 0..=2n");
+        // The linear convolution of 4n + 1 with 2n + 1 values needs 6n + 1 points.
+        let len = crate::numerics::sine_grid::smooth_length(6 * n + 2);
+        let fft = crate::numerics::kernels::inverse_fft(len);
+        let mut kernel = vec![Complex::new(0.0, 0.0); len];
+        for m in 0..=4 * n {
+            kernel[m] = Complex::new(sums[m.abs_diff(2 * n)], 0.0);
+        }
+        fft.process(&mut kernel);
+        SineGram {
+            n,
+            h,
+            sums: sums.to_vec(),
+            kernel,
+            fft,
+        }
+    }
+
+    fn entry(&self, i: usize, j: usize) -> f64 {
+        self.h * (self.sums[i.abs_diff(j)] - self.sums[i + j + 2])
+    }
+
+    fn dense(&self) -> DMatrix<f64> {
+        DMatrix::from_fn(self.n, self.n, |i, j| self.entry(i, j))
+    }
+
+    /// `G x` for each column of x, two columns per transform (as its real and imaginary
+    /// parts: the kernel is real).
+    fn mul(&self, x: &DMatrix<f64>) -> DMatrix<f64> {
+        use rustfft::num_complex::Complex;
+        let (n, len) = (self.n, self.kernel.len());
+        let mut out = DMatrix::zeros(n, x.ncols());
+        let mut buf = vec![Complex::new(0.0, 0.0); len];
+        for c0 in (0..x.ncols()).step_by(2) {
+            let pair = |k: usize| {
+                let im = if c0 + 1 < x.ncols() { x[(k, c0 + 1)] } else { 0.0 };
+                Complex::new(x[(k, c0)], im)
+            };
+            buf.iter_mut().for_each(|b| *b = Complex::new(0.0, 0.0));
+            // z_k at index k + n + 1 (k = −n−1..n−1).
+            for k in 0..n {
+                buf[k + n + 1] = pair(k);
+                buf[n - 1 - k] = -pair(k);
+            }
+            self.fft.process(&mut buf);
+            // Forward transform of the product as the conjugate of the inverse one.
+            for (b, a) in buf.iter_mut().zip(&self.kernel) {
+                *b = (*b * a).conj();
+            }
+            self.fft.process(&mut buf);
+            let w = self.h / len as f64;
+            for i in 0..n {
+                let y = buf[i + 3 * n + 1].conj() * w;
+                out[(i, c0)] = y.re;
+                if c0 + 1 < x.ncols() {
+                    out[(i, c0 + 1)] = y.im;
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Largest difference of the products of `rows` with the node values of the series-`s`
+/// coefficients `z` from the `exact` products, relative to `scale` (the largest sum of the
+/// exact products' term magnitudes): how well the grid's map reproduces the point sums on a
+/// probe vector, O(nodes log nodes + rows × window) instead of one FFT per row.
+fn probed_error(
+    grid: &SineGrid,
+    rows: &GridRows,
+    s: usize,
+    z: &[f64],
+    exact: &[f64],
+    scale: f64,
+) -> f64 {
+    if scale == 0.0 {
+        return 0.0;
+    }
+    let mut w = grid.scratch();
+    let mut g = [vec![0.0; grid.padded_len()], vec![0.0; grid.padded_len()]];
+    let [g0, g1] = &mut g;
+    let input: [&[f64]; 2] = if s == 0 { [z, &[]] } else { [&[], z] };
+    grid.node_values(&mut w, input, [g0, g1]);
+    let mut y = vec![0.0; exact.len()];
+    rows.mul_add(&g[s], &mut y);
+    y.iter()
+        .zip(exact)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+        / scale
+}
+
+/// [`fastener_error`] by probes ([`probed_error`]): the fastener rows' products with
+/// [`COUPLING_PROBES`] seeded random rail vectors z against the exact `Σ_j z_j a sin(jπx_f/l)`,
+/// relative to the largest `Σ_j |z_j a sin(jπx_f/l)|`. O(fasteners × modes) per probe.
+fn probed_fastener_error(grid: &SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
+    let mut uniform = seeded_uniform(0xfa57);
+    let mut values = vec![0.0; t.rail.count];
+    (0..COUPLING_PROBES)
+        .map(|_| {
+            let z: Vec<f64> = (0..t.rail.count).map(|_| uniform()).collect();
+            let mut scale = 0.0f64;
+            let exact: Vec<f64> = t
+                .fasteners
+                .iter()
+                .map(|f| {
+                    t.rail.eval_into(f.x_m, &mut values);
+                    let terms = values.iter().zip(&z).map(|(v, z)| v * z);
+                    scale = scale.max(terms.clone().map(f64::abs).sum());
+                    terms.sum()
+                })
+                .collect();
+            probed_error(grid, fasteners, 0, &z, &exact, scale)
+        })
+        .fold(0.0, f64::max)
 }
 
 /// The structured evaluation. Read only once built: [`apply`](Self::apply) works in a
@@ -362,6 +535,7 @@ impl StructuredTrack {
         // blocks as they are; the rail's own terms are its bending, and each slab's come from
         // its diagonal and its mortar blocks.
         let (k0, c0) = (&t.stiffness, &t.damping);
+        let dense = t.has_dense();
         let nr = t.rail.count;
         let (diag_k, diag_c) = t.modal_diagonal();
         let rail_k_diag = diag_k[..nr].to_vec();
@@ -490,13 +664,31 @@ impl StructuredTrack {
                 Some(_) => None,
                 None => Some(mortar_rows(&grid, &|p| p.damping_n_s_per_m)),
             };
+            // With the dense matrices, every map entry against them (one FFT per row); without,
+            // the maps' products with probes against the exact point sums.
+            let coupling = |(b, rows): (usize, &GridRows)| {
+                if dense {
+                    coupling_error(&grid, rows, [k0, c0][b], nr, sd)
+                } else {
+                    t.coupling_probes
+                        .iter()
+                        .map(|p| {
+                            probed_error(&grid, rows, 1, &p.support, &p.products[b], p.scale[b])
+                        })
+                        .fold(0.0, f64::max)
+                }
+            };
             let grid_error = (
-                fastener_error(&grid, &fasteners, t),
+                if dense {
+                    fastener_error(&grid, &fasteners, t)
+                } else {
+                    probed_fastener_error(&grid, &fasteners, t)
+                },
                 [Some(&mortar_k), mortar_c.as_ref()]
                     .into_iter()
-                    .flatten()
-                    .zip([k0, c0])
-                    .map(|(rows, m)| coupling_error(&grid, rows, m, nr, sd))
+                    .enumerate()
+                    .filter_map(|(b, rows)| Some((b, rows?)))
+                    .map(coupling)
                     .fold(0.0, f64::max),
             );
             (grid, fasteners, mortar_k, mortar_c, grid_error)
@@ -531,10 +723,21 @@ impl StructuredTrack {
             });
             ShiftedLowRank::new(block)
         };
-        let sup_k_mortar = mortar_part(k0, &sup_k_diag);
+        // Without the dense matrices, from the mortar points' cosine sums.
+        let part = |b: usize| {
+            if dense {
+                mortar_part([k0, c0][b], [&sup_k_diag, &sup_c_diag][b])
+            } else if nsup == 0 {
+                ShiftedLowRank::new(DMatrix::zeros(0, 0))
+            } else {
+                let h = 0.5 * sup_amplitude * sup_amplitude;
+                ShiftedLowRank::from_gram(&SineGram::new(h, &t.support_mortar_sums[b], nsup))
+            }
+        };
+        let sup_k_mortar = part(0);
         let sup_c_mortar = match mortar_alpha {
             Some(_) => None,
-            None => Some(mortar_part(c0, &sup_c_diag)),
+            None => Some(part(1)),
         };
         Ok(StructuredTrack {
             n: t.dof(),
@@ -814,13 +1017,15 @@ impl TrackForces {
                  the dense operator: set run.track_operator = \"dense\"",
             ));
         }
-        if t.dense_released() && kind != TrackOperator::Direct {
+        if !t.has_dense() && kind == TrackOperator::Dense {
             return Err(Error::invalid(
                 "run.track_operator",
                 format!("{kind:?}").to_lowercase(),
-                "this prepared track kept only its structured operator (its dense matrices \
-                 are freed above 4000 coordinates); prepare the run again with \
-                 run.track_operator = \"dense\" to evaluate it with them",
+                format!(
+                    "this track was assembled for the structured operator, without its dense \
+                     matrices (above {DENSE_ASSEMBLY_DOF} coordinates); prepare the run again \
+                     with run.track_operator = \"dense\" to assemble them"
+                ),
             ));
         }
         Ok(match kind {
@@ -897,7 +1102,8 @@ mod tests {
             })
             .collect();
         let (a, u) = shifted(n, &d, sigma);
-        let low = ShiftedLowRank::from_subspace(&a, a[(0, 0)]).expect("rank 40 < n/4");
+        let low =
+            ShiftedLowRank::from_subspace(n, &|x| &a * x, a[(0, 0)]).expect("rank 40 < n/4");
         assert_eq!(low.rank(), 40, "every outlier kept, none of the σ cluster");
         assert!(
             (low.shift - sigma).abs() <= 1e-13 * sigma,
@@ -927,7 +1133,7 @@ mod tests {
         let (n, sigma) = (600, 1.0);
         let d: Vec<f64> = (0..200).map(|i| 0.1 + i as f64 * 1e-3).collect();
         let (a, _) = shifted(n, &d, sigma);
-        assert!(ShiftedLowRank::from_subspace(&a, sigma).is_none());
+        assert!(ShiftedLowRank::from_subspace(n, &|x| &a * x, sigma).is_none());
         assert_eq!(ShiftedLowRank::new(a).rank(), 200);
     }
 }
