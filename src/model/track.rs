@@ -757,8 +757,8 @@ fn add_mortar(
     let nsup = support.map_or(0, |m| m.count);
     // Σ_p k_p cos(jπx_p/l) and Σ_p c_p cos(jπx_p/l), j = 0..=2 NMSS, for the support block.
     let mut sums = (vec![0.0; 2 * nsup + 1], vec![0.0; 2 * nsup + 1]);
-    let slab_coords = slabs.last().map_or(0, |s| s.dof0 + s.modes.count())
-        - slabs.first().map_or(0, |s| s.dof0);
+    let slab_coords =
+        slabs.last().map_or(0, |s| s.dof0 + s.modes.count()) - slabs.first().map_or(0, |s| s.dof0);
     let mut probes: Vec<CouplingProbe> = if dense.is_none() && nsup > 0 {
         let mut uniform = crate::numerics::lanczos::seeded_uniform(0xc0de);
         (0..COUPLING_PROBES)

@@ -330,7 +330,11 @@ impl SineGram {
         let mut buf = vec![Complex::new(0.0, 0.0); len];
         for c0 in (0..x.ncols()).step_by(2) {
             let pair = |k: usize| {
-                let im = if c0 + 1 < x.ncols() { x[(k, c0 + 1)] } else { 0.0 };
+                let im = if c0 + 1 < x.ncols() {
+                    x[(k, c0 + 1)]
+                } else {
+                    0.0
+                };
                 Complex::new(x[(k, c0)], im)
             };
             buf.iter_mut().for_each(|b| *b = Complex::new(0.0, 0.0));
@@ -1102,8 +1106,7 @@ mod tests {
             })
             .collect();
         let (a, u) = shifted(n, &d, sigma);
-        let low =
-            ShiftedLowRank::from_subspace(n, &|x| &a * x, a[(0, 0)]).expect("rank 40 < n/4");
+        let low = ShiftedLowRank::from_subspace(n, &|x| &a * x, a[(0, 0)]).expect("rank 40 < n/4");
         assert_eq!(low.rank(), 40, "every outlier kept, none of the σ cluster");
         assert!(
             (low.shift - sigma).abs() <= 1e-13 * sigma,
