@@ -164,10 +164,10 @@ fn assembly_equals_spring_by_spring_formula() {
     }
 }
 
-/// A run on the structured operator above `ITERATIVE_DOF` track coordinates keeps no dense K
-/// or C once it is prepared (2 × 8n² bytes: what made memory grow with the square of the
-/// track length), the dense operator can no longer be built from that preparation and says
-/// how to get it, and the run integrates. A 100 m track with 3 700 rail modes (4 070
+/// A run on the structured operator above `DENSE_ASSEMBLY_DOF` track coordinates forms no
+/// dense K or C (2 × 8n² bytes: what made memory grow with the square of the track length),
+/// the dense operator cannot be built from that preparation and says how to get it, and the
+/// run integrates. A 100 m track with 3 700 rail modes (4 070
 /// coordinates), the front wheel ending 3 m after its start.
 #[test]
 fn a_large_structured_run_keeps_no_dense_matrices() {
@@ -183,7 +183,7 @@ fn a_large_structured_run_keeps_no_dense_matrices() {
     let prepared = slabtrack::solve::prepare(&p).expect("prepare");
     let track = &prepared.track;
     assert!(track.dof() > ITERATIVE_DOF, "{} coordinates", track.dof());
-    assert!(track.dense_released());
+    assert!(!track.has_dense());
     assert_eq!(track.stiffness.len() + track.damping.len(), 0);
     let Err(err) = TrackForces::new(TrackOperator::Dense, track) else {
         panic!("the dense operator is refused on a released track")
