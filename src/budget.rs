@@ -8,14 +8,18 @@
 //! depends on one point not exhausting the machine.
 //!
 //! The estimate counts what the engine allocates: the track's dense stiffness and damping
-//! matrices and their working copies (`n²` each for `n` generalised coordinates), the mortar
+//! matrices and their working copies (`n²` each for `n` generalised coordinates) or, for a run
+//! on the structured operator above `DENSE_ASSEMBLY_DOF` coordinates, which forms none, the
+//! operator's pieces and work vectors (linear in n) and a bound of its support block, the mortar
 //! points with the slab and support mode values of a slab's points, a sampled irregularity's
 //! grid with its FFT's scratch and plan, and the recorded histories (`steps + 1` samples of
 //! every channel plus time and position) with what writing them as Parquet holds (their Arrow
 //! copy, the encoded and the compressed pages, and each column's writer, also those of the
-//! run's metrics columns). Its work is the static solve (`n³/3`) plus, per step, one
-//! pass over the coordinates, the mortar points (times the slab modes), the fasteners and the
-//! observation points (times the modes they read).
+//! run's metrics columns). Its work is the static solve (`n³/3`; above the dense size the
+//! conjugate gradients and the stability limit's Lanczos iteration) plus, per step, one pass
+//! over the coordinates, the mortar points (times the slab modes; above the dense size the
+//! structured operator's transforms and bands instead), the fasteners and the observation
+//! points (times the modes they read).
 //!
 //! `tests/run_budget.rs` runs differently shaped runs in a child process and checks the
 //! estimate against the child's measured peak resident memory: an upper bound of it once the
@@ -28,9 +32,11 @@ use crate::error::{Error, Result};
 use crate::model::beam::SineModes;
 use crate::model::irregularity::SpectralSample;
 use crate::model::slab::FreeFreeModes;
-use crate::model::track::mortar_bytes;
+use crate::model::track::{mortar_bytes, DENSE_ASSEMBLY_DOF};
 use crate::model::vehicle::DOF_PER_CAR;
-use crate::params::{Auto, Base, IrregularitySource, Load, MortarModel, RunParams};
+use crate::params::{
+    Auto, Base, IrregularitySource, Load, MortarModel, RailBeam, RunParams, TrackOperator,
+};
 
 /// Dense `n × n` matrices of the track alive at once while a run is prepared (stiffness,
 /// damping, the static solve's factor and a working copy), per assembly alive at once
@@ -147,6 +153,11 @@ pub struct Estimate {
     /// histories and [`WRITE_COPIES`] more, and a writer state per column of the histories
     /// file and of the metrics table.
     pub output_bytes: f64,
+    /// Memory of the track's matrices (bytes): the dense K, C and their working copies
+    /// ([`dense_copies`] of n × n), or on the structured path above
+    /// [`DENSE_ASSEMBLY_DOF`](crate::model::track::DENSE_ASSEMBLY_DOF) coordinates its pieces
+    /// (see [`Structured`]).
+    pub track_bytes: f64,
     /// Memory (bytes).
     pub bytes: f64,
     /// Work (operations).
@@ -298,15 +309,25 @@ impl Estimate {
         let mortar_memory =
             mortar_bytes(mortar_points, points_per_slab, nms as usize, nmss as usize);
         let n = track_dof + vehicle_dof;
+        // Each observation point reads the rail, slab and support mode values twice a step.
+        let probes = 2.0 * points * (nm + nms + nmss);
+        let (track_bytes, static_work, step_work) = if structured_only(p, track_dof) {
+            let s = Structured::count(p, nm, nms, nmss, slabs, fasteners, n, vehicle_dof);
+            (s.bytes, s.static_work, s.step_work + probes)
+        } else {
+            (
+                8.0 * dense_copies(p) * n * n,
+                n * n * n / 3.0,
+                n + mortar_points * nms + fasteners + probes,
+            )
+        };
         let bytes = ALLOCATOR_MARGIN
-            * (8.0 * dense_copies(p) * n * n
+            * (track_bytes
                 + mortar_memory
                 + 16.0 * fasteners
                 + PROFILE_BYTES_PER_POINT * profile_points
                 + output_bytes);
-        // Each observation point reads the rail, slab and support mode values twice a step.
-        let probes = 2.0 * points * (nm + nms + nmss);
-        let work = n * n * n / 3.0 + steps * (n + mortar_points * nms + fasteners + probes);
+        let work = static_work + steps * step_work;
         Estimate {
             track_dof,
             vehicle_dof,
@@ -320,6 +341,7 @@ impl Estimate {
             channels,
             histories_bytes,
             output_bytes,
+            track_bytes,
             bytes,
             work,
             profile_points,
@@ -332,8 +354,7 @@ impl Estimate {
         if self.bytes <= budget.bytes && self.work <= budget.work {
             return Ok(());
         }
-        let n = self.track_dof + self.vehicle_dof;
-        let dense = 8.0 * dense_copies(p) * n * n;
+        let dense = self.track_bytes;
         let mortar = self.mortar_bytes;
         let profile = PROFILE_BYTES_PER_POINT * self.profile_points;
         let output = self.output_bytes;
@@ -380,6 +401,16 @@ impl Estimate {
             }
         } else if self.vehicle_dof > self.track_dof {
             ("vehicle.cars", p.vehicle.cars.to_string(), "run fewer cars")
+        } else if p.run.track_operator != TrackOperator::Structured
+            && self.track_dof > DENSE_ASSEMBLY_DOF as f64
+        {
+            (
+                "run.track_operator",
+                format!("{:?}", p.run.track_operator).to_lowercase(),
+                "the dense and direct operators hold the track's n × n matrices and factorise \
+                 one; set run.track_operator = \"structured\" (the default, whose memory grows \
+                 linearly with the track) or compute a shorter track",
+            )
         } else if p.track.length_m / p.track.slab.length_m > 1000.0 {
             (
                 "track.length_m",
@@ -428,6 +459,113 @@ impl fmt::Display for Estimate {
             Shown(self.steps),
             Shown(self.channels)
         )
+    }
+}
+
+/// Whether `p`'s track is assembled without its dense matrices: the structured operator (on
+/// the Euler rail, the only one it takes) above [`DENSE_ASSEMBLY_DOF`] track coordinates.
+fn structured_only(p: &RunParams, track_dof: f64) -> bool {
+    p.run.track_operator == TrackOperator::Structured
+        && p.track.rail.beam == RailBeam::Euler
+        && track_dof > DENSE_ASSEMBLY_DOF as f64
+}
+
+/// Copies of the support block (NMSS × NMSS) the structured path may hold at once: when its
+/// mortar part's rank is too high for the subspace decomposition (above NMSS/4: long defects),
+/// the block and the eigen-solver's vectors and working matrix; the subspace's own largest
+/// blocks (NMSS × NMSS/2: basis, its orthonormal copy, their product and the Ritz vectors)
+/// stay below that. A bound: short defects keep a rank of a few dozen and none of it.
+const SUPPORT_BLOCK_COPIES: f64 = 3.0;
+
+/// Lanczos vectors counted for the stability limit (its basis starts at 30 or 60 and doubles
+/// while the top Ritz value has not converged: 240 at 600 m and 480 at 1 km of the default
+/// numerics, so it grows with the track).
+const LANCZOS_VECTORS: f64 = 1024.0;
+
+/// Conjugate-gradient iterations per wheel counted for the static start (34–36 measured at
+/// 600 m and 1 km of the default numerics, preconditioned by the track's block diagonal).
+const CG_ITERATIONS: f64 = 200.0;
+
+/// Largest oversampling of the structured operator's sine grid (nodes per mode).
+const GRID_OVERSAMPLING_MAX: f64 = 4.0;
+
+/// What the structured path holds and does above the dense size, counted from the
+/// parameters: memory linear in the coordinates apart from the support block's bound
+/// ([`SUPPORT_BLOCK_COPIES`]), the static start's conjugate gradients ([`CG_ITERATIONS`]) and
+/// the stability limit's Lanczos iteration ([`LANCZOS_VECTORS`]), and one step's operations
+/// (the grid at its largest oversampling).
+struct Structured {
+    bytes: f64,
+    static_work: f64,
+    step_work: f64,
+}
+
+impl Structured {
+    #[allow(clippy::too_many_arguments)]
+    fn count(
+        p: &RunParams,
+        nm: f64,
+        nms: f64,
+        nmss: f64,
+        slabs: f64,
+        fasteners: f64,
+        n: f64,
+        vehicle_dof: f64,
+    ) -> Self {
+        let t = &p.track;
+        let slab_coords = slabs * nms;
+        // The grid's nodes at an oversampling σ, and nodes under a slab (plus a window).
+        let nodes = |sigma: f64| sigma * nm.max(nmss) + 64.0;
+        let slab_nodes = |nodes: f64| t.slab.length_m * nodes / t.length_m + 32.0;
+        // Memory at the largest oversampling.
+        let (nodes_max, slab_nodes_max) = (
+            nodes(GRID_OVERSAMPLING_MAX),
+            slab_nodes(nodes(GRID_OVERSAMPLING_MAX)),
+        );
+        // Node arrays (inputs, accumulators, the transforms' scratch and plan) of the
+        // operator's users at once (the run, the stability analysis, the static start).
+        let grid = 3.0 * 16.0 * 8.0 * nodes_max;
+        // Fastener windows (≤ 32 nodes a row) and the slab rows' bands (stiffness, damping).
+        let rows = 8.0 * (32.0 * fasteners + 2.0 * slab_coords * slab_nodes_max);
+        // Per-slab blocks (fasteners, mortar), the track model's mode values.
+        let blocks = 8.0 * slabs * (4.0 * nms * nms + 2.0 * nms * (t.slab.length_m + 1.0));
+        let support = 8.0 * SUPPORT_BLOCK_COPIES * nmss * nmss;
+        // Lanczos basis, the static start's solutions and work vectors, the run's state.
+        let vectors = 8.0 * n * (LANCZOS_VECTORS + 64.0);
+        let bytes = grid + rows + blocks + support + vectors;
+        // One product with the operator: three DST pairs, the fastener and slab bands both
+        // ways, the slab blocks, the low-rank corrections (rank counted from the defects'
+        // length: a few modes per support half-wavelength over each), the diagonals; the grid
+        // at the smallest oversampling, which the default numerics keep at 1 and 2 km (the
+        // work is a count, the memory above a bound).
+        let (nodes, slab_nodes) = (
+            nodes(crate::numerics::sine_grid::MIN_OVERSAMPLING),
+            slab_nodes(nodes(crate::numerics::sine_grid::MIN_OVERSAMPLING)),
+        );
+        let defects: f64 = t.defects.iter().map(|d| d.length_m).sum::<f64>()
+            + t.voids.iter().map(|v| v.length_m).sum::<f64>();
+        // The support velocity's own transform where a defect may make the mortar damping
+        // not proportional.
+        let transforms = if defects > 0.0 { 3.0 } else { 2.0 };
+        let fft = transforms * 5.0 * nodes * nodes.log2();
+        let rank = 8.0 + 4.0 * defects * nmss / t.length_m;
+        let product = fft
+            + 2.0 * 32.0 * fasteners
+            + 4.0 * slab_coords * slab_nodes
+            + 4.0 * slabs * nms * nms
+            + 4.0 * 2.0 * rank.min(nmss) * nmss
+            + 20.0 * n;
+        let wheels = (vehicle_dof / DOF_PER_CAR as f64 * 4.0).max(1.0);
+        // The static start, and the stability limit's products and re-orthogonalisation.
+        let static_work = wheels * CG_ITERATIONS * (product + 20.0 * n)
+            + LANCZOS_VECTORS * (product + 4.0 * LANCZOS_VECTORS * n);
+        // The step: the product, the split step and the wheels' modes and contacts.
+        let step_work = product + 20.0 * n + 8.0 * wheels * nm;
+        Structured {
+            bytes,
+            static_work,
+            step_work,
+        }
     }
 }
 

@@ -678,6 +678,12 @@ pub const TIMOSHENKO_RAIL_MODES_PER_M: f64 = 2.0;
 /// within 0.4 %; 3 per metre cost about 15 % more than 2 (docs/validation.md §5).
 pub const SUPPORT_MODES_PER_M: f64 = 3.0;
 
+/// Largest mode count a run accepts for each layer, and the cap of the default resolution
+/// ([`Modes::resolving`]): 20 000 keeps the default's 5 rail modes per metre to 4 km of track
+/// (it was 5 000, which clamped 2 km to 2.5 per metre, too few to resolve the fastener
+/// spacing). What a run may cost is the budget's to bound, not this cap's.
+pub const MODES_MAX: usize = 20_000;
+
 /// Modes per full slab of the default resolution (the paper's NMS): doubling it moves no peak
 /// by more than 0.4 % (docs/validation.md §5). A count per slab, so independent of the track
 /// length.
@@ -709,9 +715,9 @@ impl Modes {
     /// [`TIMOSHENKO_RAIL_MODES_PER_M`] per metre), support-layer
     /// modes by density ([`SUPPORT_MODES_PER_M`]), [`SLAB_MODES`] per slab; counts rounded up
     /// (so that a whole number of modes per metre gives that number times l exactly, despite
-    /// rounding in l/d) and kept within the accepted 1–5000.
+    /// rounding in l/d) and kept within the accepted 1–[`MODES_MAX`].
     pub fn resolving(track: &Track) -> Modes {
-        let count = |x: f64| ((x * (1.0 - 1e-12)).ceil() as usize).clamp(1, 5000);
+        let count = |x: f64| ((x * (1.0 - 1e-12)).ceil() as usize).clamp(1, MODES_MAX);
         let l = track.length_m;
         let rail = match track.rail.beam {
             RailBeam::Euler => RAIL_MODES_PER_FASTENER_SPACING * l / track.fastener.spacing_m,
@@ -1249,11 +1255,11 @@ impl RunParams {
             ("run.modes.support", r.modes.support, 1),
         ] {
             if let Auto::Value(n) = n {
-                if n < min || n > 5000 {
+                if n < min || n > MODES_MAX {
                     return Err(Error::invalid(
                         path,
                         n,
-                        format!("must be between {min} and 5000, or \"auto\""),
+                        format!("must be between {min} and {MODES_MAX}, or \"auto\""),
                     ));
                 }
             }

@@ -283,6 +283,98 @@ fn a_600_m_default_run_is_planned_and_a_longer_one_is_refused_naming_the_fix() {
     assert!(stderr.contains("--allow-large"), "{stderr}");
 }
 
+/// `long_track_study` with the run ending at `end_m` and `track` and `run` fields merged in.
+fn long_study_ending(length_m: f64, end_m: f64, extra: Value) -> Value {
+    let mut s = long_track_study(length_m);
+    s["base"]["run"]["end_front_wheel_m"] = json!(end_m);
+    s["base"]["run"]["window_front_wheel_m"] = json!([30, end_m]);
+    slabtrack::params::merge_json(&mut s["base"], extra);
+    s
+}
+
+/// Above the dense size (4 000 track coordinates) a structured run forms no n × n matrix, and
+/// the budget counts that path (the structured pieces, the support block's bound, the
+/// conjugate-gradient static start) instead of four dense copies and a factorisation: 1 km of
+/// track at the default numerics (9 562 coordinates), the whole run, and 2 km (19 113
+/// coordinates: 10 000 rail modes) over its first 400 m are planned without `--allow-large`
+/// (counted at 0.5 GiB and 1.2 GiB; they used to count 2.9 GiB and more). A whole 2 km
+/// traverse is refused for its work (about 4e12 operations counted at the step's lower bound,
+/// a third of the resolved step), not its memory. The same 2 km on the dense operator is
+/// refused naming `run.track_operator` and what to set it to.
+#[test]
+fn one_and_two_km_default_runs_are_planned_and_a_dense_one_is_refused_naming_the_operator() {
+    let dir = scratch("km");
+    let plan = |name: &str, study: Value| {
+        let path = study_file(&dir.join(name), &study);
+        Command::new(BIN).arg("plan").arg(&path).output().unwrap()
+    };
+    for (name, study) in [
+        ("1km", long_track_study(1000.0)),
+        ("2km", long_study_ending(2000.0, 400.0, json!({}))),
+    ] {
+        let o = plan(name, study);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{name}: {stderr}");
+    }
+    let o = plan("2km-whole", long_track_study(2000.0));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("operations"), "{stderr}");
+    for op in ["dense", "direct"] {
+        let o = plan(
+            op,
+            long_study_ending(2000.0, 400.0, json!({ "run": { "track_operator": op } })),
+        );
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{op}: {stderr}");
+        assert!(stderr.contains("`run.track_operator`"), "{op}: {stderr}");
+        assert!(stderr.contains("\"structured\""), "{op}: {stderr}");
+    }
+}
+
+/// The structured path's count is an upper bound of what such a run holds: the peak resident
+/// memory of `simulate` (its child's `ru_maxrss` through `wait4`) of a run just above the
+/// dense size (450 m at the default numerics, 4 298 coordinates, with a defect) stays below
+/// the estimate. The estimate's largest term is the bound of the support block's copies
+/// (3 × 8 × 1 350² bytes), which the run holds only when its mortar part has a rank above a
+/// quarter of the support modes; the measured peak is mostly the process's own footprint.
+#[test]
+fn a_structured_run_above_the_dense_size_stays_below_its_estimate() {
+    let dir = scratch("structured-rss");
+    std::fs::create_dir_all(&dir).unwrap();
+    let v = json!({
+        "track": { "length_m": 450,
+                   "defects": [{ "start_m": 20.0, "length_m": 1.95,
+                                 "stiffness_factor": 0.3, "damping_factor": 0.6 }] },
+        "irregularity": { "source": "german_low", "seed": 1 },
+        "run": { "end_front_wheel_m": 60.0, "window_front_wheel_m": [30.0, 60.0] }
+    });
+    let p = RunParams::from_overrides(v, "test").unwrap();
+    let e = Estimate::of(&p);
+    assert!(e.track_dof > 4000.0, "{e}");
+    let n = e.track_dof + e.vehicle_dof;
+    assert!(e.track_bytes < 8.0 * n * n, "no dense copy counted: {e:?}");
+    let run = dir.join("run.json");
+    std::fs::write(&run, p.to_json().to_string()).unwrap();
+    let out = dir.join("out");
+    let peak = peak_rss(&[
+        "simulate".as_ref(),
+        run.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    eprintln!(
+        "450 m structured: peak {:.1} MB, estimate {:.1} MB",
+        peak / 1e6,
+        e.bytes / 1e6
+    );
+    assert!(
+        peak < e.bytes,
+        "peak {peak:e} B above the estimate {:e} B",
+        e.bytes
+    );
+}
+
 #[test]
 fn paper_baseline_fits_the_default_budget_with_room() {
     let p = paper();
@@ -308,12 +400,17 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
     p.run.dt_s = Auto::Value(1e-30); // used to panic: capacity overflow in the mortar
     cases.push(("dt 1e-30", p, "run.dt_s"));
     let mut p = paper();
-    p.track.length_m = 1e6; // used to abort: terabytes of dense matrices
-    cases.push(("track 1e6 m", p, "track.length_m"));
+    // 1e6 m used to abort (terabytes of dense matrices); on the structured path its memory is
+    // linear (about 8 GiB counted, within the hard limit), so take a track whose linear
+    // pieces alone pass it.
+    p.track.length_m = 1e8;
+    cases.push(("track 1e8 m", p, "track.length_m"));
     let mut p = paper();
     p.run.modes.rail = Auto::Auto;
-    p.run.modes.auto_cutoff_hz = 1e12;
-    cases.push(("auto cutoff 1e12 Hz", p, "run.modes"));
+    // 1e12 Hz (4.4 million rail modes) now counts 47 GiB on the structured path, linear in
+    // the modes; 1e14 Hz ten times that.
+    p.run.modes.auto_cutoff_hz = 1e14;
+    cases.push(("auto cutoff 1e14 Hz", p, "run.modes"));
     let mut p = paper();
     p.track.mortar.unit_length_m = Auto::Value(1e-12);
     cases.push(("unit length 1e-12 m", p, "track.mortar.unit_length_m"));
