@@ -84,15 +84,18 @@ fn structured_operator_without_dense_matrices_equals_the_one_from_them() {
     for probe in &bare.coupling_probes {
         for (b, m) in [&dense.stiffness, &dense.damping].into_iter().enumerate() {
             let z = nalgebra::DVector::from_column_slice(&probe.support);
-            let want = m.view((nr, sd), (sd - nr, n - sd)) * z;
+            let want = m.view((nr, sd), (sd - nr, n - sd)) * &z;
             let worst = want
                 .iter()
                 .zip(&probe.products[b])
                 .fold(0.0f64, |w, (x, y)| w.max((x - y).abs()));
+            let norm = z.norm();
             assert!(
-                worst <= 1e-13 * probe.scale[b],
+                worst <= 1e-13 * probe.scale[b] * norm,
                 "probe products differ by {worst:e}"
             );
+            let largest = m.view((nr, sd), (sd - nr, n - sd)).amax();
+            assert_eq!(probe.scale[b], largest, "the block's largest entry");
         }
     }
 
@@ -182,4 +185,53 @@ fn a_run_without_dense_matrices_matches_the_run_from_them() {
     let d = a.histories.max_relative_difference(&own_start.histories);
     eprintln!("each with its own static start: {d:.2e} of a peak");
     assert!(d <= 2e-4, "differ by {d:e}");
+}
+
+/// The default resolution keeps its 5 rail modes per metre (3.25 per fastener spacing) and 3
+/// support modes per metre to 4 km of track (it capped the rail at 5 000 modes, 2.5 per metre
+/// at 2 km), such a count is accepted, and on 2 km (10 000 rail and 6 000 support modes,
+/// 19 103 coordinates) the structured operator's grid reproduces the exact point sums to the
+/// 1e-10 it requires (probed), with no dense matrix formed.
+#[test]
+fn the_default_resolution_keeps_its_density_on_2_km() {
+    use slabtrack::params::{Auto, Modes, MODES_MAX};
+    let mut p = params();
+    p.track.length_m = 2000.0;
+    let m = Modes::resolving(&p.track);
+    assert_eq!(
+        (m.rail, m.support),
+        (Auto::Value(10_000), Auto::Value(6_000))
+    );
+    p.track.length_m = 4000.0;
+    assert_eq!(Modes::resolving(&p.track).rail, Auto::Value(MODES_MAX));
+    p.track.length_m = 5000.0;
+    assert_eq!(
+        Modes::resolving(&p.track).rail,
+        Auto::Value(MODES_MAX),
+        "capped"
+    );
+    p.track.length_m = 2000.0;
+    p.run.modes = m;
+    p.validate()
+        .expect("the default counts of 2 km are accepted");
+    let counts = slabtrack::model::track::ModeCounts {
+        rail: 10_000,
+        slab: 10,
+        support: 6_000,
+    };
+    let t = TrackModel::assemble_as(&p.track, counts, 0.05, Matrices::Structured).unwrap();
+    assert!(!t.has_dense());
+    let TrackForces::Structured(s) = TrackForces::new(TrackOperator::Structured, &t).unwrap()
+    else {
+        unreachable!("asked for the structured operator")
+    };
+    let (intervals, width) = s.grid_shape();
+    let (fasteners, coupling) = s.grid_error();
+    eprintln!(
+        "2 km, {} coordinates: {intervals} intervals, {width} nodes a window; grid error \
+         {fasteners:.2e} (fasteners), {coupling:.2e} (slab-support); support rank {:?}",
+        t.dof(),
+        s.support_mortar_rank()
+    );
+    assert!(fasteners <= 1e-10 && coupling <= 1e-10);
 }

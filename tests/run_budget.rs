@@ -295,8 +295,8 @@ fn long_study_ending(length_m: f64, end_m: f64, extra: Value) -> Value {
 /// Above the dense size (4 000 track coordinates) a structured run forms no n × n matrix, and
 /// the budget counts that path (the structured pieces, the support block's bound, the
 /// conjugate-gradient static start) instead of four dense copies and a factorisation: 1 km of
-/// track at the default numerics (9 562 coordinates), the whole run, and 2 km (19 113
-/// coordinates: 10 000 rail modes) over its first 400 m are planned without `--allow-large`
+/// track at the default numerics (9 552 track coordinates), the whole run, and 2 km (19 103:
+/// 10 000 rail modes) over its first 400 m are planned without `--allow-large`
 /// (counted at 0.5 GiB and 1.2 GiB; they used to count 2.9 GiB and more). A whole 2 km
 /// traverse is refused for its work (about 4e12 operations counted at the step's lower bound,
 /// a third of the resolved step), not its memory. The same 2 km on the dense operator is

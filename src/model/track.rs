@@ -174,8 +174,8 @@ pub struct CouplingProbe {
     /// `B z` over the slab coordinates (index: coordinate minus the first slab coordinate),
     /// for the stiffness (N/m) and the damping (N s/m) block B.
     pub products: [Vec<f64>; 2],
-    /// The largest `Σ_j |B_ij z_j|` over the rows i (stiffness, damping): the scale the
-    /// products' errors are measured against.
+    /// The block's largest entry `|B_ij|` (stiffness, damping): the scale its products'
+    /// errors are measured against (per unit of `‖z‖₂`).
     pub scale: [f64; 2],
 }
 
@@ -1039,14 +1039,11 @@ impl MortarBlocks {
                         target[(support_dof0 + j, s.dof0 + i)] += v;
                     }
                 }
+                let largest = row.iter().fold(0.0f64, |a, v| a.max(v.abs()));
                 for probe in probes.iter_mut() {
-                    let (mut sum, mut size) = (0.0, 0.0);
-                    for (v, z) in row.iter().zip(&probe.support) {
-                        sum += v * z;
-                        size += (v * z).abs();
-                    }
+                    let sum: f64 = row.iter().zip(&probe.support).map(|(v, z)| v * z).sum();
                     probe.products[m][at + i] += sum;
-                    probe.scale[m] = probe.scale[m].max(size);
+                    probe.scale[m] = probe.scale[m].max(largest);
                 }
             }
         }

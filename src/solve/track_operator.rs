@@ -363,9 +363,12 @@ impl SineGram {
 }
 
 /// Largest difference of the products of `rows` with the node values of the series-`s`
-/// coefficients `z` from the `exact` products, relative to `scale` (the largest sum of the
-/// exact products' term magnitudes): how well the grid's map reproduces the point sums on a
-/// probe vector, O(nodes log nodes + rows × window) instead of one FFT per row.
+/// coefficients `z` from the `exact` products, relative to `scale ‖z‖₂`: how well the grid's
+/// map reproduces the point sums on a probe vector, O(nodes log nodes + rows × window) instead
+/// of one FFT per row. For a seeded random z (independent entries) a row's error is about the
+/// root mean square of its entries' errors times ‖z‖₂, so with `scale` the map's largest exact
+/// entry (or the mode amplitude) this measures what [`coupling_error`] and [`fastener_error`]
+/// measure entry by entry, as a root mean square over each row instead of its maximum.
 fn probed_error(
     grid: &SineGrid,
     rows: &GridRows,
@@ -384,33 +387,31 @@ fn probed_error(
     grid.node_values(&mut w, input, [g0, g1]);
     let mut y = vec![0.0; exact.len()];
     rows.mul_add(&g[s], &mut y);
+    let norm = z.iter().map(|v| v * v).sum::<f64>().sqrt();
     y.iter()
         .zip(exact)
         .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
-        / scale
+        / (scale * norm)
 }
 
 /// [`fastener_error`] by probes ([`probed_error`]): the fastener rows' products with
 /// [`COUPLING_PROBES`] seeded random rail vectors z against the exact `Σ_j z_j a sin(jπx_f/l)`,
-/// relative to the largest `Σ_j |z_j a sin(jπx_f/l)|`. O(fasteners × modes) per probe.
+/// relative to the amplitude a (times ‖z‖₂). O(fasteners × modes) per probe.
 fn probed_fastener_error(grid: &SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
     let mut uniform = seeded_uniform(0xfa57);
     let mut values = vec![0.0; t.rail.count];
     (0..COUPLING_PROBES)
         .map(|_| {
             let z: Vec<f64> = (0..t.rail.count).map(|_| uniform()).collect();
-            let mut scale = 0.0f64;
             let exact: Vec<f64> = t
                 .fasteners
                 .iter()
                 .map(|f| {
                     t.rail.eval_into(f.x_m, &mut values);
-                    let terms = values.iter().zip(&z).map(|(v, z)| v * z);
-                    scale = scale.max(terms.clone().map(f64::abs).sum());
-                    terms.sum()
+                    values.iter().zip(&z).map(|(v, z)| v * z).sum()
                 })
                 .collect();
-            probed_error(grid, fasteners, 0, &z, &exact, scale)
+            probed_error(grid, fasteners, 0, &z, &exact, t.rail.amplitude())
         })
         .fold(0.0, f64::max)
 }
