@@ -111,26 +111,15 @@ impl ShiftedLowRank {
                 weights: Vec::new(),
             };
         }
-        // Already σ I to the threshold (intact evenly spaced mortar)? With E = M − σ I and σ the
-        // median diagonal entry, every eigenvalue lies within ‖E‖₂ ≤ ‖E‖_F of σ (Weyl), so
-        // ‖E‖_F ≤ 1e-13 · max|M_ii| keeps no eigenpair under the rule below: no need to
-        // decompose (that is most of a baseline run's preparation otherwise).
-        let mut diag: Vec<f64> = m.diagonal().iter().copied().collect();
-        diag.sort_by(f64::total_cmp);
-        let sigma = diag[n / 2];
-        let diag_scale = diag.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        let off = m
-            .iter()
-            .enumerate()
-            .map(|(e, v)| if e % (n + 1) == 0 { v - sigma } else { *v })
-            .fold(0.0f64, |a, v| a + v * v)
-            .sqrt();
-        if off <= 1e-13 * diag_scale {
-            return ShiftedLowRank {
-                shift: sigma,
-                vectors: Block::from_fn(0, n, |_, _| 0.0),
-                weights: Vec::new(),
-            };
+        let (sigma, identity) = Self::identity_test(m.diagonal().iter().copied().collect(), |s| {
+            m.iter()
+                .enumerate()
+                .map(|(e, v)| if e % (n + 1) == 0 { v - s } else { *v })
+                .fold(0.0f64, |a, v| a + v * v)
+                .sqrt()
+        });
+        if let Some(identity) = identity {
+            return identity;
         }
         // Symmetrise the rounding of the assembly before the eigen-decomposition.
         let sym = (&m + m.transpose()) * 0.5;
@@ -152,26 +141,42 @@ impl ShiftedLowRank {
         if n <= Self::DENSE_MAX {
             return Self::new(g.dense());
         }
-        let mut diag: Vec<f64> = (0..n).map(|i| g.entry(i, i)).collect();
+        let (sigma, identity) = Self::identity_test((0..n).map(|i| g.entry(i, i)).collect(), |s| {
+            (0..n)
+                .map(|j| {
+                    (0..n)
+                        .map(|i| g.entry(i, j) - if i == j { s } else { 0.0 })
+                        .fold(0.0, |a, v| a + v * v)
+                })
+                .sum::<f64>()
+                .sqrt()
+        });
+        if let Some(identity) = identity {
+            return identity;
+        }
+        Self::from_subspace(n, &|x| g.mul(x), sigma).unwrap_or_else(|| {
+            // The Gram is symmetric as formed.
+            let eig = g.dense().symmetric_eigen();
+            Self::keeping(eig.eigenvalues.as_slice(), &eig.eigenvectors)
+        })
+    }
+
+    /// The median σ of a symmetric matrix's diagonal `diag`, and σ I if the matrix already is
+    /// that to the threshold (intact evenly spaced mortar): with E = M − σ I, every eigenvalue
+    /// lies within ‖E‖₂ ≤ ‖E‖_F of σ (Weyl), so ‖E‖_F (`off(σ)`) ≤ 1e-13 · max|M_ii| keeps no
+    /// eigenpair under the rule of [`keeping`](Self::keeping): no need to decompose (that is
+    /// most of a baseline run's preparation otherwise).
+    fn identity_test(mut diag: Vec<f64>, off: impl FnOnce(f64) -> f64) -> (f64, Option<Self>) {
+        let n = diag.len();
         diag.sort_by(f64::total_cmp);
         let sigma = diag[n / 2];
         let diag_scale = diag.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        let off = (0..n)
-            .map(|j| {
-                (0..n)
-                    .map(|i| g.entry(i, j) - if i == j { sigma } else { 0.0 })
-                    .fold(0.0, |a, v| a + v * v)
-            })
-            .sum::<f64>()
-            .sqrt();
-        if off <= 1e-13 * diag_scale {
-            return ShiftedLowRank {
-                shift: sigma,
-                vectors: Block::from_fn(0, n, |_, _| 0.0),
-                weights: Vec::new(),
-            };
-        }
-        Self::from_subspace(n, &|x| g.mul(x), sigma).unwrap_or_else(|| Self::new(g.dense()))
+        let identity = (off(sigma) <= 1e-13 * diag_scale).then(|| ShiftedLowRank {
+            shift: sigma,
+            vectors: Block::from_fn(0, n, |_, _| 0.0),
+            weights: Vec::new(),
+        });
+        (sigma, identity)
     }
 
     /// Support mode counts up to which the mortar part is decomposed in full (dense symmetric
@@ -1128,6 +1133,25 @@ mod tests {
         }
         // The full decomposition keeps the same pairs.
         assert_eq!(ShiftedLowRank::new(a).rank(), 40);
+    }
+
+    #[test]
+    fn sine_gram_products_by_fft_equal_the_formed_block() {
+        // The convolution of the even sums with the odd extension, two columns per transform
+        // (an odd count leaves one alone), against the block formed entry by entry from the
+        // definition: the same terms in another order, so rounding of the transform's size
+        // (~ log₂ L · ε of the largest sum: 1e-14).
+        for n in [1, 2, 37, 600] {
+            let mut uniform = seeded_uniform(n as u64);
+            let sums: Vec<f64> = (0..=2 * n).map(|_| uniform()).collect();
+            let g = SineGram::new(0.7, &sums, n);
+            let x = DMatrix::from_fn(n, 3, |_, _| uniform());
+            let want = g.dense() * &x;
+            let got = g.mul(&x);
+            let scale = 0.7 * sums.iter().fold(0.0f64, |a, v| a.max(v.abs())) * n as f64;
+            let err = (&got - &want).amax();
+            assert!(err <= 1e-14 * scale, "n = {n}: {err:e} of {scale:e}");
+        }
     }
 
     #[test]
