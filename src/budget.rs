@@ -477,10 +477,11 @@ fn structured_only(p: &RunParams, track_dof: f64) -> bool {
 /// stay below that. A bound: short defects keep a rank of a few dozen and none of it.
 const SUPPORT_BLOCK_COPIES: f64 = 3.0;
 
-/// Lanczos vectors counted for the stability limit (its basis starts at 30 or 60 and doubles
-/// while the top Ritz value has not converged: 240 at 600 m and 480 at 1 km of the default
-/// numerics, so it grows with the track).
-const LANCZOS_VECTORS: f64 = 1024.0;
+/// Lanczos vectors counted for the stability limit, at least, and per coordinate: its basis
+/// starts at 30 or 60 and doubles while the top Ritz value has not converged, and reached 240
+/// at 600 m, 480 at 1 km (9 562 coordinates) and 960 at 2 km (19 113) of the default numerics
+/// (30 at 800 m): it grows with the track, so it is counted as the larger of 1 024 and n/16.
+const LANCZOS_VECTORS: (f64, f64) = (1024.0, 1.0 / 16.0);
 
 /// Conjugate-gradient iterations per wheel counted for the static start (34–36 measured at
 /// 600 m and 1 km of the default numerics, preconditioned by the track's block diagonal).
@@ -531,7 +532,8 @@ impl Structured {
         let blocks = 8.0 * slabs * (4.0 * nms * nms + 2.0 * nms * (t.slab.length_m + 1.0));
         let support = 8.0 * SUPPORT_BLOCK_COPIES * nmss * nmss;
         // Lanczos basis, the static start's solutions and work vectors, the run's state.
-        let vectors = 8.0 * n * (LANCZOS_VECTORS + 64.0);
+        let lanczos = LANCZOS_VECTORS.0.max(LANCZOS_VECTORS.1 * n);
+        let vectors = 8.0 * n * (lanczos + 64.0);
         let bytes = grid + rows + blocks + support + vectors;
         // One product with the operator: three DST pairs, the fastener and slab bands both
         // ways, the slab blocks, the low-rank corrections (rank counted from the defects'
@@ -557,8 +559,8 @@ impl Structured {
             + 20.0 * n;
         let wheels = (vehicle_dof / DOF_PER_CAR as f64 * 4.0).max(1.0);
         // The static start, and the stability limit's products and re-orthogonalisation.
-        let static_work = wheels * CG_ITERATIONS * (product + 20.0 * n)
-            + LANCZOS_VECTORS * (product + 4.0 * LANCZOS_VECTORS * n);
+        let static_work =
+            wheels * CG_ITERATIONS * (product + 20.0 * n) + lanczos * (product + 4.0 * lanczos * n);
         // The step: the product, the split step and the wheels' modes and contacts.
         let step_work = product + 20.0 * n + 8.0 * wheels * nm;
         Structured {
