@@ -26,7 +26,7 @@ use crate::model::slab::FreeFreeModes;
 use crate::model::track::ModeCounts;
 use crate::params::{
     position_label, Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RailBeam,
-    RunControl, RunParams, Track, TrackOperator, MAX_MAGNITUDE, MAX_SPEED_KMH,
+    RunControl, RunParams, Track, TrackOperator, MAX_MAGNITUDE, MAX_SPEED_KMH, MODES_MAX,
 };
 
 /// How a run's time step Δt is chosen.
@@ -481,11 +481,11 @@ fn validate(p: &RunParams) -> Result<()> {
         ("run.modes.support", r.modes.support, 1),
     ] {
         if let Auto::Value(n) = n {
-            if n < min || n > 5000 {
+            if n < min || n > MODES_MAX {
                 return Err(Error::invalid(
                     path,
                     n,
-                    format!("must be between {min} and 5000, or \"auto\""),
+                    format!("must be between {min} and {MODES_MAX}, or \"auto\""),
                 ));
             }
         }

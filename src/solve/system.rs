@@ -22,9 +22,9 @@ use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
-use crate::model::track::{ModalSpring, ModeCounts, TrackModel};
+use crate::model::track::{Matrices, ModalSpring, ModeCounts, TrackModel};
 use crate::model::vehicle::VehicleModel;
-use crate::params::{Integrator, IrregularitySource, Load, RunParams};
+use crate::params::{Integrator, IrregularitySource, Load, RunParams, TrackOperator};
 use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
 
 /// A run ready to integrate: the model assembled, the static state solved and the time step
@@ -428,7 +428,11 @@ fn assemble(
     wheel_x: &[f64],
     forces: &[f64],
 ) -> Result<Assembly> {
-    let mut track = TrackModel::assemble(&spec.params().track, modes, unit_length)?;
+    let matrices = match spec.track_operator() {
+        TrackOperator::Structured => Matrices::Structured,
+        TrackOperator::Dense | TrackOperator::Direct => Matrices::Dense,
+    };
+    let track = TrackModel::assemble_as(&spec.params().track, modes, unit_length, matrices)?;
     let track_forces = TrackForces::new(spec.track_operator(), &track)?;
     let static_state = static_equilibrium_for(
         vehicle,
@@ -466,11 +470,6 @@ fn assemble(
     };
     let stability = stability_limit(&lin, scheme);
     drop(lin);
-    if matches!(track_forces, TrackForces::Structured(_))
-        && track.dof() > super::equilibrium::ITERATIVE_DOF
-    {
-        track.release_dense();
-    }
     Ok(Assembly {
         track,
         forces: track_forces,
