@@ -8,8 +8,9 @@
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 use super::integrator::{ReliefWeights, StableStep};
+use crate::model::track::DENSE_ASSEMBLY_DOF;
 use crate::numerics::kernels::{axpy, dot};
-use crate::numerics::lanczos::top_ritz_pairs;
+use crate::numerics::lanczos::{top_ritz_pairs, RitzStop};
 
 /// A linear, undamped-symmetric system `M ẍ + C ẋ + K x = 0` with diagonal M, given by its
 /// matrix-vector products. The products read the operator only and work in a
@@ -112,9 +113,30 @@ pub struct StabilityLimit {
 /// step grows, so L rises with d, L(d₀) ≥ d₀ and by induction every `d_{k+1} ≤ L(d_{k+1})`:
 /// each reported step lies within the limit its own weights give, and so does every smaller
 /// step (a step in `[d_j, d_{j+1}]` has a limit of at least `L(d_j) = d_{j+1}`).
+///
+/// Each Lanczos run stops by [`RitzStop::Residual`] up to [`DENSE_ASSEMBLY_DOF`] coordinates
+/// (every 100–400 m track keeps its limit to the bit) and by [`RitzStop::Value`] above: on a
+/// long track the damping's top is a dense cluster whose vectors need a basis growing with
+/// the track to converge (480 vectors at 1 km, 960 at 2 km), where the value rule stops at a
+/// fixed size with each value raised by its margin, so the limit can only come out lower.
 pub fn stability_limit<O: LinearOperator + ?Sized>(
     op: &O,
     scheme: &dyn StableStep,
+) -> StabilityLimit {
+    let stop = if op.dim() > DENSE_ASSEMBLY_DOF {
+        RitzStop::Value
+    } else {
+        RitzStop::Residual
+    };
+    stability_limit_with(op, scheme, stop)
+}
+
+/// [`stability_limit`] with each Lanczos run stopped by `stop` whatever the size (the
+/// residual rule is the reference the value rule is tested against).
+pub fn stability_limit_with<O: LinearOperator + ?Sized>(
+    op: &O,
+    scheme: &dyn StableStep,
+    stop: RitzStop,
 ) -> StabilityLimit {
     let n = op.dim();
     let mut products = Products {
@@ -129,7 +151,8 @@ pub fn stability_limit<O: LinearOperator + ?Sized>(
         Some(_) => FIRST_BASIS_RELIEVED,
         None => FIRST_BASIS,
     };
-    let (lam_max, stiff_pairs) = top_ritz_pairs(n, first, |x, y| products.mul(false, None, x, y));
+    let (lam_max, stiff_pairs) =
+        top_ritz_pairs(n, first, stop, |x, y| products.mul(false, None, x, y));
     // The limit with the stiffness counted as V K V and the damping as W C W (none: V = W = I).
     let mut limit_with = |relief: Option<&ReliefWeights>| -> f64 {
         let (v, w) = match relief {
@@ -139,7 +162,8 @@ pub fn stability_limit<O: LinearOperator + ?Sized>(
         let relieved_stiff;
         let stiff_pairs = match v {
             Some(_) => {
-                relieved_stiff = top_ritz_pairs(n, first, |x, y| products.mul(false, v, x, y)).1;
+                relieved_stiff =
+                    top_ritz_pairs(n, first, stop, |x, y| products.mul(false, v, x, y)).1;
                 &relieved_stiff
             }
             None => &stiff_pairs,
@@ -150,7 +174,7 @@ pub fn stability_limit<O: LinearOperator + ?Sized>(
             let c = dot(y, &other);
             dt_max = dt_max.min(scheme.stable_dt(lam.sqrt(), c.max(0.0)));
         }
-        let (_, pairs) = top_ritz_pairs(n, first, |x, y| products.mul(true, w, x, y));
+        let (_, pairs) = top_ritz_pairs(n, first, stop, |x, y| products.mul(true, w, x, y));
         for (c, y) in &pairs {
             // The same motion's (relieved) stiffness.
             products.mul(false, v, y, &mut other);
