@@ -20,7 +20,7 @@ use slabtrack::RunParams;
 /// track's damping (many near-equal local motions). The value rule must report a largest
 /// eigenvalue at or above the exact 1 (its margin covers what the basis has not reached) and
 /// within 1e-3 of it (the margin is of the order of the cluster's unresolved width and the
-/// residual, [`VALUE_RISE`](slabtrack::numerics::lanczos::VALUE_RISE) = 1e-4 and below), with
+/// residual, [`VALUE_RISE`](slabtrack::numerics::lanczos::VALUE_RISE) = 2e-4 and below), with
 /// a basis of at most 240 vectors, where the residual rule needs more than twice as many
 /// products (it resolves the cluster's vectors); each pair's value is at or above its own
 /// vector's Rayleigh quotient, and every pair lies in the cluster.
@@ -161,17 +161,18 @@ fn both_limits(op: &ExplicitTrack) -> (StabilityLimit, StabilityLimit) {
 }
 
 /// Above the switch the limit (the value rule) equals the full-basis limit (the residual
-/// rule, the one every run had before) to 1e-3, the order of the margin the value rule adds
-/// (its residuals and last rise, up to ~1e-3 of the values), and is not larger than it by
-/// more than that; ω_max likewise, and not below it by more than rounding (the value rule
-/// raises it). On the long-track runs measured (1 and 2 km) the two limits were the same to
+/// rule, the one every run had before) to 1.2e-3, the bound of the margin the value rule adds
+/// to a value (its residual, at most 1e-3 of the largest, and its last rise, at most 2e-4):
+/// a damping-limited step falls as 1/c, a stiffness-limited one as 1/√λ, so neither by more;
+/// and it is not larger than the full-basis limit by more than that. ω_max likewise, and not
+/// below the full basis's by more than rounding (the value rule raises it). On the long-track runs measured (1 and 2 km) the two limits were the same to
 /// the bit, the binding motions being converged ones.
 fn assert_limits_agree(value: StabilityLimit, residual: StabilityLimit) {
     let d = value.dt_max_s / residual.dt_max_s - 1.0;
-    assert!(d.abs() <= 1e-3, "Δt limits differ by {d:e}");
+    assert!(d.abs() <= 1.2e-3, "Δt limits differ by {d:e}");
     let w = value.omega_max / residual.omega_max - 1.0;
     assert!(
-        (-1e-12..=1e-3).contains(&w),
+        (-1e-12..=1.2e-3).contains(&w),
         "ω_max differ by {w:e} (value rule below the residual rule's)"
     );
 }

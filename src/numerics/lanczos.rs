@@ -15,8 +15,8 @@
 //! (measured at 1 km: the top four within 1e-5 of each other, the top eight within 2e-4), and
 //! no Ritz vector of such a cluster has a small residual until the basis resolves the
 //! cluster's members one by one: one run there doubled to 480 vectors (960 at 2 km), at n·m²
-//! for the re-orthogonalisation, while the top Ritz VALUE was within 3e-5 of its final value
-//! at 60–120 vectors.
+//! for the re-orthogonalisation, while the top Ritz VALUE was within 5e-5 of its final value
+//! at 60 vectors.
 //!
 //! [`RitzStop::Value`] stops on the value instead and pays for it with an upper margin:
 //! - every Ritz value θ is a Rayleigh quotient, so θ ≤ λ_max, and the top one rises with the
@@ -33,11 +33,12 @@
 //! one exceeds the top Ritz value by ρ₁ + δ. What lies between the top Ritz value and λ_max is
 //! bounded by no Krylov method rigorously (a start orthogonal to the top eigenvector never
 //! sees it; the seeded random start makes that a zero-probability event); the margin ρ₁ + δ
-//! stands for it: in the three damping runs of the 1 km track's limit the top value's remaining
-//! distance to the full basis's (6e-6, 2e-5 and 3e-5 of it) was 0.04–0.09 of that margin
-//! (7e-5, 5e-4 and 3e-4). The stable step the raised values give is lower (larger frequencies
-//! and dampings) than with the exact ones, by at most about the margin, which is at most
-//! [`VALUE_RESIDUAL`] + [`VALUE_RISE`] = 1.1e-3 of the largest value. Pairs are kept down to a
+//! stands for it: in the three damping runs of the 1 km track's limit (stopped at 60 vectors)
+//! the top value's remaining distance to the full basis's (6e-6, 5e-5 and 3e-5 of it) was
+//! 0.09–0.11 of that margin (7e-5, 4e-4 and 3e-4). The stable step the raised values give is
+//! lower (larger frequencies and dampings) than with the exact ones, by at most about the
+//! margin, which is at most [`VALUE_RESIDUAL`] + [`VALUE_RISE`] = 1.2e-3 of the largest
+//! value. Pairs are kept down to a
 //! residual of [`VALUE_RESIDUAL`] (with their raised values), where the residual rule keeps
 //! those within 1e-6: the cluster's vectors are real motions with their own Rayleigh
 //! quotients, so more of them can only lower the step.
@@ -74,10 +75,12 @@ pub enum RitzStop {
 /// a kept value is at most this plus [`VALUE_RISE`] of the largest.
 pub const VALUE_RESIDUAL: f64 = 1e-3;
 
-/// Relative rise of the top Ritz value over one doubling at which [`RitzStop::Value`] stops:
-/// at 1 km the damping's runs stop at 60–120 vectors (rises 6e-5 and 3e-5, residuals 7e-6 to
-/// 5e-4 of the value) instead of 240–480.
-pub const VALUE_RISE: f64 = 1e-4;
+/// Relative rise of the top Ritz value over one doubling at which [`RitzStop::Value`] stops
+/// (the rise is added to the values, so a larger one costs margin, not honesty): the damping's
+/// runs then stop at 60 vectors on 1 and 2 km (rises 6e-5 to 1.6e-4 from 30 to 60 vectors,
+/// residuals 7e-6 to 3e-4 of the value), where the residual rule went to 240–960. At 1e-4,
+/// 2 km went on to 120 vectors (rises 1.0–1.6e-4), four times the re-orthogonalisation.
+pub const VALUE_RISE: f64 = 2e-4;
 
 /// The largest eigenvalue of the symmetric operator `apply` (n × n, positive semi-definite) and
 /// its top twelve Ritz pairs (eigenvalue ≥ 0, unit vector), those converged to 1e-6 of the
