@@ -448,9 +448,11 @@ fn structured_only(p: &RunParams, track_dof: f64) -> bool {
 const SUPPORT_BLOCK_COPIES: f64 = 3.0;
 
 /// Lanczos vectors counted for the stability limit, at least, and per coordinate: its basis
-/// starts at 30 or 60 and doubles while the top Ritz value has not converged, and reached 240
-/// at 600 m, 480 at 1 km (9 562 coordinates) and 960 at 2 km (19 113) of the default numerics
-/// (30 at 800 m): it grows with the track, so it is counted as the larger of 1 024 and n/16.
+/// starts at 30 or 60 and doubles until its stop rule holds. Above the dense size the rule is
+/// on the top Ritz value (`crate::numerics::lanczos`), which stopped at 60 vectors at 1 and
+/// 2 km of the default numerics (the residual rule before it needed 480 and 960: the top of
+/// the explicit damping is a dense cluster there). Nothing bounds the doublings a priori, so
+/// the count stays generous: the larger of 1 024 and n/16 (1 194 at 2 km).
 const LANCZOS_VECTORS: (f64, f64) = (1024.0, 1.0 / 16.0);
 
 /// Conjugate-gradient iterations per wheel counted for the static start (34–36 measured at

@@ -14,7 +14,7 @@ use super::equilibrium::{static_equilibrium_for, StaticSolve, StaticState};
 use super::integrator::{SplitStability, StableStep, Zhai};
 use super::kinematics::Kinematics;
 use super::metrics::channel_metrics;
-use super::stability::{stability_limit, LinearOperator, StabilityLimit};
+use super::stability::{stability_limit_with, LinearOperator, StabilityLimit};
 use super::taps::Recorder;
 use super::track_operator::{TrackForces, TrackScratch};
 use super::workspace::Workspace;
@@ -22,8 +22,9 @@ use crate::budget::Budget;
 use crate::error::{Error, Result};
 use crate::model::contact::Hertz;
 use crate::model::irregularity::{GermanSpectrum, Profile, SpectralSample};
-use crate::model::track::{Matrices, ModalSpring, ModeCounts, TrackModel};
+use crate::model::track::{Matrices, ModalSpring, ModeCounts, TrackModel, DENSE_ASSEMBLY_DOF};
 use crate::model::vehicle::VehicleModel;
+use crate::numerics::lanczos::RitzStop;
 use crate::params::{Integrator, IrregularitySource, Load, RunParams, TrackOperator};
 use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
 
@@ -468,7 +469,14 @@ fn assemble(
         Some(s) => s,
         None => &Zhai::default(),
     };
-    let stability = stability_limit(&lin, scheme);
+    // The Lanczos stop rule follows the track's size, not the coupled system's (which adds the
+    // vehicle): every track at or below the dense size keeps the residual rule and its bits.
+    let stop = if track.dof() > DENSE_ASSEMBLY_DOF {
+        RitzStop::Value
+    } else {
+        RitzStop::Residual
+    };
+    let stability = stability_limit_with(&lin, scheme, stop);
     drop(lin);
     Ok(Assembly {
         track,
