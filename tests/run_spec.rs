@@ -1,6 +1,7 @@
 //! The validated boundary `RunParams::resolve` → `RunSpec`: what it resolves (checked against
 //! closed forms of the run's geometry and numerics), that its canonical serialisation is the
-//! one every run id has hashed since engine 0.3.0, and that it round-trips.
+//! one every run id has hashed since engine 0.3.0 (an id hashes it with the engine's
+//! major.minor version), and that it round-trips.
 
 use sha2::{Digest, Sha256};
 use slabtrack::dataset::DatasetPlan;
@@ -11,8 +12,11 @@ use slabtrack::study::{Plan, PlanOptions, PlannedRun};
 
 /// The bundled studies: (file, runs, first 16 hex digits of SHA-256 over the run ids joined by
 /// newlines, in plan order). Pinned from `slabtrack plan studies/<file> --rows 100000000` of
-/// main at 454e4d1 (engine 0.3.0), before the parameters went through `RunSpec`: a campaign
-/// started there must resume, so every id must stay what it was.
+/// main at 454e4d1 (engine 0.3.0), before the parameters went through `RunSpec`. An id is
+/// the hash of the canonical parameters and the engine's major.minor version, so the test
+/// recomputes each point's id as engine 0.3 made it from today's canonical JSON: equal
+/// digests mean the canonical serialisation did not change (a later version changes the ids
+/// on purpose, through the version alone).
 const STUDY_IDS: [(&str, usize, &str); 7] = [
     ("as-built.json", 18, "cbde8e1bfe14d0a3"),
     ("dataset-smoke.json", 2, "4b25f4c1896a9546"),
@@ -22,6 +26,17 @@ const STUDY_IDS: [(&str, usize, &str); 7] = [
     ("sensitivity.json", 105, "e89027b76ec271f2"),
     ("smoke.json", 6, "a6f02f5de9a0c4e2"),
 ];
+
+/// The run id engine `major_minor` gives canonical parameters `json`: the first 16 hex digits
+/// of SHA-256 over the JSON, a newline, "slabtrack " and the version
+/// (`slabtrack::study::plan::run_id`, docs/guide/studies.md).
+fn id_at(json: &str, major_minor: &str) -> String {
+    Sha256::digest(format!("{json}\nslabtrack {major_minor}").as_bytes())
+        .iter()
+        .take(8)
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
 
 fn planned(file: &str) -> Vec<PlannedRun> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -39,7 +54,14 @@ fn planned(file: &str) -> Vec<PlannedRun> {
 fn bundled_studies_keep_their_run_ids() {
     for (file, runs, want) in STUDY_IDS {
         let plan = planned(file);
-        let ids: Vec<&str> = plan.iter().map(|r| r.run_id.as_str()).collect();
+        for r in &plan {
+            assert_eq!(
+                r.run_id,
+                slabtrack::study::plan::run_id(&r.params_json),
+                "{file}"
+            );
+        }
+        let ids: Vec<String> = plan.iter().map(|r| id_at(&r.params_json, "0.3")).collect();
         let digest: String = Sha256::digest(ids.join("\n").as_bytes())
             .iter()
             .take(8)
