@@ -89,6 +89,8 @@ impl RunSpec {
         let r = &params.run;
         let front_start_m = r.start_rear_wheel_m + params.wheel_span_m();
         let m = &params.track.mortar;
+        let modes = resolve_modes(params);
+        check_auto_counts(params, modes)?;
         let spec = RunSpec {
             speed_m_s: r.speed_m_s(),
             time_step: match r.dt_s {
@@ -97,7 +99,7 @@ impl RunSpec {
                     safety: r.dt_safety,
                 },
             },
-            modes: resolve_modes(params),
+            modes,
             mortar_unit: match (m.model, m.unit_length_m) {
                 (MortarModel::Discrete, Auto::Value(dl)) => MortarUnit::Fixed(dl),
                 (MortarModel::Discrete, Auto::Auto) => MortarUnit::FollowsStep,
@@ -224,6 +226,30 @@ impl RunSpec {
         let t = &self.params.track;
         t.mortar.model != MortarModel::Traditional && t.support.base != Base::Rigid
     }
+}
+
+/// Refuses an automatic mode count above [`MODES_MAX`] (a stated count is checked by
+/// `validate`): a cutoff far above the track's frequencies would otherwise ask for billions of
+/// modes, whose arrays the budget's own bounds would allocate before refusing them.
+fn check_auto_counts(p: &RunParams, modes: ModeCounts) -> Result<()> {
+    let m = &p.run.modes;
+    for (layer, stated, count) in [
+        ("rail", m.rail, modes.rail),
+        ("slab", m.slab, modes.slab),
+        ("support", m.support, modes.support),
+    ] {
+        if matches!(stated, Auto::Auto) && count > MODES_MAX {
+            return Err(Error::invalid(
+                "run.modes.auto_cutoff_hz",
+                m.auto_cutoff_hz,
+                format!(
+                    "gives {count} automatic {layer} modes, more than the {MODES_MAX} a run \
+                     accepts: lower the cutoff or state run.modes.{layer}"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The mode counts of a run: each count as given, or for `"auto"` the modes whose uncoupled
@@ -699,6 +725,24 @@ fn validate_as_built(track: &Track) -> Result<()> {
                 value,
                 "must be a finite number, zero or above",
             ));
+        }
+    }
+    if j.model == crate::params::JointModel::Connected {
+        // Each input is finite, but a tiny width makes the springs overflow: the structured
+        // assembly of a long track would then carry inf (and NaN where a factor is 0).
+        let (bending, shear) = crate::model::joint::intact_stiffness(track);
+        for (what, value) in [("bending", bending), ("shear", shear)] {
+            if !(value.is_finite() && value <= MAX_MAGNITUDE) {
+                return Err(Error::invalid(
+                    "track.slab.joints.width_m",
+                    j.width_m,
+                    format!(
+                        "gives an intact joint {what} stiffness of {value:e} (E I / a, κ G A / a), \
+                         above {MAX_MAGNITUDE:e}: far outside physical values; check the joint's \
+                         width, moduli and areas"
+                    ),
+                ));
+            }
         }
     }
     let joints = track.slab_count() - 1;

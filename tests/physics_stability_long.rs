@@ -165,11 +165,18 @@ fn both_limits(op: &ExplicitTrack) -> (StabilityLimit, StabilityLimit) {
 /// to a value (its residual, at most 1e-3 of the largest, and its last rise, at most 2e-4):
 /// a damping-limited step falls as 1/c, a stiffness-limited one as 1/√λ, so neither by more;
 /// and it is not larger than the full-basis limit by more than that. ω_max likewise, and not
-/// below the full basis's by more than rounding (the value rule raises it). On the long-track runs measured (1 and 2 km) the two limits were the same to
-/// the bit, the binding motions being converged ones.
+/// below the full basis's by more than rounding (the value rule raises it). On these
+/// track-alone operators the value rule's Δt also came out the lower one (by 1.8e-4 at 470 m
+/// and 1.0e-4 at 1 km), which is asserted too: the partner quotients are not raised (see
+/// `RitzStop::Value`), so this is the measured side, not a proven one. (The default runs of
+/// 1 and 2 km, with the vehicle, whose modes bind there, kept their Δt to the bit.)
 fn assert_limits_agree(value: StabilityLimit, residual: StabilityLimit) {
     let d = value.dt_max_s / residual.dt_max_s - 1.0;
     assert!(d.abs() <= 1.2e-3, "Δt limits differ by {d:e}");
+    assert!(
+        d <= 0.0,
+        "the value rule's Δt is above the full basis's by {d:e}"
+    );
     let w = value.omega_max / residual.omega_max - 1.0;
     assert!(
         (-1e-12..=1.2e-3).contains(&w),

@@ -184,3 +184,39 @@ fn refusals_come_from_resolve_with_the_field_path() {
     let e = p.resolve().unwrap_err().to_string();
     assert!(e.contains("run.speed_kmh"), "{e}");
 }
+
+/// An automatic rail count far above what a run accepts (a cutoff of 1e9 Hz gives about 1.4e5
+/// modes on 100 m, from `(ω_c² m / EI)^¼ l / π`) is refused by `resolve`, naming the cutoff,
+/// before anything sized by it is allocated (with `dt_s: "auto"` the budget's step bounds
+/// would otherwise evaluate that many rail modes).
+#[test]
+fn an_automatic_mode_count_above_the_cap_is_refused_naming_the_cutoff() {
+    let mut p = RunParams::default();
+    p.run.modes.rail = Auto::Auto;
+    p.run.modes.auto_cutoff_hz = 1e9;
+    let e = p.resolve().unwrap_err().to_string();
+    assert!(e.contains("run.modes.auto_cutoff_hz"), "{e}");
+    assert!(e.contains("automatic rail modes"), "{e}");
+    assert!(e.contains("run.modes.rail"), "{e}");
+    // The default cutoff resolves: about 2.2 rail modes per metre.
+    p.run.modes.auto_cutoff_hz = 2500.0;
+    assert!(p.resolve().is_ok());
+}
+
+/// Connected slabs whose joint width makes the intact springs overflow (κ G A / a with a =
+/// 1e-300 m is ~1e310 N/m, beyond f64) are refused naming the width, where each input alone
+/// is finite and positive; the default width (5 cm) resolves.
+#[test]
+fn a_joint_whose_springs_overflow_is_refused_naming_the_width() {
+    let mut p = RunParams::default();
+    p.track.slab.joints.model = slabtrack::params::JointModel::Connected;
+    p.track.slab.joints.width_m = 1e-300;
+    let e = p.resolve().unwrap_err().to_string();
+    assert!(e.contains("track.slab.joints.width_m"), "{e}");
+    assert!(
+        e.contains("joint shear stiffness") || e.contains("joint bending stiffness"),
+        "{e}"
+    );
+    p.track.slab.joints.width_m = 0.05;
+    assert!(p.resolve().is_ok());
+}

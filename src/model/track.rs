@@ -280,7 +280,7 @@ impl TrackModel {
         Self::assemble_as(track, counts, unit_length_m, Matrices::Dense)
     }
 
-    /// Assembles the track, forming the dense K and C as `assembly` says.
+    /// Assembles the track, forming the dense K and C as `matrices` says.
     pub fn assemble_as(
         track: &Track,
         counts: ModeCounts,

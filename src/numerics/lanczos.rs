@@ -35,10 +35,14 @@
 //! sees it; the seeded random start makes that a zero-probability event); the margin ρ₁ + δ
 //! stands for it: in the three damping runs of the 1 km track's limit (stopped at 60 vectors)
 //! the top value's remaining distance to the full basis's (6e-6, 5e-5 and 3e-5 of it) was
-//! 0.09–0.11 of that margin (7e-5, 4e-4 and 3e-4). The stable step the raised values give is
-//! lower (larger frequencies and dampings) than with the exact ones, by at most about the
-//! margin, which is at most [`VALUE_RESIDUAL`] + [`VALUE_RISE`] = 1.2e-3 of the largest
-//! value. Pairs are kept down to a
+//! 0.09–0.11 of that margin (7e-5, 4e-4 and 3e-4). Only each pair's own value is raised: the
+//! stability limit also reads the other operator's Rayleigh quotient on the pair's vector
+//! (the damping on a stiffness pair and back), which a vector of an unresolved cluster may
+//! give lower than the true eigenvector would. So the limit from these pairs is within about
+//! the margin, at most [`VALUE_RESIDUAL`] + [`VALUE_RISE`] = 1.2e-3, of the converged one,
+//! not a proven lower bound of it; measured, it came out lower at 470 m (by 1.8e-4) and at
+//! 1 km (1.0e-4), and equal to the bit at 1 and 2 km of the default run, whose limit the
+//! vehicle and contact modes set. Pairs are kept down to a
 //! residual of [`VALUE_RESIDUAL`] (with their raised values), where the residual rule keeps
 //! those within 1e-6: the cluster's vectors are real motions with their own Rayleigh
 //! quotients, so more of them can only lower the step.

@@ -39,13 +39,15 @@
 //! **Why the limit still holds.** Eliminating the velocities as in `integrator`'s module doc,
 //! the held average gives each coordinate i the two-step form
 //! `x_{n+1} − tr E_i x_n + det E_i x_{n−1} = a_i g_n + ½ P_i (j_{n+1} + j_n)_i + ½ b_i (j_n + j_{n−1})_i`
-//! with `b_i = E12 (Q0 + Q1) − E22 P`, and `b_i = P_i` on the undamped exact branch
-//! (`(1 − cos ξ)/ω²` both). There, with `Ψ = diag(P_i/Δt²)`, `C = diag(cos ξ_i)`,
+//! with `a_i = P_i + E12 Q1` (the explicit coupling's weight) and `b_i = E12 (Q0 + Q1) − E22 P`;
+//! on the undamped exact branch `a_i = 2 P_i` and `b_i = P_i`, with `P_i = (1 − cos ξ_i)/ω_i²`.
+//! There, with `Ψ = diag(P_i/Δt²)`, `C = diag(cos ξ_i)`,
 //! `K̂_J = M^{−½} B K_J Bᵀ M^{−½}` and the explicit coupling `K̂_c`, the recurrence is
-//! `A x_{n+1} − (2 Ψ⁻¹ C − Δt² K̂_J − Δt² K̂_c) x_n + A x_{n−1} = 0` with
+//! `A x_{n+1} − (2 Ψ⁻¹ C − Δt² K̂_J − 2 Δt² K̂_c) x_n + A x_{n−1} = 0` with
 //! `A = Ψ⁻¹ + ½ Δt² K̂_J` (mass-normalised coordinates), symmetric and palindromic: stable iff
-//! `−2A ≤ 2 Ψ⁻¹ C − Δt² (K̂_J + K̂_c) ≤ 2A`, i.e. iff `Δt² K̂_c ≤ Ψ⁻¹ (2C + 2I) = diag r(ξ_i)`
-//! (the upper bound holds for any `K̂_J, K̂_c ≥ 0`): `K̂_J` drops out, and the condition is the
+//! `−2A ≤ 2 Ψ⁻¹ C − Δt² K̂_J − 2 Δt² K̂_c ≤ 2A`, i.e. iff `Δt² K̂_c ≤ Ψ⁻¹ (C + I) = diag r(ξ_i)`
+//! (r = 4 at ξ → 0 and cot²(½) = 3.35 at ξ = 1; the upper bound holds for any
+//! `K̂_J, K̂_c ≥ 0`): `K̂_J` drops out, and the condition is the
 //! one the split limit already checks on the explicit remainder without the joints. On the
 //! θ branch and with damping the form is not symmetric; there the scheme's caps on an explicit
 //! stiffness and an explicit damping on one coordinate are unchanged by an implicit joint

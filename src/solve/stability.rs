@@ -120,7 +120,8 @@ pub struct StabilityLimit {
 /// [`stability_limit_with`]) and by [`RitzStop::Value`] above: on a
 /// long track the damping's top is a dense cluster whose vectors need a basis growing with
 /// the track to converge (480 vectors at 1 km, 960 at 2 km), where the value rule stops at a
-/// fixed size with each value raised by its margin, so the limit can only come out lower.
+/// fixed size with each value raised by its margin, so the limit is within about 1.2e-3 of
+/// the converged one (measured lower; see [`RitzStop::Value`] for why it is not a proof).
 pub fn stability_limit<O: LinearOperator + ?Sized>(
     op: &O,
     scheme: &dyn StableStep,
