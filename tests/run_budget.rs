@@ -412,12 +412,6 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
     p.track.length_m = 1e8;
     cases.push(("track 1e8 m", p, "track.length_m"));
     let mut p = paper();
-    p.run.modes.rail = Auto::Auto;
-    // 1e12 Hz (4.4 million rail modes) now counts 47 GiB on the structured path, linear in
-    // the modes; 1e14 Hz ten times that.
-    p.run.modes.auto_cutoff_hz = 1e14;
-    cases.push(("auto cutoff 1e14 Hz", p, "run.modes"));
-    let mut p = paper();
     p.track.mortar.unit_length_m = Auto::Value(1e-12);
     cases.push(("unit length 1e-12 m", p, "track.mortar.unit_length_m"));
     let mut p = paper();
@@ -432,6 +426,14 @@ fn absurd_sizes_are_refused_by_validation_naming_the_costly_field() {
         assert!(reason.contains("no run may exceed it"), "{what}: {reason}");
         assert!(reason.len() < 400, "{what}: a short message: {reason}");
     }
+    // An automatic count far above the accepted 20 000 modes (1e14 Hz: 4.4e7 rail modes) is
+    // refused before the budget counts it, naming the cutoff that gives it.
+    let mut p = paper();
+    p.run.modes.rail = Auto::Auto;
+    p.run.modes.auto_cutoff_hz = 1e14;
+    let (path, reason) = refused(&p);
+    assert_eq!(path, "run.modes.auto_cutoff_hz", "{reason}");
+    assert!(reason.contains("automatic rail modes"), "{reason}");
     // Below the hard limit but above the default: refused at plan time unless --allow-large.
     let mut p = paper();
     p.run.observe_at_m = Some(many_points());
