@@ -141,12 +141,12 @@ fn structured_operator_without_dense_matrices_equals_the_one_from_them() {
 /// A run on the track assembled without K gives the run on the operator built from K (the
 /// same preparation otherwise) to 1e-9 of every channel's peak from the same static start: the
 /// two operators agree to ~1e-14 of the forces, the integration carries such differences at
-/// ~1e-11 (measured 6.9e-12), and a missing or misplaced term would show at 1e-3 or above.
+/// ~1e-11 (measured 5.6e-12), and a missing or misplaced term would show at 1e-3 or above.
 /// Each with its own static start (the same conjugate gradients, to a residual of 1e-12 of the
-/// load, on either operator) they differ more: the static displacement by 2.3e-5 of its
-/// largest value (the support's lowest modes are the least determined by that residual) and
-/// the runs by 4.8e-5 of a peak (the rail acceleration over the defect); held to 2e-4, the
-/// order of the static start's own accuracy documented in docs/performance.md §2.
+/// load, on either operator) the static states agree to 1e-11 of the largest displacement
+/// (measured 6.7e-14) and the runs to the same 1e-9 (measured 5.7e-12). Before a sine-grid
+/// series of zeros was taken back exactly (`numerics::sine_grid`), the first product of each
+/// solve carried crosstalk into the slab rows, and the static states were 2.3e-5 apart.
 #[test]
 fn a_run_without_dense_matrices_matches_the_run_from_them() {
     let p = params();
@@ -185,8 +185,11 @@ fn a_run_without_dense_matrices_matches_the_run_from_them() {
     .unwrap();
     let own_start = from_k.run().unwrap();
     let d = a.histories.max_relative_difference(&own_start.histories);
-    eprintln!("each with its own static start: {d:.2e} of a peak");
-    assert!(d <= 2e-4, "differ by {d:e}");
+    let ds = (&from_k.static_state.track - &fresh.static_state.track).amax()
+        / fresh.static_state.track.amax();
+    eprintln!("each with its own static start: {ds:.2e} of the displacement, {d:.2e} of a peak");
+    assert!(ds <= 1e-11, "static states differ by {ds:e}");
+    assert!(d <= 1e-9, "differ by {d:e}");
 }
 
 /// The default resolution keeps its 5 rail modes per metre (3.25 per fastener spacing) and 3

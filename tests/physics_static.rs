@@ -4,7 +4,7 @@
 //! foundation.
 
 use nalgebra::{DMatrix, DVector};
-use slabtrack::model::track::{Layer, TrackModel};
+use slabtrack::model::track::{Layer, Matrices, TrackModel};
 use slabtrack::params::{Auto, Base, Defect, IrregularitySource, MortarModel};
 use slabtrack::solve::{prepare, Prepared};
 use slabtrack::RunParams;
@@ -297,7 +297,10 @@ fn static_rail_deflection_matches_exact_discrete_beam_and_boef() {
 /// On the dense K's products the solver alone agrees with the factorisation to 1e-10 of the
 /// largest displacement (it stops at a residual of 1e-12 of the load; the rest is the
 /// condition of K scaled by its block diagonal). On the structured operator (what the runs
-/// integrate with): the contact forces to 1e-9, the displacement to 1e-5 (see below).
+/// integrate with) to the same 1e-10, and the contact forces to 1e-12: the operator equals
+/// K's products to ~1e-14 and is linear to rounding (measured 1.7e-14 of the displacement and
+/// 1.5e-16 of the forces; before a sine-grid series of zeros was taken back exactly, its
+/// crosstalk left this solve 9e-6 off, see `numerics::sine_grid`).
 ///
 /// Then the static balance of the iterative solution, from the vehicle's weight down to the
 /// mortar: the contact forces carry the car's weight (two rails), the mortar under every slab
@@ -333,7 +336,11 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     p.run.end_front_wheel_m = 80.0;
     p.run.window_front_wheel_m = [75.0, 80.0];
     let pr = prepare(&p.resolve().unwrap()).expect("prepare");
-    let tm = &pr.track;
+    // The prepared track is above the dense size and has no K: the same track with it.
+    let unit = pr.unit_length_m.unwrap_or(pr.spec.speed_m_s() * pr.dt_s);
+    let dense_track =
+        TrackModel::assemble_as(&p.track, pr.spec.modes(), unit, Matrices::Dense).unwrap();
+    let tm = &dense_track;
     assert!(tm.dof() > 1000, "{} coordinates", tm.dof());
     let x = wheel_positions(&pr);
     let v = pr.vehicle.as_ref();
@@ -354,24 +361,18 @@ fn iterative_static_start_matches_the_dense_solve_and_balances_the_load() {
     let cg = static_equilibrium_for(v, &pr.hertz, tm, &forces, &x, &[], iterative).unwrap();
     for (a, b) in cg.contact_forces.iter().zip(&dense.contact_forces) {
         assert!(
-            (a - b).abs() <= 1e-9 * b.abs(),
+            (a - b).abs() <= 1e-12 * b.abs(),
             "contact force {a} N against {b} N"
         );
     }
-    // The displacement to 1e-5 of its largest value (measured 9e-6, largest in the support's
-    // lowest modes): the structured operator's support block differs from the dense K's on
-    // this smooth, low-mode vector by 2e-6 of the terms of K u, and those modes are the
-    // stiffness's least stiff directions. The run integrates with that operator, so it
-    // starts at that operator's equilibrium.
     let all = (&cg.track - &dense.track).amax();
     assert!(
-        all <= 1e-5 * scale,
+        all <= 1e-10 * scale,
         "displacement differs by {all:e} of {scale:e}"
     );
-    // Static balance of both iterative solutions: on the dense K's products to 1e-9 of the
-    // most loaded slab (the solve's accuracy), on the structured operator to 1e-5 (its
-    // difference from K, above).
-    for (state, tol) in [(&cgd, 1e-9), (&cg, 1e-5)] {
+    // Static balance of both iterative solutions to 1e-9 of the most loaded slab (the solve's
+    // accuracy).
+    for (state, tol) in [(&cgd, 1e-9), (&cg, 1e-9)] {
         static_balance(tm, state, pr.spec.params(), tol);
     }
 }

@@ -145,11 +145,12 @@ pub struct TrackModel {
 }
 
 /// Track coordinates up to which [`TrackModel::assemble_as`] forms the dense K and C for
-/// every run. Every run of the paper's 100 m track (at most 1 160 coordinates at the default
-/// numerics) and the default 200 m and 400 m tracks (1 710, 3 420) stay on them and their
-/// bits; above, a run on the structured operator assembles only the structured pieces (memory
-/// linear in the track length instead of the 2 × 8n² bytes of K and C: 1.2 GB at 1 km).
-pub const DENSE_ASSEMBLY_DOF: usize = 4000;
+/// every run. The paper's 100 m track at the default numerics (956 coordinates; every bundled
+/// study) stays on them and their bits; above, a run on the structured operator assembles only
+/// the structured pieces (memory linear in the track length instead of the 2 × 8n² bytes of K
+/// and C, and the n³/3 of their factorisation: measured at 110 m, 1 060 coordinates, 0.31 s and
+/// 15 MB against 0.35 s and 40 MB, at 400 m 0.62 s and 20 MB against 1.3 s and 357 MB).
+pub const DENSE_ASSEMBLY_DOF: usize = 1000;
 
 /// Which matrices [`TrackModel::assemble_as`] forms.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

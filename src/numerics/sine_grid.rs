@@ -100,6 +100,27 @@ fn unit_scale(x: &[f64]) -> f64 {
     }
 }
 
+/// [`unit_scale`] of a series and the factor that takes its transform back: `1/scale`, or 0
+/// for a series that is all zeros.
+///
+/// The two series share one FFT, so each output carries rounding of the other's input (about
+/// 1e-16 of it, both being scaled to [1, 2)). A series of zeros keeps the scale 1, so that
+/// crosstalk would land on it in its own units, unscaled: a support with no displacement would
+/// read ~1e-16 m at its nodes whatever the rail carries, and a tiny rail input (1e-12 m) would
+/// give slab forces 9 % off, no longer proportional to it (`tests/physics_long_track.rs`).
+/// Taking a zero series back by 0 keeps the products linear; the zero check scans only series
+/// whose largest value is not above 2, and stops at the first non-zero value.
+#[inline(always)]
+fn scale_and_back(x: &[f64]) -> (f64, f64) {
+    let e = unit_scale(x);
+    let back = if e == 1.0 && x.iter().all(|v| *v == 0.0) {
+        0.0
+    } else {
+        1.0 / e
+    };
+    (e, back)
+}
+
 /// A complex array as (re, im) pairs, the layout `Complex` guarantees (`#[repr(C)]`).
 fn pairs(x: &[Complex<f64>]) -> &[[f64; 2]] {
     // SAFETY: `Complex<f64>` is `#[repr(C)]` with fields `re, im`: the layout of `[f64; 2]`.
@@ -481,7 +502,8 @@ impl SineGrid {
         let (n, pad) = (self.n, self.pad);
         // Called one by one, not by `map` (which is not inlined), so that the scans run in the
         // vector build.
-        let e = [unit_scale(c[0]), unit_scale(c[1])];
+        let ((e0, back0), (e1, back1)) = (scale_and_back(c[0]), scale_and_back(c[1]));
+        let e = [e0, e1];
         // The coefficients, scaled, at 1..=modes of `modal_in`; the rest stay zero.
         for (s, x) in w.modal_in.iter_mut().enumerate() {
             let count = self.scale[s].len();
@@ -498,7 +520,7 @@ impl SineGrid {
             &mut w.dst,
             [x0, x1],
             [&mut g0[pad..pad + n], &mut g1[pad..pad + n]],
-            [1.0 / e[0], 1.0 / e[1]],
+            [back0, back1],
         );
         for g in [g0, g1] {
             g[pad + n] = 0.0;
@@ -521,7 +543,8 @@ impl SineGrid {
     #[inline(always)]
     fn project_add_body(&self, w: &mut GridScratch, acc: [&[f64]; 2], y: [&mut [f64]; 2]) {
         let (n, pad) = (self.n, self.pad);
-        let e = [unit_scale(acc[0]), unit_scale(acc[1])];
+        let ((e0, back0), (e1, back1)) = (scale_and_back(acc[0]), scale_and_back(acc[1]));
+        let e = [e0, e1];
         for (s, x) in w.nodal_in.iter_mut().enumerate() {
             for (v, a) in x.iter_mut().zip(&acc[s][pad..pad + n]) {
                 *v = a * e[s];
@@ -536,7 +559,7 @@ impl SineGrid {
         let [x0, x1] = &w.nodal_in;
         let [o0, o1] = &mut w.modal_out;
         self.dst
-            .pair(&mut w.dst, [x0, x1], [o0, o1], [1.0 / e[0], 1.0 / e[1]]);
+            .pair(&mut w.dst, [x0, x1], [o0, o1], [back0, back1]);
         for (s, y) in y.into_iter().enumerate() {
             for (yj, (sj, x)) in y
                 .iter_mut()
@@ -918,6 +941,52 @@ mod tests {
         }
         eprintln!("largest FFT-path error: {worst:e} of the inputs' scale");
         assert!(worst <= 5e-12, "FFT-path error {worst:e}");
+    }
+
+    /// A series of zeros transforms to exact zeros whatever the other series carries, both
+    /// ways (the sum of no modes is 0, and the transform is linear), and the other series'
+    /// node values scale with its input: at 1e-20 of a unit input they are 1e-20 of its
+    /// values to rounding (5e-15 of the largest; the crosstalk a zero series once took in
+    /// its own units would have put ~1e-16 absolute, 1e4 of the scaled values, on it).
+    #[test]
+    fn a_zero_series_stays_zero_and_the_other_scales() {
+        let (l, m) = (150.0, 300);
+        let g = SineGrid::new(l, [(0.37, m), (2.1, m)]);
+        let mut w = g.scratch();
+        let c0: Vec<f64> = (0..m).map(|k| ((k * 7 + 3) as f64).sin()).collect();
+        let zero = vec![0.0; m];
+        let values = |w: &mut GridScratch, c: &[f64], other: &[f64]| {
+            let (mut g0, mut g1) = (vec![0.0; g.padded_len()], vec![0.0; g.padded_len()]);
+            g.node_values(w, [c, other], [&mut g0, &mut g1]);
+            (g0, g1)
+        };
+        let (unit, g1) = values(&mut w, &c0, &zero);
+        assert!(g1.iter().all(|v| *v == 0.0), "the zero series' nodes");
+        let (g0, _) = values(&mut w, &zero, &c0);
+        assert!(
+            g0.iter().all(|v| *v == 0.0),
+            "the zero series' nodes (first)"
+        );
+        let tiny: Vec<f64> = c0.iter().map(|c| 1e-20 * c).collect();
+        let (small, g1) = values(&mut w, &tiny, &zero);
+        assert!(g1.iter().all(|v| *v == 0.0));
+        let largest = unit.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for (s, u) in small.iter().zip(&unit) {
+            assert!(
+                (s * 1e20 - u).abs() <= 5e-15 * largest,
+                "{s:e} against {u:e}"
+            );
+        }
+        // The transpose: node forces on series 0 only add nothing to series 1.
+        let acc0: Vec<f64> = (0..g.padded_len()).map(|i| (i as f64).cos()).collect();
+        let acc1 = vec![0.0; g.padded_len()];
+        let (mut y0, mut y1) = (vec![0.0; m], vec![0.5; m]);
+        g.project_add(&mut w, [&acc0, &acc1], [&mut y0, &mut y1]);
+        assert!(
+            y1.iter().all(|v| *v == 0.5),
+            "the zero series' modes unchanged"
+        );
+        assert!(y0.iter().any(|v| *v != 0.0));
     }
 
     /// A band sweep equals its rows' dot products and transposed sums computed plainly.

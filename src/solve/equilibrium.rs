@@ -15,14 +15,21 @@ use crate::model::vehicle::VehicleModel;
 use crate::numerics::kernels::{axpy, dot};
 
 /// Track coordinates above which [`static_equilibrium_for`] solves iteratively: the size above
-/// which a structured run's track has no dense K ([`DENSE_ASSEMBLY_DOF`]). Every run of the
-/// paper's 100 m track (at most 1 160 coordinates at the default numerics) and the default
-/// 400 m track (3 420) stay on the dense factorisation and its bits; 600 m (5 130) and longer
-/// go iterative.
+/// which a structured run's track has no dense K ([`DENSE_ASSEMBLY_DOF`]). The paper's 100 m
+/// track at the default numerics (956 coordinates) stays on the dense factorisation and its
+/// bits; 110 m (1 060) and longer go iterative.
 pub const ITERATIVE_DOF: usize = DENSE_ASSEMBLY_DOF;
 
 /// Relative residual `‖K x − b‖ / ‖b‖` at which the conjugate gradients stop.
 pub const CG_TOLERANCE: f64 = 1e-12;
+
+/// Largest true relative residual `‖b − K x‖ / ‖b‖` a conjugate-gradient solve is accepted
+/// with, once its recursive residual has reached [`CG_TOLERANCE`]: 100 times that, above the
+/// drift of the recursion by rounding (measured up to 8e-12 at 2 km).
+pub const CG_TRUE_RESIDUAL: f64 = 1e-10;
+
+/// Times a conjugate-gradient solve restarts from its true residual before it is refused.
+const CG_REPLACEMENTS: usize = 3;
 
 /// Most conjugate-gradient iterations per wheel before the solve is refused.
 const CG_MAX_ITERATIONS: usize = 20_000;
@@ -193,6 +200,14 @@ impl Condensed {
 }
 
 /// Solves `K x = b` by preconditioned conjugate gradients, `K u` from `forces.apply(u, 0)`.
+///
+/// The iteration updates its residual by recursion (`r -= α K d`), which drifts from the
+/// true `b − K x` by the rounding of the products. When the recursive residual reaches
+/// [`CG_TOLERANCE`], the true one is computed once: it must be within [`CG_TRUE_RESIDUAL`] of
+/// the load, or the iteration goes on from it (at most [`CG_REPLACEMENTS`] times). Measured:
+/// 1e-12 to 8e-12 of the load from 150 m to 2 km. An operator that is not linear to rounding
+/// would leave a gap far above that (one did, by up to 3e-3, before a sine-grid series of
+/// zeros was taken back exactly; see `numerics::sine_grid`): it is refused, not solved.
 fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Result<Vec<f64>> {
     let n = b.len();
     let zeros = vec![0.0; n];
@@ -204,9 +219,27 @@ fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Re
     let mut kd = vec![0.0; n];
     let mut rz = dot(&r, &z);
     let b_norm = dot(b, b).sqrt();
+    let mut replacements = 0;
+    let mut true_residual = f64::NAN;
     for _ in 0..CG_MAX_ITERATIONS {
         if dot(&r, &r).sqrt() <= CG_TOLERANCE * b_norm {
-            return Ok(x);
+            // The true residual, into `r`.
+            forces.apply(&x, &zeros, &mut kd, &mut scratch);
+            for ((ri, bi), ki) in r.iter_mut().zip(b).zip(&kd) {
+                *ri = bi - ki;
+            }
+            true_residual = dot(&r, &r).sqrt() / b_norm;
+            if true_residual <= CG_TRUE_RESIDUAL {
+                return Ok(x);
+            }
+            if replacements == CG_REPLACEMENTS {
+                break;
+            }
+            replacements += 1;
+            z = pre.solve(&r);
+            d.copy_from_slice(&z);
+            rz = dot(&r, &z);
+            continue;
         }
         forces.apply(&d, &zeros, &mut kd, &mut scratch);
         let dkd = dot(&d, &kd);
@@ -227,10 +260,19 @@ fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Re
     }
     Err(Error::Diverged {
         time_s: 0.0,
-        reason: format!(
-            "static equilibrium: the conjugate gradients did not reach {CG_TOLERANCE:e} in \
-             {CG_MAX_ITERATIONS} iterations"
-        ),
+        reason: if true_residual.is_nan() {
+            format!(
+                "static equilibrium: the conjugate gradients did not reach {CG_TOLERANCE:e} in \
+                 {CG_MAX_ITERATIONS} iterations"
+            )
+        } else {
+            format!(
+                "static equilibrium: the track operator's true residual stays at \
+                 {true_residual:e} of the load where its recursion reached {CG_TOLERANCE:e} \
+                 (the products are not linear to rounding): run it with \
+                 run.track_operator = \"dense\" and please report the track"
+            )
+        },
     })
 }
 

@@ -115,8 +115,8 @@ pub struct StabilityLimit {
 /// step (a step in `[d_j, d_{j+1}]` has a limit of at least `L(d_j) = d_{j+1}`).
 ///
 /// Each Lanczos run stops by [`RitzStop::Residual`] up to [`DENSE_ASSEMBLY_DOF`] coordinates
-/// of the operator (every 100–400 m track keeps its limit to the bit; the preparation applies
-/// the same switch to the track's own coordinates, without the vehicle's, through
+/// of the operator (the paper's 100 m track keeps its limit to the bit; the preparation
+/// applies the same switch to the track's own coordinates, without the vehicle's, through
 /// [`stability_limit_with`]) and by [`RitzStop::Value`] above: on a
 /// long track the damping's top is a dense cluster whose vectors need a basis growing with
 /// the track to converge (480 vectors at 1 km, 960 at 2 km), where the value rule stops at a
