@@ -373,7 +373,12 @@ impl SineGram {
 /// of one FFT per row. For a seeded random z (independent entries) a row's error is about the
 /// root mean square of its entries' errors times ‖z‖₂, so with `scale` the map's largest exact
 /// entry (or the mode amplitude) this measures what [`coupling_error`] and [`fastener_error`]
-/// measure entry by entry, as a root mean square over each row instead of its maximum.
+/// measure entry by entry, as a root mean square over each row instead of its maximum. It is
+/// the weaker check: a grid's largest errors sit in few entries (the highest modes), so a grid
+/// that misses [`GRID_TOLERANCE`] entry by entry can pass here (measured: 1.7e-10 entry by
+/// entry against 3.4e-12 probed, a fiftieth; `the_probed_fastener_error_sees_the_entrywise_one`).
+/// The forces it lets through still agree with the exact ones to ~1e-13 of a run's forces
+/// (tests/physics_long_track.rs), far inside the operator's 1e-9.
 fn probed_error(
     grid: &SineGrid,
     rows: &GridRows,
@@ -539,7 +544,9 @@ fn coupling_error(grid: &SineGrid, rows: &GridRows, m: &DMatrix<f64>, nr: usize,
 
 impl StructuredTrack {
     /// Builds the structured evaluation of an assembled track; refuses a track whose point sums
-    /// its sine grid does not reproduce to 1e-10 (see [`grid_error`](Self::grid_error)).
+    /// its sine grid does not reproduce to 1e-10 (see [`grid_error`](Self::grid_error)): entry
+    /// by entry with the dense matrices, by probes without them ([`probed_error`], a root mean
+    /// square that can pass a grid whose largest entry errors are a few times above that).
     pub fn new(t: &TrackModel) -> Result<Self> {
         // The fasteners do not reach the support, so K and C give the slab–support and support
         // blocks as they are; the rail's own terms are its bending, and each slab's come from
@@ -777,7 +784,8 @@ impl StructuredTrack {
 
     /// Largest measured difference of the grid's maps from the exact point sums: fasteners
     /// (relative to the rail mode amplitude) and slab–support coupling (relative to its
-    /// largest entry).
+    /// largest entry); entry by entry with the dense matrices, else by probes (a root mean
+    /// square per row, see [`probed_error`]).
     pub fn grid_error(&self) -> (f64, f64) {
         self.grid_error
     }
@@ -1152,6 +1160,57 @@ mod tests {
             let err = (&got - &want).amax();
             assert!(err <= 1e-14 * scale, "n = {n}: {err:e} of {scale:e}");
         }
+    }
+
+    /// How much the probes' measure ([`probed_fastener_error`], what a track above the dense
+    /// size is checked by) sees of the entry-by-entry one ([`fastener_error`], the dense
+    /// path's), on the same grids: 200 m at 1 000 rail modes (the default numerics there),
+    /// whose smallest oversampling misses the tolerance entry by entry, at the three
+    /// oversamplings the construction tries. A probe's row error is about the root mean square
+    /// of the row's entries' errors, so it stays below the largest (asserted). Measured: at
+    /// σ = 1.25 1.67e-10 entry by entry against 3.4e-12 probed (a ratio of 0.020, so the
+    /// probes would pass this grid the dense path refuses), at 2 and 4 about 7e-13 and 9e-13
+    /// against 6e-13 (the rounding floor, ratios 0.65–0.85). Held to a ratio of at least 0.01:
+    /// the probes then refuse every grid that misses the exact values by 100 times the
+    /// tolerance entry by entry, and a weaker probe (fewer, or fewer modes) fails here.
+    #[test]
+    fn the_probed_fastener_error_sees_the_entrywise_one() {
+        let v = serde_json::json!({ "track": { "length_m": 200 } });
+        let p = crate::RunParams::from_overrides(v, "test").expect("valid test parameters");
+        let counts = crate::model::track::ModeCounts {
+            rail: 1000,
+            slab: 10,
+            support: 600,
+        };
+        let t = TrackModel::assemble(&p.track, counts, 0.05).expect("assembled");
+        let amplitudes = [
+            (t.rail.amplitude(), t.rail.count),
+            (t.support.as_ref().expect("support").amplitude(), 600),
+        ];
+        let xs: Vec<f64> = t.fasteners.iter().map(|f| f.x_m).collect();
+        let mut worst_ratio = f64::INFINITY;
+        let mut refused = false;
+        for sigma in [MIN_OVERSAMPLING, 2.0, 4.0] {
+            let grid = SineGrid::with_oversampling(t.rail.length_m, amplitudes, sigma);
+            let rows = GridRows::points(&grid, &xs, 8);
+            let entry = fastener_error(&grid, &rows, &t);
+            let probed = probed_fastener_error(&grid, &rows, &t);
+            eprintln!("oversampling {sigma}: entry by entry {entry:.3e}, probed {probed:.3e}");
+            refused |= entry > GRID_TOLERANCE;
+            worst_ratio = worst_ratio.min(probed / entry);
+            assert!(
+                probed <= entry,
+                "σ {sigma}: probed {probed:e} above {entry:e}"
+            );
+        }
+        assert!(
+            refused,
+            "the smallest oversampling misses the tolerance entry by entry"
+        );
+        assert!(
+            worst_ratio >= 0.01,
+            "the probes see {worst_ratio:.3} of the error"
+        );
     }
 
     #[test]
