@@ -1076,3 +1076,187 @@ fn an_implicit_joint_of_any_stiffness_leaves_the_explicit_caps_unchanged() {
         eprintln!("ξ_d = {xi_d} (ĉ_d {cd}): caps κΔt² {k0:.4}, cΔt {c0:.4} with any joint");
     }
 }
+
+/// Spectral radius of the engine's split step on `n` coordinates of masses `mass` (Δt = 1):
+/// diagonal parts ξ_d (`xi_d`, ω_d Δt) with damping `cd` (c_d Δt), the joint springs `joints`
+/// (i, j, k: a spring k between coordinates i and j, `b = e_i − e_j`) taken implicitly by
+/// `ImplicitJoints`, and the explicit coupling stiffness `kc` and damping `cc` (n × n, the
+/// damping at `BackwardVelocity`). The step is linear in the state (x_n, v⁻_n, x_{n−1},
+/// x_{n−2}), so its 4n × 4n matrix is built column by column from unit states, as
+/// [`joint_step_radius`] does for one coordinate.
+fn chain_step_radius(
+    xi_d: &[f64],
+    cd: &[f64],
+    mass: &[f64],
+    joints: &[(usize, usize, f64)],
+    kc: &nalgebra::DMatrix<f64>,
+    cc: &nalgebra::DMatrix<f64>,
+) -> f64 {
+    use slabtrack::model::track::ModalSpring;
+    use slabtrack::solve::implicit_joints::ImplicitJoints;
+    let n = xi_d.len();
+    let w2: Vec<f64> = xi_d.iter().map(|x| x * x).collect();
+    let split = Split::new(&w2, cd, 1.0);
+    let springs: Vec<ModalSpring> = joints
+        .iter()
+        .map(|&(i, j, k)| ModalSpring {
+            upper: (i, vec![1.0]),
+            lower: Some((j, vec![1.0])),
+            k,
+            c: 0.0,
+        })
+        .collect();
+    let inv_mass: Vec<f64> = mass.iter().map(|m| 1.0 / m).collect();
+    let mut implicit = ImplicitJoints::new(&springs, split.steps(), &inv_mass);
+    // The operator's stiffness, the joints included (as the track's forces are).
+    let mut stiffness = kc.clone();
+    for &(i, j, k) in joints {
+        stiffness[(i, i)] += k;
+        stiffness[(j, j)] += k;
+        stiffness[(i, j)] -= k;
+        stiffness[(j, i)] -= k;
+    }
+    let mut step = nalgebra::DMatrix::<f64>::zeros(4 * n, 4 * n);
+    for col in 0..4 * n {
+        let mut state = vec![0.0; 4 * n];
+        state[col] = 1.0;
+        let (x, vp, x0, x00) = (
+            &state[..n],
+            &state[n..2 * n],
+            &state[2 * n..3 * n],
+            &state[3 * n..],
+        );
+        let mut backward = BackwardVelocity::new(n, 1.0);
+        backward.remember(x00);
+        backward.remember(x0);
+        let mut w = vec![0.0; n];
+        backward.velocity(x, &mut w);
+        let xv = nalgebra::DVector::from_column_slice(x);
+        let wv = nalgebra::DVector::from_column_slice(&w);
+        let force = &stiffness * &xv + cc * &wv;
+        let a: Vec<f64> = (0..n)
+            .map(|i| -force[i] * inv_mass[i] - w2[i] * x[i] - cd[i] * w[i])
+            .collect();
+        backward.remember(x);
+        let (mut xs, mut v_part) = (x.to_vec(), vp.to_vec());
+        split.step(false, &mut xs, &mut v_part, &mut w, &a);
+        if let Some(j) = implicit.as_mut() {
+            j.correct(backward.previous(), &mut xs, &mut v_part);
+        }
+        for (r, value) in xs.iter().chain(&v_part).chain(x).chain(x0).enumerate() {
+            step[(r, col)] = *value;
+        }
+    }
+    step.complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+/// A fixed positive definite 3 × 3 shape of an explicit coupling (full: every coordinate
+/// coupled to every other), `G Gᵀ + 0.1 I`.
+fn coupling_shape(seed: f64) -> nalgebra::DMatrix<f64> {
+    let g = nalgebra::DMatrix::from_fn(3, 3, |i, j| ((i * 3 + j) as f64 * seed).sin());
+    &g * g.transpose() + nalgebra::DMatrix::identity(3, 3) * 0.1
+}
+
+#[test]
+fn implicit_joints_between_three_slabs_leave_the_explicit_caps_unchanged() {
+    // The module's claim (src/solve/implicit_joints.rs) beyond one coordinate: three
+    // coordinates of different masses (1, 2.5, 0.7 kg at Δt = 1) joined in a chain by two
+    // joint springs of ξ_j² = k/m from 0.3² to 30², an explicit coupling that ties every
+    // coordinate to every other (a full positive definite shape K̂ for the stiffness, another
+    // Ĉ for the damping), the engine's own step and joint correction.
+    //
+    // On the undamped exact branch (ξ_d = 0.2, 0.5, 0.9) the derivation gives the cap in
+    // closed form: the step is stable iff Δt² M^{−½} s K̂ M^{−½} ≤ diag r(ξ_i), with
+    // r(ξ) = ξ² cot²(ξ/2) (the joints drop out), so the largest stable s is
+    // 1/λ_max(R^{−½} M^{−½} K̂ M^{−½} R^{−½}), computed here by nalgebra's symmetric eigen
+    // decomposition. The bisection on the step's eigenvalues (to 1e-10) must find it with and
+    // without the joints to 1e-6 (the boundary is a double eigenvalue at −1, which rounding
+    // splits by ~1e-8; the one-coordinate test measured agreement to the bisection's
+    // resolution).
+    //
+    // On the θ branch (ξ_d = 0.5, 3, 10) and with damping (c_d Δt = 0, 0.1, 0.05) the form is
+    // not symmetric and has no closed form; there the caps of the stiffness scale s and of
+    // the damping scale (the explicit damping s Ĉ alone) with the joints must equal those
+    // without them to 1e-6, as the module states for one coordinate.
+    //
+    // Joints to ξ_j = 10 (the paper track's reach about 3.4): at 30 the step's neutral modes
+    // come out of the 12 × 12 eigenvalue problem at 1 + 1e-11 (rounding of order ξ_j² ε),
+    // above the bisection's 1 + 1e-12 test of growth, so the cap there would measure rounding
+    // (measured: 0.156 against 0.868, with |z| − 1 between −3e-14 and 3e-11 at every s tried,
+    // where a real instability grows by 1e-2 and more). Alone (no coupling) the chain's
+    // joints are stable to 1 + 1e-9 up to ξ_j = 30.
+    let mass = [1.0, 2.5, 0.7];
+    let (k_shape, c_shape) = (coupling_shape(0.7), coupling_shape(1.9));
+    let zero = nalgebra::DMatrix::<f64>::zeros(3, 3);
+    let chain = |xi_j: f64| -> Vec<(usize, usize, f64)> {
+        if xi_j == 0.0 {
+            Vec::new()
+        } else {
+            vec![(0, 1, xi_j * xi_j * 1.0), (1, 2, xi_j * xi_j * 0.7)]
+        }
+    };
+    let caps = |xi_d: &[f64], cd: &[f64], xi_j: f64| {
+        let joints = chain(xi_j);
+        let k = largest_stable(1.0, |h| {
+            chain_step_radius(xi_d, cd, &mass, &joints, &(&k_shape * (h * h)), &zero)
+        });
+        let c = largest_stable(1.0, |h| {
+            chain_step_radius(xi_d, cd, &mass, &joints, &zero, &(&c_shape * h))
+        });
+        (k * k, c)
+    };
+    for xi_j in [0.3, 3.0, 10.0, 30.0] {
+        for xi_d in [[0.2, 0.5, 0.9], [0.5, 3.0, 10.0]] {
+            let alone = chain_step_radius(&xi_d, &[0.0; 3], &mass, &chain(xi_j), &zero, &zero);
+            assert!(
+                alone <= 1.0 + 1e-9,
+                "ξ_d {xi_d:?}, ξ_j {xi_j}: radius {alone}"
+            );
+        }
+    }
+    // The exact branch, undamped: against the closed form.
+    let xi_d = [0.2, 0.5, 0.9];
+    let r: Vec<f64> = xi_d
+        .iter()
+        .map(|x: &f64| (x / (0.5 * x).tan()).powi(2))
+        .collect();
+    let scaled = nalgebra::DMatrix::from_fn(3, 3, |i, j| {
+        k_shape[(i, j)] / (mass[i] * mass[j] * r[i] * r[j]).sqrt()
+    });
+    let lambda = scaled
+        .symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(0.0, f64::max);
+    let closed = 1.0 / lambda;
+    for xi_j in [0.0, 0.3, 3.0, 10.0] {
+        let (k, _) = caps(&xi_d, &[0.0; 3], xi_j);
+        eprintln!("exact branch, ξ_j {xi_j}: cap s {k:.8} (closed form {closed:.8})");
+        assert!(
+            (k / closed - 1.0).abs() < 1e-6,
+            "ξ_j {xi_j}: {k} against {closed}"
+        );
+    }
+    // The θ branch and damping: with the joints as without.
+    for (xi_d, cd) in [
+        ([0.5, 3.0, 10.0], [0.0; 3]),
+        ([0.5, 3.0, 10.0], [0.0, 0.1, 0.05]),
+        ([0.2, 0.5, 0.9], [0.1, 0.0, 0.05]),
+    ] {
+        let (k0, c0) = caps(&xi_d, &cd, 0.0);
+        for xi_j in [0.3, 3.0, 10.0] {
+            let (k, c) = caps(&xi_d, &cd, xi_j);
+            eprintln!(
+                "ξ_d {xi_d:?}, c_d {cd:?}, ξ_j {xi_j}: caps s {k:.6} (without {k0:.6}), \
+                 damping {c:.6} (without {c0:.6})"
+            );
+            assert!(
+                (k / k0 - 1.0).abs() < 1e-6 && (c / c0 - 1.0).abs() < 1e-6,
+                "ξ_d {xi_d:?}, c_d {cd:?}, ξ_j {xi_j}: {k}, {c} against {k0}, {c0}"
+            );
+        }
+    }
+}

@@ -53,8 +53,11 @@
 //! stiffness and an explicit damping on one coordinate are unchanged by an implicit joint
 //! stiffness from (0.3/Δt)² to (30/Δt)² (ξ_d from 0 to 10, with and without diagonal damping;
 //! `an_implicit_joint_of_any_stiffness_leaves_the_explicit_caps_unchanged`, on this code), and
-//! the limit is held against the observed blow-up of connected-slab systems
-//! (tests/physics_split.rs). So the stability limit leaves the joint springs out of the
+//! so are the caps of a full explicit coupling on three coordinates of different masses joined
+//! by two joints up to (10/Δt)², on the exact branch equal to the closed form above and on
+//! mixed branches with damping equal to those without the joints
+//! (`implicit_joints_between_three_slabs_leave_the_explicit_caps_unchanged`); the limit is
+//! held against the observed blow-up of connected-slab systems (tests/physics_split.rs). So the stability limit leaves the joint springs out of the
 //! explicit part (`system.rs`), with no other change.
 
 use crate::model::track::ModalSpring;
