@@ -71,6 +71,10 @@ pub enum RitzStop {
     /// last doubling with its residual at most [`VALUE_RESIDUAL`] of it; pairs with residuals
     /// up to [`VALUE_RESIDUAL`] of the largest (the top one always), each value raised by its
     /// residual plus that last rise.
+    ///
+    /// The rise needs a previous basis, so this rule stops on the value at twice the first
+    /// basis at the earliest: 60 vectors from the split scheme's first 30, 120 from the 60
+    /// of Zhai's scheme (`crate::solve::stability`), unless the residual rule holds first.
     Value,
 }
 
@@ -156,6 +160,8 @@ pub fn top_ritz_pairs(
         let lam_max = top.max(0.0);
         let residual = |i: usize| (beta[m - 1] * eig.eigenvectors[(m - 1, i)]).abs();
         let converged_top = residual(order[0]) <= 1e-8 * lam_max.max(1e-300);
+        // The rise over the last doubling: none at the first basis, which therefore never
+        // stops on its value (see `RitzStop::Value`).
         let rise = previous_top.map_or(0.0, |p| (top - p).max(0.0));
         let settled = stop == RitzStop::Value
             && previous_top.is_some()
@@ -189,5 +195,45 @@ pub fn top_ritz_pairs(
             pairs.push((lam, y));
         }
         return (raised(order[0]), pairs);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Products [`top_ritz_pairs`] takes on a diagonal operator whose top is a cluster too
+    /// dense for the residual rule to converge on (n = 2 000, the top 400 values spread over
+    /// 1e-6 of the largest; the rest far below) from a first basis of `first`.
+    fn products(first: usize, stop: RitzStop) -> usize {
+        let n = 2000;
+        let d: Vec<f64> = (0..n)
+            .map(|i| {
+                if i < 400 {
+                    1.0 - 2.5e-9 * i as f64
+                } else {
+                    0.5 * i as f64 / n as f64
+                }
+            })
+            .collect();
+        let mut count = 0;
+        top_ritz_pairs(n, first, stop, |x, y| {
+            count += 1;
+            for ((y, x), d) in y.iter_mut().zip(x).zip(&d) {
+                *y = d * x;
+            }
+        });
+        count
+    }
+
+    #[test]
+    fn the_value_rule_stops_at_twice_the_first_basis_at_the_earliest() {
+        // The value settles at once on a cluster of 1e-6 width (every rise below VALUE_RISE),
+        // but the first basis has no previous value to compare with: from 30 vectors the rule
+        // stops at 60, from Zhai's 60 at 120, where the residual rule doubles on (the
+        // cluster's residuals stay above 1e-8 of the value up to hundreds of vectors).
+        assert_eq!(products(30, RitzStop::Value), 60);
+        assert_eq!(products(60, RitzStop::Value), 120);
+        assert!(products(60, RitzStop::Residual) > 120);
     }
 }
