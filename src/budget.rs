@@ -34,9 +34,7 @@ use crate::model::irregularity::SpectralSample;
 use crate::model::slab::FreeFreeModes;
 use crate::model::track::{mortar_bytes, DENSE_ASSEMBLY_DOF};
 use crate::model::vehicle::DOF_PER_CAR;
-use crate::params::{
-    Auto, Base, IrregularitySource, Load, MortarModel, RailBeam, RunParams, TrackOperator,
-};
+use crate::params::{IrregularitySource, Load, MortarModel, RailBeam, RunParams, TrackOperator};
 use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
 
 /// Dense `n × n` matrices of the track alive at once while a run is prepared (stiffness,
@@ -185,7 +183,7 @@ impl Estimate {
         };
         let modes = spec.modes();
         let (nm, nms) = (modes.rail as f64, modes.slab as f64);
-        let rigid = t.mortar.model == MortarModel::Traditional || t.support.base == Base::Rigid;
+        let rigid = !spec.has_support_layer();
         let support_beam = SineModes::new(
             t.length_m,
             t.support.mass_per_m_kg,
@@ -193,13 +191,11 @@ impl Estimate {
             0,
         );
         let nmss = if rigid { 0.0 } else { modes.support as f64 };
-        // Slabs as laid: full ones from x = 0 and a last one cut to fit, with
-        // `2 + round((NMS − 2) rest/L_s)` modes.
-        let full = (t.length_m / t.slab.length_m + 1e-9).floor();
-        let rest = t.length_m - full * t.slab.length_m;
-        let cut = rest > 1e-6;
+        // Slabs as laid: full ones from x = 0 and a last one cut to fit.
+        let (full, rest) = t.slab_layout();
+        let cut = rest > 0.0;
         let cut_modes = if cut {
-            2.0 + ((nms - 2.0) * rest / t.slab.length_m).round()
+            t.cut_slab_modes(nms, rest)
         } else {
             0.0
         };
@@ -218,7 +214,7 @@ impl Estimate {
                     nms,
                     nmss,
                     rigid,
-                    rest: if cut { rest } else { 0.0 },
+                    rest,
                 };
                 cached_auto_step_bounds(spec, &resolved).unwrap_or_else(|| {
                     let omega = rail_beam(0).bending_omega2(nm.max(1.0) as usize).sqrt();
@@ -230,9 +226,8 @@ impl Estimate {
         let (mortar_points, points_per_slab) = match t.mortar.model {
             MortarModel::Traditional => (0.0, 0.0),
             MortarModel::Discrete => {
-                let dl = match spec.mortar_unit() {
-                    MortarUnit::Fixed(dl) => dl,
-                    _ => speed * dt_s,
+                let Some(dl) = spec.mortar_unit().length_m(speed, dt_s) else {
+                    unreachable!("the discrete mortar has a unit length")
                 };
                 let units = |len: f64| (len / dl).round().max(1.0);
                 let per_slab = units(t.slab.length_m);
@@ -280,7 +275,7 @@ impl Estimate {
         let n = track_dof + vehicle_dof;
         // Each observation point reads the rail, slab and support mode values twice a step.
         let probes = 2.0 * points * (nm + nms + nmss);
-        let (track_bytes, static_work, step_work) = if structured_only(p, track_dof) {
+        let (track_bytes, static_work, step_work) = if structured_only(spec, track_dof) {
             let s = Structured::count(p, nm, nms, nmss, slabs, fasteners, n, vehicle_dof);
             (s.bytes, s.static_work, s.step_work + probes)
         } else {
@@ -350,8 +345,8 @@ impl Estimate {
                 )
             }
         } else if mortar > dense {
-            match (p.track.mortar.unit_length_m, p.track.mortar.model) {
-                (Auto::Value(dl), MortarModel::Discrete) => (
+            match (spec.mortar_unit(), p.track.mortar.model) {
+                (MortarUnit::Fixed(dl), _) => (
                     "track.mortar.unit_length_m",
                     format!("{}", Shown(dl)),
                     "raise the mortar unit length",
@@ -371,12 +366,12 @@ impl Estimate {
             }
         } else if self.vehicle_dof > self.track_dof {
             ("vehicle.cars", p.vehicle.cars.to_string(), "run fewer cars")
-        } else if p.run.track_operator != TrackOperator::Structured
+        } else if spec.track_operator() != TrackOperator::Structured
             && self.track_dof > DENSE_ASSEMBLY_DOF as f64
         {
             (
                 "run.track_operator",
-                format!("{:?}", p.run.track_operator).to_lowercase(),
+                format!("{:?}", spec.track_operator()).to_lowercase(),
                 "the dense and direct operators hold the track's n × n matrices and factorise \
                  one; set run.track_operator = \"structured\" (the default, whose memory grows \
                  linearly with the track) or compute a shorter track",
@@ -434,9 +429,9 @@ impl fmt::Display for Estimate {
 
 /// Whether `p`'s track is assembled without its dense matrices: the structured operator (on
 /// the Euler rail, the only one it takes) above [`DENSE_ASSEMBLY_DOF`] track coordinates.
-fn structured_only(p: &RunParams, track_dof: f64) -> bool {
-    p.run.track_operator == TrackOperator::Structured
-        && p.track.rail.beam == RailBeam::Euler
+fn structured_only(spec: &RunSpec, track_dof: f64) -> bool {
+    spec.track_operator() == TrackOperator::Structured
+        && spec.params().track.rail.beam == RailBeam::Euler
         && track_dof > DENSE_ASSEMBLY_DOF as f64
 }
 
@@ -770,7 +765,7 @@ fn auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
     let p = spec.params();
     let t = &p.track;
     let r = &p.run;
-    let zhai = r.integrator == crate::params::Integrator::Zhai;
+    let zhai = spec.integrator() == crate::params::Integrator::Zhai;
     // The split scheme solves the joint springs implicitly and leaves them out of its explicit
     // part (`crate::solve::implicit_joints`), so connected slabs have the free slabs' bounds
     // there; Zhai's method has the joints in its explicit part, which the bounds do not count.
@@ -786,12 +781,13 @@ fn auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
         c.nm as usize,
     );
     let rho_s = t.slab.mass_kg / t.slab.length_m;
+    // A full slab and the cut one (if any), as laid.
     let pieces: Vec<FreeFreeModes> = [t.slab.length_m, c.rest]
         .into_iter()
         .filter(|&len| len > 1e-6)
         .map(|len| {
             let n = if len < t.slab.length_m {
-                2.0 + ((c.nms - 2.0) * len / t.slab.length_m).round()
+                t.cut_slab_modes(c.nms, len)
             } else {
                 c.nms
             };
@@ -808,14 +804,14 @@ fn auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
     let own = |x: f64| rail.eval(x).iter().map(|a| a * a).sum::<f64>();
     let rail_side =
         sieve(c.nm, l, m_r, d.min(2.0 * (l - last))).min(sieve(c.nm, l, m_r, d) + own(last));
-    let slabs = (l / t.slab.length_m).ceil();
+    let slabs = t.slab_count() as f64;
     let per_slab = (t.slab.length_m / d).ceil();
     let gram_work = slabs * per_slab * c.nms * c.nms;
     let fastener_slab = if gram_work <= GRAM_WORK_MAX {
         (0..slabs as usize)
             .map(|k| {
                 let x0 = k as f64 * t.slab.length_m;
-                let s = if k + 1 == slabs as usize && c.rest > 1e-6 {
+                let s = if k + 1 == slabs as usize && c.rest > 0.0 {
                     &pieces[pieces.len() - 1]
                 } else {
                     &pieces[0]
@@ -843,11 +839,11 @@ fn auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
     // (k Δl)²/24 < 1e-4 (k ≤ 10 /m for the slab and support modes of the default resolutions),
     // far inside the bound's own slack (its step is about a third of the engine's).
     if t.mortar.model != MortarModel::Traditional {
-        let dl = match (t.mortar.model, t.mortar.unit_length_m) {
-            (MortarModel::Continuous, _) => CONTINUOUS_BOUND_UNIT_M,
-            (_, Auto::Value(dl)) => dl,
-            (_, Auto::Auto) => spec.speed_m_s() * STEP_CAP_S,
-        };
+        // (Not traditional, so no unit means the continuous mortar.)
+        let dl = spec
+            .mortar_unit()
+            .length_m(spec.speed_m_s(), STEP_CAP_S)
+            .unwrap_or(CONTINUOUS_BOUND_UNIT_M);
         // Per piece: its unit (the points' spacing, and their weight per N/m²) and its slab
         // side; points at the units' centres.
         let mut unit_min = f64::INFINITY;

@@ -476,11 +476,35 @@ pub struct Track {
 }
 
 impl Track {
-    /// Number of slabs laid on the track: full slabs from x = 0 and a last one cut to fit.
+    /// Number of slabs laid on the track: full slabs from x = 0 and a last one cut to fit
+    /// ([`slab_layout`](Self::slab_layout)).
     pub fn slab_count(&self) -> usize {
+        let (full, rest) = self.slab_layout();
+        full as usize + usize::from(rest > 0.0)
+    }
+
+    /// How the slabs are laid (docs/model.md §5): the number of full slabs from x = 0 (a
+    /// whole number, kept as a real so that absurd lengths give huge counts instead of
+    /// overflowing) and the length of the last slab cut to fit (m; 0 for none: a rest of at
+    /// most 1 µm is no slab). The one rule the track model, the budget and the sensors share.
+    pub fn slab_layout(&self) -> (f64, f64) {
         let (l, ls) = (self.length_m, self.slab.length_m);
-        let full = (l / ls + 1e-9).floor() as usize;
-        full + usize::from(l - full as f64 * ls > 1e-6)
+        let full = (l / ls + 1e-9).floor();
+        let rest = l - full * ls;
+        (full, if rest > 1e-6 { rest } else { 0.0 })
+    }
+
+    /// Modes of a slab cut to `length_m` (m) when a full slab has `nms`:
+    /// `2 + round((NMS − 2) L/L_s)` (its two rigid-body modes and its elastic ones in
+    /// proportion to its length), as a real like [`slab_layout`](Self::slab_layout).
+    pub fn cut_slab_modes(&self, nms: f64, length_m: f64) -> f64 {
+        2.0 + ((nms - 2.0) * length_m / self.slab.length_m).round()
+    }
+
+    /// Whether the track has a support layer: not the traditional mortar (which ties the
+    /// slabs to the ground) and not a rigid base.
+    pub fn has_support_layer(&self) -> bool {
+        self.mortar.model != MortarModel::Traditional && self.support.base != Base::Rigid
     }
 
     /// The mortar defects including the voids (as no-contact defects), in that order.

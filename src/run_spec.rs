@@ -25,8 +25,8 @@ use crate::model::beam::SineModes;
 use crate::model::slab::FreeFreeModes;
 use crate::model::track::ModeCounts;
 use crate::params::{
-    position_label, Auto, Base, Integrator, IrregularitySource, Load, MortarModel, RailBeam,
-    RunControl, RunParams, Track, TrackOperator, MAX_MAGNITUDE, MAX_SPEED_KMH, MODES_MAX,
+    position_label, Auto, Integrator, IrregularitySource, Load, MortarModel, RailBeam, RunControl,
+    RunParams, Track, TrackOperator, MAX_MAGNITUDE, MAX_SPEED_KMH, MODES_MAX,
 };
 
 /// How a run's time step Δt is chosen.
@@ -223,8 +223,7 @@ impl RunSpec {
 
     /// Whether the track has a support layer (not the traditional mortar, not a rigid base).
     pub fn has_support_layer(&self) -> bool {
-        let t = &self.params.track;
-        t.mortar.model != MortarModel::Traditional && t.support.base != Base::Rigid
+        self.params.track.has_support_layer()
     }
 }
 

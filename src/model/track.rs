@@ -15,7 +15,7 @@ use super::mortar::{MortarLayer, MortarPoint};
 use super::slab::FreeFreeModes;
 use super::void::VoidContact;
 use crate::error::{Error, Result};
-use crate::params::{Base, MortarModel, RailBeam, Track};
+use crate::params::{MortarModel, RailBeam, Track};
 
 /// Resolved modal truncation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -260,14 +260,15 @@ impl ModalSpring {
 }
 
 /// Lays out the slabs of the track (docs/model.md §5): full slabs from x = 0 and a last slab cut to
-/// fit with `2 + round((NMS − 2) L/L_s)` modes.
+/// fit with `2 + round((NMS − 2) L/L_s)` modes ([`Track::slab_layout`],
+/// [`Track::cut_slab_modes`]): (start, length, modes) of each.
 pub fn lay_slabs(track: &Track, nms: usize) -> Vec<(f64, f64, usize)> {
-    let (l, ls) = (track.length_m, track.slab.length_m);
-    let full = (l / ls + 1e-9).floor() as usize;
+    let ls = track.slab.length_m;
+    let (full, rest) = track.slab_layout();
+    let full = full as usize;
     let mut out: Vec<(f64, f64, usize)> = (0..full).map(|i| (i as f64 * ls, ls, nms)).collect();
-    let rest = l - full as f64 * ls;
-    if rest > 1e-6 {
-        let n = 2 + ((nms - 2) as f64 * rest / ls).round() as usize;
+    if rest > 0.0 {
+        let n = track.cut_slab_modes(nms as f64, rest) as usize;
         out.push((full as f64 * ls, rest, n));
     }
     out
@@ -313,9 +314,7 @@ impl TrackModel {
                 piece
             })
             .collect();
-        let rigid_base =
-            track.mortar.model == MortarModel::Traditional || track.support.base == Base::Rigid;
-        let support = (!rigid_base).then(|| {
+        let support = track.has_support_layer().then(|| {
             SineModes::new(
                 l,
                 track.support.mass_per_m_kg,
