@@ -42,16 +42,22 @@ use crate::run_spec::{MortarUnit, RunSpec, TimeStep};
 /// ([`dense_copies`]).
 pub const DENSE_COPIES: f64 = 4.0;
 
-/// Dense `n × n` matrices alive at once while `spec` is prepared: [`DENSE_COPIES`], twice over
-/// when the discrete mortar's unit follows an automatic step (the preparation then assembles
-/// the track again at the stable step while the first assembly is alive).
+/// Dense `n × n` matrices alive at once while `spec` is prepared: [`DENSE_COPIES`], two more
+/// on the dense operator (its forces hold their own K and C beside the track's), and all of it
+/// twice over when the discrete mortar's unit follows an automatic step (the preparation then
+/// assembles the track again at the stable step while the first assembly is alive).
 pub fn dense_copies(spec: &RunSpec) -> f64 {
+    let per_assembly = if spec.track_operator() == TrackOperator::Dense {
+        DENSE_COPIES + 2.0
+    } else {
+        DENSE_COPIES
+    };
     if spec.mortar_unit() == MortarUnit::FollowsStep
         && matches!(spec.time_step(), TimeStep::Auto { .. })
     {
-        2.0 * DENSE_COPIES
+        2.0 * per_assembly
     } else {
-        DENSE_COPIES
+        per_assembly
     }
 }
 

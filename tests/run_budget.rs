@@ -737,6 +737,8 @@ fn estimate_bounds_the_measured_peak_memory_within_a_factor_of_two() {
     dense.run.modes.support = Auto::Value(600);
     dense.run.dt_s = Auto::Auto; // the rail's 600th mode needs about 1.5 µs
     dense.track.mortar.unit_length_m = Auto::Value(0.05);
+    // Above the dense size (1 229 coordinates) only the dense operator forms K and C.
+    dense.run.track_operator = slabtrack::params::TrackOperator::Dense;
     dense.run.end_front_wheel_m = 24.7;
     dense.run.window_front_wheel_m = [24.0, 24.7];
     cases.push(("dense matrices", dense));
