@@ -11,7 +11,7 @@ use slabtrack::solve::prepare;
 use slabtrack::solve::track_operator::TrackForces;
 use slabtrack::RunParams;
 
-/// 450 m of the paper's track at the default numerics (4 300 coordinates: just above the dense
+/// 450 m of the paper's track at the default numerics (4 300 coordinates: above the dense
 /// size) with a 1.95 m defect whose stiffness and damping factors differ (so the mortar
 /// damping is not proportional and both support-block parts have rank), German irregularity,
 /// the run ending at 40 m.

@@ -2,7 +2,7 @@
 //! Lanczos run stops on the top Ritz value with a margin ([`RitzStop::Value`]) instead of on
 //! its residual: against an operator whose spectrum is known exactly (a dense top cluster, as
 //! the long track's damping has), and against the residual rule's full-basis limit on a
-//! track just above the switch (and, ignored for its time, on 1 km).
+//! 470 m track (and, ignored for its time, on 1 km).
 
 use slabtrack::model::track::{Matrices, ModeCounts, TrackModel, DENSE_ASSEMBLY_DOF};
 use slabtrack::numerics::lanczos::{top_ritz_pairs, RitzStop};

@@ -298,7 +298,7 @@ fn long_study_ending(length_m: f64, end_m: f64, extra: Value) -> Value {
     s
 }
 
-/// Above the dense size (4 000 track coordinates) a structured run forms no n × n matrix, and
+/// Above the dense size (1 000 track coordinates) a structured run forms no n × n matrix, and
 /// the budget counts that path (the structured pieces, the support block's bound, the
 /// conjugate-gradient static start) instead of four dense copies and a factorisation: 1 km of
 /// track at the default numerics (9 552 track coordinates), the whole run, and 2 km (19 103:
@@ -339,8 +339,8 @@ fn one_and_two_km_default_runs_are_planned_and_a_dense_one_is_refused_naming_the
 }
 
 /// The structured path's count is an upper bound of what such a run holds: the peak resident
-/// memory of `simulate` (its child's `ru_maxrss` through `wait4`) of a run just above the
-/// dense size (450 m at the default numerics, 4 298 coordinates, with a defect) stays below
+/// memory of `simulate` (its child's `ru_maxrss` through `wait4`) of a run above the dense
+/// size (450 m at the default numerics, 4 298 coordinates, with a defect) stays below
 /// the estimate. The estimate's largest term is the bound of the support block's copies
 /// (3 × 8 × 1 350² bytes), which the run holds only when its mortar part has a rank above a
 /// quarter of the support modes; the measured peak is mostly the process's own footprint.
@@ -357,7 +357,7 @@ fn a_structured_run_above_the_dense_size_stays_below_its_estimate() {
     });
     let p = RunParams::from_overrides(v, "test").unwrap();
     let e = Estimate::of(&p.resolve().unwrap());
-    assert!(e.track_dof > 4000.0, "{e}");
+    assert!(e.track_dof > slabtrack::model::track::DENSE_ASSEMBLY_DOF as f64, "{e}");
     let n = e.track_dof + e.vehicle_dof;
     assert!(e.track_bytes < 8.0 * n * n, "no dense copy counted: {e:?}");
     let run = dir.join("run.json");
