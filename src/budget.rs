@@ -95,11 +95,14 @@ pub struct Budget {
 }
 
 impl Budget {
-    /// Without `--allow-large`: 2 GiB and 10¹² operations per run (the paper's baseline is
-    /// estimated at 26 MB, 20 MB measured at its peak, and 9 × 10⁸ operations).
+    /// Without `--allow-large`: 2 GiB and 10¹³ operations per run (the paper's baseline is
+    /// estimated at 26 MB, 20 MB measured at its peak, and 9 × 10⁸ operations, which take
+    /// 0.06 s: 10¹³ is ten minutes or more of one core). A whole traverse of 2 km at the default
+    /// numerics, counted at 3.9 × 10¹² at its step's lower bound (2.5 min measured), fits; 3 km
+    /// does not (its support block's bound, 2.9 GiB).
     pub const DEFAULT: Budget = Budget {
         bytes: 2.0 * GIB,
-        work: 1e12,
+        work: 1e13,
     };
     /// With `--allow-large`, and the limit no run ever passes: 64 GiB and 10¹⁴ operations.
     pub const HARD: Budget = Budget {

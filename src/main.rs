@@ -52,7 +52,7 @@ enum Command {
         /// Output directory (created): histories.parquet and metrics.json.
         #[arg(long)]
         out: PathBuf,
-        /// Accept a run above the default budget of 2 GiB of memory and 1e12 operations (up
+        /// Accept a run above the default budget of 2 GiB of memory and 1e13 operations (up
         /// to 64 GiB and 1e14).
         #[arg(long)]
         allow_large: bool,
@@ -119,7 +119,7 @@ enum Command {
         #[arg(long, default_value_t = 10)]
         rows: usize,
         /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
-        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// default budget of 2 GiB and 1e13 operations each (up to 64 GiB and 1e14), and
         /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
@@ -141,7 +141,7 @@ enum Command {
         #[arg(long)]
         retry_failed: bool,
         /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
-        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// default budget of 2 GiB and 1e13 operations each (up to 64 GiB and 1e14), and
         /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
@@ -190,7 +190,7 @@ enum Command {
         #[arg(long)]
         histories: bool,
         /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
-        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// default budget of 2 GiB and 1e13 operations each (up to 64 GiB and 1e14), and
         /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
@@ -226,7 +226,7 @@ enum Command {
         #[arg(long)]
         retry_failed: bool,
         /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
-        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// default budget of 2 GiB and 1e13 operations each (up to 64 GiB and 1e14), and
         /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,
@@ -242,7 +242,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Accept a study above its cap (`max_runs`, default 100 000 runs), runs above the
-        /// default budget of 2 GiB and 1e12 operations each (up to 64 GiB and 1e14), and
+        /// default budget of 2 GiB and 1e13 operations each (up to 64 GiB and 1e14), and
         /// --histories output above 20 GiB.
         #[arg(long)]
         allow_large: bool,

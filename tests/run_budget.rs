@@ -272,15 +272,19 @@ fn long_track_study(length_m: f64) -> Value {
 
 /// 600 m at the default numerics used to be refused at plan time (1.3e12 operations counted at
 /// the rail modes' step, 2.1e-5 s, against the split scheme's 9e-5 s); counted at the lower
-/// bound of its step it fits. 1.5 km still does not, and the refusal names what to change.
+/// bound of its step it fits, and so does 1.5 km (2.4e12 operations and 0.9 GiB counted, within
+/// the default 1e13 and 2 GiB). 4 km does not (1.7e13 and 4.9 GiB), and the refusal names what
+/// to change.
 #[test]
 fn a_600_m_default_run_is_planned_and_a_longer_one_is_refused_naming_the_fix() {
     let dir = scratch("long");
-    let path = study_file(&dir, &long_track_study(600.0));
-    let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(0), "{stderr}");
-    let path = study_file(&dir, &long_track_study(1500.0));
+    for length in [600.0, 1500.0] {
+        let path = study_file(&dir, &long_track_study(length));
+        let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{length} m: {stderr}");
+    }
+    let path = study_file(&dir, &long_track_study(4000.0));
     let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
@@ -303,10 +307,10 @@ fn long_study_ending(length_m: f64, end_m: f64, extra: Value) -> Value {
 /// conjugate-gradient static start) instead of four dense copies and a factorisation: 1 km of
 /// track at the default numerics (9 552 track coordinates), the whole run, and 2 km (19 103:
 /// 10 000 rail modes) over its first 400 m are planned without `--allow-large`
-/// (counted at 0.5 GiB and 1.2 GiB; they used to count 2.9 GiB and more). A whole 2 km
-/// traverse is refused for its work (about 4e12 operations counted at the step's lower bound,
-/// a third of the resolved step), not its memory. The same 2 km on the dense operator is
-/// refused naming `run.track_operator` and what to set it to.
+/// (counted at 0.5 GiB and 1.2 GiB; they used to count 2.9 GiB and more), and so is a whole
+/// 2 km traverse (3.9e12 operations counted at the step's lower bound, a third of the
+/// resolved step, within the default 1e13). The same 2 km on the dense operator is refused
+/// naming `run.track_operator` and what to set it to.
 #[test]
 fn one_and_two_km_default_runs_are_planned_and_a_dense_one_is_refused_naming_the_operator() {
     let dir = scratch("km");
@@ -317,15 +321,12 @@ fn one_and_two_km_default_runs_are_planned_and_a_dense_one_is_refused_naming_the
     for (name, study) in [
         ("1km", long_track_study(1000.0)),
         ("2km", long_study_ending(2000.0, 400.0, json!({}))),
+        ("2km-whole", long_track_study(2000.0)),
     ] {
         let o = plan(name, study);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(0), "{name}: {stderr}");
     }
-    let o = plan("2km-whole", long_track_study(2000.0));
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("operations"), "{stderr}");
     for op in ["dense", "direct"] {
         let o = plan(
             op,
@@ -357,7 +358,10 @@ fn a_structured_run_above_the_dense_size_stays_below_its_estimate() {
     });
     let p = RunParams::from_overrides(v, "test").unwrap();
     let e = Estimate::of(&p.resolve().unwrap());
-    assert!(e.track_dof > slabtrack::model::track::DENSE_ASSEMBLY_DOF as f64, "{e}");
+    assert!(
+        e.track_dof > slabtrack::model::track::DENSE_ASSEMBLY_DOF as f64,
+        "{e}"
+    );
     let n = e.track_dof + e.vehicle_dof;
     assert!(e.track_bytes < 8.0 * n * n, "no dense copy counted: {e:?}");
     let run = dir.join("run.json");

@@ -49,7 +49,7 @@ def simulate(run, as_frame=True, allow_large=False):
     ``attrs``: ``units`` (column → SI unit), ``metrics``, ``run_info``, ``params`` (the resolved
     parameters) and ``engine_version``. ``as_frame=False`` returns a dict of numpy arrays and
     the same ``attrs`` as a second value. A run above the default budget (2 GiB of memory,
-    1e12 operations by its estimate) raises ``SlabtrackError`` before anything is prepared,
+    1e13 operations by its estimate) raises ``SlabtrackError`` before anything is prepared,
     unless ``allow_large=True`` (as ``--allow-large``: up to 64 GiB and 1e14 operations).
     """
     text, origin = _run_text(run)

@@ -132,21 +132,21 @@ def test_the_gil_is_released_while_running():
 
 
 def test_simulate_checks_the_default_budget_unless_allow_large(tmp_path):
-    # Cheap to plan, large by estimate: Δt = 1e-7 s on the tiny track gives 480 001 steps and,
-    # with the discrete mortar, 3.6e6 mortar points (the unit is v·Δt), about 7e12 operations:
-    # above the default budget of 1e12, below the hard one of 1e14. Its irregularity file does not exist, and the engine
+    # Cheap to plan, large by estimate: Δt = 5e-8 s on the tiny track gives 960 001 steps and,
+    # with the discrete mortar, 7.2e6 mortar points (the unit is v·Δt), about 3e13 operations:
+    # above the default budget of 1e13, below the hard one of 1e14. Its irregularity file does not exist, and the engine
     # reads it first thing in the preparation, so a run that passes the budget check fails
     # there at once instead of running anything big.
     big = run_dict()
     big["irregularity"] = {"source": "csv", "csv_path": str(tmp_path / "no_profile.csv")}
-    big["run"]["dt_s"] = 1e-7
+    big["run"]["dt_s"] = 5e-8
     big["track"]["mortar"] = {"model": "discrete"}
     run = tmp_path / "big.json"
     run.write_text(json.dumps(big))
     refused = cli("simulate", run, "--out", tmp_path / "o", check=False)
     assert refused.returncode == 2
     line = [l for l in refused.stderr.splitlines() if l.startswith("error: ")][0]
-    assert "above the budget of 2.0 GiB and 1.000e12 operations" in line, line
+    assert "above the budget of 2.0 GiB and 1.000e13 operations" in line, line
     with pytest.raises(st.SlabtrackError) as e:
         st.simulate(run)
     # The command line's text, and the refusal comes before the preparation (no file error).
