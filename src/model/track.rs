@@ -781,6 +781,8 @@ fn add_mortar(
         })
     };
     let mut done: Vec<bool> = points.iter().map(|p| p.is_empty()).collect();
+    // Work space of the slab-by-slab rotation and blocks.
+    let (mut rot, mut rows) = (Vec::new(), Vec::new());
     for first in 0..slabs.len() {
         if done[first] {
             continue;
@@ -798,11 +800,12 @@ fn add_mortar(
                 if !done[i] && same_weights(lead, i) {
                     let at = slabs[i].dof0 - slabs[0].dof0;
                     let targets = dense.as_mut().map(|[k, c]| [&mut **k, &mut **c]);
-                    let rotation = MortarBlocks::rotation(&slabs[i], support);
+                    let a = MortarBlocks::rotation(&slabs[i], support, &mut rot);
                     let (s, sd) = (&slabs[i], support_dof0);
-                    blocks.add_to(targets, &mut probes, at, s, &rotation, nsup, sd);
+                    let rotation = (a, &rot[..]);
+                    blocks.add_to(targets, &mut probes, at, s, rotation, nsup, sd, &mut rows);
                     if support.is_some() {
-                        blocks.add_sums(&rotation.1, &mut sums);
+                        blocks.add_sums(&rot, &mut sums);
                     }
                     own[i] = blocks.slab.clone();
                     done[i] = true;
@@ -991,7 +994,10 @@ impl MortarLayout {
 impl MortarBlocks {
     /// The sines and cosines `(sin jφ, cos jφ)`, j = 0..=2 NMSS, of the rotation to slab `s`,
     /// φ = πs₀/l, and the support amplitude.
-    fn rotation(s: &SlabPiece, support: Option<&SineModes>) -> (f64, Vec<(f64, f64)>) {
+    /// They are written into `rot` (its earlier contents replaced), which the caller keeps
+    /// from slab to slab: on a long track a fresh vector per slab (190 KB at 6 000 support
+    /// modes) would be fresh pages each time.
+    fn rotation(s: &SlabPiece, support: Option<&SineModes>, rot: &mut Vec<(f64, f64)>) -> f64 {
         let nsup = support.map_or(0, |m| m.count);
         let (a, phi) = support.map_or((0.0, 0.0), |sup| {
             (
@@ -999,15 +1005,16 @@ impl MortarBlocks {
                 std::f64::consts::PI * s.start_m / sup.length_m,
             )
         });
-        let rot = (0..=2 * nsup).map(|j| (j as f64 * phi).sin_cos()).collect();
-        (a, rot)
+        rot.clear();
+        rot.extend((0..=2 * nsup).map(|j| (j as f64 * phi).sin_cos()));
+        a
     }
 
     /// Adds the blocks to `dense` = [K, C] (if given) at slab `s`, rotated to its position:
     /// with φ = πs₀/l, `sin(j(φ+θ)) = sin jφ cos jθ + cos jφ sin jθ` and `cos(j(φ+θ)) = cos jφ
     /// cos jθ − sin jφ sin jθ`; and the slab–support block's products with each probe's
     /// support vector to its products at the slab's rows (`at`: the slab's first coordinate
-    /// among the slab coordinates).
+    /// among the slab coordinates). `rows`: a work space the caller keeps from slab to slab.
     #[allow(clippy::too_many_arguments)]
     fn add_to(
         &self,
@@ -1015,20 +1022,29 @@ impl MortarBlocks {
         probes: &mut [CouplingProbe],
         at: usize,
         s: &SlabPiece,
-        (a, rot): &(f64, Vec<(f64, f64)>),
+        (a, rot): (f64, &[(f64, f64)]),
         nsup: usize,
         support_dof0: usize,
+        rows: &mut Vec<f64>,
     ) {
         let ns = s.modes.count();
-        let mut row = vec![0.0; nsup];
+        // The block's rows, slab mode by slab mode (`rows[i nsup + j]`), each written in full
+        // below before it is read.
+        rows.resize(ns * nsup, 0.0);
         for m in 0..2 {
             let (slab, cross) = (&self.slab[m], &self.cross[m]);
             let mut target = dense.as_mut().map(|t| &mut *t[m]);
-            for i in 0..ns {
-                for j in 0..nsup {
-                    let (sin, cos) = rot[j + 1];
+            for (i, row) in rows.chunks_exact_mut(nsup.max(1)).take(ns).enumerate() {
+                // Column i of `cross`: the cosine rows j = 1..=NMSS, then the sine rows.
+                let col = &cross.as_slice()[i * 2 * nsup..(i + 1) * 2 * nsup];
+                let (by_cos, by_sin) = col.split_at(nsup);
+                for ((r, (sin, cos)), (xc, xs)) in row
+                    .iter_mut()
+                    .zip(&rot[1..=nsup])
+                    .zip(by_cos.iter().zip(by_sin))
+                {
                     // Slab mode minus support mode: b_p = [X(ξ_p) | −W(x_p)].
-                    row[j] = -*a * (sin * cross[(j, i)] + cos * cross[(nsup + j, i)]);
+                    *r = -a * (sin * xc + cos * xs);
                 }
                 if let Some(target) = target.as_mut() {
                     for j in 0..ns {
@@ -1039,11 +1055,17 @@ impl MortarBlocks {
                         target[(support_dof0 + j, s.dof0 + i)] += v;
                     }
                 }
-                let largest = row.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                for probe in probes.iter_mut() {
-                    let sum: f64 = row.iter().zip(&probe.support).map(|(v, z)| v * z).sum();
-                    probe.products[m][at + i] += sum;
-                    probe.scale[m] = probe.scale[m].max(largest);
+                if !probes.is_empty() {
+                    let largest = largest_magnitude(row);
+                    for probe in probes.iter_mut() {
+                        probe.scale[m] = probe.scale[m].max(largest);
+                    }
+                }
+            }
+            for probe in probes.iter_mut() {
+                let sums = row_sums(&rows[..ns * nsup], ns, &probe.support);
+                for (p, sum) in probe.products[m][at..at + ns].iter_mut().zip(sums) {
+                    *p += sum;
                 }
             }
         }
@@ -1059,6 +1081,38 @@ impl MortarBlocks {
             }
         }
     }
+}
+
+/// `Σ_j rows[i][j] z_j` for each of the `ns` rows i of a block stored row by row
+/// (`rows[i n + j]`, n = `z.len()`), each summed over j in increasing order from −0.0: the bits
+/// of `row_i.iter().zip(z).map(|(v, z)| v * z).sum()` per row, with the rows' sums as
+/// independent chains side by side instead of one addition's latency per term (a 2 km track
+/// has 310 slabs × 10 rows × 6 000 support modes per probe).
+fn row_sums(rows: &[f64], ns: usize, z: &[f64]) -> Vec<f64> {
+    let n = z.len();
+    let mut acc = vec![-0.0f64; ns];
+    for (j, zj) in z.iter().enumerate() {
+        for (i, a) in acc.iter_mut().enumerate() {
+            *a += rows[i * n + j] * zj;
+        }
+    }
+    acc
+}
+
+/// The largest |v| of `x` (0 for none): `x.iter().fold(0.0, |a, v| a.max(v.abs()))`, which
+/// is exact in any order, as four chains.
+fn largest_magnitude(x: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let chunks = x.chunks_exact(4);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for (l, v) in lanes.iter_mut().zip(c) {
+            *l = l.max(v.abs());
+        }
+    }
+    tail.iter()
+        .chain(&lanes)
+        .fold(0.0f64, |a, v| a.max(v.abs()))
 }
 
 /// Adds the fastener layer `Σ_f b_f b_fᵀ` (times k, and c for damping) with `b_f` the rail modes
@@ -1124,6 +1178,36 @@ fn add_scaled(target: &mut DMatrix<f64>, at: (usize, usize), w: f64, block: &DMa
     for j in 0..block.ncols() {
         for i in 0..block.nrows() {
             target[(at.0 + i, at.1 + j)] += w * block[(i, j)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The probes' row sums and row maxima, computed as side-by-side chains, are the plain
+    /// sequential `sum` and `fold` to the bit (the same additions in the same order per row),
+    /// for row lengths that are and are not multiples of four, rows of one to eleven, signed
+    /// zeros and a zero row (whose sum keeps the sign `sum` gives it).
+    #[test]
+    fn row_sums_and_maxima_are_the_sequential_ones_to_the_bit() {
+        let mut uniform = crate::numerics::lanczos::seeded_uniform(42);
+        for (ns, n) in [(1usize, 1usize), (10, 6000), (7, 13), (11, 4), (3, 0)] {
+            let mut rows: Vec<f64> = (0..ns * n).map(|_| 1e6 * uniform()).collect();
+            if n > 2 {
+                rows[1] = -0.0;
+                rows[..n].iter_mut().for_each(|v| *v = -0.0 * v.signum());
+            }
+            let z: Vec<f64> = (0..n).map(|_| uniform()).collect();
+            let got = row_sums(&rows, ns, &z);
+            for (i, g) in got.iter().enumerate() {
+                let row = &rows[i * n..(i + 1) * n];
+                let want: f64 = row.iter().zip(&z).map(|(v, z)| v * z).sum();
+                assert_eq!(g.to_bits(), want.to_bits(), "ns {ns}, n {n}, row {i}");
+                let max = row.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                assert_eq!(largest_magnitude(row).to_bits(), max.to_bits());
+            }
         }
     }
 }

@@ -141,16 +141,8 @@ impl ShiftedLowRank {
         if n <= Self::DENSE_MAX {
             return Self::new(g.dense());
         }
-        let (sigma, identity) = Self::identity_test((0..n).map(|i| g.entry(i, i)).collect(), |s| {
-            (0..n)
-                .map(|j| {
-                    (0..n)
-                        .map(|i| g.entry(i, j) - if i == j { s } else { 0.0 })
-                        .fold(0.0, |a, v| a + v * v)
-                })
-                .sum::<f64>()
-                .sqrt()
-        });
+        let (sigma, identity) =
+            Self::identity_test((0..n).map(|i| g.entry(i, i)).collect(), |s| g.off_norm(s));
         if let Some(identity) = identity {
             return identity;
         }
@@ -326,6 +318,35 @@ impl SineGram {
         DMatrix::from_fn(self.n, self.n, |i, j| self.entry(i, j))
     }
 
+    /// `‖G − σ I‖_F` from the entries one by one: per column j the squares summed over i in
+    /// increasing order from 0.0, the columns' sums added in increasing j from −0.0 (the bits
+    /// of a fold over i per column, then `sum` over the columns). O(n²) terms as such a fold,
+    /// but [`OFF_NORM_CHAINS`](Self::OFF_NORM_CHAINS) columns at a time as independent chains
+    /// instead of one addition's latency per entry (36 million at 6 000 support modes).
+    fn off_norm(&self, sigma: f64) -> f64 {
+        const C: usize = SineGram::OFF_NORM_CHAINS;
+        let n = self.n;
+        let mut total = -0.0f64;
+        for j0 in (0..n).step_by(C) {
+            let cols = C.min(n - j0);
+            let mut acc = [0.0f64; C];
+            for i in 0..n {
+                for (c, a) in acc.iter_mut().enumerate().take(cols) {
+                    let j = j0 + c;
+                    let v = self.entry(i, j) - if i == j { sigma } else { 0.0 };
+                    *a += v * v;
+                }
+            }
+            for a in &acc[..cols] {
+                total += a;
+            }
+        }
+        total.sqrt()
+    }
+
+    /// Columns whose sums [`off_norm`](Self::off_norm) runs side by side.
+    const OFF_NORM_CHAINS: usize = 8;
+
     /// `G x` for each column of x, two columns per transform (as its real and imaginary
     /// parts: the kernel is real).
     fn mul(&self, x: &DMatrix<f64>) -> DMatrix<f64> {
@@ -404,21 +425,58 @@ fn probed_error(
 /// relative to the amplitude a (times ‖z‖₂). O(fasteners × modes) per probe.
 fn probed_fastener_error(grid: &SineGrid, fasteners: &GridRows, t: &TrackModel) -> f64 {
     let mut uniform = seeded_uniform(0xfa57);
-    let mut values = vec![0.0; t.rail.count];
-    (0..COUPLING_PROBES)
-        .map(|_| {
-            let z: Vec<f64> = (0..t.rail.count).map(|_| uniform()).collect();
-            let exact: Vec<f64> = t
-                .fasteners
-                .iter()
-                .map(|f| {
-                    t.rail.eval_into(f.x_m, &mut values);
-                    values.iter().zip(&z).map(|(v, z)| v * z).sum()
-                })
-                .collect();
-            probed_error(grid, fasteners, 0, &z, &exact, t.rail.amplitude())
-        })
+    let probes: Vec<Vec<f64>> = (0..COUPLING_PROBES)
+        .map(|_| (0..t.rail.count).map(|_| uniform()).collect())
+        .collect();
+    let exact = exact_fastener_sums(&t.rail, &t.fasteners, &probes);
+    probes
+        .iter()
+        .zip(&exact)
+        .map(|(z, exact)| probed_error(grid, fasteners, 0, z, exact, t.rail.amplitude()))
         .fold(0.0, f64::max)
+}
+
+/// `Σ_j z_j Y_j(x_f)` for every fastener f and probe z (index: probe, then fastener), with the
+/// rail's mode values `Y_j(x_f)` of [`SineModes::eval_into`] summed over j = 1..=modes in
+/// increasing order from −0.0: the bits of `values.iter().zip(z).map(|(v, z)| v * z).sum()`
+/// per fastener and probe. Four fasteners' values at a time
+/// ([`SineModes::eval_lanes`], the same bits as `eval_into`), once for every probe, and their
+/// sums side by side as independent chains: O(fasteners × modes) as before, but not waiting
+/// on one addition's latency per term (a 2 km track's 3 077 fasteners × 10 000 modes).
+///
+/// [`SineModes::eval_into`]: crate::model::beam::SineModes::eval_into
+/// [`SineModes::eval_lanes`]: crate::model::beam::SineModes::eval_lanes
+fn exact_fastener_sums(
+    rail: &crate::model::beam::SineModes,
+    fasteners: &[crate::model::track::FastenerSite],
+    probes: &[Vec<f64>],
+) -> Vec<Vec<f64>> {
+    let nr = rail.count;
+    let mut out = vec![vec![0.0; fasteners.len()]; probes.len()];
+    let mut values = vec![[0.0f64; 4]; nr];
+    crate::numerics::kernels::wide(
+        #[inline(always)]
+        || {
+            for (g, chunk) in fasteners.chunks(4).enumerate() {
+                // A short last group reads NaN positions, which give zeros (not kept).
+                let xs: [f64; 4] =
+                    std::array::from_fn(|q| chunk.get(q).map_or(f64::NAN, |f| f.x_m));
+                rail.eval_lanes(xs, &mut values);
+                for (z, out) in probes.iter().zip(out.iter_mut()) {
+                    let mut acc = [-0.0f64; 4];
+                    for (v, zj) in values.iter().zip(z) {
+                        for q in 0..4 {
+                            acc[q] += v[q] * zj;
+                        }
+                    }
+                    for (q, a) in acc.iter().enumerate().take(chunk.len()) {
+                        out[4 * g + q] = *a;
+                    }
+                }
+            }
+        },
+    );
+    out
 }
 
 /// The structured evaluation. Read only once built: [`apply`](Self::apply) works in a
@@ -1151,6 +1209,62 @@ mod tests {
             let scale = 0.7 * sums.iter().fold(0.0f64, |a, v| a.max(v.abs())) * n as f64;
             let err = (&got - &want).amax();
             assert!(err <= 1e-14 * scale, "n = {n}: {err:e} of {scale:e}");
+        }
+    }
+
+    #[test]
+    fn fastener_sums_in_lanes_are_the_sequential_ones_to_the_bit() {
+        // The probes' exact fastener sums, four fasteners' mode values at a time and their sums
+        // side by side, against each fastener's `eval_into` and a plain sequential `sum`: the
+        // same values and additions in the same order, so equal to the bit, for mode counts
+        // that are and are not multiples of four and fastener counts with a short last group.
+        use crate::model::beam::SineModes;
+        use crate::model::track::FastenerSite;
+        for (l, modes, count) in [(100.0, 500usize, 153usize), (20.0, 37, 30), (7.0, 3, 1)] {
+            let rail = SineModes::new(l, 60.64, 6.625e6, modes);
+            let fasteners: Vec<FastenerSite> = (0..count)
+                .map(|i| FastenerSite {
+                    x_m: (i as f64 + 0.5) * l / count as f64,
+                    slab: 0,
+                })
+                .collect();
+            let mut uniform = seeded_uniform(3);
+            let probes: Vec<Vec<f64>> = (0..2)
+                .map(|_| (0..modes).map(|_| uniform()).collect())
+                .collect();
+            let got = exact_fastener_sums(&rail, &fasteners, &probes);
+            let mut values = vec![0.0; modes];
+            for (z, got) in probes.iter().zip(&got) {
+                assert_eq!(got.len(), count);
+                for (f, g) in fasteners.iter().zip(got) {
+                    rail.eval_into(f.x_m, &mut values);
+                    let want: f64 = values.iter().zip(z).map(|(v, z)| v * z).sum();
+                    assert_eq!(g.to_bits(), want.to_bits(), "x = {}", f.x_m);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sine_gram_off_norm_is_the_entrywise_fold_to_the_bit() {
+        // ‖G − σ I‖_F by columns side by side against the fold it replaces (per column over
+        // i from 0.0, then `sum` over the columns): the same additions per column and the
+        // same order over them, so equal to the bit, for sizes that are and are not multiples
+        // of the chain count.
+        for n in [1, 7, 8, 603] {
+            let mut uniform = seeded_uniform(n as u64 + 11);
+            let sums: Vec<f64> = (0..=2 * n).map(|_| 1e9 * uniform()).collect();
+            let g = SineGram::new(0.37, &sums, n);
+            let sigma = g.entry(n / 2, n / 2);
+            let want = (0..n)
+                .map(|j| {
+                    (0..n)
+                        .map(|i| g.entry(i, j) - if i == j { sigma } else { 0.0 })
+                        .fold(0.0, |a, v| a + v * v)
+                })
+                .sum::<f64>()
+                .sqrt();
+            assert_eq!(g.off_norm(sigma).to_bits(), want.to_bits(), "n = {n}");
         }
     }
 
