@@ -68,6 +68,37 @@ pub struct Scaling {
     pub prepare_s: f64,
 }
 
+/// Preparation of one track above the dense size at the default numerics.
+#[derive(Debug, Clone, Serialize)]
+pub struct PreparationScaling {
+    /// Track length (m).
+    pub length_m: f64,
+    /// Degrees of freedom (vehicle + track).
+    pub dof: usize,
+    /// Preparation wall time (s): assembly, track operator with its grid checks and low-rank
+    /// support block, static start and stability limit; best of two.
+    pub prepare_s: f64,
+}
+
+/// Track lengths (m) of [`BenchReport::preparation_scaling`]: every one above the dense size
+/// at the default numerics (5 742 to 19 113 coordinates), prepared only.
+pub const PREPARATION_LENGTHS_M: [f64; 3] = [600.0, 1000.0, 2000.0];
+
+/// The run whose preparation [`BenchReport::preparation_scaling`] times at track length `l`:
+/// the paper preset at the default numerics, German low irregularity, 300 km/h, the run ending
+/// at 40 m (only the preparation is timed, which does not depend on the run's end).
+fn preparation_run(l: f64) -> Result<RunParams> {
+    RunParams::from_overrides(
+        serde_json::json!({
+            "track": { "length_m": l },
+            "irregularity": { "source": "german_low", "seed": 1 },
+            "run": { "speed_kmh": 300, "end_front_wheel_m": 40.0,
+                     "window_front_wheel_m": [25.0, 40.0] }
+        }),
+        "bench",
+    )
+}
+
 /// Cost of one evaluation of the track's internal forces `K u + C u̇` alone.
 #[derive(Debug, Clone, Serialize)]
 pub struct OperatorTiming {
@@ -127,6 +158,11 @@ pub struct BenchReport {
     pub mode_scaling: Vec<Scaling>,
     /// Fitted exponent of cost per step against track length.
     pub length_exponent: f64,
+    /// The preparation alone above the dense size ([`PREPARATION_LENGTHS_M`], default
+    /// numerics).
+    pub preparation_scaling: Vec<PreparationScaling>,
+    /// Exponent of the preparation's time in track length from 1 km to 2 km.
+    pub preparation_exponent: f64,
     /// The old default (the paper's numerics), the new default, the split scheme at other NM,
     /// the as-built options (connected slabs, Timoshenko rail) and a converged run, each a
     /// whole fresh run.
@@ -329,6 +365,8 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
         length_scaling: Vec::new(),
         mode_scaling: Vec::new(),
         length_exponent: f64::NAN,
+        preparation_scaling: Vec::new(),
+        preparation_exponent: f64::NAN,
         schemes: Vec::new(),
     };
     progress("old default (paper numerics), new default and a converged run; as-built options");
@@ -432,6 +470,29 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     );
     let length_exponent = (y1 - y0) / (x1 - x0);
 
+    progress("preparation against track length (default numerics)");
+    let mut preparation_scaling = Vec::new();
+    for l in PREPARATION_LENGTHS_M {
+        let spec = preparation_run(l)?.resolve()?;
+        let mut best = f64::INFINITY;
+        let mut dof = 0;
+        for _ in 0..2 {
+            let t = Instant::now();
+            let prep = prepare(&spec)?;
+            best = best.min(t.elapsed().as_secs_f64());
+            dof = prep.track.dof() + prep.vehicle.as_ref().map_or(0, |v| v.dof());
+        }
+        preparation_scaling.push(PreparationScaling {
+            length_m: l,
+            dof,
+            prepare_s: best,
+        });
+    }
+    let preparation_exponent = match preparation_scaling.as_slice() {
+        [_, a, b] => (b.prepare_s / a.prepare_s).ln() / (b.length_m / a.length_m).ln(),
+        _ => f64::NAN,
+    };
+
     progress("cost against rail mode count");
     let mut mode_scaling = Vec::new();
     for nm in [100usize, 200, 400] {
@@ -454,6 +515,8 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport> 
     report.length_scaling = length_scaling;
     report.mode_scaling = mode_scaling;
     report.length_exponent = length_exponent;
+    report.preparation_scaling = preparation_scaling;
+    report.preparation_exponent = preparation_exponent;
     Ok(report)
 }
 
@@ -598,6 +661,23 @@ impl fmt::Display for BenchReport {
             f,
             "fitted exponent of cost per step in track length: {:.2}",
             r.length_exponent
+        )?;
+        writeln!(
+            f,
+            "preparation against track length (default numerics, German low, 300 km/h; \
+             best of two):"
+        )?;
+        for s in &r.preparation_scaling {
+            writeln!(
+                f,
+                "  l = {:>5.0} m  DOF {:>6}  prepare {:.3} s",
+                s.length_m, s.dof, s.prepare_s
+            )?;
+        }
+        writeln!(
+            f,
+            "exponent of the preparation in track length, 1 km to 2 km: {:.2}",
+            r.preparation_exponent
         )
     }
 }

@@ -450,3 +450,29 @@ fn the_kernels_setting() {
     );
     assert_eq!(Kernels::active(), Kernels::from_env().unwrap_or(default));
 }
+
+#[test]
+fn axpy_dot_is_axpy_then_dot_on_both_paths() {
+    // The fused pass must give the bits of `axpy` followed by `dot` on the updated vector
+    // (the Lanczos re-orthogonalisation relies on it to keep every limit to the bit), on
+    // both paths, across the 16-, 4- and 1-element stretches of the dot's order.
+    for k in paths() {
+        for n in [0usize, 1, 3, 4, 5, 15, 16, 17, 20, 33, 70, 1001] {
+            let (x, y0, next) = (data(n, 2.0), data(n, 3.0), data(n, 5.0));
+            let mut want = y0.clone();
+            k.axpy(-0.7, &x, &mut want);
+            let want_dot = k.dot(&want, &next);
+            let mut got = y0.clone();
+            let got_dot = k.axpy_dot(-0.7, &x, &mut got, &next);
+            assert_eq!(got_dot.to_bits(), want_dot.to_bits(), "{} n {n}", k.name());
+            for j in 0..n {
+                assert_eq!(
+                    got[j].to_bits(),
+                    want[j].to_bits(),
+                    "{} n {n} j {j}",
+                    k.name()
+                );
+            }
+        }
+    }
+}

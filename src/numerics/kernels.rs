@@ -315,6 +315,82 @@ unsafe fn axpy_fma(alpha: f64, x: &[f64], y: &mut [f64]) {
     }
 }
 
+/// [`Kernels::axpy_dot`] on the active path.
+#[inline]
+pub fn axpy_dot(alpha: f64, x: &[f64], y: &mut [f64], next: &[f64]) -> f64 {
+    Kernels::active().axpy_dot(alpha, x, y, next)
+}
+
+impl Kernels {
+    /// [`axpy`](Self::axpy) `y += alpha x`, then [`dot`](Self::dot)`(y, next)` of the updated
+    /// y, in one pass: the same bits as the two calls (each element updated as `axpy` does
+    /// before it enters the dot's partial sums in the dot's order), with y and next read
+    /// once. What a modified Gram–Schmidt sweep does from one basis vector to the next; all
+    /// three slices have the same length.
+    #[inline]
+    pub fn axpy_dot(self, alpha: f64, x: &[f64], y: &mut [f64], next: &[f64]) -> f64 {
+        assert!(
+            x.len() == y.len() && y.len() == next.len(),
+            "axpy_dot takes slices of one length"
+        );
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.fma {
+                // SAFETY: `fma` is set only where the CPU has AVX2 and FMA.
+                return unsafe { axpy_dot_fma(alpha, x, y, next) };
+            }
+        }
+        axpy_dot_in_order(alpha, x, y, next, |a, b, c| a * b + c)
+    }
+}
+
+/// [`Kernels::axpy_dot`] with the multiply-add `madd` (separate or fused): `y_i = madd(alpha,
+/// x_i, y_i)`, and the dot's sixteen partial sums `acc[i mod 16] = madd(y_i, next_i, acc)`
+/// over whole 16-blocks, the whole 4-blocks of the rest into `acc[0..4]`, the lane sums
+/// `(acc[l] + acc[l+4]) + (acc[l+8] + acc[l+12])` added `(L_0 + L_1) + (L_2 + L_3)` and the
+/// last `n mod 4` products by `madd` in turn: [`Kernels::dot`]'s documented order (on the
+/// native path its four 4-lane accumulators are `acc[4q + l]`).
+#[inline(always)]
+fn axpy_dot_in_order(
+    alpha: f64,
+    x: &[f64],
+    y: &mut [f64],
+    next: &[f64],
+    madd: impl Fn(f64, f64, f64) -> f64,
+) -> f64 {
+    let n = y.len();
+    let mut acc = [0.0f64; 16];
+    let whole = n / 16 * 16;
+    let quads = whole + (n - whole) / 4 * 4;
+    for c in (0..whole).step_by(16) {
+        for l in 0..16 {
+            let i = c + l;
+            y[i] = madd(alpha, x[i], y[i]);
+            acc[l] = madd(y[i], next[i], acc[l]);
+        }
+    }
+    for c in (whole..quads).step_by(4) {
+        for l in 0..4 {
+            let i = c + l;
+            y[i] = madd(alpha, x[i], y[i]);
+            acc[l] = madd(y[i], next[i], acc[l]);
+        }
+    }
+    let lane = |l: usize| (acc[l] + acc[l + 4]) + (acc[l + 8] + acc[l + 12]);
+    let mut s = (lane(0) + lane(1)) + (lane(2) + lane(3));
+    for i in quads..n {
+        y[i] = madd(alpha, x[i], y[i]);
+        s = madd(y[i], next[i], s);
+    }
+    s
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn axpy_dot_fma(alpha: f64, x: &[f64], y: &mut [f64], next: &[f64]) -> f64 {
+    axpy_dot_in_order(alpha, x, y, next, f64::mul_add)
+}
+
 /// [`Kernels::lanes_dot`] on the active path.
 #[inline]
 pub fn lanes_dot(lanes: &[[f64; 4]], x: &[f64]) -> [f64; 4] {

@@ -51,7 +51,7 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::kernels::{axpy, dot};
+use super::kernels::{axpy, axpy_dot, dot};
 
 /// A seeded stream of numbers uniform on [−½, ½) (53-bit), the same on every machine: the
 /// random start vectors and probes of the Krylov and subspace iterations.
@@ -124,10 +124,15 @@ pub fn top_ritz_pairs(
             apply(&basis[j], &mut w);
             let a = dot(&w, &basis[j]);
             alpha.push(a);
+            // Modified Gram–Schmidt, twice: each projection on the vector already cleared of
+            // the earlier ones; the clearing of one basis vector and the projection on the next
+            // in one pass over w (the bits of `axpy(-dot(&w, q), q, &mut w)` in turn).
             for _ in 0..2 {
-                for q in &basis {
-                    axpy(-dot(&w, q), q, &mut w);
+                let mut c = dot(&w, &basis[0]);
+                for k in 1..basis.len() {
+                    c = axpy_dot(-c, &basis[k - 1], &mut w, &basis[k]);
                 }
+                axpy(-c, &basis[basis.len() - 1], &mut w);
             }
             let b = dot(&w, &w).sqrt();
             beta.push(b);
