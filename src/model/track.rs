@@ -1034,7 +1034,9 @@ impl MortarBlocks {
         for m in 0..2 {
             let (slab, cross) = (&self.slab[m], &self.cross[m]);
             let mut target = dense.as_mut().map(|t| &mut *t[m]);
-            for (i, row) in rows.chunks_exact_mut(nsup.max(1)).take(ns).enumerate() {
+            for i in 0..ns {
+                // (Empty on a rigid base, where only the slab block is added.)
+                let row = &mut rows[i * nsup..(i + 1) * nsup];
                 // Column i of `cross`: the cosine rows j = 1..=NMSS, then the sine rows.
                 let col = &cross.as_slice()[i * 2 * nsup..(i + 1) * 2 * nsup];
                 let (by_cos, by_sin) = col.split_at(nsup);

@@ -362,18 +362,13 @@ fn axpy_dot_in_order(
     let mut acc = [0.0f64; 16];
     let whole = n / 16 * 16;
     let quads = whole + (n - whole) / 4 * 4;
-    for c in (0..whole).step_by(16) {
-        for l in 0..16 {
-            let i = c + l;
-            y[i] = madd(alpha, x[i], y[i]);
-            acc[l] = madd(y[i], next[i], acc[l]);
-        }
-    }
-    for c in (whole..quads).step_by(4) {
-        for l in 0..4 {
-            let i = c + l;
-            y[i] = madd(alpha, x[i], y[i]);
-            acc[l] = madd(y[i], next[i], acc[l]);
+    for (c, lanes) in [(0..whole, 16), (whole..quads, 4)] {
+        for c in c.step_by(lanes) {
+            for (l, a) in acc.iter_mut().enumerate().take(lanes) {
+                let i = c + l;
+                y[i] = madd(alpha, x[i], y[i]);
+                *a = madd(y[i], next[i], *a);
+            }
         }
     }
     let lane = |l: usize| (acc[l] + acc[l + 4]) + (acc[l + 8] + acc[l + 12]);
