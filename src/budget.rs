@@ -97,9 +97,10 @@ pub struct Budget {
 impl Budget {
     /// Without `--allow-large`: 2 GiB and 10¹³ operations per run (the paper's baseline is
     /// estimated at 26 MB, 20 MB measured at its peak, and 9 × 10⁸ operations, which take
-    /// 0.06 s: 10¹³ is ten minutes or more of one core). A whole traverse of 2 km at the default
-    /// numerics, counted at 3.9 × 10¹² at its step's lower bound (2.5 min measured), fits; 3 km
-    /// does not (its support block's bound, 2.9 GiB).
+    /// 0.06 s: 1.5 × 10¹⁰ counted a second, so 10¹³ is about 11 min of one core; a whole traverse
+    /// of 2 km at the default numerics, counted at 3.9 × 10¹² at its step's lower bound, took
+    /// 2.5 min, 2.6 × 10¹⁰ a second). That traverse fits; 3 km does not (its support block's
+    /// bound, 2.9 GiB).
     pub const DEFAULT: Budget = Budget {
         bytes: 2.0 * GIB,
         work: 1e13,

@@ -273,8 +273,8 @@ fn long_track_study(length_m: f64) -> Value {
 /// 600 m at the default numerics used to be refused at plan time (1.3e12 operations counted at
 /// the rail modes' step, 2.1e-5 s, against the split scheme's 9e-5 s); counted at the lower
 /// bound of its step it fits, and so does 1.5 km (2.4e12 operations and 0.9 GiB counted, within
-/// the default 1e13 and 2 GiB). 4 km does not (1.7e13 and 4.9 GiB), and the refusal names what
-/// to change.
+/// the default 1e13 and 2 GiB). 3 km does not (2.9 GiB counted, the support block's bound) nor
+/// 4 km (1.7e13 and 4.9 GiB), and the refusal names what to change.
 #[test]
 fn a_600_m_default_run_is_planned_and_a_longer_one_is_refused_naming_the_fix() {
     let dir = scratch("long");
@@ -284,13 +284,15 @@ fn a_600_m_default_run_is_planned_and_a_longer_one_is_refused_naming_the_fix() {
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(0), "{length} m: {stderr}");
     }
-    let path = study_file(&dir, &long_track_study(4000.0));
-    let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("run.modes"), "{stderr}");
-    assert!(stderr.contains("compute a shorter track"), "{stderr}");
-    assert!(stderr.contains("--allow-large"), "{stderr}");
+    for length in [3000.0, 4000.0] {
+        let path = study_file(&dir, &long_track_study(length));
+        let o = Command::new(BIN).arg("plan").arg(&path).output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{length} m: {stderr}");
+        assert!(stderr.contains("run.modes"), "{stderr}");
+        assert!(stderr.contains("compute a shorter track"), "{stderr}");
+        assert!(stderr.contains("--allow-large"), "{stderr}");
+    }
 }
 
 /// `long_track_study` with the run ending at `end_m` and `track` and `run` fields merged in.

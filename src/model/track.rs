@@ -1058,7 +1058,7 @@ impl MortarBlocks {
                     }
                 }
                 if !probes.is_empty() {
-                    let largest = largest_magnitude(row);
+                    let largest = crate::numerics::kernels::largest_magnitude(row);
                     for probe in probes.iter_mut() {
                         probe.scale[m] = probe.scale[m].max(largest);
                     }
@@ -1099,22 +1099,6 @@ fn row_sums(rows: &[f64], ns: usize, z: &[f64]) -> Vec<f64> {
         }
     }
     acc
-}
-
-/// The largest |v| of `x` (0 for none): `x.iter().fold(0.0, |a, v| a.max(v.abs()))`, which
-/// is exact in any order, as four chains.
-fn largest_magnitude(x: &[f64]) -> f64 {
-    let mut lanes = [0.0f64; 4];
-    let chunks = x.chunks_exact(4);
-    let tail = chunks.remainder();
-    for c in chunks {
-        for (l, v) in lanes.iter_mut().zip(c) {
-            *l = l.max(v.abs());
-        }
-    }
-    tail.iter()
-        .chain(&lanes)
-        .fold(0.0f64, |a, v| a.max(v.abs()))
 }
 
 /// Adds the fastener layer `Σ_f b_f b_fᵀ` (times k, and c for damping) with `b_f` the rail modes
@@ -1198,7 +1182,6 @@ mod tests {
         for (ns, n) in [(1usize, 1usize), (10, 6000), (7, 13), (11, 4), (3, 0)] {
             let mut rows: Vec<f64> = (0..ns * n).map(|_| 1e6 * uniform()).collect();
             if n > 2 {
-                rows[1] = -0.0;
                 rows[..n].iter_mut().for_each(|v| *v = -0.0 * v.signum());
             }
             let z: Vec<f64> = (0..n).map(|_| uniform()).collect();
@@ -1208,7 +1191,10 @@ mod tests {
                 let want: f64 = row.iter().zip(&z).map(|(v, z)| v * z).sum();
                 assert_eq!(g.to_bits(), want.to_bits(), "ns {ns}, n {n}, row {i}");
                 let max = row.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-                assert_eq!(largest_magnitude(row).to_bits(), max.to_bits());
+                assert_eq!(
+                    crate::numerics::kernels::largest_magnitude(row).to_bits(),
+                    max.to_bits()
+                );
             }
         }
     }

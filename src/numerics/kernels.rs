@@ -672,6 +672,25 @@ unsafe fn dst_fold_avx(a: &[f64], b: &[f64], sines: &[f64], buf: &mut [[f64; 2]]
     j
 }
 
+/// The largest |v| of `x` (0 for none, NaN skipped): `x.iter().fold(0.0, |a, v|
+/// a.max(v.abs()))`, which is exact in any order, as four chains of comparisons (not
+/// `f64::max`, so that they vectorise).
+#[inline(always)]
+pub fn largest_magnitude(x: &[f64]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let chunks = x.chunks_exact(4);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            let v = c[l].abs();
+            lanes[l] = if v > lanes[l] { v } else { lanes[l] };
+        }
+    }
+    tail.iter()
+        .chain(&lanes)
+        .fold(0.0f64, |a, v| if v.abs() > a { v.abs() } else { a })
+}
+
 /// [`Kernels::dst_unfold`] on the active path.
 pub fn dst_unfold(buf: &[[f64; 2]], back: [f64; 2], out: [&mut [f64]; 4]) {
     Kernels::active().dst_unfold(buf, back, out)

@@ -74,21 +74,8 @@ pub(crate) fn smooth_length(n: usize) -> usize {
 /// a power of two is exact, so it costs no rounding of its own.
 #[inline(always)]
 fn unit_scale(x: &[f64]) -> f64 {
-    // Four lanes of running maxima (comparisons, not `f64::max`, so that they vectorise; a NaN
-    // is skipped here and caught by the integrator's own check).
-    let mut lanes = [0.0f64; 4];
-    let chunks = x.chunks_exact(4);
-    let tail = chunks.remainder();
-    for c in chunks {
-        for l in 0..4 {
-            let v = c[l].abs();
-            lanes[l] = if v > lanes[l] { v } else { lanes[l] };
-        }
-    }
-    let m = tail
-        .iter()
-        .chain(&lanes)
-        .fold(0.0f64, |a, v| if v.abs() > a { v.abs() } else { a });
+    // A NaN is skipped here and caught by the integrator's own check.
+    let m = crate::numerics::kernels::largest_magnitude(x);
     // 2^−⌊log₂ m⌋ from the exponent bits: for a normal m with biased exponent b, ⌊log₂ m⌋ is
     // b − 1023 and the power's biased exponent is 2046 − b. Zero, subnormal and non-finite
     // maxima (b = 0 or 2047) and the largest binade (whose power would be subnormal) keep 1.
@@ -107,9 +94,12 @@ fn unit_scale(x: &[f64]) -> f64 {
 /// 1e-16 of it, both being scaled to [1, 2)). A series of zeros keeps the scale 1, so that
 /// crosstalk would land on it in its own units, unscaled: a support with no displacement would
 /// read ~1e-16 m at its nodes whatever the rail carries, and a tiny rail input (1e-12 m) would
-/// give slab forces 9 % off, no longer proportional to it (`tests/physics_long_track.rs`).
-/// Taking a zero series back by 0 keeps the products linear; the zero check scans only series
-/// whose largest value is not above 2, and stops at the first non-zero value.
+/// give slab forces 9 % off, no longer proportional to it (`tests/physics_static.rs`,
+/// `the_structured_operator_is_linear_with_a_layer_at_rest`). Taking a zero series back by 0
+/// keeps the products linear. The zero check runs only where the scale is 1 (a largest value
+/// in [1, 2), zero, subnormal or not finite) and stops at the first non-zero value; a series
+/// holding a NaN or an infinity is not all zeros, so it keeps the factor 1 and its NaN, and a
+/// zero series beside it takes the NaN too (0 × NaN), so the integrator's check sees it.
 #[inline(always)]
 fn scale_and_back(x: &[f64]) -> (f64, f64) {
     let e = unit_scale(x);
@@ -944,10 +934,13 @@ mod tests {
     }
 
     /// A series of zeros transforms to exact zeros whatever the other series carries, both
-    /// ways (the sum of no modes is 0, and the transform is linear), and the other series'
-    /// node values scale with its input: at 1e-20 of a unit input they are 1e-20 of its
-    /// values to rounding (5e-15 of the largest; the crosstalk a zero series once took in
-    /// its own units would have put ~1e-16 absolute, 1e4 of the scaled values, on it).
+    /// ways (the sum of no modes is 0, and the transform is linear): its nodes are exactly 0,
+    /// and projecting node forces of the other series alone leaves its modes exactly +0 (the
+    /// crosstalk a zero series once took in its own units, ~1e-16, fails both). The other
+    /// series is still transformed: its modes agree with the same projection beside a non-zero
+    /// second series to 1e-13 of their largest (the shared FFT's crosstalk between two scaled
+    /// series is ~1e-16). Scaling a series by 1e-20 scales its nodes (scale invariance, which
+    /// the power-of-two scaling gives). A NaN in one series stays a NaN in both outputs.
     #[test]
     fn a_zero_series_stays_zero_and_the_other_scales() {
         let (l, m) = (150.0, 300);
@@ -977,16 +970,32 @@ mod tests {
                 "{s:e} against {u:e}"
             );
         }
-        // The transpose: node forces on series 0 only add nothing to series 1.
+        // The transpose.
         let acc0: Vec<f64> = (0..g.padded_len()).map(|i| (i as f64).cos()).collect();
-        let acc1 = vec![0.0; g.padded_len()];
-        let (mut y0, mut y1) = (vec![0.0; m], vec![0.5; m]);
-        g.project_add(&mut w, [&acc0, &acc1], [&mut y0, &mut y1]);
+        let acc1: Vec<f64> = (0..g.padded_len())
+            .map(|i| (0.3 * i as f64).sin())
+            .collect();
+        let project = |w: &mut GridScratch, second: &[f64]| {
+            let (mut y0, mut y1) = (vec![0.0; m], vec![0.0; m]);
+            g.project_add(w, [&acc0, second], [&mut y0, &mut y1]);
+            (y0, y1)
+        };
+        let (y0, y1) = project(&mut w, &vec![0.0; g.padded_len()]);
         assert!(
-            y1.iter().all(|v| *v == 0.5),
-            "the zero series' modes unchanged"
+            y1.iter().all(|v| v.to_bits() == 0),
+            "the zero series' modes stay +0"
         );
-        assert!(y0.iter().any(|v| *v != 0.0));
+        let (beside, _) = project(&mut w, &acc1);
+        let top = beside.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(top > 0.0);
+        for (a, b) in y0.iter().zip(&beside) {
+            assert!((a - b).abs() <= 1e-13 * top, "{a:e} against {b:e}");
+        }
+        // A NaN is not taken for zeros.
+        let mut bad = c0.clone();
+        bad[5] = f64::NAN;
+        let (g0, g1) = values(&mut w, &bad, &zero);
+        assert!(g0.iter().any(|v| v.is_nan()) && g1.iter().any(|v| v.is_nan()));
     }
 
     /// A band sweep equals its rows' dot products and transposed sums computed plainly.

@@ -199,49 +199,77 @@ impl Condensed {
     }
 }
 
-/// Solves `K x = b` by preconditioned conjugate gradients, `K u` from `forces.apply(u, 0)`.
+/// Solves `K x = b` by preconditioned conjugate gradients, `K u` from `forces.apply(u, 0)`
+/// (see [`preconditioned_cg`]).
+fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Result<Vec<f64>> {
+    let zeros = vec![0.0; b.len()];
+    let mut scratch = forces.scratch();
+    preconditioned_cg(
+        |u, out| forces.apply(u, &zeros, out, &mut scratch),
+        |r| pre.solve(r),
+        b,
+    )
+}
+
+/// Solves `K x = b` by conjugate gradients with the products `apply(u, K u)` and the
+/// preconditioner `precondition(r) = M⁻¹ r`.
 ///
 /// The iteration updates its residual by recursion (`r -= α K d`), which drifts from the
 /// true `b − K x` by the rounding of the products. When the recursive residual reaches
-/// [`CG_TOLERANCE`], the true one is computed once: it must be within [`CG_TRUE_RESIDUAL`] of
-/// the load, or the iteration goes on from it (at most [`CG_REPLACEMENTS`] times). Measured:
-/// 1e-12 to 8e-12 of the load from 150 m to 2 km. An operator that is not linear to rounding
-/// would leave a gap far above that (one did, by up to 3e-3, before a sine-grid series of
-/// zeros was taken back exactly; see `numerics::sine_grid`): it is refused, not solved.
-fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Result<Vec<f64>> {
+/// [`CG_TOLERANCE`] of the load, the true one is computed: it must be within
+/// [`CG_TRUE_RESIDUAL`], or the iteration restarts from it (at most [`CG_REPLACEMENTS`] times;
+/// the restarts' iterations count against [`CG_MAX_ITERATIONS`]). Measured on the track: 1e-12
+/// to 8e-12 of the load from 150 m to 2 km. An operator that is not linear to rounding leaves
+/// a gap far above that (the structured one did, by up to 3e-3, before a sine-grid series of
+/// zeros was taken back exactly; see `numerics::sine_grid`): it is refused, not solved. A zero
+/// load has the solution zero.
+fn preconditioned_cg(
+    mut apply: impl FnMut(&[f64], &mut [f64]),
+    precondition: impl Fn(&[f64]) -> Vec<f64>,
+    b: &[f64],
+) -> Result<Vec<f64>> {
     let n = b.len();
-    let zeros = vec![0.0; n];
-    let mut scratch = forces.scratch();
     let mut x = vec![0.0; n];
+    let b_norm = dot(b, b).sqrt();
+    if b_norm == 0.0 {
+        return Ok(x);
+    }
     let mut r = b.to_vec();
-    let mut z = pre.solve(&r);
+    let mut z = precondition(&r);
     let mut d = z.clone();
     let mut kd = vec![0.0; n];
     let mut rz = dot(&r, &z);
-    let b_norm = dot(b, b).sqrt();
     let mut replacements = 0;
-    let mut true_residual = f64::NAN;
     for _ in 0..CG_MAX_ITERATIONS {
         if dot(&r, &r).sqrt() <= CG_TOLERANCE * b_norm {
             // The true residual, into `r`.
-            forces.apply(&x, &zeros, &mut kd, &mut scratch);
+            apply(&x, &mut kd);
             for ((ri, bi), ki) in r.iter_mut().zip(b).zip(&kd) {
                 *ri = bi - ki;
             }
-            true_residual = dot(&r, &r).sqrt() / b_norm;
+            let true_residual = dot(&r, &r).sqrt() / b_norm;
             if true_residual <= CG_TRUE_RESIDUAL {
                 return Ok(x);
             }
             if replacements == CG_REPLACEMENTS {
-                break;
+                return Err(Error::Diverged {
+                    time_s: 0.0,
+                    reason: format!(
+                        "static equilibrium: the track operator's true residual stays at \
+                         {true_residual:.1e} of the load where its recursion reached \
+                         {CG_TOLERANCE:e}, after {CG_REPLACEMENTS} restarts (its products are \
+                         not linear to rounding): run it with run.track_operator = \"dense\" \
+                         (with --allow-large on a long track) and please report the track"
+                    ),
+                });
             }
             replacements += 1;
-            z = pre.solve(&r);
+            z = precondition(&r);
             d.copy_from_slice(&z);
             rz = dot(&r, &z);
             continue;
         }
-        forces.apply(&d, &zeros, &mut kd, &mut scratch);
+        apply(&d, &mut kd);
         let dkd = dot(&d, &kd);
         // Zero, negative or NaN curvature: not positive definite.
         if dkd.is_nan() || dkd <= 0.0 {
@@ -250,7 +278,7 @@ fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Re
         let alpha = rz / dkd;
         axpy(alpha, &d, &mut x);
         axpy(-alpha, &kd, &mut r);
-        z = pre.solve(&r);
+        z = precondition(&r);
         let rz_next = dot(&r, &z);
         let beta = rz_next / rz;
         rz = rz_next;
@@ -260,19 +288,10 @@ fn conjugate_gradients(forces: &TrackForces, pre: &BlockJacobi, b: &[f64]) -> Re
     }
     Err(Error::Diverged {
         time_s: 0.0,
-        reason: if true_residual.is_nan() {
-            format!(
-                "static equilibrium: the conjugate gradients did not reach {CG_TOLERANCE:e} in \
-                 {CG_MAX_ITERATIONS} iterations"
-            )
-        } else {
-            format!(
-                "static equilibrium: the track operator's true residual stays at \
-                 {true_residual:e} of the load where its recursion reached {CG_TOLERANCE:e} \
-                 (the products are not linear to rounding): run it with \
-                 run.track_operator = \"dense\" and please report the track"
-            )
-        },
+        reason: format!(
+            "static equilibrium: the conjugate gradients did not reach {CG_TOLERANCE:e} of the \
+             load in {CG_MAX_ITERATIONS} iterations"
+        ),
     })
 }
 
@@ -629,6 +648,64 @@ mod tests {
             let bn = DVector::from_column_slice(&b).amax();
             assert!(res.amax() <= 1e-12 * bn, "residual {:e}", res.amax());
         }
+    }
+
+    /// An SPD tridiagonal system (the 1-D Laplacian plus a shift, condition ~4e3) solved by
+    /// the conjugate gradients with a Jacobi preconditioner: to 1e-10 of the largest value of
+    /// the solution from the dense LU (the acceptance is a true residual of 1e-10 of the load
+    /// times a condition of at most 4e3 in the relative error: measured far below); a zero
+    /// load gives zero at once.
+    #[test]
+    fn conjugate_gradients_solve_a_spd_system_and_a_zero_load() {
+        let n = 200;
+        let a = DMatrix::from_fn(n, n, |i, j| match i.abs_diff(j) {
+            0 => 2.001,
+            1 => -1.0,
+            _ => 0.0,
+        });
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7 + 1) as f64).sin()).collect();
+        let apply = |u: &[f64], out: &mut [f64]| {
+            out.copy_from_slice((&a * DVector::from_column_slice(u)).as_slice())
+        };
+        let jacobi = |r: &[f64]| r.iter().map(|v| v / 2.001).collect::<Vec<_>>();
+        let x = preconditioned_cg(apply, jacobi, &b).unwrap();
+        let want = a
+            .clone()
+            .lu()
+            .solve(&DVector::from_column_slice(&b))
+            .unwrap();
+        let err = (DVector::from_column_slice(&x) - &want).amax();
+        assert!(err <= 1e-10 * want.amax(), "{err:e} of {:e}", want.amax());
+        let zero = preconditioned_cg(apply, jacobi, &vec![0.0; n]).unwrap();
+        assert!(zero.iter().all(|v| *v == 0.0));
+    }
+
+    /// Products that are not the linear map to rounding (each rounded to single precision,
+    /// ~6e-8 of its size, as the sine grid's crosstalk once put an error on them that did not
+    /// scale with the input) let the recursion converge but not the true residual: refused,
+    /// naming the true residual, after the restarts. The same products in double precision
+    /// pass (the refusal is the rounding's).
+    #[test]
+    fn conjugate_gradients_refuse_products_that_are_not_linear() {
+        let n = 50;
+        let b: Vec<f64> = (0..n).map(|i| 1.0 + (i as f64).cos()).collect();
+        let solve = |single: bool| {
+            let apply = |u: &[f64], out: &mut [f64]| {
+                for (i, o) in out.iter_mut().enumerate() {
+                    let left = if i > 0 { u[i - 1] } else { 0.0 };
+                    let right = if i + 1 < n { u[i + 1] } else { 0.0 };
+                    let v = (2.0 + i as f64 / n as f64) * u[i] - 0.5 * (left + right);
+                    *o = if single { v as f32 as f64 } else { v };
+                }
+            };
+            preconditioned_cg(apply, |r: &[f64]| r.to_vec(), &b)
+        };
+        assert!(solve(false).is_ok());
+        let err = solve(true).unwrap_err().to_string();
+        assert!(
+            err.contains("true residual") && err.contains("not linear"),
+            "{err}"
+        );
     }
 
     #[test]
