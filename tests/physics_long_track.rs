@@ -29,18 +29,9 @@ fn params() -> RunParams {
     RunParams::from_overrides(v, "test").expect("valid test parameters")
 }
 
-/// The default numerics' mode counts of `p` (stated by `Modes::resolving`).
+/// The default numerics' mode counts of `p`, as the run resolves them.
 fn counts(p: &RunParams) -> ModeCounts {
-    let count = |a: &Auto<usize>| match a {
-        Auto::Value(n) => *n,
-        Auto::Auto => unreachable!("the default numerics give counts"),
-    };
-    let m = &p.run.modes;
-    ModeCounts {
-        rail: count(&m.rail),
-        slab: count(&m.slab),
-        support: count(&m.support),
-    }
+    p.resolve().expect("valid test parameters").modes()
 }
 
 /// The seeded state `(u, v)` number `k`: displacements of 1e-4 and velocities of 1e-2 in

@@ -4,9 +4,9 @@
 //! the long track's damping has), and against the residual rule's full-basis limit on a
 //! 470 m track (and, ignored for its time, on 1 km).
 
-use slabtrack::model::track::{Matrices, ModeCounts, TrackModel, DENSE_ASSEMBLY_DOF};
+use slabtrack::model::track::{Matrices, TrackModel, DENSE_ASSEMBLY_DOF};
 use slabtrack::numerics::lanczos::{top_ritz_pairs, RitzStop};
-use slabtrack::params::{Auto, TrackOperator};
+use slabtrack::params::TrackOperator;
 use slabtrack::solve::integrator::SplitStability;
 use slabtrack::solve::stability::{
     stability_limit, stability_limit_with, LinearOperator, StabilityLimit,
@@ -116,16 +116,7 @@ fn explicit_track(length_m: f64) -> ExplicitTrack {
         }
     });
     let p = RunParams::from_overrides(v, "test").expect("valid test parameters");
-    let count = |a: &Auto<usize>| match a {
-        Auto::Value(n) => *n,
-        Auto::Auto => unreachable!("the default numerics give counts"),
-    };
-    let m = &p.run.modes;
-    let counts = ModeCounts {
-        rail: count(&m.rail),
-        slab: count(&m.slab),
-        support: count(&m.support),
-    };
+    let counts = p.resolve().expect("valid test parameters").modes();
     let track = TrackModel::assemble_as(&p.track, counts, 0.05, Matrices::Structured).unwrap();
     let forces = TrackForces::new(TrackOperator::Structured, &track).unwrap();
     ExplicitTrack {

@@ -442,16 +442,7 @@ fn the_structured_operator_is_linear_with_a_layer_at_rest() {
         stiffness_factor: 0.3,
         damping_factor: 0.6,
     }];
-    let modes = slabtrack::params::Modes::resolving(&p.track);
-    let count = |a: &Auto<usize>| match a {
-        Auto::Value(n) => *n,
-        Auto::Auto => unreachable!("resolved counts"),
-    };
-    let counts = slabtrack::model::track::ModeCounts {
-        rail: count(&modes.rail),
-        slab: count(&modes.slab),
-        support: count(&modes.support),
-    };
+    let counts = p.resolve().unwrap().modes();
     let t = TrackModel::assemble_as(&p.track, counts, 0.05, Matrices::Dense).unwrap();
     let n = t.dof();
     let forces = TrackForces::new(TrackOperator::Structured, &t).unwrap();
