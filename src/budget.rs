@@ -791,10 +791,10 @@ fn auto_step_bounds(spec: &RunSpec, c: &Resolved) -> Option<(f64, f64)> {
         c.nm as usize,
     );
     let rho_s = t.slab.mass_kg / t.slab.length_m;
-    // A full slab and the cut one (if any), as laid.
+    // A full slab and the cut one (if any: `slab_layout` gives a rest of 0 without one), as laid.
     let pieces: Vec<FreeFreeModes> = [t.slab.length_m, c.rest]
         .into_iter()
-        .filter(|&len| len > 1e-6)
+        .filter(|&len| len > 0.0)
         .map(|len| {
             let n = if len < t.slab.length_m {
                 t.cut_slab_modes(c.nms, len)
